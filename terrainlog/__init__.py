@@ -1,0 +1,10 @@
+"""terrainlog: proprioceptive robot logs into a versioned store for terrain classification."""
+
+from importlib.metadata import PackageNotFoundError, version
+
+try:
+    __version__ = version("terrainlog")
+except PackageNotFoundError:  # running from a source tree that is not installed
+    __version__ = "0.0.0+unknown"
+
+__all__ = ["__version__"]

@@ -1,0 +1,39 @@
+"""The exceptions terrainlog raises. Every message names the file and the problem."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+__all__ = [
+    "ProfileError",
+    "SourceError",
+    "StoreError",
+    "TerrainlogError",
+]
+
+
+class TerrainlogError(Exception):
+    """Base class of every error terrainlog raises on purpose."""
+
+
+class ProfileError(TerrainlogError):
+    """A robot profile is malformed: names the file, the field and what was expected."""
+
+    def __init__(self, path: str | Path, field: str, problem: str) -> None:
+        self.path = str(path)
+        self.field = field
+        self.problem = problem
+        super().__init__(f"{self.path}: {field}: {problem}")
+
+
+class SourceError(TerrainlogError):
+    """A source log cannot be ingested: names the file and the problem."""
+
+    def __init__(self, path: str | Path, problem: str) -> None:
+        self.path = str(path)
+        self.problem = problem
+        super().__init__(f"{self.path}: {problem}")
+
+
+class StoreError(TerrainlogError):
+    """The store is missing, locked, or inconsistent."""

@@ -1,0 +1,6 @@
+"""Ingest: source logs -> canonical channels -> common clock -> normalised MCAP in the store."""
+
+from terrainlog.ingest.run import LogOutcome, ingest, log_id_of
+from terrainlog.ingest.sources import SourceLog, discover
+
+__all__ = ["LogOutcome", "SourceLog", "discover", "ingest", "log_id_of"]

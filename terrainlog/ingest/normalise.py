@@ -1,0 +1,158 @@
+"""From raw series to a normalised MCAP file: clean, check, resample, write in blocks."""
+
+from __future__ import annotations
+
+import json
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+
+import terrainlog
+from terrainlog.errors import SourceError
+from terrainlog.ingest.readers.base import ReadResult
+from terrainlog.ingest.resample import Clock, Resampler, choose_clock, median_rate
+from terrainlog.ingest.timestamps import CleanSeries, clean
+from terrainlog.normalized.format import FORMAT_VERSION, META_LOG, META_RESAMPLE, META_SOURCE
+from terrainlog.normalized.writer import ChannelLayout, NormalizedWriter
+from terrainlog.profiles import Profile
+
+__all__ = ["ChannelStats", "NormalisedLog", "normalise"]
+
+GRAVITY_RANGE = (3.0, 30.0)  # m/s^2: plausible median |a| of a body IMU that measures gravity
+
+
+@dataclass
+class ChannelStats:
+    channel: str
+    fields: int
+    source_samples: int
+    valid_samples: int
+    gaps: int
+
+
+@dataclass
+class NormalisedLog:
+    clock: Clock
+    channels: list[ChannelStats]
+    warnings: list[str] = field(default_factory=list)
+
+
+def _max_gap_ns(series: CleanSeries, profile: Profile, clock_rate: float) -> float:
+    spec = profile.channels.get(series.raw.channel)
+    if spec is not None and spec.max_gap_s is not None:
+        return spec.max_gap_s * 1e9
+    if profile.max_gap_s is not None:
+        return profile.max_gap_s * 1e9
+    rate = median_rate(series.t_ns) or clock_rate
+    return profile.gap_periods * 1e9 / rate
+
+
+def _check_gravity(series: CleanSeries, profile: Profile, path: Path) -> None:
+    names = [f"linear_acceleration.{a}" for a in "xyz"]
+    if not profile.gravity_check or series.raw.channel != "imu":
+        return
+    if not all(n in series.raw.fields for n in names) or len(series.t_ns) == 0:
+        return
+    cols = [series.raw.fields.index(n) for n in names]
+    step = max(1, len(series.t_ns) // 100_000)
+    sample = series.values(0, len(series.t_ns))[::step][:, cols]
+    norm = float(np.median(np.linalg.norm(sample, axis=1)))
+    low, high = GRAVITY_RANGE
+    if not low <= norm <= high:
+        unit = profile.channels["imu"].fields[0].unit if profile.channels.get("imu") else "?"
+        raise SourceError(
+            path,
+            f"channel imu: the median acceleration magnitude is {norm:.3g} m/s^2, but an IMU "
+            f"that measures gravity reads about 9.81; check the unit of "
+            f"linear_acceleration (the profile says {unit!r}), or set checks.gravity: false",
+        )
+
+
+def normalise(
+    read: ReadResult,
+    profile: Profile,
+    path: Path,
+    out: Path,
+    *,
+    source_meta: dict[str, str],
+    log_meta: dict[str, str],
+    viewer_topics: bool = False,
+) -> NormalisedLog:
+    """Write one normalised MCAP file from the raw series of a log."""
+    warnings = list(read.warnings)
+    cleaned: list[CleanSeries] = []
+    for raw in read.series:
+        series = clean(raw, profile.timestamps, path)
+        warnings.extend(series.warnings)
+        if len(series.t_ns) == 0:
+            spec = profile.channels.get(raw.channel)
+            if spec is not None and spec.required:
+                raise SourceError(path, f"channel {raw.channel}: no usable samples")
+            warnings.append(f"channel {raw.channel} ({raw.origin}): no usable samples; skipped")
+            continue
+        _check_gravity(series, profile, path)
+        cleaned.append(series)
+    if not cleaned:
+        raise SourceError(path, "no channel has any usable sample")
+    try:
+        clock = choose_clock(cleaned, profile.rate_hz)
+    except ValueError as exc:
+        raise SourceError(path, str(exc)) from exc
+
+    order = [c for c in profile.channels if any(s.raw.channel == c for s in cleaned)]
+    if any(s.raw.channel == "source_label" for s in cleaned):
+        order.append("source_label")
+    parts = {c: [Resampler(s, clock, _max_gap_ns(s, profile, clock.rate_hz))
+                 for s in cleaned if s.raw.channel == c] for c in order}
+    layouts = [
+        ChannelLayout(c, [f for r in rs for f in r.series.raw.fields],
+                      [u for r in rs for u in r.series.raw.units], rs[0].method)
+        for c, rs in parts.items()
+    ]
+    block = max(1, round(clock.rate_hz))
+    valid_counts = dict.fromkeys(order, 0)
+    with NormalizedWriter(out, clock_start_ns=clock.start_ns, rate_hz=clock.rate_hz,
+                          layouts=layouts, profile_text=profile.text,
+                          viewer_topics=viewer_topics) as writer:
+        for i0 in range(0, clock.count, block):
+            i1 = min(i0 + block, clock.count)
+            for name, resamplers in parts.items():
+                blocks = [r.block(i0, i1) for r in resamplers]
+                values = np.concatenate([b[0] for b in blocks], axis=0)
+                valid = np.logical_and.reduce([b[1].astype(bool) for b in blocks])
+                valid_counts[name] += int(valid.sum())
+                writer.add_block(name, i0, values, valid.astype(np.uint8))
+        stats = [
+            ChannelStats(
+                channel=name, fields=sum(len(r.series.raw.fields) for r in rs),
+                source_samples=sum(len(r.series.t_ns) for r in rs),
+                valid_samples=valid_counts[name], gaps=sum(len(r.gaps_ns) for r in rs),
+            )
+            for name, rs in parts.items()
+        ]
+        labels = {s.raw.channel: s.raw.labels for s in cleaned if s.raw.categorical}
+        writer.metadata[META_LOG] = {
+            **log_meta,
+            "format_version": FORMAT_VERSION,
+            "terrainlog_version": terrainlog.__version__,
+            "profile": profile.name,
+            "profile_sha256": profile.sha256,
+            "robot": profile.robot,
+            "label_names": json.dumps(labels),
+        }
+        writer.metadata[META_SOURCE] = source_meta
+        writer.metadata[META_RESAMPLE] = {
+            "clock_start_ns": json.dumps(clock.start_ns),
+            "rate_hz": json.dumps(clock.rate_hz),
+            "rate_source": json.dumps("profile" if profile.rate_hz else "fastest channel"),
+            "sample_count": json.dumps(clock.count),
+            "block_samples": json.dumps(block),
+            "method": json.dumps({n: rs[0].method for n, rs in parts.items()}),
+            "max_gap_s": json.dumps({n: rs[0].max_gap_ns / 1e9 for n, rs in parts.items()}),
+            "gaps_ns": json.dumps({n: [g for r in rs for g in r.gaps_ns]
+                                   for n, rs in parts.items()}),
+            "valid_samples": json.dumps(valid_counts),
+            "timestamp_policy": json.dumps(vars(profile.timestamps)),
+        }
+    return NormalisedLog(clock=clock, channels=stats, warnings=warnings)

@@ -1,0 +1,153 @@
+"""CSV logs: one or several files per run (e.g. BorealTC's imu_NN.csv and pro_NN.csv)."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+import numpy.typing as npt
+import pandas as pd
+
+from terrainlog.channels import channel as canonical
+from terrainlog.errors import SourceError
+from terrainlog.ingest.readers.base import ReadResult
+from terrainlog.ingest.series import RawSeries, SeriesBuilder
+from terrainlog.ingest.sources import SourceLog
+from terrainlog.profiles import CsvFileSpec, Profile
+from terrainlog.profiles.model import TIME_UNITS
+
+__all__ = ["read_csv_log"]
+
+
+def _load(path: Path) -> pd.DataFrame:
+    try:
+        frame = pd.read_csv(path, dtype=str, keep_default_na=False, na_values=[""])
+    except pd.errors.EmptyDataError as exc:
+        raise SourceError(path, "empty file: no header and no rows") from exc
+    except (pd.errors.ParserError, UnicodeDecodeError) as exc:
+        raise SourceError(path, f"not a readable CSV file: {exc}") from exc
+    if frame.empty:
+        raise SourceError(path, "the file has a header but no rows")
+    return frame
+
+
+def _numeric(frame: pd.DataFrame, column: str, path: Path) -> npt.NDArray[np.float64]:
+    raw = frame[column]
+    values = pd.to_numeric(raw, errors="coerce")
+    unreadable = values.isna() & raw.notna()
+    if unreadable.any():
+        row = int(np.flatnonzero(unreadable.to_numpy())[0])
+        raise SourceError(
+            path,
+            f"column {column!r} is not numeric: line {row + 2} holds {raw.iloc[row]!r}",
+        )
+    return values.to_numpy(dtype=np.float64)
+
+
+def _time_ns(frame: pd.DataFrame, spec: CsvFileSpec, path: Path) -> npt.NDArray[np.int64]:
+    if spec.time_column not in frame.columns:
+        raise SourceError(
+            path,
+            f"no time column {spec.time_column!r}; columns are: {', '.join(frame.columns)}",
+        )
+    if spec.time_unit == "iso8601":
+        try:
+            stamps = pd.to_datetime(frame[spec.time_column], utc=True, format="ISO8601")
+        except (ValueError, TypeError) as exc:
+            raise SourceError(path, f"time column {spec.time_column!r} is not ISO 8601: {exc}")\
+                from exc
+        if stamps.isna().any():
+            row = int(np.flatnonzero(stamps.isna().to_numpy())[0])
+            raise SourceError(path, f"time column {spec.time_column!r}: line {row + 2} is empty")
+        return np.asarray(stamps.astype("int64").to_numpy(), dtype=np.int64)
+    seconds = _numeric(frame, spec.time_column, path)
+    missing = ~np.isfinite(seconds)
+    if missing.any():
+        row = int(np.flatnonzero(missing)[0])
+        raise SourceError(
+            path, f"time column {spec.time_column!r}: line {row + 2} has no time"
+        )
+    return np.round(seconds * TIME_UNITS[spec.time_unit]).astype(np.int64)
+
+
+def read_csv_log(log: SourceLog, profile: Profile, spill_dir: Path) -> ReadResult:
+    """Read every file of one CSV run into raw channel series."""
+    result = ReadResult()
+    frames: dict[str, tuple[pd.DataFrame, npt.NDArray[np.int64]]] = {}
+    for role, spec in profile.csv_files.items():
+        path = log.roles.get(role)
+        if path is None:
+            if spec.required:
+                raise SourceError(
+                    log.path / f"{spec.pattern.pattern}",
+                    f"run {log.name} has no {role} file (pattern {spec.pattern.pattern})",
+                )
+            continue
+        frame = _load(path)
+        frames[role] = (frame, _time_ns(frame, spec, path))
+
+    for name, chan in profile.channels.items():
+        assert chan.file is not None
+        if chan.file not in frames:
+            message = f"run {log.name}: no {chan.file} file, so no {name} channel"
+            if chan.required:
+                raise SourceError(log.path, message)
+            result.warnings.append(message + f"; ingesting {', '.join(_others(profile, name))}")
+            continue
+        frame, t_ns = frames[chan.file]
+        path = log.roles[chan.file]
+        missing = [f.source for f in chan.fields if f.source not in frame.columns]
+        if missing:
+            raise SourceError(
+                path,
+                f"channel {name} needs column {missing[0]!r}, which is missing; "
+                f"columns are: {', '.join(frame.columns)}",
+            )
+        values = np.column_stack(
+            [_numeric(frame, f.source, path) * f.factor + f.offset for f in chan.fields]
+        )
+        units = [canonical(name).unit_of(f.name) or "" for f in chan.fields]
+        builder = SeriesBuilder(name, [f.name for f in chan.fields], units, path.name,
+                                spill_dir / f"{name}.f64")
+        builder.extend(t_ns, values)
+        result.series.append(builder.finish())
+
+    result.terrain = _terrain(log, profile, frames, result)
+    return result
+
+
+def _others(profile: Profile, name: str) -> list[str]:
+    return [c for c in profile.channels if c != name]
+
+
+def _terrain(
+    log: SourceLog,
+    profile: Profile,
+    frames: dict[str, tuple[pd.DataFrame, npt.NDArray[np.int64]]],
+    result: ReadResult,
+) -> str | None:
+    spec = profile.terrain
+    if spec.column_file in frames and spec.column in frames[spec.column_file][0].columns:
+        assert spec.column is not None and spec.column_file is not None
+        frame, t_ns = frames[spec.column_file]
+        raw = frame[spec.column]
+        names = sorted({spec.normalise(v) for v in raw.dropna() if spec.normalise(v)})
+        codes = np.full(len(raw), -1.0)
+        for code, label in enumerate(names):
+            codes[(raw.fillna("").map(spec.normalise) == label).to_numpy()] = code
+        result.series.append(
+            RawSeries(
+                channel="source_label",
+                fields=["terrain"],
+                units=["code"],
+                t_ns=t_ns,
+                values=codes.reshape(-1, 1),
+                origin=log.roles[spec.column_file].name,
+                categorical=True,
+                labels=names,
+            )
+        )
+        return names[0] if len(names) == 1 and (codes >= 0).all() else None
+    if spec.from_folder:
+        return spec.normalise(log.path.name)
+    return None

@@ -1,0 +1,123 @@
+"""Resampling every channel onto one common clock.
+
+The clock runs at the profile's rate, or by default at the rate of the fastest source channel
+(as SherpaTT does). Continuous fields are interpolated linearly between the two neighbouring
+source samples; categorical fields (source labels) take the previous sample. A clock sample is
+invalid when it lies outside the channel's span or inside a gap: two consecutive source
+samples further apart than the channel's gap limit are never interpolated across.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+from dataclasses import dataclass
+
+import numpy as np
+import numpy.typing as npt
+
+from terrainlog.ingest.timestamps import CleanSeries
+
+__all__ = ["Clock", "Resampler", "choose_clock"]
+
+F64 = npt.NDArray[np.float64]
+I64 = npt.NDArray[np.int64]
+
+
+@dataclass(frozen=True)
+class Clock:
+    """Sample k lies at start_ns + round(k * 1e9 / rate_hz)."""
+
+    start_ns: int
+    rate_hz: float
+    count: int
+
+    def offsets_ns(self, i0: int, i1: int) -> F64:
+        """Times of samples i0..i1 relative to start_ns, in ns, as float64."""
+        return np.round(np.arange(i0, i1, dtype=np.float64) * (1e9 / self.rate_hz))
+
+    def times_ns(self, i0: int, i1: int) -> I64:
+        return self.start_ns + self.offsets_ns(i0, i1).astype(np.int64)
+
+    @property
+    def duration_s(self) -> float:
+        return (self.count - 1) / self.rate_hz if self.count else 0.0
+
+
+def median_rate(t_ns: I64) -> float:
+    """Rate of a series from its median sampling period, in Hz (0 with fewer than 2 samples)."""
+    if len(t_ns) < 2:
+        return 0.0
+    period = float(np.median(np.diff(t_ns)))
+    return 1e9 / period if period > 0 else 0.0
+
+
+def choose_clock(series: Sequence[CleanSeries], rate_hz: float | None) -> Clock:
+    """The common clock spanning every channel, at `rate_hz` or the fastest channel's rate."""
+    spans = [(int(s.t_ns[0]), int(s.t_ns[-1])) for s in series if len(s.t_ns)]
+    if not spans:
+        raise ValueError("no samples in any channel")
+    if rate_hz is None:
+        rate_hz = max(median_rate(s.t_ns) for s in series if not s.raw.categorical)
+        rate_hz = float(f"{rate_hz:.6g}")
+    if rate_hz <= 0:
+        raise ValueError("cannot find a sampling rate: every channel has fewer than two samples")
+    start = min(a for a, _ in spans)
+    end = max(b for _, b in spans)
+    count = int(np.floor((end - start) * rate_hz / 1e9 + 1e-9)) + 1
+    return Clock(start_ns=start, rate_hz=rate_hz, count=count)
+
+
+class Resampler:
+    """Brings one clean series onto a clock, one block of clock samples at a time."""
+
+    def __init__(self, series: CleanSeries, clock: Clock, max_gap_ns: float) -> None:
+        self.series = series
+        self.clock = clock
+        self.max_gap_ns = max_gap_ns
+        self.method = "previous" if series.raw.categorical else "linear"
+        self._t = (series.t_ns - clock.start_ns).astype(np.float64)
+        step = np.diff(self._t)
+        self._gap_after = step > max_gap_ns  # gap between source sample j and j+1
+        self.valid_count = 0
+
+    @property
+    def gaps_ns(self) -> list[tuple[int, int]]:
+        """Source intervals never interpolated across, as absolute (start, end) times."""
+        j = np.flatnonzero(self._gap_after)
+        t = self.series.t_ns
+        return [(int(t[i]), int(t[i + 1])) for i in j]
+
+    def block(self, i0: int, i1: int) -> tuple[F64, npt.NDArray[np.uint8]]:
+        """Values (fields, samples) and validity of clock samples i0..i1."""
+        width = len(self.series.raw.fields)
+        tk = self.clock.offsets_ns(i0, i1)
+        n = len(self._t)
+        out = np.full((width, len(tk)), np.nan)
+        if n == 0:
+            return out, np.zeros(len(tk), np.uint8)
+        left = np.searchsorted(self._t, tk, side="right") - 1
+        inside = (left >= 0) & (tk <= self._t[-1])
+        left_c = np.clip(left, 0, max(n - 2, 0))
+        at_end = inside & (left == n - 1)  # exactly on the last source sample
+        if n > 1:
+            in_gap = self._gap_after[left_c] & ~at_end
+            valid = inside & ~in_gap
+        else:
+            valid = at_end
+        idx = np.flatnonzero(valid)
+        if idx.size:
+            j = left[idx]
+            lo, hi = int(j.min()), min(int(j.max()) + 2, n)
+            vals = self.series.values(lo, hi)  # (samples, fields)
+            jl = j - lo
+            if self.method == "previous" or n == 1:
+                out[:, idx] = vals[jl].T
+            else:
+                jr = np.minimum(jl + 1, hi - lo - 1)
+                t0 = self._t[j]
+                t1 = self._t[np.minimum(j + 1, n - 1)]
+                span = np.where(t1 > t0, t1 - t0, 1.0)
+                w = ((tk[idx] - t0) / span)[:, None]
+                out[:, idx] = (vals[jl] * (1.0 - w) + vals[jr] * w).T
+        self.valid_count += int(idx.size)
+        return out, valid.astype(np.uint8)

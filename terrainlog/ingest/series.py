@@ -1,0 +1,124 @@
+"""Raw per-channel samples as they come out of a source, before the common clock.
+
+Readers append rows to a `SeriesBuilder`. Timestamps stay in memory (8 bytes per sample);
+values spill to a file in the ingest's staging folder once they pass a size limit, so a bag of
+several GB is read in bounded memory.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+import numpy.typing as npt
+
+__all__ = ["RawSeries", "SeriesBuilder"]
+
+F64 = npt.NDArray[np.float64]
+I64 = npt.NDArray[np.int64]
+
+
+@dataclass
+class RawSeries:
+    """One canonical channel of one source: timestamps in ns and a (samples, fields) array."""
+
+    channel: str
+    fields: list[str]
+    units: list[str]
+    t_ns: I64
+    values: F64  # may be a read-only memmap
+    origin: str  # the file or topic it came from
+    categorical: bool = False
+    labels: list[str] = field(default_factory=list)  # code i means labels[i]; -1 unlabelled
+
+    def __len__(self) -> int:
+        return int(self.t_ns.shape[0])
+
+
+class SeriesBuilder:
+    """Collects rows of one channel; spills values to `spill_path` past `memory_limit` bytes."""
+
+    def __init__(
+        self,
+        channel: str,
+        fields: Sequence[str],
+        units: Sequence[str],
+        origin: str,
+        spill_path: Path,
+        *,
+        categorical: bool = False,
+        chunk_rows: int = 8192,
+        memory_limit: int = 32 << 20,
+    ) -> None:
+        self.channel = channel
+        self.fields = list(fields)
+        self.units = list(units)
+        self.origin = origin
+        self.categorical = categorical
+        self.labels: list[str] = []
+        self._spill_path = spill_path
+        self._chunk_rows = chunk_rows
+        self._memory_limit = memory_limit
+        self._rows: list[Sequence[float]] = []
+        self._row_t: list[int] = []
+        self._t_chunks: list[I64] = []
+        self._v_chunks: list[F64] = []
+        self._held_bytes = 0
+        self._spill: object | None = None  # open binary file once spilling
+        self._count = 0
+
+    def append(self, t_ns: int, row: Sequence[float]) -> None:
+        self._row_t.append(t_ns)
+        self._rows.append(row)
+        if len(self._rows) >= self._chunk_rows:
+            self._flush_rows()
+
+    def extend(self, t_ns: I64, values: F64) -> None:
+        self._flush_rows()
+        self._add_chunk(np.asarray(t_ns, dtype=np.int64), np.asarray(values, dtype=np.float64))
+
+    def _flush_rows(self) -> None:
+        if not self._rows:
+            return
+        t = np.asarray(self._row_t, dtype=np.int64)
+        v = np.asarray(self._rows, dtype=np.float64).reshape(len(self._rows), len(self.fields))
+        self._rows, self._row_t = [], []
+        self._add_chunk(t, v)
+
+    def _add_chunk(self, t: I64, v: F64) -> None:
+        self._t_chunks.append(t)
+        self._count += len(t)
+        if self._spill is None:
+            self._v_chunks.append(v)
+            self._held_bytes += v.nbytes
+            if self._held_bytes > self._memory_limit:
+                self._spill = self._spill_path.open("wb")
+                for chunk in self._v_chunks:
+                    chunk.tofile(self._spill)  # type: ignore[arg-type]
+                self._v_chunks = []
+        else:
+            v.tofile(self._spill)  # type: ignore[arg-type]
+
+    def finish(self) -> RawSeries:
+        self._flush_rows()
+        n, width = self._count, len(self.fields)
+        t = np.concatenate(self._t_chunks) if self._t_chunks else np.empty(0, np.int64)
+        if self._spill is not None:
+            self._spill.close()  # type: ignore[attr-defined]
+            values: F64 = np.memmap(self._spill_path, dtype=np.float64, mode="r", shape=(n, width))
+        elif self._v_chunks:
+            values = np.concatenate(self._v_chunks)
+        else:
+            values = np.empty((0, width), np.float64)
+        return RawSeries(
+            channel=self.channel,
+            fields=self.fields,
+            units=self.units,
+            t_ns=t,
+            values=values,
+            origin=self.origin,
+            categorical=self.categorical,
+            labels=list(self.labels),
+        )

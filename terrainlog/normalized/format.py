@@ -1,0 +1,45 @@
+"""Constants and the typestore of the normalised MCAP format."""
+
+from __future__ import annotations
+
+from functools import cache
+
+from rosbags.typesys import Stores, get_typestore, get_types_from_msg
+from rosbags.typesys.store import Typestore
+
+from terrainlog.channels import SAMPLE_BLOCK_TYPE, schema_text
+
+__all__ = [
+    "FORMAT_VERSION",
+    "META_CHANNELS",
+    "META_LOG",
+    "META_RESAMPLE",
+    "META_SOURCE",
+    "PROFILE_ATTACHMENT",
+    "SAMPLE_BLOCK_TYPE",
+    "TOPIC_PREFIX",
+    "VIEWER_PREFIX",
+    "block_typestore",
+    "topic_of",
+]
+
+FORMAT_VERSION = "1"
+TOPIC_PREFIX = "/terrainlog/"
+VIEWER_PREFIX = "/viewer/"
+META_LOG = "terrainlog"
+META_SOURCE = "terrainlog.source"
+META_RESAMPLE = "terrainlog.resample"
+META_CHANNELS = "terrainlog.channels"
+PROFILE_ATTACHMENT = "profile.yaml"
+
+
+def topic_of(channel: str) -> str:
+    return f"{TOPIC_PREFIX}{channel}"
+
+
+@cache
+def block_typestore() -> Typestore:
+    """ROS 2 typestore with terrainlog's messages added (for writing and for viewer topics)."""
+    store = get_typestore(Stores.ROS2_HUMBLE)
+    store.register(get_types_from_msg(schema_text(SAMPLE_BLOCK_TYPE), SAMPLE_BLOCK_TYPE))
+    return store

@@ -1,0 +1,159 @@
+"""Reading normalised MCAP back: metadata, and channels as (fields, samples) arrays.
+
+Blocks are decoded with rosbags from the schema stored in the file itself, so a file written
+by another terrainlog version still reads as long as its schema does.
+"""
+
+from __future__ import annotations
+
+import json
+from dataclasses import dataclass
+from pathlib import Path
+from types import TracebackType
+from typing import IO, Any
+
+import numpy as np
+import numpy.typing as npt
+from mcap.exceptions import McapError
+from mcap.reader import make_reader
+from rosbags.typesys import Stores, get_typestore, get_types_from_msg
+
+from terrainlog.errors import SourceError
+from terrainlog.normalized.format import (
+    META_CHANNELS,
+    META_RESAMPLE,
+    PROFILE_ATTACHMENT,
+    SAMPLE_BLOCK_TYPE,
+    topic_of,
+)
+
+__all__ = ["ChannelInfo", "NormalizedLog", "Samples"]
+
+
+@dataclass(frozen=True)
+class ChannelInfo:
+    name: str
+    fields: list[str]
+    units: list[str]
+    method: str
+
+
+@dataclass
+class Samples:
+    """Clock samples first_index.. of some fields of one channel."""
+
+    channel: str
+    fields: list[str]
+    first_index: int
+    values: npt.NDArray[np.float64]  # (fields, samples)
+    valid: npt.NDArray[np.bool_]  # (samples,)
+
+
+class NormalizedLog:
+    """Context manager over one normalised MCAP file; CRCs are validated on every read."""
+
+    def __init__(self, path: str | Path) -> None:
+        self.path = Path(path)
+        self._file: IO[bytes] | None = None
+        self.metadata: dict[str, dict[str, str]] = {}
+        self.attachments: dict[str, bytes] = {}
+        self.channels: dict[str, ChannelInfo] = {}
+
+    def __enter__(self) -> NormalizedLog:
+        self._file = self.path.open("rb")
+        try:
+            self._reader = make_reader(self._file, validate_crcs=True)
+            summary = self._reader.get_summary()
+            if summary is None:
+                raise SourceError(self.path, "normalised MCAP has no summary section")
+            self.metadata = {m.name: dict(m.metadata) for m in self._reader.iter_metadata()}
+            self.attachments = {a.name: a.data for a in self._reader.iter_attachments()}
+        except McapError as exc:
+            self._file.close()
+            raise SourceError(self.path, f"not a readable MCAP file: {exc}") from exc
+        except Exception:
+            self._file.close()
+            raise
+        self._summary = summary
+        self._typestore = get_typestore(Stores.EMPTY)
+        for schema in summary.schemas.values():
+            if schema.encoding == "ros2msg" and schema.name == SAMPLE_BLOCK_TYPE:
+                self._typestore.register(get_types_from_msg(schema.data.decode(), schema.name))
+        for name, raw in self.metadata.get(META_CHANNELS, {}).items():
+            layout = json.loads(raw)
+            self.channels[name] = ChannelInfo(name, layout["fields"], layout["units"],
+                                              layout["method"])
+        resample = self.metadata.get(META_RESAMPLE, {})
+        self.clock_start_ns = int(resample.get("clock_start_ns", 0))
+        self.rate_hz = float(resample.get("rate_hz", 0.0))
+        self.sample_count = int(resample.get("sample_count", 0))
+        return self
+
+    def __exit__(
+        self,
+        exc_type: type[BaseException] | None,
+        exc: BaseException | None,
+        tb: TracebackType | None,
+    ) -> None:
+        if self._file is not None:
+            self._file.close()
+
+    @property
+    def profile_text(self) -> str:
+        return self.attachments[PROFILE_ATTACHMENT].decode()
+
+    def resample_info(self) -> dict[str, Any]:
+        raw = self.metadata.get(META_RESAMPLE, {})
+        return {k: json.loads(v) for k, v in raw.items()}
+
+    def times_ns(self, first: int = 0, stop: int | None = None) -> npt.NDArray[np.int64]:
+        stop = self.sample_count if stop is None else stop
+        offsets = np.round(np.arange(first, stop, dtype=np.float64) * (1e9 / self.rate_hz))
+        return self.clock_start_ns + offsets.astype(np.int64)
+
+    def _time_of(self, index: int) -> int:
+        return self.clock_start_ns + round(index * 1e9 / self.rate_hz)
+
+    def read(
+        self,
+        channel: str,
+        fields: list[str] | None = None,
+        start: int = 0,
+        stop: int | None = None,
+    ) -> Samples:
+        """Clock samples start..stop of `channel` (all its fields unless `fields` names some)."""
+        if channel not in self.channels:
+            raise KeyError(
+                f"{self.path}: no channel {channel!r}; it holds: {', '.join(self.channels)}"
+            )
+        info = self.channels[channel]
+        stop = self.sample_count if stop is None else min(stop, self.sample_count)
+        wanted = list(info.fields) if fields is None else list(fields)
+        missing = [f for f in wanted if f not in info.fields]
+        if missing:
+            raise KeyError(f"{self.path}: channel {channel} has no field {missing[0]!r}; "
+                           f"it has: {', '.join(info.fields)}")
+        rows = [info.fields.index(f) for f in wanted]
+        n = max(stop - start, 0)
+        values = np.full((len(rows), n), np.nan)
+        valid = np.zeros(n, dtype=bool)
+        if n == 0:
+            return Samples(channel, wanted, start, values, valid)
+        assert self._file is not None
+        # A block starting before `start` may still hold samples of it: blocks are about a
+        # second long, so look back by the longest block in the file (recorded at write time).
+        lookback = int(self.resample_info().get("block_samples", 0))
+        begin = self._time_of(max(start - lookback, 0))
+        end = self._time_of(stop)
+        for _schema, _ch, message in self._reader.iter_messages(
+            topics=[topic_of(channel)], start_time=begin, end_time=end
+        ):
+            block = self._typestore.deserialize_cdr(message.data, SAMPLE_BLOCK_TYPE)
+            first, count = int(block.first_index), int(block.sample_count)
+            lo, hi = max(first, start), min(first + count, stop)
+            if lo >= hi:
+                continue
+            data = block.values.reshape(len(block.fields), count)
+            values[:, lo - start : hi - start] = data[rows, lo - first : hi - first]
+            valid[lo - start : hi - start] = block.valid[lo - first : hi - first].astype(bool)
+        return Samples(channel, wanted, start, values, valid)

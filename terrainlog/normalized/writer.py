@@ -1,0 +1,202 @@
+"""Writing normalised MCAP: one file per log, blocks of about a second per message."""
+
+from __future__ import annotations
+
+import json
+import time
+from pathlib import Path
+from types import TracebackType
+from typing import IO, Any
+
+import numpy as np
+import numpy.typing as npt
+from mcap.writer import CompressionType, Writer
+
+from terrainlog.channels import schema_dir, schema_text
+from terrainlog.normalized.format import (
+    FORMAT_VERSION,
+    META_CHANNELS,
+    PROFILE_ATTACHMENT,
+    SAMPLE_BLOCK_TYPE,
+    VIEWER_PREFIX,
+    block_typestore,
+    topic_of,
+)
+
+__all__ = ["ChannelLayout", "NormalizedWriter"]
+
+
+class ChannelLayout:
+    """What a channel's blocks hold: field names, units and the resampling method."""
+
+    def __init__(self, name: str, fields: list[str], units: list[str], method: str) -> None:
+        self.name = name
+        self.fields = fields
+        self.units = units
+        self.method = method
+
+    def as_json(self) -> dict[str, Any]:
+        return {"fields": self.fields, "units": self.units, "method": self.method}
+
+
+class NormalizedWriter:
+    """Context manager writing one normalised log.
+
+    `add_block` takes the values of one channel for clock samples first..first+n. Metadata and
+    the profile attachment are written on close, after every block, so that the metadata can
+    hold figures (valid counts, gaps) only known once the data is through.
+    """
+
+    def __init__(
+        self,
+        path: Path,
+        *,
+        clock_start_ns: int,
+        rate_hz: float,
+        layouts: list[ChannelLayout],
+        profile_text: str,
+        viewer_topics: bool = False,
+    ) -> None:
+        self.path = path
+        self.clock_start_ns = clock_start_ns
+        self.rate_hz = rate_hz
+        self.layouts = {layout.name: layout for layout in layouts}
+        self.profile_text = profile_text
+        self.viewer_topics = viewer_topics
+        self._store = block_typestore()
+        self._block_class = self._store.types[SAMPLE_BLOCK_TYPE]
+        self._file: IO[bytes] | None = None
+        self._writer: Writer | None = None
+        self._channel_ids: dict[str, int] = {}
+        self._viewer_id: int | None = None
+        self.metadata: dict[str, dict[str, str]] = {}
+
+    def __enter__(self) -> NormalizedWriter:
+        self._file = self.path.open("wb")
+        self._writer = Writer(self._file, compression=CompressionType.ZSTD, chunk_size=1 << 20)
+        self._writer.start(profile="ros2", library=f"terrainlog format {FORMAT_VERSION}")
+        schema_id = self._writer.register_schema(
+            name=SAMPLE_BLOCK_TYPE, encoding="ros2msg", data=schema_text(SAMPLE_BLOCK_TYPE).encode()
+        )
+        for name, layout in self.layouts.items():
+            self._channel_ids[name] = self._writer.register_channel(
+                topic=topic_of(name),
+                message_encoding="cdr",
+                schema_id=schema_id,
+                metadata={"channel": name, **{k: json.dumps(v) for k, v in layout.as_json().items()}},
+            )
+        if self.viewer_topics and "imu" in self.layouts:
+            imu_schema = self._writer.register_schema(
+                name="sensor_msgs/msg/Imu",
+                encoding="ros2msg",
+                data=self._store.generate_msgdef("sensor_msgs/msg/Imu")[0].encode(),
+            )
+            self._viewer_id = self._writer.register_channel(
+                topic=f"{VIEWER_PREFIX}imu", message_encoding="cdr", schema_id=imu_schema
+            )
+        return self
+
+    def time_of(self, index: int) -> int:
+        return self.clock_start_ns + round(index * 1e9 / self.rate_hz)
+
+    def add_block(
+        self,
+        channel: str,
+        first_index: int,
+        values: npt.NDArray[np.float64],
+        valid: npt.NDArray[np.uint8],
+    ) -> None:
+        assert self._writer is not None
+        layout = self.layouts[channel]
+        count = int(valid.shape[0])
+        message = self._block_class(
+            clock_start_ns=self.clock_start_ns,
+            rate_hz=self.rate_hz,
+            first_index=first_index,
+            sample_count=count,
+            fields=layout.fields,
+            units=layout.units,
+            values=np.ascontiguousarray(values, dtype=np.float64).reshape(-1),
+            valid=np.ascontiguousarray(valid, dtype=np.uint8),
+        )
+        stamp = self.time_of(first_index)
+        self._writer.add_message(
+            channel_id=self._channel_ids[channel],
+            log_time=stamp,
+            publish_time=stamp,
+            data=bytes(self._store.serialize_cdr(message, SAMPLE_BLOCK_TYPE)),
+        )
+        if self._viewer_id is not None and channel == "imu":
+            self._add_viewer_imu(layout, first_index, values, valid)
+
+    def _add_viewer_imu(
+        self,
+        layout: ChannelLayout,
+        first_index: int,
+        values: npt.NDArray[np.float64],
+        valid: npt.NDArray[np.uint8],
+    ) -> None:
+        assert self._writer is not None and self._viewer_id is not None
+        types = self._store.types
+        col = {name: i for i, name in enumerate(layout.fields)}
+
+        def vec(prefix: str, k: int) -> Any:
+            get = [values[col[f"{prefix}.{a}"], k] if f"{prefix}.{a}" in col else 0.0
+                   for a in "xyz"]
+            return types["geometry_msgs/msg/Vector3"](x=get[0], y=get[1], z=get[2])
+
+        unknown = np.zeros(9)
+        unknown[0] = -1.0  # covariance[0] = -1: orientation not given
+        for k in np.flatnonzero(valid):
+            stamp = self.time_of(first_index + int(k))
+            msg = types["sensor_msgs/msg/Imu"](
+                header=types["std_msgs/msg/Header"](
+                    stamp=types["builtin_interfaces/msg/Time"](
+                        sec=stamp // 1_000_000_000, nanosec=stamp % 1_000_000_000
+                    ),
+                    frame_id="base_link",
+                ),
+                orientation=types["geometry_msgs/msg/Quaternion"](x=0.0, y=0.0, z=0.0, w=1.0),
+                orientation_covariance=unknown,
+                angular_velocity=vec("angular_velocity", int(k)),
+                angular_velocity_covariance=np.zeros(9),
+                linear_acceleration=vec("linear_acceleration", int(k)),
+                linear_acceleration_covariance=np.zeros(9),
+            )
+            self._writer.add_message(
+                channel_id=self._viewer_id,
+                log_time=stamp,
+                publish_time=stamp,
+                data=bytes(self._store.serialize_cdr(msg, "sensor_msgs/msg/Imu")),
+            )
+
+    def __exit__(
+        self,
+        exc_type: type[BaseException] | None,
+        exc: BaseException | None,
+        tb: TracebackType | None,
+    ) -> None:
+        assert self._writer is not None and self._file is not None
+        try:
+            if exc_type is None:
+                self._finish()
+        finally:
+            self._file.close()
+
+    def _finish(self) -> None:
+        assert self._writer is not None
+        self.metadata[META_CHANNELS] = {
+            name: json.dumps(layout.as_json()) for name, layout in self.layouts.items()
+        }
+        for name, data in self.metadata.items():
+            self._writer.add_metadata(name=name, data=data)
+        now = time.time_ns()
+        self._writer.add_attachment(
+            create_time=now, log_time=now, name=PROFILE_ATTACHMENT,
+            media_type="application/yaml", data=self.profile_text.encode(),
+        )
+        self._writer.add_attachment(
+            create_time=now, log_time=now, name="channels.yaml",
+            media_type="application/yaml", data=(schema_dir() / "channels.yaml").read_bytes(),
+        )
+        self._writer.finish()

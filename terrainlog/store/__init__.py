@@ -1,0 +1,16 @@
+"""The versioned store: content-addressed objects and Delta Lake tables."""
+
+from terrainlog.store.objects import ObjectStore, copy_and_hash, hash_file
+from terrainlog.store.store import DEFAULT_STORE, StagedLog, Store
+from terrainlog.store.tables import LOGS_SCHEMA, Table
+
+__all__ = [
+    "DEFAULT_STORE",
+    "LOGS_SCHEMA",
+    "ObjectStore",
+    "StagedLog",
+    "Store",
+    "Table",
+    "copy_and_hash",
+    "hash_file",
+]

@@ -1,0 +1,169 @@
+"""The store: a folder of content-addressed objects and Delta tables.
+
+Writes go through staging and a journal so that a failed or killed ingest leaves nothing
+behind: workers write into tmp/<txn>/; a commit (under the store lock) writes a journal of the
+objects it is about to place, places them, appends the rows in one Delta commit, and deletes
+the journal. Opening the store rolls back any journal whose rows never landed and removes
+staging folders whose owner is gone.
+"""
+
+from __future__ import annotations
+
+import fcntl
+import json
+import os
+import shutil
+import uuid
+from collections.abc import Iterator
+from contextlib import contextmanager
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import pyarrow as pa
+
+from terrainlog.errors import StoreError
+from terrainlog.store.objects import ObjectStore
+from terrainlog.store.tables import LOGS_SCHEMA, Table
+
+__all__ = ["DEFAULT_STORE", "StagedLog", "Store"]
+
+DEFAULT_STORE = Path("terrainlog-store")
+MARKER = "terrainlog-store.json"
+STORE_FORMAT = 1
+
+
+@dataclass
+class StagedLog:
+    """A log ready to commit: its logs-table row and the staged files of its objects."""
+
+    row: dict[str, Any]
+    objects: list[tuple[Path, str]] = field(default_factory=list)  # (staged file, sha256)
+
+
+class Store:
+    def __init__(self, root: Path) -> None:
+        self.root = root
+        self.objects = ObjectStore(root)
+        self.logs = Table(root / "tables" / "logs", LOGS_SCHEMA)
+
+    @classmethod
+    def open(cls, root: Path, *, create: bool = False) -> Store:
+        root = Path(root)
+        marker = root / MARKER
+        if not marker.is_file():
+            if not create:
+                raise StoreError(f"{root}: not a terrainlog store (no {MARKER}); "
+                                 "ingest something to create one")
+            if root.exists() and any(root.iterdir()):
+                raise StoreError(f"{root}: folder exists, is not empty and is not a store")
+            for sub in ("objects/sha256", "tables", "tmp", "journal"):
+                (root / sub).mkdir(parents=True, exist_ok=True)
+            marker.write_text(json.dumps({"format": STORE_FORMAT}) + "\n")
+        fmt = json.loads(marker.read_text()).get("format")
+        if fmt != STORE_FORMAT:
+            raise StoreError(f"{root}: store format {fmt}, this terrainlog reads {STORE_FORMAT}")
+        store = cls(root)
+        store.recover()
+        return store
+
+    @contextmanager
+    def lock(self) -> Iterator[None]:
+        """The store-wide writer lock (an flock, released if the process dies)."""
+        with (self.root / ".lock").open("a") as handle:
+            fcntl.flock(handle, fcntl.LOCK_EX)
+            try:
+                yield
+            finally:
+                fcntl.flock(handle, fcntl.LOCK_UN)
+
+    @contextmanager
+    def staging(self) -> Iterator[Path]:
+        """A private staging folder, removed on exit; its flock marks it as in use."""
+        folder = self.root / "tmp" / uuid.uuid4().hex
+        folder.mkdir(parents=True)
+        with (folder / ".owner").open("w") as owner:
+            fcntl.flock(owner, fcntl.LOCK_EX)
+            try:
+                yield folder
+            finally:
+                shutil.rmtree(folder, ignore_errors=True)
+
+    def recover(self) -> None:
+        """Undo what a killed writer left: stale staging folders and unfinished commits."""
+        with self.lock():
+            for folder in (self.root / "tmp").iterdir():
+                if _abandoned(folder):
+                    shutil.rmtree(folder, ignore_errors=True)
+            journals = sorted((self.root / "journal").glob("*.json"))
+            if not journals:
+                return
+            committed = self.log_ids()
+            referenced = self._referenced_objects()
+            for journal in journals:
+                entry = json.loads(journal.read_text())
+                if not set(entry["log_ids"]) <= committed:
+                    for sha in entry["placed"]:
+                        if sha not in referenced:
+                            self.objects.remove(sha)
+                journal.unlink()
+
+    def _referenced_objects(self) -> set[str]:
+        table = self.logs.read()
+        refs = set(table.column("object_sha256").to_pylist())
+        for files in table.column("source_files").to_pylist():
+            refs.update(f["sha256"] for f in files or [])
+        return refs
+
+    def log_ids(self) -> set[str]:
+        return set(self.logs.read().column("log_id").to_pylist())
+
+    def logs_table(self) -> pa.Table:
+        return self.logs.read()
+
+    def commit_logs(self, staged: list[StagedLog], description: str) -> list[str]:
+        """Place the objects and append the rows of `staged` atomically; returns new log ids.
+
+        Logs already in the store (same id) are skipped, so ingesting the same bytes twice
+        changes nothing.
+        """
+        with self.lock():
+            present = self.log_ids()
+            fresh = [s for s in staged if s.row["log_id"] not in present]
+            if not fresh:
+                return []
+            journal = self.root / "journal" / f"{uuid.uuid4().hex}.json"
+            placed: list[str] = []
+            entry = {"log_ids": [s.row["log_id"] for s in fresh], "placed": placed}
+            _write_synced(journal, entry)
+            for item in fresh:
+                for path, sha in item.objects:
+                    if not self.objects.has(sha):
+                        placed.append(sha)
+                        _write_synced(journal, entry)  # record before the object appears
+                        self.objects.place(path, sha)
+            self.logs.append([s.row for s in fresh], description)
+            journal.unlink()
+            return [s.row["log_id"] for s in fresh]
+
+
+def _write_synced(path: Path, data: dict[str, Any]) -> None:
+    tmp = path.with_suffix(".tmp")
+    with tmp.open("w") as f:
+        json.dump(data, f)
+        f.flush()
+        os.fsync(f.fileno())
+    os.replace(tmp, path)
+
+
+def _abandoned(folder: Path) -> bool:
+    owner = folder / ".owner"
+    if not owner.exists():
+        return True
+    with owner.open("a") as handle:
+        try:
+            fcntl.flock(handle, fcntl.LOCK_EX | fcntl.LOCK_NB)
+        except BlockingIOError:
+            return False
+        fcntl.flock(handle, fcntl.LOCK_UN)
+        return True

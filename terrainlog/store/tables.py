@@ -1,0 +1,82 @@
+"""The store's Delta Lake tables and their schemas."""
+
+from __future__ import annotations
+
+from pathlib import Path
+from typing import Any
+
+import pyarrow as pa
+from deltalake import DeltaTable, write_deltalake
+
+__all__ = ["LOGS_SCHEMA", "Table"]
+
+LOGS_SCHEMA = pa.schema(
+    [
+        pa.field("log_id", pa.string(), nullable=False),
+        pa.field("name", pa.string(), nullable=False),
+        pa.field("source_kind", pa.string(), nullable=False),
+        pa.field("source_path", pa.string(), nullable=False),
+        pa.field("source_sha256", pa.string(), nullable=False),
+        pa.field(
+            "source_files",
+            pa.list_(pa.struct([("path", pa.string()), ("sha256", pa.string()),
+                                ("bytes", pa.int64())])),
+        ),
+        pa.field("profile", pa.string(), nullable=False),
+        pa.field("profile_sha256", pa.string(), nullable=False),
+        pa.field("robot", pa.string(), nullable=False),
+        pa.field("start_ns", pa.int64(), nullable=False),
+        pa.field("duration_s", pa.float64(), nullable=False),
+        pa.field("rate_hz", pa.float64(), nullable=False),
+        pa.field("sample_count", pa.int64(), nullable=False),
+        pa.field("channels", pa.list_(pa.string())),
+        pa.field(
+            "channel_stats",
+            pa.list_(pa.struct([
+                ("channel", pa.string()), ("fields", pa.int32()), ("source_samples", pa.int64()),
+                ("valid_samples", pa.int64()), ("gaps", pa.int32()),
+            ])),
+        ),
+        pa.field("terrain", pa.string(), nullable=True),
+        pa.field("object_sha256", pa.string(), nullable=False),
+        pa.field("object_bytes", pa.int64(), nullable=False),
+        pa.field("terrainlog_version", pa.string(), nullable=False),
+        pa.field("ingested_at", pa.timestamp("us", tz="UTC"), nullable=False),
+        pa.field("warnings", pa.list_(pa.string())),
+    ]
+)
+
+
+class Table:
+    """One Delta table of the store, appended to and read whole or at a version."""
+
+    def __init__(self, path: Path, schema: pa.Schema) -> None:
+        self.path = path
+        self.schema = schema
+
+    def exists(self) -> bool:
+        return DeltaTable.is_deltatable(str(self.path))
+
+    def append(self, rows: list[dict[str, Any]], description: str) -> int:
+        """Append rows in one commit; returns the new table version."""
+        data = pa.Table.from_pylist(rows, schema=self.schema)
+        write_deltalake(
+            str(self.path), data, mode="append",
+            commit_properties=_commit_properties(description),
+        )
+        return int(DeltaTable(str(self.path)).version())
+
+    def read(self, version: int | None = None) -> pa.Table:
+        if not self.exists():
+            return self.schema.empty_table()
+        table = DeltaTable(str(self.path), version=version)
+        return table.to_pyarrow_table()
+
+    def version(self) -> int | None:
+        return int(DeltaTable(str(self.path)).version()) if self.exists() else None
+
+
+def _commit_properties(description: str) -> Any:
+    from deltalake import CommitProperties
+
+    return CommitProperties(custom_metadata={"terrainlog.operation": description})
