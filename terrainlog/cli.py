@@ -18,7 +18,9 @@ __all__ = ["main"]
 
 def _store_arg(parser: argparse.ArgumentParser) -> None:
     parser.add_argument(
-        "--store", type=Path, default=Path(os.environ.get("TERRAINLOG_STORE", "terrainlog-store")),
+        "--store",
+        type=Path,
+        default=Path(os.environ.get("TERRAINLOG_STORE", "terrainlog-store")),
         help="store folder (default: $TERRAINLOG_STORE or ./terrainlog-store)",
     )
 
@@ -32,7 +34,8 @@ def _parser() -> argparse.ArgumentParser:
     sub = parser.add_subparsers(dest="command", required=True, metavar="COMMAND")
 
     ing = sub.add_parser(
-        "ingest", help="ingest robot logs into the store",
+        "ingest",
+        help="ingest robot logs into the store",
         description="Read robot logs (CSV, ROS 1 bags, rosbag2 folders in sqlite3 or mcap "
         "storage, MCAP files), map them through a robot profile onto canonical channels, "
         "resample them to one clock and write one normalised MCAP file per log into the "
@@ -40,35 +43,59 @@ def _parser() -> argparse.ArgumentParser:
         "are. Exits 1 if any log failed; the others are still ingested.",
     )
     ing.add_argument("paths", nargs="+", type=Path, metavar="PATH", help="log files or folders")
-    ing.add_argument("--profile", required=True,
-                     help="builtin profile name (see `terrainlog profile list`) or YAML file")
+    ing.add_argument(
+        "--profile",
+        required=True,
+        help="builtin profile name (see `terrainlog profile list`) or YAML file",
+    )
     _store_arg(ing)
-    ing.add_argument("--jobs", type=int, default=min(4, os.cpu_count() or 1),
-                     help="logs read in parallel (default: up to 4)")
-    ing.add_argument("--viewer-topics", action="store_true",
-                     help="also write per-sample sensor_msgs/Imu messages for viewers (Foxglove)")
+    ing.add_argument(
+        "--jobs",
+        type=int,
+        default=min(4, os.cpu_count() or 1),
+        help="logs read in parallel (default: up to 4)",
+    )
+    ing.add_argument(
+        "--viewer-topics",
+        action="store_true",
+        help="also write per-sample sensor_msgs/Imu messages for viewers (Foxglove)",
+    )
     ing.add_argument("--json", action="store_true", help="print the summary as JSON")
     ing.add_argument("--no-progress", action="store_true", help="no progress bar")
 
-    logs = sub.add_parser("logs", help="list the logs in the store",
-                          description="List the logs the store holds, from its logs table.")
+    logs = sub.add_parser(
+        "logs",
+        help="list the logs in the store",
+        description="List the logs the store holds, from its logs table.",
+    )
     _store_arg(logs)
     logs.add_argument("--json", action="store_true", help="one JSON object per log")
 
-    show = sub.add_parser("show", help="describe one normalised log",
-                          description="Print the metadata, channels and gaps of one log.")
+    show = sub.add_parser(
+        "show",
+        help="describe one normalised log",
+        description="Print the metadata, channels and gaps of one log.",
+    )
     show.add_argument("log_id", help="log id (a unique prefix is enough)")
     _store_arg(show)
 
-    prof = sub.add_parser("profile", help="robot profiles",
-                          description="List the builtin robot profiles or check a profile file.")
+    prof = sub.add_parser(
+        "profile",
+        help="robot profiles",
+        description="List the builtin robot profiles or check a profile file.",
+    )
     psub = prof.add_subparsers(dest="profile_command", required=True, metavar="ACTION")
-    check = psub.add_parser("check", help="validate a profile file",
-                            description="Validate a robot profile; exits 1 naming the field "
-                            "that is wrong.")
+    check = psub.add_parser(
+        "check",
+        help="validate a profile file",
+        description="Validate a robot profile; exits 1 naming the field that is wrong.",
+    )
     check.add_argument("file", help="profile YAML file or builtin name")
-    psub.add_parser("list", help="list builtin profiles",
-                    description="List the robot profiles shipped with terrainlog.")
+    psub.add_parser(
+        "list",
+        help="list builtin profiles",
+        description="List the robot profiles shipped with terrainlog.",
+    )
     return parser
 
 
@@ -103,14 +130,19 @@ def _ingest(args: argparse.Namespace) -> int:
         try:
             found.extend(discover([path], profile))
         except SourceError as exc:
-            failed.append(LogOutcome(name=path.name, path=str(path), status="failed",
-                                     error=str(exc)))
+            failed.append(
+                LogOutcome(name=path.name, path=str(path), status="failed", error=str(exc))
+            )
     store = Store.open(args.store, create=True)
-    bar = tqdm(total=len(found), unit="log", disable=args.no_progress or args.json,
-               file=sys.stderr)
-    outcomes = failed + ingest(store, found, profile, jobs=args.jobs,
-                               viewer_topics=args.viewer_topics,
-                               on_done=lambda _o: bar.update(1))
+    bar = tqdm(total=len(found), unit="log", disable=args.no_progress or args.json, file=sys.stderr)
+    outcomes = failed + ingest(
+        store,
+        found,
+        profile,
+        jobs=args.jobs,
+        viewer_topics=args.viewer_topics,
+        on_done=lambda _o: bar.update(1),
+    )
     bar.close()
     if args.json:
         print(json.dumps([o.as_json() for o in outcomes], indent=1))
@@ -122,8 +154,16 @@ def _ingest(args: argparse.Namespace) -> int:
 def _print_summary(outcomes: list[Any]) -> None:
     rows = [("log", "status", "channels", "samples", "seconds", "warnings")]
     for o in outcomes:
-        rows.append((o.name, o.status, ",".join(o.channels), str(o.samples) if o.samples else "",
-                     f"{o.duration_s:.1f}" if o.duration_s else "", str(len(o.warnings))))
+        rows.append(
+            (
+                o.name,
+                o.status,
+                ",".join(o.channels),
+                str(o.samples) if o.samples else "",
+                f"{o.duration_s:.1f}" if o.duration_s else "",
+                str(len(o.warnings)),
+            )
+        )
     widths = [max(len(r[i]) for r in rows) for i in range(len(rows[0]))]
     for r in rows:
         print("  ".join(c.ljust(w) for c, w in zip(r, widths, strict=True)).rstrip())
@@ -133,24 +173,46 @@ def _print_summary(outcomes: list[Any]) -> None:
         if o.error:
             print(f"FAILED {o.name}: {o.error}", file=sys.stderr)
     counts = {s: sum(o.status == s for o in outcomes) for s in ("ingested", "unchanged", "failed")}
-    print(f"{counts['ingested']} ingested, {counts['unchanged']} unchanged, "
-          f"{counts['failed']} failed")
+    print(
+        f"{counts['ingested']} ingested, {counts['unchanged']} unchanged, {counts['failed']} failed"
+    )
 
 
 def _logs(args: argparse.Namespace) -> int:
     from terrainlog.store import Store
 
     table = Store.open(args.store).logs_table().sort_by("name")
-    rows = table.select(["log_id", "name", "robot", "profile", "terrain", "duration_s",
-                         "rate_hz", "sample_count", "channels", "source_kind"]).to_pylist()
+    rows = table.select(
+        [
+            "log_id",
+            "name",
+            "robot",
+            "profile",
+            "terrain",
+            "duration_s",
+            "rate_hz",
+            "sample_count",
+            "channels",
+            "source_kind",
+        ]
+    ).to_pylist()
     if args.json:
         for row in rows:
             print(json.dumps(row))
         return 0
     head = ("log_id", "name", "robot", "terrain", "duration_s", "rate_hz", "channels")
-    lines = [head] + [(r["log_id"], r["name"], r["robot"], r["terrain"] or "-",
-                       f"{r['duration_s']:.1f}", f"{r['rate_hz']:g}", ",".join(r["channels"]))
-                      for r in rows]
+    lines = [head] + [
+        (
+            r["log_id"],
+            r["name"],
+            r["robot"],
+            r["terrain"] or "-",
+            f"{r['duration_s']:.1f}",
+            f"{r['rate_hz']:g}",
+            ",".join(r["channels"]),
+        )
+        for r in rows
+    ]
     widths = [max(len(line[i]) for line in lines) for i in range(len(head))]
     for line in lines:
         print("  ".join(c.ljust(w) for c, w in zip(line, widths, strict=True)).rstrip())
@@ -169,13 +231,16 @@ def _show(args: argparse.Namespace) -> int:
     row = rows[0]
     with NormalizedLog(store.objects.path_of(row["object_sha256"])) as log:
         print(f"log {row['log_id']}  {row['name']}  ({row['source_kind']}: {row['source_path']})")
-        print(f"clock: {log.sample_count} samples at {log.rate_hz:g} Hz from "
-              f"{log.clock_start_ns} ns")
+        print(
+            f"clock: {log.sample_count} samples at {log.rate_hz:g} Hz from {log.clock_start_ns} ns"
+        )
         info = log.resample_info()
         for name, ch in log.channels.items():
             gaps = info.get("gaps_ns", {}).get(name, [])
-            print(f"  {name}: {ch.method}, {len(gaps)} gaps, "
-                  f"{info.get('valid_samples', {}).get(name, 0)} valid samples")
+            print(
+                f"  {name}: {ch.method}, {len(gaps)} gaps, "
+                f"{info.get('valid_samples', {}).get(name, 0)} valid samples"
+            )
             for f, u in zip(ch.fields, ch.units, strict=True):
                 print(f"    {f} [{u}]")
         for w in row["warnings"] or []:
@@ -192,8 +257,10 @@ def _profile(args: argparse.Namespace) -> int:
             print(f"{name}  ({p.format}, robot {p.robot}): {p.description}")
         return 0
     p = load_profile(args.file)
-    print(f"{args.file}: valid profile {p.name} ({p.format}, robot {p.robot}); "
-          f"channels: {', '.join(p.channels)}")
+    print(
+        f"{args.file}: valid profile {p.name} ({p.format}, robot {p.robot}); "
+        f"channels: {', '.join(p.channels)}"
+    )
     return 0
 
 

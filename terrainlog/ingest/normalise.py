@@ -103,18 +103,33 @@ def normalise(
     order = [c for c in profile.channels if any(s.raw.channel == c for s in cleaned)]
     if any(s.raw.channel == "source_label" for s in cleaned):
         order.append("source_label")
-    parts = {c: [Resampler(s, clock, _max_gap_ns(s, profile, clock.rate_hz))
-                 for s in cleaned if s.raw.channel == c] for c in order}
+    parts = {
+        c: [
+            Resampler(s, clock, _max_gap_ns(s, profile, clock.rate_hz))
+            for s in cleaned
+            if s.raw.channel == c
+        ]
+        for c in order
+    }
     layouts = [
-        ChannelLayout(c, [f for r in rs for f in r.series.raw.fields],
-                      [u for r in rs for u in r.series.raw.units], rs[0].method)
+        ChannelLayout(
+            c,
+            [f for r in rs for f in r.series.raw.fields],
+            [u for r in rs for u in r.series.raw.units],
+            rs[0].method,
+        )
         for c, rs in parts.items()
     ]
     block = max(1, round(clock.rate_hz))
     valid_counts = dict.fromkeys(order, 0)
-    with NormalizedWriter(out, clock_start_ns=clock.start_ns, rate_hz=clock.rate_hz,
-                          layouts=layouts, profile_text=profile.text,
-                          viewer_topics=viewer_topics) as writer:
+    with NormalizedWriter(
+        out,
+        clock_start_ns=clock.start_ns,
+        rate_hz=clock.rate_hz,
+        layouts=layouts,
+        profile_text=profile.text,
+        viewer_topics=viewer_topics,
+    ) as writer:
         for i0 in range(0, clock.count, block):
             i1 = min(i0 + block, clock.count)
             for name, resamplers in parts.items():
@@ -125,9 +140,11 @@ def normalise(
                 writer.add_block(name, i0, values, valid.astype(np.uint8))
         stats = [
             ChannelStats(
-                channel=name, fields=sum(len(r.series.raw.fields) for r in rs),
+                channel=name,
+                fields=sum(len(r.series.raw.fields) for r in rs),
                 source_samples=sum(len(r.series.t_ns) for r in rs),
-                valid_samples=valid_counts[name], gaps=sum(len(r.gaps_ns) for r in rs),
+                valid_samples=valid_counts[name],
+                gaps=sum(len(r.gaps_ns) for r in rs),
             )
             for name, rs in parts.items()
         ]
@@ -150,8 +167,9 @@ def normalise(
             "block_samples": json.dumps(block),
             "method": json.dumps({n: rs[0].method for n, rs in parts.items()}),
             "max_gap_s": json.dumps({n: rs[0].max_gap_ns / 1e9 for n, rs in parts.items()}),
-            "gaps_ns": json.dumps({n: [g for r in rs for g in r.gaps_ns]
-                                   for n, rs in parts.items()}),
+            "gaps_ns": json.dumps(
+                {n: [g for r in rs for g in r.gaps_ns] for n, rs in parts.items()}
+            ),
             "valid_samples": json.dumps(valid_counts),
             "timestamp_policy": json.dumps(vars(profile.timestamps)),
         }

@@ -83,9 +83,16 @@ def prepare(
         out = folder / "normalised.mcap"
         source_sha = hashlib.sha256("\n".join(f"{n}:{s}" for n, s in named).encode()).hexdigest()
         result = normalise(
-            read, profile, log.path, out,
-            source_meta={"kind": log.kind, "path": str(log.path), "sha256": source_sha,
-                         "files": json.dumps([{"path": n, "sha256": s} for n, s in named])},
+            read,
+            profile,
+            log.path,
+            out,
+            source_meta={
+                "kind": log.kind,
+                "path": str(log.path),
+                "sha256": source_sha,
+                "files": json.dumps([{"path": n, "sha256": s} for n, s in named]),
+            },
             log_meta={"log_id": log_id, "name": log.name, "terrain": read.terrain or ""},
             viewer_topics=viewer_topics,
         )
@@ -97,8 +104,10 @@ def prepare(
             "source_kind": log.kind,
             "source_path": str(log.path),
             "source_sha256": source_sha,
-            "source_files": [{"path": n, "sha256": s, "bytes": b}
-                             for (n, s), (_, b) in zip(named, hashes, strict=True)],
+            "source_files": [
+                {"path": n, "sha256": s, "bytes": b}
+                for (n, s), (_, b) in zip(named, hashes, strict=True)
+            ],
             "profile": profile.name,
             "profile_sha256": profile.sha256,
             "robot": profile.robot,
@@ -117,7 +126,7 @@ def prepare(
         }
         outcome.status = "ingested"
         outcome.warnings = result.warnings
-        outcome.channels = row["channels"]
+        outcome.channels = [c.channel for c in result.channels]
         outcome.samples = result.clock.count
         outcome.source_samples = sum(c.source_samples for c in result.channels)
         outcome.duration_s = result.clock.duration_s
@@ -171,8 +180,9 @@ def ingest(
                 collect(*prepare(log, ref, staging, known, viewer_topics))
         else:
             with ProcessPoolExecutor(max_workers=jobs) as pool:
-                futures = [pool.submit(prepare, log, ref, staging, known, viewer_topics)
-                           for log in logs]
+                futures = [
+                    pool.submit(prepare, log, ref, staging, known, viewer_topics) for log in logs
+                ]
                 for future in as_completed(futures):
                     collect(*future.result())
         if pending:

@@ -10,6 +10,7 @@ from __future__ import annotations
 from collections.abc import Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
+from typing import BinaryIO
 
 import numpy as np
 import numpy.typing as npt
@@ -66,7 +67,7 @@ class SeriesBuilder:
         self._t_chunks: list[I64] = []
         self._v_chunks: list[F64] = []
         self._held_bytes = 0
-        self._spill: object | None = None  # open binary file once spilling
+        self._spill: BinaryIO | None = None  # open once values spill to disk
         self._count = 0
 
     def append(self, t_ns: int, row: Sequence[float]) -> None:
@@ -96,17 +97,17 @@ class SeriesBuilder:
             if self._held_bytes > self._memory_limit:
                 self._spill = self._spill_path.open("wb")
                 for chunk in self._v_chunks:
-                    chunk.tofile(self._spill)  # type: ignore[arg-type]
+                    chunk.tofile(self._spill)
                 self._v_chunks = []
         else:
-            v.tofile(self._spill)  # type: ignore[arg-type]
+            v.tofile(self._spill)
 
     def finish(self) -> RawSeries:
         self._flush_rows()
         n, width = self._count, len(self.fields)
         t = np.concatenate(self._t_chunks) if self._t_chunks else np.empty(0, np.int64)
         if self._spill is not None:
-            self._spill.close()  # type: ignore[attr-defined]
+            self._spill.close()
             values: F64 = np.memmap(self._spill_path, dtype=np.float64, mode="r", shape=(n, width))
         elif self._v_chunks:
             values = np.concatenate(self._v_chunks)

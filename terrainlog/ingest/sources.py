@@ -51,21 +51,29 @@ def _discover_bags(paths: list[Path]) -> list[SourceLog]:
         kind = _bag_kind(path)
         if kind is None and path.is_dir():
             inner = sorted(
-                p for p in path.rglob("*")
+                p
+                for p in path.rglob("*")
                 if (p.is_dir() and (p / "metadata.yaml").is_file())
-                or (p.is_file() and p.suffix in (".bag", ".mcap")
-                    and not (p.parent / "metadata.yaml").is_file())
+                or (
+                    p.is_file()
+                    and p.suffix in (".bag", ".mcap")
+                    and not (p.parent / "metadata.yaml").is_file()
+                )
             )
             if not inner:
                 raise SourceError(path, "no ROS 1 bag, rosbag2 folder or MCAP file inside")
             found.update({log.path: log for log in _discover_bags(inner)})
             continue
         if kind is None:
-            raise SourceError(path, "not a bag: expected a .bag or .mcap file or a rosbag2 "
-                              "folder with metadata.yaml (this profile reads bags)")
+            raise SourceError(
+                path,
+                "not a bag: expected a .bag or .mcap file or a rosbag2 "
+                "folder with metadata.yaml (this profile reads bags)",
+            )
         where = path.parent if kind == "rosbag2" and path.is_file() else path
-        found[where] = SourceLog(name=where.stem if where.is_file() else where.name,
-                                 kind=kind, path=where)
+        found[where] = SourceLog(
+            name=where.stem if where.is_file() else where.name, kind=kind, path=where
+        )
     return sorted(found.values(), key=lambda log: str(log.path))
 
 
@@ -85,27 +93,30 @@ def _discover_csv(paths: list[Path], profile: Profile) -> list[SourceLog]:
         if path.is_dir():
             candidates = sorted(p for p in path.rglob("*.csv") if p.is_file())
         else:
-            if _match_role(profile, path.name) is None:
+            given = _match_role(profile, path.name)
+            if given is None:
                 patterns = ", ".join(s.pattern.pattern for s in profile.csv_files.values())
-                raise SourceError(path, f"file name matches none of the profile's patterns "
-                                  f"({patterns})")
-            run = _match_role(profile, path.name)
-            assert run is not None
-            candidates = [p for p in sorted(path.parent.glob("*.csv"))
-                          if (m := _match_role(profile, p.name)) and m[1] == run[1]]
+                raise SourceError(
+                    path, f"file name matches none of the profile's patterns ({patterns})"
+                )
+            candidates = [
+                p
+                for p in sorted(path.parent.glob("*.csv"))
+                if (m := _match_role(profile, p.name)) and m[1] == given[1]
+            ]
         matched = 0
         for file in candidates:
             hit = _match_role(profile, file.name)
             if hit is None:
                 continue
-            role, run = hit
-            groups.setdefault((file.parent.resolve(), run), {})[role] = file.resolve()
+            role, run_id = hit
+            groups.setdefault((file.parent.resolve(), run_id), {})[role] = file.resolve()
             matched += 1
         if path.is_dir() and matched == 0:
             raise SourceError(path, "no CSV file in it matches the profile's file patterns")
     logs = []
-    for (folder, run), roles in sorted(groups.items()):
-        name = f"{folder.name}/{run}"
+    for (folder, run_id), roles in sorted(groups.items()):
+        name = f"{folder.name}/{run_id}"
         logs.append(SourceLog(name=name, kind="csv", path=folder, roles=roles))
     return logs
 

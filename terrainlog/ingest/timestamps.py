@@ -69,7 +69,9 @@ def clean(series: RawSeries, policy: TimestampPolicy, path: str | Path) -> Clean
     bad = _nan_rows(series.values) if not series.categorical else np.zeros(len(t), bool)
     if bad.any():
         first = int(np.flatnonzero(bad)[0])
-        message = f"{where}: {int(bad.sum())} samples hold NaN or inf (first at {_seconds(t[first])})"
+        message = (
+            f"{where}: {int(bad.sum())} samples hold NaN or inf (first at {_seconds(t[first])})"
+        )
         if policy.nan == "reject":
             raise SourceError(path, message)
         warnings.append(f"{message}; dropped")

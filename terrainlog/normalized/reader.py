@@ -16,7 +16,7 @@ import numpy as np
 import numpy.typing as npt
 from mcap.exceptions import McapError
 from mcap.reader import make_reader
-from rosbags.typesys import Stores, get_typestore, get_types_from_msg
+from rosbags.typesys import Stores, get_types_from_msg, get_typestore
 
 from terrainlog.errors import SourceError
 from terrainlog.normalized.format import (
@@ -81,8 +81,9 @@ class NormalizedLog:
                 self._typestore.register(get_types_from_msg(schema.data.decode(), schema.name))
         for name, raw in self.metadata.get(META_CHANNELS, {}).items():
             layout = json.loads(raw)
-            self.channels[name] = ChannelInfo(name, layout["fields"], layout["units"],
-                                              layout["method"])
+            self.channels[name] = ChannelInfo(
+                name, layout["fields"], layout["units"], layout["method"]
+            )
         resample = self.metadata.get(META_RESAMPLE, {})
         self.clock_start_ns = int(resample.get("clock_start_ns", 0))
         self.rate_hz = float(resample.get("rate_hz", 0.0))
@@ -131,8 +132,10 @@ class NormalizedLog:
         wanted = list(info.fields) if fields is None else list(fields)
         missing = [f for f in wanted if f not in info.fields]
         if missing:
-            raise KeyError(f"{self.path}: channel {channel} has no field {missing[0]!r}; "
-                           f"it has: {', '.join(info.fields)}")
+            raise KeyError(
+                f"{self.path}: channel {channel} has no field {missing[0]!r}; "
+                f"it has: {', '.join(info.fields)}"
+            )
         rows = [info.fields.index(f) for f in wanted]
         n = max(stop - start, 0)
         values = np.full((len(rows), n), np.nan)
@@ -148,7 +151,7 @@ class NormalizedLog:
         for _schema, _ch, message in self._reader.iter_messages(
             topics=[topic_of(channel)], start_time=begin, end_time=end
         ):
-            block = self._typestore.deserialize_cdr(message.data, SAMPLE_BLOCK_TYPE)
+            block: Any = self._typestore.deserialize_cdr(message.data, SAMPLE_BLOCK_TYPE)
             first, count = int(block.first_index), int(block.sample_count)
             lo, hi = max(first, start), min(first + count, stop)
             if lo >= hi:

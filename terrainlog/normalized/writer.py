@@ -83,7 +83,10 @@ class NormalizedWriter:
                 topic=topic_of(name),
                 message_encoding="cdr",
                 schema_id=schema_id,
-                metadata={"channel": name, **{k: json.dumps(v) for k, v in layout.as_json().items()}},
+                metadata={
+                    "channel": name,
+                    **{k: json.dumps(v) for k, v in layout.as_json().items()},
+                },
             )
         if self.viewer_topics and "imu" in self.layouts:
             imu_schema = self._writer.register_schema(
@@ -141,8 +144,9 @@ class NormalizedWriter:
         col = {name: i for i, name in enumerate(layout.fields)}
 
         def vec(prefix: str, k: int) -> Any:
-            get = [values[col[f"{prefix}.{a}"], k] if f"{prefix}.{a}" in col else 0.0
-                   for a in "xyz"]
+            get = [
+                values[col[f"{prefix}.{a}"], k] if f"{prefix}.{a}" in col else 0.0 for a in "xyz"
+            ]
             return types["geometry_msgs/msg/Vector3"](x=get[0], y=get[1], z=get[2])
 
         unknown = np.zeros(9)
@@ -192,11 +196,17 @@ class NormalizedWriter:
             self._writer.add_metadata(name=name, data=data)
         now = time.time_ns()
         self._writer.add_attachment(
-            create_time=now, log_time=now, name=PROFILE_ATTACHMENT,
-            media_type="application/yaml", data=self.profile_text.encode(),
+            create_time=now,
+            log_time=now,
+            name=PROFILE_ATTACHMENT,
+            media_type="application/yaml",
+            data=self.profile_text.encode(),
         )
         self._writer.add_attachment(
-            create_time=now, log_time=now, name="channels.yaml",
-            media_type="application/yaml", data=(schema_dir() / "channels.yaml").read_bytes(),
+            create_time=now,
+            log_time=now,
+            name="channels.yaml",
+            media_type="application/yaml",
+            data=(schema_dir() / "channels.yaml").read_bytes(),
         )
-        self._writer.finish()
+        self._writer.finish()  # type: ignore[no-untyped-call]

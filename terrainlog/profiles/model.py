@@ -199,8 +199,20 @@ class _Validator:
             raw,
             "",
             {
-                "name", "robot", "description", "format", "rate_hz", "stamp", "constants",
-                "csv", "channels", "terrain", "timestamps", "resample", "checks", "types",
+                "name",
+                "robot",
+                "description",
+                "format",
+                "rate_hz",
+                "stamp",
+                "constants",
+                "csv",
+                "channels",
+                "terrain",
+                "timestamps",
+                "resample",
+                "checks",
+                "types",
             },
         )
         for key in ("name", "format", "channels"):
@@ -244,8 +256,12 @@ class _Validator:
         for key, value in raw.items():
             where = f"constants.{key}"
             if isinstance(value, list):
-                out[key] = [self.text(v, where) if isinstance(v, str) else self.number(
-                    v, where, positive=False) for v in value]
+                out[key] = [
+                    self.text(v, where)
+                    if isinstance(v, str)
+                    else self.number(v, where, positive=False)
+                    for v in value
+                ]
             elif isinstance(value, str):
                 out[key] = value
             else:
@@ -264,13 +280,15 @@ class _Validator:
         if not isinstance(files, dict) or not files:
             raise self.fail("csv.files", "expected a mapping of file roles")
         out = {}
-        for role, spec in files.items():
+        for role, raw_spec in files.items():
             where = f"csv.files.{role}"
-            spec = self.mapping(spec, where, {"pattern", "required", "time"})
+            spec = self.mapping(raw_spec, where, {"pattern", "required", "time"})
             try:
                 pattern = re.compile(self.text(spec.get("pattern"), f"{where}.pattern"))
             except re.error as exc:
-                raise self.fail(f"{where}.pattern", f"not a valid regular expression: {exc}") from exc
+                raise self.fail(
+                    f"{where}.pattern", f"not a valid regular expression: {exc}"
+                ) from exc
             if "run" not in pattern.groupindex:
                 raise self.fail(f"{where}.pattern", "expected a named group (?P<run>...)")
             time = self.mapping(spec.get("time", {}), f"{where}.time", {"column", "unit"})
@@ -311,7 +329,8 @@ class _Validator:
             role = self.text(src.get("file"), f"{where}.from.file")
             if role not in csv_files:
                 raise self.fail(
-                    f"{where}.from.file", f"expected one of the csv.files roles: {', '.join(csv_files)}"
+                    f"{where}.from.file",
+                    f"expected one of the csv.files roles: {', '.join(csv_files)}",
                 )
             topic = msgtype = None
         else:
@@ -334,7 +353,9 @@ class _Validator:
             spec.get("multiple", "first"), f"{where}.multiple", ("first", "instances", "error")
         )
         if multiple == "instances" and not all(f.name.startswith("{name}.") for f in fields):
-            raise self.fail(f"{where}.fields", "with multiple: instances, fields start with {name}.")
+            raise self.fail(
+                f"{where}.fields", "with multiple: instances, fields start with {name}."
+            )
         enu = self.flag(spec.get("enu", False), f"{where}.enu")
         if enu and name != "gnss":
             raise self.fail(f"{where}.enu", "only the gnss channel can derive ENU coordinates")
@@ -349,7 +370,9 @@ class _Validator:
             by_name=by_name,
             enu=enu,
             max_gap_s=(
-                self.number(spec["max_gap_s"], f"{where}.max_gap_s") if "max_gap_s" in spec else None
+                self.number(spec["max_gap_s"], f"{where}.max_gap_s")
+                if "max_gap_s" in spec
+                else None
             ),
         )
 
@@ -360,8 +383,8 @@ class _Validator:
         target = canon.unit_of(concrete)
         if target is None:
             raise self.fail(
-                where, f"not a field of channel {canon.name}; expected one of: "
-                f"{', '.join(canon.fields)}"
+                where,
+                f"not a field of channel {canon.name}; expected one of: {', '.join(canon.fields)}",
             )
         return self.converted(where, name, spec, key, target)
 
@@ -396,11 +419,17 @@ class _Validator:
             if target is None:
                 raise self.fail(fwhere, f"not a per-name field of channel {canon.name}")
             fields.append(
-                self.converted(fwhere, str(suffix), self.mapping(
-                    fspec, fwhere, {"path", "unit", "scale", "offset"}), "path", target)
+                self.converted(
+                    fwhere,
+                    str(suffix),
+                    self.mapping(fspec, fwhere, {"path", "unit", "scale", "offset"}),
+                    "path",
+                    target,
+                )
             )
-        return ByName(names=self.text(spec.get("names", "name"), f"{where}.names"),
-                      fields=tuple(fields))
+        return ByName(
+            names=self.text(spec.get("names", "name"), f"{where}.names"), fields=tuple(fields)
+        )
 
     def terrain(self, raw: Any, csv_files: dict[str, CsvFileSpec]) -> TerrainSpec:
         spec = self.mapping(raw, "terrain", {"from_folder", "column", "case"})
@@ -420,22 +449,26 @@ class _Validator:
 
     def timestamps(self, raw: Any) -> TimestampPolicy:
         spec = self.mapping(
-            raw, "timestamps",
+            raw,
+            "timestamps",
             {"duplicates", "non_monotonic", "nan", "clock_jump", "reorder_window_s", "max_jump_s"},
         )
         default = TimestampPolicy()
         return TimestampPolicy(
             duplicates=self.choice(
-                spec.get("duplicates", default.duplicates), "timestamps.duplicates",
+                spec.get("duplicates", default.duplicates),
+                "timestamps.duplicates",
                 ("drop", "reject"),
             ),
             non_monotonic=self.choice(
-                spec.get("non_monotonic", default.non_monotonic), "timestamps.non_monotonic",
+                spec.get("non_monotonic", default.non_monotonic),
+                "timestamps.non_monotonic",
                 ("sort", "reject"),
             ),
             nan=self.choice(spec.get("nan", default.nan), "timestamps.nan", ("drop", "reject")),
             clock_jump=self.choice(
-                spec.get("clock_jump", default.clock_jump), "timestamps.clock_jump",
+                spec.get("clock_jump", default.clock_jump),
+                "timestamps.clock_jump",
                 ("reject", "mark"),
             ),
             reorder_window_s=self.number(

@@ -55,11 +55,11 @@ class ObjectStore:
             return False
         target.parent.mkdir(parents=True, exist_ok=True)
         try:
-            os.replace(staged, target)
+            staged.replace(target)
         except OSError:  # another filesystem: copy next to the target, then rename
             tmp = target.with_suffix(".partial")
             shutil.copyfile(staged, tmp)
-            os.replace(tmp, target)
+            tmp.replace(target)
             staged.unlink(missing_ok=True)
         target.chmod(0o444)
         return True

@@ -53,8 +53,9 @@ class Store:
         marker = root / MARKER
         if not marker.is_file():
             if not create:
-                raise StoreError(f"{root}: not a terrainlog store (no {MARKER}); "
-                                 "ingest something to create one")
+                raise StoreError(
+                    f"{root}: not a terrainlog store (no {MARKER}); ingest something to create one"
+                )
             if root.exists() and any(root.iterdir()):
                 raise StoreError(f"{root}: folder exists, is not empty and is not a store")
             for sub in ("objects/sha256", "tables", "tmp", "journal"):
@@ -153,7 +154,7 @@ def _write_synced(path: Path, data: dict[str, Any]) -> None:
         json.dump(data, f)
         f.flush()
         os.fsync(f.fileno())
-    os.replace(tmp, path)
+    tmp.replace(path)
 
 
 def _abandoned(folder: Path) -> bool:

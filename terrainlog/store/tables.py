@@ -19,8 +19,9 @@ LOGS_SCHEMA = pa.schema(
         pa.field("source_sha256", pa.string(), nullable=False),
         pa.field(
             "source_files",
-            pa.list_(pa.struct([("path", pa.string()), ("sha256", pa.string()),
-                                ("bytes", pa.int64())])),
+            pa.list_(
+                pa.struct([("path", pa.string()), ("sha256", pa.string()), ("bytes", pa.int64())])
+            ),
         ),
         pa.field("profile", pa.string(), nullable=False),
         pa.field("profile_sha256", pa.string(), nullable=False),
@@ -32,10 +33,17 @@ LOGS_SCHEMA = pa.schema(
         pa.field("channels", pa.list_(pa.string())),
         pa.field(
             "channel_stats",
-            pa.list_(pa.struct([
-                ("channel", pa.string()), ("fields", pa.int32()), ("source_samples", pa.int64()),
-                ("valid_samples", pa.int64()), ("gaps", pa.int32()),
-            ])),
+            pa.list_(
+                pa.struct(
+                    [
+                        ("channel", pa.string()),
+                        ("fields", pa.int32()),
+                        ("source_samples", pa.int64()),
+                        ("valid_samples", pa.int64()),
+                        ("gaps", pa.int32()),
+                    ]
+                )
+            ),
         ),
         pa.field("terrain", pa.string(), nullable=True),
         pa.field("object_sha256", pa.string(), nullable=False),
@@ -61,7 +69,9 @@ class Table:
         """Append rows in one commit; returns the new table version."""
         data = pa.Table.from_pylist(rows, schema=self.schema)
         write_deltalake(
-            str(self.path), data, mode="append",
+            str(self.path),
+            data,
+            mode="append",
             commit_properties=_commit_properties(description),
         )
         return int(DeltaTable(str(self.path)).version())

@@ -22,7 +22,7 @@ from mcap.exceptions import McapError
 from mcap.reader import make_reader
 from rosbags.highlevel import AnyReader, AnyReaderError
 from rosbags.interfaces import Connection
-from rosbags.typesys import Stores, get_typestore, get_types_from_msg
+from rosbags.typesys import Stores, get_types_from_msg, get_typestore
 
 from terrainlog.channels import channel as canonical
 from terrainlog.errors import SourceError
@@ -74,8 +74,9 @@ def _instance(topic: str) -> str:
 class _Extractor:
     """Turns the messages of one topic into rows of one channel."""
 
-    def __init__(self, spec: ChannelSpec, topic: Topic, instance: str | None, is_json: bool,
-                 path: Path) -> None:
+    def __init__(
+        self, spec: ChannelSpec, topic: Topic, instance: str | None, is_json: bool, path: Path
+    ) -> None:
         self.spec = spec
         self.topic = topic
         self.path = path
@@ -107,8 +108,10 @@ class _Extractor:
 
     def row(self, msg: Any) -> list[float]:
         try:
-            out = [float(g(msg)) * a + b for g, (a, b) in zip(self._getters, self._factors,
-                                                               strict=True)]
+            out = [
+                float(g(msg)) * a + b
+                for g, (a, b) in zip(self._getters, self._factors, strict=True)
+            ]
         except (AttributeError, KeyError, IndexError, TypeError) as exc:
             raise SourceError(
                 self.path,
@@ -124,13 +127,14 @@ class _Extractor:
                 self._index_cache[names] = index
             for (_, f, getter), i in zip(self._by_name, index, strict=True):
                 array = getter(msg)
-                out.append(float(array[i]) * f.factor + f.offset if 0 <= i < len(array)
-                           else math.nan)
+                out.append(
+                    float(array[i]) * f.factor + f.offset if 0 <= i < len(array) else math.nan
+                )
         return out
 
 
 def _stamp_ns(msg: Any, log_ns: int, is_json: bool) -> int:
-    header = (msg.get("header") if isinstance(msg, dict) else getattr(msg, "header", None))
+    header = msg.get("header") if isinstance(msg, dict) else getattr(msg, "header", None)
     if header is None:
         return log_ns
     stamp = header.get("stamp") if is_json else getattr(header, "stamp", None)
@@ -138,7 +142,8 @@ def _stamp_ns(msg: Any, log_ns: int, is_json: bool) -> int:
         return log_ns
     if is_json:
         ns = int(stamp.get("sec", 0)) * 1_000_000_000 + int(
-            stamp.get("nanosec", stamp.get("nsec", 0)))
+            stamp.get("nanosec", stamp.get("nsec", 0))
+        )
     else:
         ns = int(stamp.sec) * 1_000_000_000 + int(stamp.nanosec)
     return ns if ns > 0 else log_ns
@@ -156,9 +161,9 @@ def _add_missing_types(reader: AnyReader, needed: set[str], profile: Profile) ->
 
 
 @contextmanager
-def _open_rosbags(log: SourceLog, profile: Profile) -> Iterator[
-    tuple[list[Topic], Callable[[set[int]], Iterator[tuple[int, int, Any]]], set[str]]
-]:
+def _open_rosbags(
+    log: SourceLog, profile: Profile
+) -> Iterator[tuple[list[Topic], Callable[[set[int]], Iterator[tuple[int, int, Any]]], set[str]]]:
     try:
         reader = AnyReader([log.path], default_typestore=get_typestore(DEFAULT_STORE))
         reader.open()
@@ -185,14 +190,18 @@ def _open_rosbags(log: SourceLog, profile: Profile) -> Iterator[
                         msg = reader.deserialize(raw, conn.msgtype)
                     except Exception as exc:
                         raise SourceError(
-                            log.path, f"topic {conn.topic}: message at {log_ns} ns cannot be "
-                            f"decoded as {conn.msgtype}: {exc}") from exc
+                            log.path,
+                            f"topic {conn.topic}: message at {log_ns} ns cannot be "
+                            f"decoded as {conn.msgtype}: {exc}",
+                        ) from exc
                     yield conn.id, log_ns, msg
             except SourceError:
                 raise
             except Exception as exc:
-                raise SourceError(log.path, f"{_describe(log.kind)} is damaged or truncated: "
-                                  f"{type(exc).__name__}: {exc}") from exc
+                raise SourceError(
+                    log.path,
+                    f"{_describe(log.kind)} is damaged or truncated: {type(exc).__name__}: {exc}",
+                ) from exc
 
         yield topics, messages, set(reader.typestore.types)
     finally:
@@ -200,9 +209,9 @@ def _open_rosbags(log: SourceLog, profile: Profile) -> Iterator[
 
 
 @contextmanager
-def _open_json_mcap(log: SourceLog) -> Iterator[
-    tuple[list[Topic], Callable[[set[int]], Iterator[tuple[int, int, Any]]], set[str]]
-]:
+def _open_json_mcap(
+    log: SourceLog,
+) -> Iterator[tuple[list[Topic], Callable[[set[int]], Iterator[tuple[int, int, Any]]], set[str]]]:
     with log.path.open("rb") as f:
         try:
             reader = make_reader(f, validate_crcs=True)
@@ -226,8 +235,9 @@ def _open_json_mcap(log: SourceLog) -> Iterator[
                     try:
                         decoded = json.loads(message.data)
                     except ValueError as exc:
-                        raise SourceError(log.path, f"topic {ch.topic}: a message is not valid "
-                                          f"JSON: {exc}") from exc
+                        raise SourceError(
+                            log.path, f"topic {ch.topic}: a message is not valid JSON: {exc}"
+                        ) from exc
                     yield ch.id, message.log_time, decoded
             except (McapError, EOFError) as exc:
                 raise SourceError(log.path, f"MCAP file is damaged: {exc}") from exc
@@ -248,38 +258,56 @@ def _json_mcap(path: Path) -> bool:
 
 def _describe(kind: str) -> str:
     return {"ros1": "a ROS 1 bag", "rosbag2": "a rosbag2 bag", "mcap": "an MCAP file"}.get(
-        kind, kind)
+        kind, kind
+    )
 
 
-def _select(profile: Profile, topics: list[Topic], log: SourceLog,
-            result: ReadResult) -> list[tuple[ChannelSpec, Topic, str | None]]:
+def _select(
+    profile: Profile, topics: list[Topic], log: SourceLog, result: ReadResult
+) -> list[tuple[ChannelSpec, Topic, str | None]]:
     chosen = []
     for name, spec in profile.channels.items():
         hits = sorted(
-            (t for t in topics if t.count != 0 and (
-                (spec.topic is not None and t.topic == spec.topic)
-                or (spec.msgtype is not None and t.msgtype == spec.msgtype))),
+            (
+                t
+                for t in topics
+                if t.count != 0
+                and (
+                    (spec.topic is not None and t.topic == spec.topic)
+                    or (spec.msgtype is not None and t.msgtype == spec.msgtype)
+                )
+            ),
             key=lambda t: t.topic,
         )
         want = spec.topic or spec.msgtype
         if not hits:
             if spec.required:
-                raise SourceError(log.path, f"the profile requires channel {name} from {want}, "
-                                  f"but no topic with messages matches; the log holds: "
-                                  f"{_listing(topics)}")
+                raise SourceError(
+                    log.path,
+                    f"the profile requires channel {name} from {want}, "
+                    f"but no topic with messages matches; the log holds: "
+                    f"{_listing(topics)}",
+                )
             continue
         if len(hits) > 1 and spec.multiple == "error":
-            raise SourceError(log.path, f"channel {name}: several topics match {want}: "
-                              f"{', '.join(t.topic for t in hits)}")
+            raise SourceError(
+                log.path,
+                f"channel {name}: several topics match {want}: {', '.join(t.topic for t in hits)}",
+            )
         if len(hits) > 1 and spec.multiple == "first":
-            result.warnings.append(f"channel {name}: several topics match {want}; using "
-                                   f"{hits[0].topic}, ignoring {', '.join(t.topic for t in hits[1:])}")
+            result.warnings.append(
+                f"channel {name}: several topics match {want}; using "
+                f"{hits[0].topic}, ignoring {', '.join(t.topic for t in hits[1:])}"
+            )
             hits = hits[:1]
         for t in hits:
             chosen.append((spec, t, _instance(t.topic) if spec.multiple == "instances" else None))
     if not chosen:
-        raise SourceError(log.path, f"no topic matches any channel of profile {profile.name}; "
-                          f"the log holds: {_listing(topics)}")
+        raise SourceError(
+            log.path,
+            f"no topic matches any channel of profile {profile.name}; "
+            f"the log holds: {_listing(topics)}",
+        )
     return chosen
 
 
@@ -294,8 +322,9 @@ def read_bag_log(log: SourceLog, profile: Profile, spill_dir: Path) -> ReadResul
     opener = _open_json_mcap(log) if is_json else _open_rosbags(log, profile)
     with opener as (topics, messages, _types):
         chosen = _select(profile, topics, log, result)
-        extractors = {t.key: _Extractor(spec, t, inst, is_json, log.path)
-                      for spec, t, inst in chosen}
+        extractors = {
+            t.key: _Extractor(spec, t, inst, is_json, log.path) for spec, t, inst in chosen
+        }
         builders: dict[int, SeriesBuilder] = {}
         use_header = profile.stamp == "header"
         for key, log_ns, msg in messages(set(extractors)):
@@ -305,20 +334,20 @@ def read_bag_log(log: SourceLog, profile: Profile, spill_dir: Path) -> ReadResul
                 ex.start(msg)
                 units = [canonical(ex.spec.name).unit_of(f) or "" for f in ex.fields]
                 builder = builders[key] = SeriesBuilder(
-                    ex.spec.name, ex.fields, units, ex.topic.topic,
-                    spill_dir / f"{key}.f64")
+                    ex.spec.name, ex.fields, units, ex.topic.topic, spill_dir / f"{key}.f64"
+                )
             stamp = _stamp_ns(msg, log_ns, is_json) if use_header else log_ns
             builder.append(stamp, ex.row(msg))
     for key, builder in builders.items():
         series = builder.finish()
         result.origins.setdefault(series.channel, []).append(extractors[key].topic.topic)
-        result.series.append(_with_enu(series) if profile.channels[series.channel].enu
-                             else series)
+        result.series.append(_with_enu(series) if profile.channels[series.channel].enu else series)
     found = {s.channel for s in result.series}
     missing = [n for n, s in profile.channels.items() if s.required and n not in found]
     if missing:
-        raise SourceError(log.path, f"the profile requires channel {missing[0]}, "
-                          "but its topic holds no messages")
+        raise SourceError(
+            log.path, f"the profile requires channel {missing[0]}, but its topic holds no messages"
+        )
     return result
 
 
@@ -333,8 +362,11 @@ def _with_enu(series: RawSeries) -> RawSeries:
 
     def ecef(la: Any, lo: Any, h: Any) -> tuple[Any, Any, Any]:
         n = a / np.sqrt(1 - e2 * np.sin(la) ** 2)
-        return ((n + h) * np.cos(la) * np.cos(lo), (n + h) * np.cos(la) * np.sin(lo),
-                (n * (1 - e2) + h) * np.sin(la))
+        return (
+            (n + h) * np.cos(la) * np.cos(lo),
+            (n + h) * np.cos(la) * np.sin(lo),
+            (n * (1 - e2) + h) * np.sin(la),
+        )
 
     ok = np.flatnonzero(np.isfinite(lat) & np.isfinite(lon) & np.isfinite(alt))
     enu = np.full((len(values), 3), np.nan)
@@ -346,6 +378,11 @@ def _with_enu(series: RawSeries) -> RawSeries:
         enu[:, 0] = -so * dx + co * dy
         enu[:, 1] = -sl * co * dx - sl * so * dy + cl * dz
         enu[:, 2] = cl * co * dx + cl * so * dy + sl * dz
-    return RawSeries(series.channel, [*series.fields, "east", "north", "up"],
-                     [*series.units, "m", "m", "m"], series.t_ns,
-                     np.column_stack([values, enu]), series.origin)
+    return RawSeries(
+        series.channel,
+        [*series.fields, "east", "north", "up"],
+        [*series.units, "m", "m", "m"],
+        series.t_ns,
+        np.column_stack([values, enu]),
+        series.origin,
+    )

@@ -54,8 +54,9 @@ def _time_ns(frame: pd.DataFrame, spec: CsvFileSpec, path: Path) -> npt.NDArray[
         try:
             stamps = pd.to_datetime(frame[spec.time_column], utc=True, format="ISO8601")
         except (ValueError, TypeError) as exc:
-            raise SourceError(path, f"time column {spec.time_column!r} is not ISO 8601: {exc}")\
-                from exc
+            raise SourceError(
+                path, f"time column {spec.time_column!r} is not ISO 8601: {exc}"
+            ) from exc
         if stamps.isna().any():
             row = int(np.flatnonzero(stamps.isna().to_numpy())[0])
             raise SourceError(path, f"time column {spec.time_column!r}: line {row + 2} is empty")
@@ -64,9 +65,7 @@ def _time_ns(frame: pd.DataFrame, spec: CsvFileSpec, path: Path) -> npt.NDArray[
     missing = ~np.isfinite(seconds)
     if missing.any():
         row = int(np.flatnonzero(missing)[0])
-        raise SourceError(
-            path, f"time column {spec.time_column!r}: line {row + 2} has no time"
-        )
+        raise SourceError(path, f"time column {spec.time_column!r}: line {row + 2} has no time")
     return np.round(seconds * TIME_UNITS[spec.time_unit]).astype(np.int64)
 
 
@@ -107,8 +106,9 @@ def read_csv_log(log: SourceLog, profile: Profile, spill_dir: Path) -> ReadResul
             [_numeric(frame, f.source, path) * f.factor + f.offset for f in chan.fields]
         )
         units = [canonical(name).unit_of(f.name) or "" for f in chan.fields]
-        builder = SeriesBuilder(name, [f.name for f in chan.fields], units, path.name,
-                                spill_dir / f"{name}.f64")
+        builder = SeriesBuilder(
+            name, [f.name for f in chan.fields], units, path.name, spill_dir / f"{name}.f64"
+        )
         builder.extend(t_ns, values)
         result.series.append(builder.finish())
 
