@@ -5,6 +5,7 @@ from __future__ import annotations
 import argparse
 import json
 import os
+import shutil
 import sys
 from collections.abc import Sequence
 from pathlib import Path
@@ -133,17 +134,22 @@ def _ingest(args: argparse.Namespace) -> int:
             failed.append(
                 LogOutcome(name=path.name, path=str(path), status="failed", error=str(exc))
             )
+    created = not Store.exists(args.store)
     store = Store.open(args.store, create=True)
     bar = tqdm(total=len(found), unit="log", disable=args.no_progress or args.json, file=sys.stderr)
-    outcomes = failed + ingest(
-        store,
-        found,
-        profile,
-        jobs=args.jobs,
-        viewer_topics=args.viewer_topics,
-        on_done=lambda _o: bar.update(1),
-    )
-    bar.close()
+    try:
+        outcomes = failed + ingest(
+            store,
+            found,
+            profile,
+            jobs=args.jobs,
+            viewer_topics=args.viewer_topics,
+            on_done=lambda _o: bar.update(1),
+        )
+    finally:
+        bar.close()
+        if created and not store.log_ids():  # nothing landed: leave no empty store behind
+            shutil.rmtree(args.store, ignore_errors=True)
     if args.json:
         print(json.dumps([o.as_json() for o in outcomes], indent=1))
     else:

@@ -98,12 +98,12 @@ class Resampler:
         left = np.searchsorted(self._t, tk, side="right") - 1
         inside = (left >= 0) & (tk <= self._t[-1])
         left_c = np.clip(left, 0, max(n - 2, 0))
-        at_end = inside & (left == n - 1)  # exactly on the last source sample
+        on_sample = inside & (tk == self._t[np.clip(left, 0, n - 1)])
         if n > 1:
-            in_gap = self._gap_after[left_c] & ~at_end
+            in_gap = self._gap_after[left_c] & ~on_sample
             valid = inside & ~in_gap
         else:
-            valid = at_end
+            valid = on_sample
         idx = np.flatnonzero(valid)
         if idx.size:
             j = left[idx]

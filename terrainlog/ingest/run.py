@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import hashlib
 import json
+import multiprocessing
 import time
 from collections.abc import Callable
 from concurrent.futures import ProcessPoolExecutor, as_completed
@@ -179,7 +180,9 @@ def ingest(
             for log in logs:
                 collect(*prepare(log, ref, staging, known, viewer_topics))
         else:
-            with ProcessPoolExecutor(max_workers=jobs) as pool:
+            # Not fork: the parent holds Delta Lake's native runtime, which must not be forked.
+            context = multiprocessing.get_context("forkserver")
+            with ProcessPoolExecutor(max_workers=jobs, mp_context=context) as pool:
                 futures = [
                     pool.submit(prepare, log, ref, staging, known, viewer_topics) for log in logs
                 ]

@@ -41,7 +41,7 @@ class CleanSeries:
     def values(self, i0: int, i1: int) -> npt.NDArray[np.float64]:
         """Values of clean samples i0..i1 as a (samples, fields) array."""
         rows = self.rows[i0:i1]
-        if rows.size and rows[-1] - rows[0] == rows.size - 1:  # contiguous: a cheap slice
+        if rows.size and (np.diff(rows) == 1).all():  # consecutive rows: a cheap slice
             return np.asarray(self.raw.values[rows[0] : rows[-1] + 1])
         return np.asarray(self.raw.values[rows])
 

@@ -149,7 +149,7 @@ class NormalizedLog:
         begin = self._time_of(max(start - lookback, 0))
         end = self._time_of(stop)
         for _schema, _ch, message in self._reader.iter_messages(
-            topics=[topic_of(channel)], start_time=begin, end_time=end
+            topics=[topic_of(channel)], starting_at=begin, ending_before=end
         ):
             block: Any = self._typestore.deserialize_cdr(message.data, SAMPLE_BLOCK_TYPE)
             first, count = int(block.first_index), int(block.sample_count)

@@ -47,6 +47,10 @@ class Store:
         self.objects = ObjectStore(root)
         self.logs = Table(root / "tables" / "logs", LOGS_SCHEMA)
 
+    @staticmethod
+    def exists(root: Path) -> bool:
+        return (Path(root) / MARKER).is_file()
+
     @classmethod
     def open(cls, root: Path, *, create: bool = False) -> Store:
         root = Path(root)

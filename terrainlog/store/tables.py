@@ -80,7 +80,7 @@ class Table:
         if not self.exists():
             return self.schema.empty_table()
         table = DeltaTable(str(self.path), version=version)
-        return table.to_pyarrow_table()
+        return table.to_pyarrow_dataset().to_table()
 
     def version(self) -> int | None:
         return int(DeltaTable(str(self.path)).version()) if self.exists() else None

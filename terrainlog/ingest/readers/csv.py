@@ -34,7 +34,8 @@ def _load(path: Path) -> pd.DataFrame:
 def _numeric(frame: pd.DataFrame, column: str, path: Path) -> npt.NDArray[np.float64]:
     raw = frame[column]
     values = pd.to_numeric(raw, errors="coerce")
-    unreadable = values.isna() & raw.notna()
+    spelled_nan = raw.str.strip().str.lower().isin(["nan", "inf", "-inf", "+inf"])
+    unreadable = values.isna() & raw.notna() & ~spelled_nan
     if unreadable.any():
         row = int(np.flatnonzero(unreadable.to_numpy())[0])
         raise SourceError(
@@ -60,7 +61,7 @@ def _time_ns(frame: pd.DataFrame, spec: CsvFileSpec, path: Path) -> npt.NDArray[
         if stamps.isna().any():
             row = int(np.flatnonzero(stamps.isna().to_numpy())[0])
             raise SourceError(path, f"time column {spec.time_column!r}: line {row + 2} is empty")
-        return np.asarray(stamps.astype("int64").to_numpy(), dtype=np.int64)
+        return np.asarray(stamps.dt.as_unit("ns").astype("int64").to_numpy(), dtype=np.int64)
     seconds = _numeric(frame, spec.time_column, path)
     missing = ~np.isfinite(seconds)
     if missing.any():

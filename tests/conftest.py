@@ -1,0 +1,67 @@
+"""Fixtures shared by the whole suite."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import pytest
+
+REPO = Path(__file__).resolve().parents[1]
+SAMPLE = REPO / "data" / "sample" / "borealtc"
+SHARED_BOREALTC = REPO.parent / "shared" / "data" / "borealtc"
+
+
+@pytest.fixture
+def sample_dir() -> Path:
+    """The small BorealTC sample bundled with the repository."""
+    return SAMPLE
+
+
+@pytest.fixture
+def shared_borealtc() -> Path:
+    """The whole BorealTC set from ../shared, when this checkout has it."""
+    if not SHARED_BOREALTC.is_dir():
+        pytest.skip("../shared/data/borealtc is not present")
+    return SHARED_BOREALTC
+
+
+def snapshot(root: Path) -> dict[str, tuple[int, int]]:
+    """Every file under `root` with its size and mtime: equal snapshots mean nothing changed."""
+    if not root.exists():
+        return {}
+    return {
+        str(p.relative_to(root)): (p.stat().st_size, p.stat().st_mtime_ns)
+        for p in sorted(root.rglob("*"))
+        if p.is_file()
+    }
+
+
+@pytest.fixture
+def store_snapshot():  # type: ignore[no-untyped-def]
+    return snapshot
+
+
+def ingest_cli(*args: str) -> int:
+    """Run `terrainlog ingest` in-process, without a progress bar; returns the exit code."""
+    from terrainlog.cli import main
+
+    return main(["ingest", *args, "--no-progress", "--jobs", "1"])
+
+
+def read_store_logs(store: Path) -> list[dict]:  # type: ignore[type-arg]
+    from terrainlog.store import Store
+
+    return sorted(Store.open(store).logs_table().to_pylist(), key=lambda r: r["name"])
+
+
+def write_profile(tmp: Path, base: str, edit) -> Path:  # type: ignore[no-untyped-def]
+    """A copy of builtin profile `base` changed by `edit(raw_dict)`, written under `tmp`."""
+    import yaml
+
+    from terrainlog.profiles import builtin_profiles
+
+    raw = yaml.safe_load(builtin_profiles()[base].read_text())
+    edit(raw)
+    path = tmp / f"{raw['name']}.yaml"
+    path.write_text(yaml.safe_dump(raw, sort_keys=False))
+    return path
