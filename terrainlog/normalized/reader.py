@@ -7,6 +7,7 @@ by another terrainlog version still reads as long as its schema does.
 from __future__ import annotations
 
 import json
+from collections.abc import Iterator
 from dataclasses import dataclass
 from pathlib import Path
 from types import TracebackType
@@ -115,6 +116,17 @@ class NormalizedLog:
     def _time_of(self, index: int) -> int:
         return self.clock_start_ns + round(index * 1e9 / self.rate_hz)
 
+    def _block_messages(self, channel: str, begin: int, end: int) -> Iterator[bytes]:
+        try:
+            for _schema, _ch, message in self._reader.iter_messages(
+                topics=[topic_of(channel)], starting_at=begin, ending_before=end
+            ):
+                yield message.data
+        except Exception as exc:  # CRC mismatch, bad compression, cut records
+            raise SourceError(
+                self.path, f"normalised MCAP is damaged: {type(exc).__name__}: {exc}"
+            ) from exc
+
     def read(
         self,
         channel: str,
@@ -148,15 +160,13 @@ class NormalizedLog:
         lookback = int(self.resample_info().get("block_samples", 0))
         begin = self._time_of(max(start - lookback, 0))
         end = self._time_of(stop)
-        for _schema, _ch, message in self._reader.iter_messages(
-            topics=[topic_of(channel)], starting_at=begin, ending_before=end
-        ):
-            block: Any = self._typestore.deserialize_cdr(message.data, SAMPLE_BLOCK_TYPE)
+        for data in self._block_messages(channel, begin, end):
+            block: Any = self._typestore.deserialize_cdr(data, SAMPLE_BLOCK_TYPE)
             first, count = int(block.first_index), int(block.sample_count)
             lo, hi = max(first, start), min(first + count, stop)
             if lo >= hi:
                 continue
-            data = block.values.reshape(len(block.fields), count)
-            values[:, lo - start : hi - start] = data[rows, lo - first : hi - first]
+            table = block.values.reshape(len(block.fields), count)
+            values[:, lo - start : hi - start] = table[rows, lo - first : hi - first]
             valid[lo - start : hi - start] = block.valid[lo - first : hi - first].astype(bool)
         return Samples(channel, wanted, start, values, valid)

@@ -200,6 +200,7 @@ def _shift_time_from(row: int, seconds: float):  # type: ignore[no-untyped-def]
         t = frame["time"].astype(float)
         t.iloc[row:] += seconds
         frame["time"] = t.astype(str)
+
     return edit
 
 

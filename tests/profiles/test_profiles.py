@@ -25,7 +25,14 @@ def test_builtin_profiles_load(name: str) -> None:
 def test_husky_profile_maps_the_borealtc_columns() -> None:
     profile = load_profile("husky-borealtc")
     assert profile.rate_hz == 100.0
-    assert {f.source for f in profile.channels["imu"].fields} == {"wx", "wy", "wz", "ax", "ay", "az"}
+    assert {f.source for f in profile.channels["imu"].fields} == {
+        "wx",
+        "wy",
+        "wz",
+        "ax",
+        "ay",
+        "az",
+    }
     assert not profile.channels["imu"].required
     assert profile.channels["wheels"].required
     assert profile.constants["wheels"] == ["left", "right"]
@@ -108,7 +115,10 @@ CASES = [
 
 @pytest.mark.parametrize(("edit", "field", "problem"), CASES)
 def test_errors_name_file_field_and_expectation(
-    tmp_path: Path, edit, field: str, problem: str  # type: ignore[no-untyped-def]
+    tmp_path: Path,
+    edit,
+    field: str,
+    problem: str,  # type: ignore[no-untyped-def]
 ) -> None:
     path = _broken(tmp_path, edit)
     with pytest.raises(ProfileError) as info:
