@@ -1,0 +1,122 @@
+"""The command line: help on every subcommand, JSON output, exit codes."""
+
+from __future__ import annotations
+
+import json
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+from conftest import ingest_cli
+
+from terrainlog.cli import main
+
+SUBCOMMANDS = [
+    ["ingest"],
+    ["logs"],
+    ["show"],
+    ["profile"],
+    ["profile", "check"],
+    ["profile", "list"],
+]
+
+
+@pytest.mark.parametrize("words", SUBCOMMANDS)
+def test_every_subcommand_has_help(words: list[str], capsys: pytest.CaptureFixture[str]) -> None:
+    with pytest.raises(SystemExit) as info:
+        main([*words, "--help"])
+    assert info.value.code == 0
+    out = capsys.readouterr().out
+    assert out.startswith(f"usage: terrainlog {' '.join(words)}")
+
+
+def test_console_script_runs() -> None:
+    out = subprocess.run(
+        [sys.executable, "-m", "terrainlog.cli", "--version"],
+        capture_output=True,
+        text=True,
+        check=True,
+    ).stdout
+    assert out.startswith("terrainlog ")
+
+
+def test_ingest_json_then_logs_json_then_show(
+    tmp_path: Path, sample_dir: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    store = str(tmp_path / "store")
+    assert (
+        main(
+            [
+                "ingest",
+                str(sample_dir / "ICE"),
+                str(sample_dir / "MIXED"),
+                "--profile",
+                "husky-borealtc",
+                "--store",
+                store,
+                "--json",
+                "--jobs",
+                "2",
+            ]
+        )
+        == 0
+    )
+    summary = json.loads(capsys.readouterr().out)
+    assert {o["name"]: o["status"] for o in summary} == {
+        "ICE/11": "ingested",
+        "MIXED/00": "ingested",
+    }
+    ice = next(o for o in summary if o["name"] == "ICE/11")
+    assert ice["channels"] == ["imu", "wheels"] and ice["samples"] == 1693
+
+    assert main(["logs", "--store", store, "--json"]) == 0
+    rows = [json.loads(line) for line in capsys.readouterr().out.splitlines()]
+    assert [r["name"] for r in rows] == ["ICE/11", "MIXED/00"]
+    assert rows[0]["terrain"] == "ice"
+
+    assert main(["show", rows[0]["log_id"][:6], "--store", store]) == 0
+    out = capsys.readouterr().out
+    assert "clock: 1693 samples at 100 Hz" in out
+    assert "left.linear_speed [m/s]" in out
+
+
+def test_logs_on_a_missing_store_fails_clearly(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    assert main(["logs", "--store", str(tmp_path / "nowhere")]) == 1
+    assert "not a terrainlog store" in capsys.readouterr().err
+
+
+def test_unknown_profile_and_bad_paths(
+    tmp_path: Path, sample_dir: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    store = tmp_path / "store"
+    assert ingest_cli(str(sample_dir), "--profile", "no-such-robot", "--store", str(store)) == 1
+    assert (
+        "no such profile; builtin profiles: husky-borealtc, ros2-generic" in capsys.readouterr().err
+    )
+    stray = tmp_path / "notes.txt"
+    stray.write_text("hello")
+    assert (
+        ingest_cli(
+            str(stray),
+            str(sample_dir / "ICE"),
+            "--profile",
+            "husky-borealtc",
+            "--store",
+            str(store),
+        )
+        == 1
+    )
+    captured = capsys.readouterr()
+    assert (
+        f"FAILED notes.txt: {stray}: file name matches none of the profile's patterns"
+        in captured.err
+    )
+    assert "1 ingested, 0 unchanged, 1 failed" in captured.out
+    assert (
+        ingest_cli(str(tmp_path / "absent"), "--profile", "husky-borealtc", "--store", str(store))
+        == 1
+    )
+    assert "no such file or folder" in capsys.readouterr().err
