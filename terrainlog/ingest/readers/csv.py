@@ -79,8 +79,8 @@ def read_csv_log(log: SourceLog, profile: Profile, spill_dir: Path) -> ReadResul
         if path is None:
             if spec.required:
                 raise SourceError(
-                    log.path / f"{spec.pattern.pattern}",
-                    f"run {log.name} has no {role} file (pattern {spec.pattern.pattern})",
+                    log.path,
+                    f"run {log.name} has no {role} file (a name matching {spec.pattern.pattern})",
                 )
             continue
         frame = _load(path)
