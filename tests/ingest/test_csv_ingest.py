@@ -313,3 +313,16 @@ def test_truncated_last_line_is_dropped_with_a_warning(
     assert ingest_cli(str(folder), "--profile", "husky-borealtc", "--store", str(store)) == 0
     assert "samples hold NaN or inf" in capsys.readouterr().err
     assert read_store_logs(store)[0]["warnings"]
+
+
+def test_run_without_its_required_file(
+    tmp_path: Path, sample_dir: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    folder = copy_run(sample_dir, tmp_path / "src", "ICE", "11")
+    (folder / "pro_11.csv").unlink()
+    assert (
+        ingest_cli(str(folder), "--profile", "husky-borealtc", "--store", str(tmp_path / "store"))
+        == 1
+    )
+    err = capsys.readouterr().err
+    assert "run ICE/11 has no pro file (a name matching pro_(?P<run>\\d+)\\.csv)" in err
