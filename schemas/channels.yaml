@@ -23,9 +23,9 @@ channels:
       "{name}.y": m/s^2
       "{name}.z": m/s^2
   taxels:
-    description: per-foot tactile sensors (normal taxels and a shear taxel)
+    description: per-foot tactile sensors; {i} numbers the normal taxels of one foot
     fields:
-      "{name}.normal": N
+      "{name}.normal_{i}": N
       "{name}.shear": N
   wrench:
     description: per-wheel or per-leg force-torque

@@ -50,7 +50,7 @@ class Channel:
         if field in self.fields:
             return self.fields[field]
         for pattern, unit in self.fields.items():
-            if "{name}" in pattern and _pattern_regex(pattern).fullmatch(field):
+            if "{" in pattern and _pattern_regex(pattern).fullmatch(field):
                 return unit
         return None
 
@@ -62,7 +62,8 @@ class Channel:
 
 @cache
 def _pattern_regex(pattern: str) -> re.Pattern[str]:
-    return re.compile(re.escape(pattern).replace(re.escape("{name}"), r"[A-Za-z0-9_\-]+"))
+    regex = re.escape(pattern).replace(re.escape("{name}"), r"[A-Za-z0-9_\-]+")
+    return re.compile(regex.replace(re.escape("{i}"), r"[0-9]+"))
 
 
 @cache

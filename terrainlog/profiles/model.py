@@ -69,6 +69,7 @@ class ChannelSpec:
     by_name: ByName | None = None
     enu: bool = False
     max_gap_s: float | None = None
+    instance: re.Pattern[str] | None = None  # names an instance from its topic: (?P<name>...)
 
 
 @dataclass(frozen=True)
@@ -320,7 +321,9 @@ class _Validator:
     ) -> ChannelSpec:
         where = f"channels.{name}"
         spec = self.mapping(
-            raw, where, {"from", "required", "multiple", "fields", "by_name", "enu", "max_gap_s"}
+            raw,
+            where,
+            {"from", "required", "multiple", "fields", "by_name", "enu", "max_gap_s", "instance"},
         )
         if "from" not in spec:
             raise self.fail(f"{where}.from", "required key is missing")
@@ -359,8 +362,21 @@ class _Validator:
         enu = self.flag(spec.get("enu", False), f"{where}.enu")
         if enu and name != "gnss":
             raise self.fail(f"{where}.enu", "only the gnss channel can derive ENU coordinates")
+        instance = None
+        if "instance" in spec:
+            if multiple != "instances":
+                raise self.fail(f"{where}.instance", "only with multiple: instances")
+            try:
+                instance = re.compile(self.text(spec["instance"], f"{where}.instance"))
+            except re.error as exc:
+                raise self.fail(
+                    f"{where}.instance", f"not a valid regular expression: {exc}"
+                ) from exc
+            if "name" not in instance.groupindex:
+                raise self.fail(f"{where}.instance", "expected a named group (?P<name>...)")
         return ChannelSpec(
             name=name,
+            instance=instance,
             required=self.flag(spec.get("required", False), f"{where}.required"),
             file=role,
             topic=topic,
