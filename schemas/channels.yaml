@@ -79,3 +79,11 @@ channels:
     categorical: true
     fields:
       terrain: code
+  travel:
+    description: derived at ingest from wheel odometry or DGPS; slip per wheel where DGPS gives the ground speed
+    derived: true
+    fields:
+      distance: m
+      speed: m/s
+      "{name}.slip": "1"
+      "{name}.high_slip": "1"

@@ -12,6 +12,7 @@ import yaml
 
 __all__ = [
     "SAMPLE_BLOCK_TYPE",
+    "SEGMENT_TYPE",
     "Channel",
     "canonical_channels",
     "channel",
@@ -20,6 +21,7 @@ __all__ = [
 ]
 
 SAMPLE_BLOCK_TYPE = "terrainlog_msgs/msg/SampleBlock"
+SEGMENT_TYPE = "terrainlog_msgs/msg/Segment"
 
 
 def schema_dir() -> Path:

@@ -68,7 +68,7 @@ def test_ingest_json_then_logs_json_then_show(
         "MIXED/00": "ingested",
     }
     ice = next(o for o in summary if o["name"] == "ICE/11")
-    assert ice["channels"] == ["imu", "wheels"] and ice["samples"] == 1693
+    assert ice["channels"] == ["imu", "wheels", "travel"] and ice["samples"] == 1693
 
     assert main(["logs", "--store", store, "--json"]) == 0
     rows = [json.loads(line) for line in capsys.readouterr().out.splitlines()]

@@ -5,6 +5,7 @@ from __future__ import annotations
 import json
 from dataclasses import dataclass, field
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 
@@ -16,6 +17,14 @@ from terrainlog.ingest.timestamps import CleanSeries, clean
 from terrainlog.normalized.format import FORMAT_VERSION, META_LOG, META_RESAMPLE, META_SOURCE
 from terrainlog.normalized.writer import ChannelLayout, NormalizedWriter
 from terrainlog.profiles import Profile
+from terrainlog.segment import (
+    ArraySignals,
+    PatchSpec,
+    SegmentationError,
+    needed_channels,
+    segment_log,
+)
+from terrainlog.segment.travel import derive_travel
 
 __all__ = ["ChannelStats", "NormalisedLog", "normalise"]
 
@@ -36,6 +45,7 @@ class NormalisedLog:
     clock: Clock
     channels: list[ChannelStats]
     warnings: list[str] = field(default_factory=list)
+    segments: list[dict[str, Any]] = field(default_factory=list)
 
 
 def _max_gap_ns(series: CleanSeries, profile: Profile, clock_rate: float) -> float:
@@ -122,6 +132,8 @@ def normalise(
     ]
     block = max(1, round(clock.rate_hz))
     valid_counts = dict.fromkeys(order, 0)
+    capture = _captured_channels(profile) & set(order)
+    captured: dict[str, list[tuple[np.ndarray, np.ndarray]]] = {c: [] for c in capture}
     with NormalizedWriter(
         out,
         clock_start_ns=clock.start_ns,
@@ -138,6 +150,30 @@ def normalise(
                 valid = np.logical_and.reduce([b[1].astype(bool) for b in blocks])
                 valid_counts[name] += int(valid.sum())
                 writer.add_block(name, i0, values, valid.astype(np.uint8))
+                if name in captured:
+                    captured[name].append((values, valid))
+        signals = ArraySignals(
+            clock.rate_hz,
+            clock.count,
+            clock.start_ns,
+            {
+                name: (
+                    writer.layouts[name].fields,
+                    np.concatenate([v for v, _ in parts_], axis=1),
+                    np.concatenate([m for _, m in parts_]),
+                )
+                for name, parts_ in captured.items()
+            },
+        )
+        labels = {s.raw.channel: s.raw.labels for s in cleaned if s.raw.categorical}
+        segments = _segment(
+            writer,
+            signals=signals,
+            profile=profile,
+            log_meta=log_meta,
+            labels=labels,
+            warnings=warnings,
+        )
         stats = [
             ChannelStats(
                 channel=name,
@@ -148,7 +184,12 @@ def normalise(
             )
             for name, rs in parts.items()
         ]
-        labels = {s.raw.channel: s.raw.labels for s in cleaned if s.raw.categorical}
+        methods = {n: rs[0].method for n, rs in parts.items()}
+        if "travel" in signals.channels:
+            fields_, _values, travel_valid = signals.channels["travel"]
+            valid_counts["travel"] = int(travel_valid.sum())
+            methods["travel"] = "derived"
+            stats.append(ChannelStats("travel", len(fields_), 0, valid_counts["travel"], 0))
         writer.metadata[META_LOG] = {
             **log_meta,
             "format_version": FORMAT_VERSION,
@@ -165,7 +206,7 @@ def normalise(
             "rate_source": json.dumps("profile" if profile.rate_hz else "fastest channel"),
             "sample_count": json.dumps(clock.count),
             "block_samples": json.dumps(block),
-            "method": json.dumps({n: rs[0].method for n, rs in parts.items()}),
+            "method": json.dumps(methods),
             "max_gap_s": json.dumps({n: rs[0].max_gap_ns / 1e9 for n, rs in parts.items()}),
             "gaps_ns": json.dumps(
                 {n: [g for r in rs for g in r.gaps_ns] for n, rs in parts.items()}
@@ -173,4 +214,64 @@ def normalise(
             "valid_samples": json.dumps(valid_counts),
             "timestamp_policy": json.dumps(vars(profile.timestamps)),
         }
-    return NormalisedLog(clock=clock, channels=stats, warnings=warnings)
+    return NormalisedLog(clock=clock, channels=stats, warnings=warnings, segments=segments)
+
+
+def _captured_channels(profile: Profile) -> set[str]:
+    """Channels the profile's default segmentations (and their labels) read."""
+    needed = {"source_label"}
+    for spec in profile.segments:
+        needed |= needed_channels(spec)
+        if isinstance(spec, PatchSpec):
+            needed.add("gnss")  # for slip
+    return needed
+
+
+def _segment(
+    writer: NormalizedWriter,
+    *,
+    signals: ArraySignals,
+    profile: Profile,
+    log_meta: dict[str, str],
+    labels: dict[str, list[str]],
+    warnings: list[str],
+) -> list[dict[str, Any]]:
+    """Derive the travel channel and run the profile's default segmentations."""
+    distance = None
+    patch = next((s for s in profile.segments if isinstance(s, PatchSpec)), None)
+    if patch is not None:
+        try:
+            fields, units, values, valid = derive_travel(signals, patch)
+        except SegmentationError as exc:
+            warnings.append(f"no travel channel: {exc}")
+        else:
+            writer.add_channel(ChannelLayout("travel", fields, units, "derived"))
+            step = max(1, round(signals.rate_hz))
+            for i0 in range(0, signals.sample_count, step):
+                i1 = min(i0 + step, signals.sample_count)
+                writer.add_block("travel", i0, values[:, i0:i1], valid[i0:i1].astype(np.uint8))
+            signals.channels["travel"] = (fields, values, valid)
+            distance = values[0]
+    codes = None
+    if "source_label" in signals.channels:
+        codes = np.where(
+            signals.channels["source_label"][2], signals.channels["source_label"][1][0], np.nan
+        )
+    rows: list[dict[str, Any]] = []
+    for spec in profile.segments:
+        try:
+            found = segment_log(
+                signals,
+                spec,
+                log_meta["log_id"],
+                distance=distance,
+                label_codes=codes,
+                label_names=labels.get("source_label"),
+                terrain=log_meta.get("terrain") or None,
+            )
+        except SegmentationError as exc:
+            warnings.append(f"no {spec.kind} segments: {exc}")
+            continue
+        rows.extend(r.as_row() for r in found)
+    writer.add_segments(rows)
+    return rows

@@ -7,7 +7,7 @@ from functools import cache
 from rosbags.typesys import Stores, get_types_from_msg, get_typestore
 from rosbags.typesys.store import Typestore
 
-from terrainlog.channels import SAMPLE_BLOCK_TYPE, schema_text
+from terrainlog.channels import SAMPLE_BLOCK_TYPE, SEGMENT_TYPE, schema_text
 
 __all__ = [
     "FORMAT_VERSION",
@@ -17,6 +17,8 @@ __all__ = [
     "META_SOURCE",
     "PROFILE_ATTACHMENT",
     "SAMPLE_BLOCK_TYPE",
+    "SEGMENTS_TOPIC",
+    "SEGMENT_TYPE",
     "TOPIC_PREFIX",
     "VIEWER_PREFIX",
     "block_typestore",
@@ -26,6 +28,7 @@ __all__ = [
 FORMAT_VERSION = "1"
 TOPIC_PREFIX = "/terrainlog/"
 VIEWER_PREFIX = "/viewer/"
+SEGMENTS_TOPIC = "/terrainlog/segments"
 META_LOG = "terrainlog"
 META_SOURCE = "terrainlog.source"
 META_RESAMPLE = "terrainlog.resample"
@@ -41,5 +44,6 @@ def topic_of(channel: str) -> str:
 def block_typestore() -> Typestore:
     """ROS 2 typestore with terrainlog's messages added (for writing and for viewer topics)."""
     store = get_typestore(Stores.ROS2_HUMBLE)
-    store.register(get_types_from_msg(schema_text(SAMPLE_BLOCK_TYPE), SAMPLE_BLOCK_TYPE))
+    for name in (SAMPLE_BLOCK_TYPE, SEGMENT_TYPE):
+        store.register(get_types_from_msg(schema_text(name), name))
     return store

@@ -18,6 +18,8 @@ from terrainlog.normalized.format import (
     META_CHANNELS,
     PROFILE_ATTACHMENT,
     SAMPLE_BLOCK_TYPE,
+    SEGMENT_TYPE,
+    SEGMENTS_TOPIC,
     VIEWER_PREFIX,
     block_typestore,
     topic_of,
@@ -78,16 +80,9 @@ class NormalizedWriter:
         schema_id = self._writer.register_schema(
             name=SAMPLE_BLOCK_TYPE, encoding="ros2msg", data=schema_text(SAMPLE_BLOCK_TYPE).encode()
         )
-        for name, layout in self.layouts.items():
-            self._channel_ids[name] = self._writer.register_channel(
-                topic=topic_of(name),
-                message_encoding="cdr",
-                schema_id=schema_id,
-                metadata={
-                    "channel": name,
-                    **{k: json.dumps(v) for k, v in layout.as_json().items()},
-                },
-            )
+        self._block_schema = schema_id
+        for layout in self.layouts.values():
+            self._register(layout)
         if self.viewer_topics and "imu" in self.layouts:
             imu_schema = self._writer.register_schema(
                 name="sensor_msgs/msg/Imu",
@@ -98,6 +93,58 @@ class NormalizedWriter:
                 topic=f"{VIEWER_PREFIX}imu", message_encoding="cdr", schema_id=imu_schema
             )
         return self
+
+    def _register(self, layout: ChannelLayout) -> None:
+        assert self._writer is not None
+        self._channel_ids[layout.name] = self._writer.register_channel(
+            topic=topic_of(layout.name),
+            message_encoding="cdr",
+            schema_id=self._block_schema,
+            metadata={
+                "channel": layout.name,
+                **{k: json.dumps(v) for k, v in layout.as_json().items()},
+            },
+        )
+
+    def add_channel(self, layout: ChannelLayout) -> None:
+        """A channel known only once the data is through (derived channels)."""
+        self.layouts[layout.name] = layout
+        self._register(layout)
+
+    def add_segments(self, rows: list[dict[str, Any]]) -> None:
+        """The ingest-time segments, one message each, so that viewers can show them."""
+        assert self._writer is not None
+        if not rows:
+            return
+        schema = self._writer.register_schema(
+            name=SEGMENT_TYPE, encoding="ros2msg", data=schema_text(SEGMENT_TYPE).encode()
+        )
+        channel = self._writer.register_channel(
+            topic=SEGMENTS_TOPIC, message_encoding="cdr", schema_id=schema
+        )
+        cls = self._store.types[SEGMENT_TYPE]
+        nan = float("nan")
+        for row in sorted(rows, key=lambda r: (r["start_ns"], r["kind"], r["member"])):
+            msg = cls(
+                segment_id=row["segment_id"],
+                kind=row["kind"],
+                member=row["member"],
+                start_index=row["start_index"],
+                end_index=row["end_index"],
+                start_ns=row["start_ns"],
+                end_ns=row["end_ns"],
+                start_m=nan if row["start_m"] is None else row["start_m"],
+                end_m=nan if row["end_m"] is None else row["end_m"],
+                label=row["label"] or "",
+                purity=nan if row["purity"] is None else row["purity"],
+                params=row["params"],
+            )
+            self._writer.add_message(
+                channel_id=channel,
+                log_time=row["start_ns"],
+                publish_time=row["start_ns"],
+                data=bytes(self._store.serialize_cdr(msg, SEGMENT_TYPE)),
+            )
 
     def time_of(self, index: int) -> int:
         return self.clock_start_ns + round(index * 1e9 / self.rate_hz)

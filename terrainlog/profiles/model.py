@@ -16,6 +16,7 @@ import yaml
 
 from terrainlog.channels import Channel, canonical_channels
 from terrainlog.errors import ProfileError
+from terrainlog.segment.spec import SegmentSpec, SpecError, parse_spec
 from terrainlog.units import UnitError, conversion
 
 __all__ = [
@@ -126,6 +127,7 @@ class Profile:
     terrain: TerrainSpec
     timestamps: TimestampPolicy
     types: dict[str, str]
+    segments: tuple[SegmentSpec, ...]
     text: str = field(repr=False)
     path: str = ""
 
@@ -214,6 +216,7 @@ class _Validator:
                 "resample",
                 "checks",
                 "types",
+                "segments",
             },
         )
         for key in ("name", "format", "channels"):
@@ -247,9 +250,21 @@ class _Validator:
             terrain=self.terrain(top.get("terrain", {}), csv_files),
             timestamps=self.timestamps(top.get("timestamps", {})),
             types={str(k): self.text(v, f"types.{k}") for k, v in types.items()},
+            segments=self.segments(top.get("segments", [])),
             text=text,
             path=str(self.path),
         )
+
+    def segments(self, raw: Any) -> tuple[SegmentSpec, ...]:
+        if not isinstance(raw, list):
+            raise self.fail("segments", f"expected a list, got {type(raw).__name__}")
+        out = []
+        for i, item in enumerate(raw):
+            try:
+                out.append(parse_spec(item, f"segments[{i}]"))
+            except SpecError as exc:
+                raise self.fail(exc.field, exc.problem) from exc
+        return tuple(out)
 
     def constants(self, raw: Any) -> dict[str, Any]:
         raw = self.mapping(raw, "constants", set(map(str, raw)) if isinstance(raw, dict) else set())

@@ -42,22 +42,28 @@ def test_all_72_runs_register_and_read_back(tmp_path: Path, shared_borealtc: Pat
         if r["name"] in WHEELS_ONLY:
             assert any("no imu file" in w for w in r["warnings"])
         else:
-            assert r["channels"] == ["imu", "wheels"] and not r["warnings"]
+            assert r["channels"] == ["imu", "wheels", "travel"] and not r["warnings"]
     terrains = {r["terrain"] for r in rows}
     assert terrains == {"asphalt", "flooring", "ice", "sandy_loam", "snow", None}
 
     store = Store.open(root)
-    typestore = None
+    segments = 0
     for r in rows:
         with store.objects.path_of(r["object_sha256"]).open("rb") as f:
             reader = make_reader(f, validate_crcs=True)
+            typestore = get_typestore(Stores.EMPTY)
+            summary = reader.get_summary()
+            assert summary is not None
+            for schema in summary.schemas.values():  # decode from the schemas in the file
+                typestore.register(get_types_from_msg(schema.data.decode(), schema.name))
             for schema, _c, message in reader.iter_messages():
                 assert schema is not None
-                if typestore is None:
-                    typestore = get_typestore(Stores.EMPTY)
-                    typestore.register(get_types_from_msg(schema.data.decode(), schema.name))
-                block = typestore.deserialize_cdr(message.data, SAMPLE_BLOCK_TYPE)
-                assert block.sample_count > 0
+                msg = typestore.deserialize_cdr(message.data, schema.name)
+                if schema.name == SAMPLE_BLOCK_TYPE:
+                    assert msg.sample_count > 0
+                else:
+                    segments += 1
+    assert segments > 0
     # Ingesting again changes nothing.
     assert (
         ingest_cli(str(shared_borealtc), "--profile", "husky-borealtc", "--store", str(root)) == 0

@@ -49,10 +49,10 @@ def test_sample_runs_register_with_terrain_from_folder(sample_store: Path) -> No
         "SNOW/00",
     }
     assert rows["ICE/11"]["terrain"] == "ice"
-    assert rows["ICE/11"]["channels"] == ["imu", "wheels"]
+    assert rows["ICE/11"]["channels"] == ["imu", "wheels", "travel"]
     assert rows["ICE/11"]["rate_hz"] == 100.0
     assert rows["MIXED/00"]["terrain"] is None  # labelled per row instead
-    assert rows["MIXED/00"]["channels"] == ["wheels", "source_label"]
+    assert rows["MIXED/00"]["channels"] == ["wheels", "source_label", "travel"]
     assert any("no imu file" in w for w in rows["MIXED/00"]["warnings"])
 
 

@@ -57,7 +57,7 @@ def test_every_message_reads_with_crcs_and_decodes_with_rosbags(store: Path) -> 
             blocks = 0
             for sch, channel, message in reader.iter_messages(
                 topics=[
-                    c.topic for c in summary.channels.values() if c.topic.startswith("/terrainlog/")
+                    c.topic for c in summary.channels.values() if c.topic.startswith("/terrainlog/") and c.topic != "/terrainlog/segments"
                 ]
             ):
                 assert sch is not None and sch.name == SAMPLE_BLOCK_TYPE
@@ -86,7 +86,7 @@ def test_metadata_records_carry_profile_source_and_resampling(store: Path) -> No
         assert [f["sha256"] for f in files] == [f["sha256"] for f in row["source_files"]]
         info = log.resample_info()
         assert info["rate_hz"] == 100.0
-        assert info["method"] == {"imu": "linear", "wheels": "linear"}
+        assert info["method"] == {"imu": "linear", "wheels": "linear", "travel": "derived"}
         assert info["max_gap_s"]["wheels"] == pytest.approx(5 * 0.1538, rel=0.01)
         assert log.profile_text == profile_text  # the profile travels with the file
         assert "channels.yaml" in log.attachments

@@ -44,3 +44,11 @@ terrain:
   from_folder: true
   column: {file: pro, column: terrain}
   case: lower
+# Run at ingest: SherpaTT's 0.3 m patches from the mean wheel speed, and BorealTC's windows.
+segments:
+  - kind: patch
+    length_m: 0.3
+    speed_fields: [left.linear_speed, right.linear_speed]
+  - kind: window
+    length_s: 2.56
+    stride_s: 1.28

@@ -63,3 +63,7 @@ channels:
       linear_velocity.y: {path: twist.twist.linear.y, unit: m/s}
       linear_velocity.z: {path: twist.twist.linear.z, unit: m/s}
       angular_velocity.z: {path: twist.twist.angular.z, unit: rad/s}
+segments:
+  - kind: window
+    length_s: 2.56
+    stride_s: 1.28

@@ -1,0 +1,182 @@
+"""Running a segmentation on one log: detector, ids, distances, source labels and purity."""
+
+from __future__ import annotations
+
+import hashlib
+from dataclasses import asdict, dataclass
+from typing import Any, Protocol
+
+import numpy as np
+import numpy.typing as npt
+
+from terrainlog.segment.detectors import (
+    SegmentationError,
+    accel_sign_contacts,
+    distance_patches,
+    force_threshold_contacts,
+    time_windows,
+    travelled_distance,
+)
+from terrainlog.segment.spec import ContactSpec, PatchSpec, SegmentSpec, WindowSpec, canonical_json
+
+__all__ = ["SegmentRow", "Signals", "distance_of", "segment_id", "segment_log"]
+
+F64 = npt.NDArray[np.float64]
+B = npt.NDArray[np.bool_]
+
+
+class Signals(Protocol):
+    """What a segmentation reads: clock-sample arrays of one log."""
+
+    rate_hz: float
+    sample_count: int
+    clock_start_ns: int
+
+    def fields(self, channel: str) -> list[str]: ...
+
+    def get(self, channel: str, field: str) -> tuple[F64, B]: ...
+
+
+@dataclass
+class SegmentRow:
+    segment_id: str
+    log_id: str
+    kind: str
+    member: str
+    start_index: int
+    end_index: int
+    start_ns: int
+    end_ns: int
+    start_m: float | None
+    end_m: float | None
+    sample_count: int
+    params: str
+    label: str | None
+    purity: float | None
+
+    def as_row(self) -> dict[str, Any]:
+        return asdict(self)
+
+
+def segment_id(log_id: str, spec: SegmentSpec, member: str, start: int, end: int) -> str:
+    """Same log, kind, parameters and bounds: same id."""
+    text = f"terrainlog-segment-1|{log_id}|{canonical_json(spec)}|{member}|{start}|{end}"
+    return hashlib.sha256(text.encode()).hexdigest()[:16]
+
+
+def _need(signals: Signals, channel: str, field: str, why: str) -> tuple[F64, B]:
+    if field not in signals.fields(channel):
+        have = ", ".join(signals.fields(channel)) or "nothing"
+        raise SegmentationError(
+            f"{why} needs field {field!r} of channel {channel}, but the log has: {have}"
+        )
+    return signals.get(channel, field)
+
+
+def distance_of(signals: Signals, spec: PatchSpec) -> F64:
+    """Cumulative travelled distance on the clock, per the patch spec's source."""
+    if spec.source == "gnss":
+        east, ok_e = _need(signals, "gnss", "east", "a gnss patch")
+        north, ok_n = _need(signals, "gnss", "north", "a gnss patch")
+        ok = ok_e & ok_n
+        step = np.hypot(np.diff(east), np.diff(north))
+        step[~(ok[1:] & ok[:-1]) | ~np.isfinite(step)] = 0.0
+        return np.concatenate([[0.0], np.cumsum(step)])
+    speeds, valid = [], np.ones(signals.sample_count, dtype=bool)
+    for field in spec.speed_fields:
+        v, ok = _need(signals, "wheels", field, "a wheel patch")
+        speeds.append(v)
+        valid &= ok
+    for field in spec.angular_fields:
+        w, ok = _need(signals, "wheels", field, "a wheel patch")
+        speeds.append(w * spec.wheel_radius_m)  # d = omega R dt
+        valid &= ok
+    speed = np.mean(speeds, axis=0)
+    return travelled_distance(speed, valid, signals.rate_hz)
+
+
+def _intervals(signals: Signals, spec: SegmentSpec) -> list[tuple[str, npt.NDArray[np.int64]]]:
+    n = signals.sample_count
+    if isinstance(spec, WindowSpec):
+        return [("", time_windows(n, signals.rate_hz, spec.length_s, spec.stride_s))]
+    if isinstance(spec, PatchSpec):
+        return [("", distance_patches(distance_of(signals, spec), spec.length_m))]
+    return _contacts(signals, spec)
+
+
+def _contacts(signals: Signals, spec: ContactSpec) -> list[tuple[str, npt.NDArray[np.int64]]]:
+    suffix = "." + spec.field
+    members = [f[: -len(suffix)] for f in signals.fields(spec.channel) if f.endswith(suffix)]
+    if not members:
+        have = ", ".join(signals.fields(spec.channel)) or "nothing"
+        raise SegmentationError(
+            f"contact rule {spec.rule} needs fields '<leg>{suffix}' of channel {spec.channel}, "
+            f"but the log has: {have}"
+        )
+    out = []
+    for member in members:
+        values, valid = signals.get(spec.channel, member + suffix)
+        values = np.where(valid, values, 0.0)
+        if spec.rule == "accel_sign":
+            iv = accel_sign_contacts(values, spec.window, spec.savgol_window, spec.savgol_order)
+        else:
+            iv = force_threshold_contacts(values, spec.high, spec.low)
+        out.append((member, iv))
+    return out
+
+
+def segment_log(
+    signals: Signals,
+    spec: SegmentSpec,
+    log_id: str,
+    *,
+    distance: F64 | None = None,
+    label_codes: F64 | None = None,
+    label_names: list[str] | None = None,
+    terrain: str | None = None,
+) -> list[SegmentRow]:
+    """All segments of one log for one spec, with distances and source labels."""
+    if isinstance(spec, PatchSpec) and distance is None:
+        distance = distance_of(signals, spec)
+    times = signals.clock_start_ns + np.round(
+        np.arange(signals.sample_count) * (1e9 / signals.rate_hz)
+    ).astype(np.int64)
+    params = canonical_json(spec)
+    rows = []
+    for member, intervals in _intervals(signals, spec):
+        for start, end in intervals.tolist():
+            label, purity = _label(start, end, label_codes, label_names or [], terrain)
+            rows.append(
+                SegmentRow(
+                    segment_id=segment_id(log_id, spec, member, start, end),
+                    log_id=log_id,
+                    kind=spec.kind,
+                    member=member,
+                    start_index=start,
+                    end_index=end,
+                    start_ns=int(times[start]),
+                    end_ns=int(times[end - 1]),
+                    start_m=None if distance is None else float(distance[start]),
+                    end_m=None if distance is None else float(distance[end - 1]),
+                    sample_count=end - start,
+                    params=params,
+                    label=label,
+                    purity=purity,
+                )
+            )
+    return rows
+
+
+def _label(
+    start: int, end: int, codes: F64 | None, names: list[str], terrain: str | None
+) -> tuple[str | None, float | None]:
+    """The segment's most common source label and the share of its samples that carry it."""
+    if codes is None:
+        return (terrain, 1.0) if terrain else (None, None)
+    part = np.nan_to_num(codes[start:end], nan=-1.0).astype(np.int64) + 1  # 0: unlabelled
+    counts = np.bincount(part, minlength=len(names) + 1)
+    best = int(np.argmax(counts))
+    purity = float(counts[best] / max(end - start, 1))
+    if best == 0:  # mostly unlabelled rows
+        return None, None
+    return names[best - 1], purity
