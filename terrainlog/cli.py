@@ -17,6 +17,20 @@ from terrainlog.errors import SourceError, TerrainlogError
 __all__ = ["main"]
 
 
+SEGMENT_KINDS = """kinds and their parameters (--param KEY=VALUE):
+  window   fixed-length time windows (Puppy II, BorealTC)
+           length_s=2.56 stride_s=1.28
+  patch    a new patch every length_m of travelled distance (SherpaTT)
+           length_m=0.3 source=wheels|gnss speed_fields=[a.linear_speed,b.linear_speed]
+           angular_fields=[...] wheel_radius_m=R   (d = omega R dt)
+  contact  stance phases per leg or foot
+           rule=force_threshold channel=wrench field=force.z high=20 low=5
+           rule=accel_sign channel=leg_accel field=x window=5 savgol_window=11 savgol_order=3
+           (accel_sign: after Savitzky-Golay smoothing, touchdown when the means of three
+           sliding windows are above zero and the fourth below; lift-off the other way)
+"""
+
+
 def _store_arg(parser: argparse.ArgumentParser) -> None:
     parser.add_argument(
         "--store",
@@ -80,6 +94,43 @@ def _parser() -> argparse.ArgumentParser:
     show.add_argument("log_id", help="log id (a unique prefix is enough)")
     _store_arg(show)
 
+    seg = sub.add_parser(
+        "segment",
+        help="add a segmentation to logs in the store",
+        formatter_class=argparse.RawDescriptionHelpFormatter,
+        description="Cut logs already in the store into segments of another kind or with other "
+        "parameters, and append them to the segments table. The normalised files are not "
+        "rewritten. Segment ids are stable: running the same segmentation twice adds nothing.",
+        epilog=SEGMENT_KINDS,
+    )
+    seg.add_argument("--kind", required=True, choices=["window", "patch", "contact"])
+    seg.add_argument(
+        "--param",
+        action="append",
+        default=[],
+        metavar="KEY=VALUE",
+        help="a parameter of the kind (repeatable), e.g. length_m=0.5",
+    )
+    seg.add_argument(
+        "--log",
+        action="append",
+        default=[],
+        metavar="LOG_ID",
+        help="only these logs (an id prefix is enough; repeatable)",
+    )
+    _store_arg(seg)
+    seg.add_argument("--json", action="store_true", help="print the outcome as JSON")
+
+    segs = sub.add_parser(
+        "segments",
+        help="list segments in the store",
+        description="List segments from the store's segments table.",
+    )
+    _store_arg(segs)
+    segs.add_argument("--kind", choices=["window", "patch", "contact"])
+    segs.add_argument("--log", help="only this log (id prefix)")
+    segs.add_argument("--json", action="store_true", help="one JSON object per segment")
+
     prof = sub.add_parser(
         "profile",
         help="robot profiles",
@@ -109,6 +160,10 @@ def main(argv: Sequence[str] | None = None) -> int:
             return _logs(args)
         if args.command == "show":
             return _show(args)
+        if args.command == "segment":
+            return _segment(args)
+        if args.command == "segments":
+            return _segments(args)
         if args.command == "profile":
             return _profile(args)
     except TerrainlogError as exc:
@@ -251,6 +306,60 @@ def _show(args: argparse.Namespace) -> int:
                 print(f"    {f} [{u}]")
         for w in row["warnings"] or []:
             print(f"  warning: {w}")
+    return 0
+
+
+def _segment(args: argparse.Namespace) -> int:
+    import yaml
+
+    from terrainlog.segment import SpecError, parse_spec
+    from terrainlog.segment.stored import segment_stored
+    from terrainlog.store import Store
+
+    raw: dict[str, Any] = {"kind": args.kind}
+    for item in args.param:
+        key, sep, value = item.partition("=")
+        if not sep:
+            raise TerrainlogError(f"--param {item!r}: expected KEY=VALUE")
+        raw[key] = yaml.safe_load(value)
+    try:
+        spec = parse_spec(raw, "--param")
+    except SpecError as exc:
+        raise TerrainlogError(f"segment {args.kind}: {exc}") from exc
+    outcomes = segment_stored(Store.open(args.store), spec, args.log or None)
+    if args.json:
+        print(json.dumps([{k: v for k, v in vars(o).items() if k != "rows"} for o in outcomes]))
+    for o in outcomes:
+        if o.error:
+            print(f"FAILED {o.error}", file=sys.stderr)
+        elif not args.json:
+            print(f"{o.name}  {o.log_id}  {o.segments} segments, {o.added} new")
+    return 1 if any(o.error for o in outcomes) else 0
+
+
+def _segments(args: argparse.Namespace) -> int:
+    from terrainlog.store import Store
+
+    table = Store.open(args.store).segments_table().to_pylist()
+    rows = [
+        r
+        for r in table
+        if (args.kind is None or r["kind"] == args.kind)
+        and (args.log is None or r["log_id"].startswith(args.log))
+    ]
+    rows.sort(key=lambda r: (r["log_id"], r["kind"], r["member"], r["start_index"]))
+    if args.json:
+        for r in rows:
+            print(json.dumps(r))
+        return 0
+    for r in rows:
+        label = r["label"] or "-"
+        purity = "" if r["purity"] is None else f" ({r['purity']:.2f})"
+        print(
+            f"{r['segment_id']}  {r['log_id']}  {r['kind']:7} {r['member'] or '-':8} "
+            f"{r['start_index']:>8}-{r['end_index']:<8} {label}{purity}"
+        )
+    print(f"{len(rows)} segments")
     return 0
 
 

@@ -37,6 +37,7 @@ class LogOutcome:
     channels: list[str] = field(default_factory=list)
     samples: int = 0
     source_samples: int = 0
+    segments: int = 0
     duration_s: float = 0.0
     seconds: float = 0.0
 
@@ -131,7 +132,8 @@ def prepare(
         outcome.samples = result.clock.count
         outcome.source_samples = sum(c.source_samples for c in result.channels)
         outcome.duration_s = result.clock.duration_s
-        return outcome, StagedLog(row=row, objects=staged)
+        outcome.segments = len(result.segments)
+        return outcome, StagedLog(row=row, objects=staged, segments=result.segments)
     except TerrainlogError as exc:
         outcome.error = str(exc)
         return outcome, None

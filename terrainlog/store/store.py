@@ -21,10 +21,11 @@ from pathlib import Path
 from typing import Any
 
 import pyarrow as pa
+import pyarrow.compute as pc
 
 from terrainlog.errors import StoreError
 from terrainlog.store.objects import ObjectStore
-from terrainlog.store.tables import LOGS_SCHEMA, Table
+from terrainlog.store.tables import LOGS_SCHEMA, SEGMENTS_SCHEMA, Table
 
 __all__ = ["DEFAULT_STORE", "StagedLog", "Store"]
 
@@ -39,6 +40,7 @@ class StagedLog:
 
     row: dict[str, Any]
     objects: list[tuple[Path, str]] = field(default_factory=list)  # (staged file, sha256)
+    segments: list[dict[str, Any]] = field(default_factory=list)
 
 
 class Store:
@@ -46,6 +48,7 @@ class Store:
         self.root = root
         self.objects = ObjectStore(root)
         self.logs = Table(root / "tables" / "logs", LOGS_SCHEMA)
+        self.segments = Table(root / "tables" / "segments", SEGMENTS_SCHEMA)
 
     @staticmethod
     def exists(root: Path) -> bool:
@@ -147,9 +150,36 @@ class Store:
                         placed.append(sha)
                         _write_synced(journal, entry)  # record before the object appears
                         self.objects.place(path, sha)
+            # Segments first: until the log rows land they point at no log, and readers join
+            # on logs; a retry after a kill skips the ids already there.
+            self._append_segments([seg for s in fresh for seg in s.segments], description)
             self.logs.append([s.row for s in fresh], description)
             journal.unlink()
             return [s.row["log_id"] for s in fresh]
+
+    def segment_ids(self) -> set[str]:
+        return set(self.segments.read().column("segment_id").to_pylist())
+
+    def segments_table(self) -> pa.Table:
+        """Segments of the logs in the store (rows of a log whose commit died are left out)."""
+        table = self.segments.read()
+        logs = pa.array(sorted(self.log_ids()), pa.string())
+        return table.filter(pc.is_in(table.column("log_id"), value_set=logs))
+
+    def add_segments(self, rows: list[dict[str, Any]], description: str) -> int:
+        """Append segments of logs already in the store; ids already present are skipped."""
+        with self.lock():
+            return self._append_segments(rows, description)
+
+    def _append_segments(self, rows: list[dict[str, Any]], description: str) -> int:
+        if not rows:
+            return 0
+        present = self.segment_ids()
+        fresh = [r for r in rows if r["segment_id"] not in present]
+        unique = list({r["segment_id"]: r for r in fresh}.values())
+        if unique:
+            self.segments.append(unique, description)
+        return len(unique)
 
 
 def _write_synced(path: Path, data: dict[str, Any]) -> None:

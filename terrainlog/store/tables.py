@@ -8,7 +8,7 @@ from typing import Any
 import pyarrow as pa
 from deltalake import DeltaTable, write_deltalake
 
-__all__ = ["LOGS_SCHEMA", "Table"]
+__all__ = ["LOGS_SCHEMA", "SEGMENTS_SCHEMA", "Table"]
 
 LOGS_SCHEMA = pa.schema(
     [
@@ -51,6 +51,25 @@ LOGS_SCHEMA = pa.schema(
         pa.field("terrainlog_version", pa.string(), nullable=False),
         pa.field("ingested_at", pa.timestamp("us", tz="UTC"), nullable=False),
         pa.field("warnings", pa.list_(pa.string())),
+    ]
+)
+
+SEGMENTS_SCHEMA = pa.schema(
+    [
+        pa.field("segment_id", pa.string(), nullable=False),
+        pa.field("log_id", pa.string(), nullable=False),
+        pa.field("kind", pa.string(), nullable=False),
+        pa.field("member", pa.string(), nullable=False),
+        pa.field("start_index", pa.int64(), nullable=False),
+        pa.field("end_index", pa.int64(), nullable=False),
+        pa.field("start_ns", pa.int64(), nullable=False),
+        pa.field("end_ns", pa.int64(), nullable=False),
+        pa.field("start_m", pa.float64(), nullable=True),
+        pa.field("end_m", pa.float64(), nullable=True),
+        pa.field("sample_count", pa.int64(), nullable=False),
+        pa.field("params", pa.string(), nullable=False),
+        pa.field("label", pa.string(), nullable=True),
+        pa.field("purity", pa.float64(), nullable=True),
     ]
 )
 
