@@ -4,7 +4,11 @@ from __future__ import annotations
 
 from pathlib import Path
 
+import numpy as np
 import pytest
+
+from terrainlog.normalized import NormalizedLog
+from terrainlog.store import Store
 
 REPO = Path(__file__).resolve().parents[1]
 SAMPLE = REPO / "data" / "sample" / "borealtc"
@@ -49,8 +53,6 @@ def ingest_cli(*args: str) -> int:
 
 
 def read_store_logs(store: Path) -> list[dict]:  # type: ignore[type-arg]
-    from terrainlog.store import Store
-
     return sorted(Store.open(store).logs_table().to_pylist(), key=lambda r: r["name"])
 
 
@@ -65,3 +67,27 @@ def write_profile(tmp: Path, base: str, edit) -> Path:  # type: ignore[no-untype
     path = tmp / f"{raw['name']}.yaml"
     path.write_text(yaml.safe_dump(raw, sort_keys=False))
     return path
+
+
+PATCH_M = 0.3
+
+
+def check_patches(root: Path) -> int:
+    """Every patch of every log spans 0.3 m to within one sample's travel; returns #logs."""
+    s = Store.open(root)
+    segments = s.segments_table().to_pandas()
+    patches = segments[segments.kind == "patch"]
+    for row in read_store_logs(root):
+        with NormalizedLog(s.objects.path_of(row["object_sha256"])) as log:
+            distance = log.read("travel", ["distance"]).values[0]
+        mine = patches[patches.log_id == row["log_id"]].sort_values("start_index")
+        step = np.diff(distance).max()
+        starts = mine.start_index.to_numpy()
+        ends = mine.end_index.to_numpy()
+        assert starts[0] == 0 and ends[-1] == len(distance)
+        assert (starts[1:] == ends[:-1]).all()
+        travelled = distance[ends[:-1]] - distance[starts[:-1]]  # all but the last patch
+        assert np.all(np.abs(travelled - PATCH_M) <= step + 1e-9), row["name"]
+        assert distance[-1] - distance[starts[-1]] < PATCH_M + step
+        assert len(mine) == int(np.floor(distance[-1] / PATCH_M + 1e-12)) + 1
+    return len(read_store_logs(root))

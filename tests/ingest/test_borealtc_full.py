@@ -4,7 +4,7 @@ from __future__ import annotations
 
 from pathlib import Path
 
-from conftest import ingest_cli, read_store_logs
+from conftest import check_patches, ingest_cli, read_store_logs
 from mcap.reader import make_reader
 from rosbags.typesys import Stores, get_types_from_msg, get_typestore
 
@@ -64,6 +64,7 @@ def test_all_72_runs_register_and_read_back(tmp_path: Path, shared_borealtc: Pat
                 else:
                     segments += 1
     assert segments > 0
+    assert check_patches(root) == 72  # every patch of every run spans 0.3 m
     # Ingesting again changes nothing.
     assert (
         ingest_cli(str(shared_borealtc), "--profile", "husky-borealtc", "--store", str(root)) == 0
