@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import fnmatch
 import hashlib
 from dataclasses import asdict, dataclass
 from typing import Any, Protocol
@@ -105,18 +106,24 @@ def _intervals(signals: Signals, spec: SegmentSpec) -> list[tuple[str, npt.NDArr
 
 
 def _contacts(signals: Signals, spec: ContactSpec) -> list[tuple[str, npt.NDArray[np.int64]]]:
-    suffix = "." + spec.field
-    members = [f[: -len(suffix)] for f in signals.fields(spec.channel) if f.endswith(suffix)]
+    """Per member (leg, foot): the detector on its field, or on the sum of the fields a glob
+    such as `normal_*` matches (SAIL-R's steps come from the sum of a foot's taxels)."""
+    members: dict[str, list[str]] = {}
+    for name in signals.fields(spec.channel):
+        member, _, rest = name.partition(".")
+        if rest and fnmatch.fnmatchcase(rest, spec.field):
+            members.setdefault(member, []).append(name)
     if not members:
         have = ", ".join(signals.fields(spec.channel)) or "nothing"
         raise SegmentationError(
-            f"contact rule {spec.rule} needs fields '<leg>{suffix}' of channel {spec.channel}, "
-            f"but the log has: {have}"
+            f"contact rule {spec.rule} needs fields '<leg>.{spec.field}' of channel "
+            f"{spec.channel}, but the log has: {have}"
         )
     out = []
-    for member in members:
-        values, valid = signals.get(spec.channel, member + suffix)
-        values = np.where(valid, values, 0.0)
+    for member, names in members.items():
+        parts = [signals.get(spec.channel, n) for n in names]
+        valid = np.logical_and.reduce([ok for _, ok in parts])
+        values = np.where(valid, np.sum([v for v, _ in parts], axis=0), 0.0)
         if spec.rule == "accel_sign":
             iv = accel_sign_contacts(values, spec.window, spec.savgol_window, spec.savgol_order)
         else:

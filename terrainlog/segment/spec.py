@@ -62,7 +62,7 @@ class ContactSpec:
 
     rule: Literal["accel_sign", "force_threshold"] = "force_threshold"
     channel: str = "wrench"
-    field: str = "force.z"  # per instance: "{leg}.force.z"
+    field: str = "force.z"  # per member "<leg>.force.z"; a glob ("normal_*") sums its matches
     window: int = 5  # accel_sign: sliding-window length in samples
     savgol_window: int = 11
     savgol_order: int = 3

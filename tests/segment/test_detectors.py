@@ -181,3 +181,23 @@ def test_bad_parameters_at_run_time() -> None:
         segment_log(signals, ContactSpec(rule="accel_sign", channel="leg_accel", field="x"), "x")
     with pytest.raises(SegmentationError, match="patch length must be positive"):
         distance_patches(np.zeros(3), 0.0)
+
+
+def test_taxel_contacts_use_the_sum_of_a_foots_normal_taxels() -> None:
+    n = 600
+    stance = (np.arange(n) // 50) % 2 == 1
+    taxels = [np.where(stance, 4.0, 0.0) for _ in range(6)]  # each taxel alone stays below high
+    fields = [f"lf.normal_{i}" for i in range(6)] + ["lf.shear"]
+    signals = ArraySignals(
+        100.0,
+        n,
+        0,
+        {
+            "taxels": (fields, np.vstack([*taxels, np.full(n, 50.0)]), np.ones(n, bool)),
+        },
+    )
+    spec = ContactSpec(channel="taxels", field="normal_*", high=20.0, low=5.0)
+    rows = segment_log(signals, spec, "log")
+    assert [(r.member, r.start_index, r.end_index) for r in rows] == [
+        ("lf", s, s + 50) for s in range(50, n, 100)
+    ]
