@@ -118,6 +118,6 @@ class Resampler:
                 t1 = self._t[np.minimum(j + 1, n - 1)]
                 span = np.where(t1 > t0, t1 - t0, 1.0)
                 w = ((tk[idx] - t0) / span)[:, None]
-                out[:, idx] = (vals[jl] * (1.0 - w) + vals[jr] * w).T
+                out[:, idx] = (vals[jl] + (vals[jr] - vals[jl]) * w).T  # exact between equal values
         self.valid_count += int(idx.size)
         return out, valid.astype(np.uint8)

@@ -6,6 +6,7 @@ import hashlib
 import json
 import multiprocessing
 import time
+import uuid
 from collections.abc import Callable
 from concurrent.futures import ProcessPoolExecutor, as_completed
 from dataclasses import asdict, dataclass, field
@@ -65,7 +66,7 @@ def prepare(
     """Worker side: hash and stage one log's sources, normalise it, build its row."""
     started = time.perf_counter()
     outcome = LogOutcome(name=log.name, path=str(log.path), status="failed")
-    folder = staging / run_key(log.name)
+    folder = staging / f"{run_key(log.name)}-{uuid.uuid4().hex[:8]}"  # names may repeat
     try:
         profile = load_profile(profile_ref)
         folder.mkdir(parents=True)

@@ -7,6 +7,8 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Literal
 
+import yaml
+
 from terrainlog.errors import SourceError
 from terrainlog.profiles import Profile
 
@@ -29,8 +31,26 @@ class SourceLog:
         if self.kind == "csv":
             return [self.roles[r] for r in sorted(self.roles)]
         if self.kind == "rosbag2":
-            return sorted(p for p in self.path.iterdir() if p.is_file())
+            return _rosbag2_files(self.path)
         return [self.path]
+
+
+def _rosbag2_files(folder: Path) -> list[Path]:
+    """metadata.yaml and the storage files it lists; every file when it cannot say.
+
+    Files that metadata.yaml does not name (notes, leftovers of a reindex) are not part of the
+    bag, so they neither change its log id nor travel into the store.
+    """
+    meta = folder / "metadata.yaml"
+    try:
+        info = yaml.safe_load(meta.read_text())["rosbag2_bagfile_information"]
+        names = [Path(str(n)).name for n in info["relative_file_paths"]]
+    except (OSError, yaml.YAMLError, KeyError, TypeError):  # the reader will say what is wrong
+        return sorted(p for p in folder.iterdir() if p.is_file())
+    listed = [folder / n for n in names if (folder / n).is_file()]
+    if len(listed) != len(names):  # a file is missing: let the reader say which
+        return sorted(p for p in folder.iterdir() if p.is_file())
+    return [meta, *sorted(listed)]
 
 
 def _bag_kind(path: Path) -> SourceKind | None:
@@ -48,6 +68,8 @@ def _bag_kind(path: Path) -> SourceKind | None:
 def _discover_bags(paths: list[Path]) -> list[SourceLog]:
     found: dict[Path, SourceLog] = {}
     for path in paths:
+        if not path.exists():
+            raise SourceError(path, "no such file or folder")
         kind = _bag_kind(path)
         if kind is None and path.is_dir():
             inner = sorted(
@@ -64,6 +86,12 @@ def _discover_bags(paths: list[Path]) -> list[SourceLog]:
                 raise SourceError(path, "no ROS 1 bag, rosbag2 folder or MCAP file inside")
             found.update({log.path: log for log in _discover_bags(inner)})
             continue
+        if kind is None and path.suffix == ".db3":
+            raise SourceError(
+                path,
+                "a rosbag2 storage file without metadata.yaml beside it; "
+                "`ros2 bag reindex` on its folder writes one",
+            )
         if kind is None:
             raise SourceError(
                 path,

@@ -249,11 +249,27 @@ class _Validator:
             csv_files=csv_files,
             terrain=self.terrain(top.get("terrain", {}), csv_files),
             timestamps=self.timestamps(top.get("timestamps", {})),
-            types={str(k): self.text(v, f"types.{k}") for k, v in types.items()},
+            types=self.types(types),
             segments=self.segments(top.get("segments", [])),
             text=text,
             path=str(self.path),
         )
+
+    def types(self, raw: dict[str, Any]) -> dict[str, str]:
+        from rosbags.typesys import get_types_from_msg
+
+        out = {}
+        for name, text in raw.items():
+            where = f"types.{name}"
+            definition = self.text(text, where)
+            if not re.fullmatch(r"[A-Za-z]\w*/msg/[A-Za-z]\w*", str(name)):
+                raise self.fail(where, "expected a type name like my_msgs/msg/Foot")
+            try:
+                get_types_from_msg(definition, str(name))
+            except Exception as exc:  # rosbags raises several kinds on a bad definition
+                raise self.fail(where, f"not a valid message definition: {exc}") from exc
+            out[str(name)] = definition
+        return out
 
     def segments(self, raw: Any) -> tuple[SegmentSpec, ...]:
         if not isinstance(raw, list):

@@ -1,8 +1,10 @@
 """Bags and MCAP files: ROS 1 .bag, rosbag2 folders (sqlite3 or mcap storage, split or not),
-and plain MCAP files with CDR (ros2msg schemas) or JSON (jsonschema) messages.
+and plain MCAP files with CDR (ros2msg or ros2idl schemas), ROS 1 (ros1msg) or JSON messages.
 
 Messages stream through: only the rows of the mapped channels are kept, and those spill to
-disk past a limit, so memory stays bounded whatever the size of the bag.
+disk past a limit, so memory stays bounded whatever the size of the bag. ROS 1 bags and
+rosbag2 folders are read with rosbags; plain MCAP files with the mcap package, decoding each
+channel by its own message encoding, so JSON and CDR channels may share a file.
 """
 
 from __future__ import annotations
@@ -15,17 +17,19 @@ from collections.abc import Callable, Iterator
 from contextlib import contextmanager
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any
+from typing import IO, Any
 
 import numpy as np
-from mcap.exceptions import McapError
-from mcap.reader import make_reader
-from rosbags.highlevel import AnyReader, AnyReaderError
+from mcap.reader import McapReader, NonSeekingReader, make_reader
+from mcap.records import Channel as McapChannel
+from mcap.records import Schema as McapSchema
+from rosbags.highlevel import AnyReader
 from rosbags.interfaces import Connection
-from rosbags.typesys import Stores, get_types_from_msg, get_typestore
+from rosbags.typesys import Stores, get_types_from_idl, get_types_from_msg, get_typestore
+from rosbags.typesys.store import Typestore
 
 from terrainlog.channels import channel as canonical
-from terrainlog.errors import SourceError
+from terrainlog.errors import ProfileError, SourceError
 from terrainlog.ingest.readers.base import ReadResult
 from terrainlog.ingest.series import RawSeries, SeriesBuilder
 from terrainlog.ingest.sources import SourceLog
@@ -33,7 +37,8 @@ from terrainlog.profiles import ChannelSpec, FieldSpec, Profile
 
 __all__ = ["read_bag_log"]
 
-DEFAULT_STORE = Stores.ROS2_HUMBLE
+DEFAULT_STORE = {"ros1": Stores.ROS1_NOETIC, "ros2": Stores.ROS2_HUMBLE}
+MCAP_MAGIC = b"\x89MCAP0\r\n"
 
 
 @dataclass(frozen=True)
@@ -41,10 +46,20 @@ class Topic:
     key: int
     topic: str
     msgtype: str
-    count: int
+    count: int | None  # messages by the file's index; None where the file does not say
+    is_json: bool = False
 
 
 Getter = Callable[[Any], Any]
+Messages = Callable[[set[int]], Iterator[tuple[int, int, Any]]]
+
+
+def _normal_type(name: str) -> str:
+    """ROS 1 and ROS 2 spellings of a message type alike: sensor_msgs/Imu -> sensor_msgs/msg/Imu."""
+    parts = name.replace("::", "/").split("/")
+    if len(parts) == 2 and all(parts):
+        return f"{parts[0]}/msg/{parts[1]}"
+    return "/".join(parts)
 
 
 def _getter(path: str, is_json: bool) -> Getter:
@@ -71,189 +86,167 @@ def _instance(topic: str) -> str:
     return re.sub(r"[^A-Za-z0-9_-]+", "_", topic.strip("/")) or "root"
 
 
+FIELD_ERRORS = (AttributeError, KeyError, IndexError, TypeError, ValueError)
+
+
 class _Extractor:
     """Turns the messages of one topic into rows of one channel."""
 
     def __init__(
-        self, spec: ChannelSpec, topic: Topic, instance: str | None, is_json: bool, path: Path
+        self, spec: ChannelSpec, topic: Topic, instance: str | None, profile: Profile
     ) -> None:
         self.spec = spec
         self.topic = topic
-        self.path = path
-        self.is_json = is_json
+        self.is_json = topic.is_json
         self.fields: list[str] = []
         self._getters: list[Getter] = []
+        self._sources: list[str] = []
         self._factors: list[tuple[float, float]] = []
         self._names_of: Getter | None = None
         self._by_name: list[tuple[str, FieldSpec, Getter]] = []
         self._index_cache: dict[tuple[str, ...], list[int]] = {}
+        where = f"channels.{spec.name}.fields"
         for f in spec.fields:
             self.fields.append(f.name.replace("{name}", instance or ""))
-            self._getters.append(_getter(f.source, is_json))
+            self._getters.append(
+                _field_getter(f.source, self.is_json, profile, f"{where}.{f.name}")
+            )
+            self._sources.append(f.source)
             self._factors.append((f.factor, f.offset))
+        self._profile = profile
 
-    def start(self, msg: Any) -> None:
+    def fail(self, path: Path, exc: Exception, msg: Any) -> SourceError:
+        return SourceError(
+            path,
+            f"topic {self.topic.topic} ({self.topic.msgtype}) lacks a field that the profile's "
+            f"channel {self.spec.name} reads{self._culprit(msg)}: {type(exc).__name__}: {exc}",
+        )
+
+    def _culprit(self, msg: Any) -> str:
+        """The first field path of the profile that this message cannot give."""
+        by_name = self.spec.by_name
+        paths = [*self._sources, *([by_name.names] if by_name else [])]
+        paths += [f.source for f in by_name.fields] if by_name else []
+        for source in paths:
+            try:
+                _getter(source, self.is_json)(msg)
+            except FIELD_ERRORS:
+                return f" ({source})"
+        return ""
+
+    def start(self, msg: Any, path: Path) -> None:
         """Fix the field list from the first message (JointState names its joints there)."""
         by_name = self.spec.by_name
         if by_name is None:
             return
-        self._names_of = _getter(by_name.names, self.is_json)
-        names = [str(n) for n in self._names_of(msg)]
-        for name in names:
-            for f in by_name.fields:
-                getter = _getter(f.source, self.is_json)
-                if len(getter(msg)) == len(names):  # an empty array means "not published"
-                    self.fields.append(f"{name}.{f.name}")
-                    self._by_name.append((name, f, getter))
+        where = f"channels.{self.spec.name}.by_name"
+        self._names_of = _field_getter(by_name.names, self.is_json, self._profile, where)
+        try:
+            names = [str(n) for n in self._names_of(msg)]
+            for name in names:
+                for f in by_name.fields:
+                    getter = _field_getter(f.source, self.is_json, self._profile, where)
+                    if len(getter(msg)) == len(names):  # an empty array means "not published"
+                        self.fields.append(f"{name}.{f.name}")
+                        self._by_name.append((name, f, getter))
+        except FIELD_ERRORS as exc:
+            raise self.fail(path, exc, msg) from exc
 
-    def row(self, msg: Any) -> list[float]:
+    def row(self, msg: Any, path: Path) -> list[float]:
         try:
             out = [
                 float(g(msg)) * a + b
                 for g, (a, b) in zip(self._getters, self._factors, strict=True)
             ]
-        except (AttributeError, KeyError, IndexError, TypeError) as exc:
-            raise SourceError(
-                self.path,
-                f"topic {self.topic.topic} ({self.topic.msgtype}) has no field the profile's "
-                f"channel {self.spec.name} reads: {exc}",
-            ) from exc
-        if self._names_of is not None:
-            names = tuple(str(n) for n in self._names_of(msg))
-            index = self._index_cache.get(names)
-            if index is None:
-                where = {n: i for i, n in enumerate(names)}
-                index = [where.get(name, -1) for name, _, _ in self._by_name]
-                self._index_cache[names] = index
-            for (_, f, getter), i in zip(self._by_name, index, strict=True):
-                array = getter(msg)
-                out.append(
-                    float(array[i]) * f.factor + f.offset if 0 <= i < len(array) else math.nan
-                )
+            if self._names_of is not None:
+                out.extend(self._named(msg))
+        except FIELD_ERRORS as exc:
+            raise self.fail(path, exc, msg) from exc
+        return out
+
+    def _named(self, msg: Any) -> list[float]:
+        assert self._names_of is not None
+        names = tuple(str(n) for n in self._names_of(msg))
+        index = self._index_cache.get(names)
+        if index is None:
+            where = {n: i for i, n in enumerate(names)}
+            index = [where.get(name, -1) for name, _, _ in self._by_name]
+            self._index_cache[names] = index
+        out = []
+        for (_, f, getter), i in zip(self._by_name, index, strict=True):
+            array = getter(msg)
+            out.append(float(array[i]) * f.factor + f.offset if 0 <= i < len(array) else math.nan)
         return out
 
 
-def _stamp_ns(msg: Any, log_ns: int, is_json: bool) -> int:
-    header = msg.get("header") if isinstance(msg, dict) else getattr(msg, "header", None)
-    if header is None:
-        return log_ns
-    stamp = header.get("stamp") if is_json else getattr(header, "stamp", None)
+def _field_getter(source: str, is_json: bool, profile: Profile, where: str) -> Getter:
+    try:
+        return _getter(source, is_json)
+    except ValueError as exc:
+        raise ProfileError(
+            profile.path or profile.name, where, f"{exc}; expected e.g. wrench.force.x or name[0]"
+        ) from exc
+
+
+def _part(obj: Any, *names: str) -> Any:
+    for name in names:
+        value = obj.get(name) if isinstance(obj, dict) else getattr(obj, name, None)
+        if value is not None:
+            return value
+    return None
+
+
+def _stamp_ns(msg: Any, log_ns: int) -> int:
+    """The header stamp of a message, or its log time when it has none (or a zero stamp)."""
+    header = _part(msg, "header")
+    stamp = None if header is None else _part(header, "stamp")
     if stamp is None:
         return log_ns
-    if is_json:
-        ns = int(stamp.get("sec", 0)) * 1_000_000_000 + int(
-            stamp.get("nanosec", stamp.get("nsec", 0))
-        )
-    else:
-        ns = int(stamp.sec) * 1_000_000_000 + int(stamp.nanosec)
+    try:
+        sec = int(_part(stamp, "sec", "secs") or 0)
+        nsec = int(_part(stamp, "nanosec", "nsec", "nsecs") or 0)
+    except (TypeError, ValueError):
+        return log_ns
+    ns = sec * 1_000_000_000 + nsec
     return ns if ns > 0 else log_ns
 
 
-def _add_missing_types(reader: AnyReader, needed: set[str], profile: Profile) -> None:
-    """Types a bag does not define come from the profile, then from the default typestore."""
-    store = reader.typestore
+# --- message types ---------------------------------------------------------------------------
+
+
+def _add_missing_types(store: Typestore, needed: set[str], profile: Profile, ros: str) -> None:
+    """Types a log does not define come from the profile, then from the default typestore."""
+    if needed <= set(store.types):
+        return
+    given: dict[str, Any] = {}
     for name, text in profile.types.items():
-        if name in needed and name not in store.types:
-            store.register(get_types_from_msg(text, name))
+        try:
+            given.update(get_types_from_msg(text, _normal_type(name)))
+        except Exception as exc:
+            raise ProfileError(
+                profile.path or profile.name,
+                f"types.{name}",
+                f"not a valid message definition: {type(exc).__name__}: {exc}",
+            ) from exc
+    store.register({k: v for k, v in given.items() if k not in store.fielddefs})
     if needed - set(store.types):
-        default = get_typestore(DEFAULT_STORE)
+        default = get_typestore(DEFAULT_STORE[ros])
         store.register({k: v for k, v in default.fielddefs.items() if k not in store.fielddefs})
 
 
-@contextmanager
-def _open_rosbags(
-    log: SourceLog, profile: Profile
-) -> Iterator[tuple[list[Topic], Callable[[set[int]], Iterator[tuple[int, int, Any]]], set[str]]]:
-    try:
-        reader = AnyReader([log.path], default_typestore=get_typestore(DEFAULT_STORE))
-        reader.open()
-    except (AnyReaderError, OSError, ValueError, KeyError, IndexError) as exc:
-        raise SourceError(log.path, f"cannot open as {_describe(log.kind)}: {exc}") from exc
-    try:
-        conns: dict[int, Connection] = {c.id: c for c in reader.connections}
-        topics = [Topic(c.id, c.topic, c.msgtype, c.msgcount) for c in reader.connections]
-
-        def messages(keys: set[int]) -> Iterator[tuple[int, int, Any]]:
-            wanted = [conns[k] for k in sorted(keys)]
-            _add_missing_types(reader, {c.msgtype for c in wanted}, profile)
-            for c in wanted:
-                if c.msgtype not in reader.typestore.types:
-                    raise SourceError(
-                        log.path,
-                        f"topic {c.topic} has message type {c.msgtype}, which the bag does not "
-                        "define and neither the profile's types nor the ROS 2 typestore knows; "
-                        "add its definition under types: in the profile",
-                    )
-            try:
-                for conn, log_ns, raw in reader.messages(connections=wanted):
-                    try:
-                        msg = reader.deserialize(raw, conn.msgtype)
-                    except Exception as exc:
-                        raise SourceError(
-                            log.path,
-                            f"topic {conn.topic}: message at {log_ns} ns cannot be "
-                            f"decoded as {conn.msgtype}: {exc}",
-                        ) from exc
-                    yield conn.id, log_ns, msg
-            except SourceError:
-                raise
-            except Exception as exc:
-                raise SourceError(
-                    log.path,
-                    f"{_describe(log.kind)} is damaged or truncated: {type(exc).__name__}: {exc}",
-                ) from exc
-
-        yield topics, messages, set(reader.typestore.types)
-    finally:
-        reader.close()
+def _unknown_type(path: Path, topic: str, msgtype: str, ros: str) -> SourceError:
+    store = "ROS 1 noetic" if ros == "ros1" else "ROS 2 humble"
+    return SourceError(
+        path,
+        f"topic {topic} has message type {msgtype}, which the log does not define and "
+        f"neither the profile's types nor the {store} typestore knows; add its definition "
+        f"(the .msg text) under types: {msgtype} in the profile",
+    )
 
 
-@contextmanager
-def _open_json_mcap(
-    log: SourceLog,
-) -> Iterator[tuple[list[Topic], Callable[[set[int]], Iterator[tuple[int, int, Any]]], set[str]]]:
-    with log.path.open("rb") as f:
-        try:
-            reader = make_reader(f, validate_crcs=True)
-            summary = reader.get_summary()
-        except (McapError, OSError, ValueError) as exc:
-            raise SourceError(log.path, f"not a readable MCAP file: {exc}") from exc
-        if summary is None:
-            raise SourceError(log.path, "MCAP file has no summary (was it closed properly?)")
-        counts = summary.statistics.channel_message_counts if summary.statistics else {}
-        topics = []
-        for cid, ch in summary.channels.items():
-            if ch.message_encoding != "json":
-                continue
-            schema = summary.schemas.get(ch.schema_id)
-            topics.append(Topic(cid, ch.topic, schema.name if schema else "", counts.get(cid, 0)))
-
-        def messages(keys: set[int]) -> Iterator[tuple[int, int, Any]]:
-            wanted = [summary.channels[k].topic for k in keys]
-            try:
-                for _s, ch, message in reader.iter_messages(topics=wanted):
-                    try:
-                        decoded = json.loads(message.data)
-                    except ValueError as exc:
-                        raise SourceError(
-                            log.path, f"topic {ch.topic}: a message is not valid JSON: {exc}"
-                        ) from exc
-                    yield ch.id, message.log_time, decoded
-            except (McapError, EOFError) as exc:
-                raise SourceError(log.path, f"MCAP file is damaged: {exc}") from exc
-
-        yield topics, messages, {t.msgtype for t in topics}
-
-
-def _json_mcap(path: Path) -> bool:
-    try:
-        with path.open("rb") as f:
-            summary = make_reader(f).get_summary()
-    except (McapError, OSError, ValueError, EOFError) as exc:
-        raise SourceError(path, f"not a readable MCAP file: {exc}") from exc
-    if summary is None:
-        raise SourceError(path, "MCAP file has no summary (was it closed properly?)")
-    return any(ch.message_encoding == "json" for ch in summary.channels.values())
+def _reason(exc: BaseException) -> str:
+    text = "; ".join(str(a) for a in exc.args if str(a)) if exc.args else ""
+    return text or type(exc).__name__
 
 
 def _describe(kind: str) -> str:
@@ -262,24 +255,257 @@ def _describe(kind: str) -> str:
     )
 
 
+# --- ROS 1 bags and rosbag2 folders, through rosbags -----------------------------------------
+
+
+def _storage_files(log: SourceLog) -> list[Path]:
+    """The files whose bytes rosbags will read: the bag, or the rosbag2 folder's storage files."""
+    if log.kind != "rosbag2":
+        return [log.path]
+    return [p for p in log.files() if p.name != "metadata.yaml"]
+
+
+def _check_not_empty(log: SourceLog) -> None:
+    for path in _storage_files(log):
+        if path.is_file() and path.stat().st_size == 0:
+            raise SourceError(path, f"the file is empty (0 bytes), so not {_describe(log.kind)}")
+
+
+@contextmanager
+def _open_rosbags(log: SourceLog, profile: Profile) -> Iterator[tuple[list[Topic], Messages]]:
+    _check_not_empty(log)
+    ros = "ros1" if log.kind == "ros1" else "ros2"
+    try:
+        reader = AnyReader([log.path], default_typestore=get_typestore(DEFAULT_STORE[ros]))
+        reader.open()
+    except Exception as exc:  # rosbags raises many kinds on a damaged file; all mean the same
+        raise SourceError(
+            log.path,
+            f"cannot open as {_describe(log.kind)} (damaged, truncated or not a bag?): "
+            f"{_reason(exc)}",
+        ) from exc
+    try:
+        conns: dict[int, Connection] = {c.id: c for c in reader.connections}
+        topics = [
+            Topic(c.id, c.topic, _normal_type(c.msgtype), c.msgcount) for c in reader.connections
+        ]
+
+        def messages(keys: set[int]) -> Iterator[tuple[int, int, Any]]:
+            wanted = [conns[k] for k in sorted(keys)]
+            _add_missing_types(reader.typestore, {c.msgtype for c in wanted}, profile, ros)
+            for c in wanted:
+                if c.msgtype not in reader.typestore.types:
+                    raise _unknown_type(log.path, c.topic, c.msgtype, ros)
+            try:
+                for conn, log_ns, raw in reader.messages(connections=wanted):
+                    try:
+                        msg = reader.deserialize(raw, conn.msgtype)
+                    except Exception as exc:
+                        raise SourceError(
+                            log.path,
+                            f"topic {conn.topic}: the message at {log_ns} ns cannot be "
+                            f"decoded as {conn.msgtype}: {_reason(exc)}",
+                        ) from exc
+                    yield conn.id, log_ns, msg
+            except SourceError:
+                raise
+            except Exception as exc:
+                raise SourceError(
+                    log.path,
+                    f"{_describe(log.kind)} is damaged or truncated: "
+                    f"{type(exc).__name__}: {_reason(exc)}",
+                ) from exc
+
+        yield topics, messages
+    finally:
+        reader.close()
+
+
+# --- plain MCAP files, through mcap ----------------------------------------------------------
+
+
+def _check_mcap_frame(path: Path) -> None:
+    """Clear errors for an empty, foreign or truncated file before the MCAP reader sees it."""
+    size = path.stat().st_size
+    if size == 0:
+        raise SourceError(path, "the file is empty (0 bytes), so not an MCAP file")
+    with path.open("rb") as f:
+        head = f.read(len(MCAP_MAGIC))
+        f.seek(max(size - len(MCAP_MAGIC), 0))
+        tail = f.read()
+    if head != MCAP_MAGIC:
+        raise SourceError(path, "not an MCAP file: it does not start with the MCAP magic bytes")
+    if tail != MCAP_MAGIC or size < 2 * len(MCAP_MAGIC) + 1:
+        raise SourceError(
+            path,
+            "the MCAP file is truncated: it does not end with the MCAP magic bytes "
+            "(was the recording cut short? `mcap recover` can salvage what it holds)",
+        )
+
+
+@dataclass(frozen=True)
+class _McapIndex:
+    schemas: dict[int, McapSchema]
+    channels: dict[int, McapChannel]
+    counts: dict[int, int] | None
+    scanned: bool = False  # no usable summary: read the file front to back
+
+
+def _mcap_index(reader: McapReader, f: IO[bytes]) -> _McapIndex:
+    summary = reader.get_summary()
+    if summary is not None and summary.channels:
+        stats = summary.statistics
+        counts = dict(stats.channel_message_counts) if stats is not None else None
+        return _McapIndex(dict(summary.schemas), dict(summary.channels), counts)
+    # The summary is optional, and need not repeat the channels: scan the file once instead.
+    schemas: dict[int, McapSchema] = {}
+    channels: dict[int, McapChannel] = {}
+    found: dict[int, int] = {}
+    f.seek(0)
+    for schema, ch, _message in NonSeekingReader(f, validate_crcs=True).iter_messages():
+        channels[ch.id] = ch
+        if schema is not None:
+            schemas[schema.id] = schema
+        found[ch.id] = found.get(ch.id, 0) + 1
+    return _McapIndex(schemas, channels, found, scanned=True)
+
+
+def _iter_mcap(
+    reader: McapReader, f: IO[bytes], index: _McapIndex, topics: list[str]
+) -> Iterator[tuple[Any, McapChannel, Any]]:
+    f.seek(0)
+    if index.scanned:
+        return NonSeekingReader(f, validate_crcs=True).iter_messages(topics=topics)
+    return reader.iter_messages(topics=topics)
+
+
+class _McapDecoders:
+    """Per-channel decoders: JSON, CDR (ros2msg, ros2idl schemas) and ROS 1 (ros1msg)."""
+
+    def __init__(self, path: Path, index: _McapIndex, profile: Profile) -> None:
+        self.path = path
+        self.index = index
+        self.profile = profile
+        self.stores = {"ros1": get_typestore(Stores.EMPTY), "ros2": get_typestore(Stores.EMPTY)}
+
+    def msgtype(self, ch: McapChannel) -> str:
+        schema = self.index.schemas.get(ch.schema_id)
+        return _normal_type(schema.name) if schema is not None else ""
+
+    def topic(self, ch: McapChannel) -> Topic:
+        counts = self.index.counts
+        count = None if counts is None else counts.get(ch.id, 0)
+        return Topic(ch.id, ch.topic, self.msgtype(ch), count, ch.message_encoding == "json")
+
+    def decoder(self, ch: McapChannel) -> Callable[[bytes], Any]:
+        encoding = ch.message_encoding
+        if encoding == "json":
+            return json.loads
+        ros = {"cdr": "ros2", "ros1": "ros1"}.get(encoding)
+        if ros is None:
+            raise SourceError(
+                self.path,
+                f"topic {ch.topic}: message encoding {encoding!r} is not supported "
+                "(terrainlog reads json, cdr and ros1)",
+            )
+        name = self.msgtype(ch)
+        if not name:
+            raise SourceError(
+                self.path,
+                f"topic {ch.topic}: {encoding} messages without a schema cannot be decoded",
+            )
+        store = self.stores[ros]
+        self._register(store, self.index.schemas[ch.schema_id], name, ch.topic)
+        _add_missing_types(store, {name}, self.profile, ros)
+        if name not in store.types:
+            raise _unknown_type(self.path, ch.topic, name, ros)
+        if ros == "ros1":
+            return lambda data: store.deserialize_ros1(data, name)
+        return lambda data: store.deserialize_cdr(data, name)
+
+    def _register(self, store: Typestore, schema: McapSchema, name: str, topic: str) -> None:
+        if name in store.types or not schema.data:
+            return
+        text = schema.data.decode(errors="replace")
+        try:
+            if schema.encoding == "ros2idl":
+                types = get_types_from_idl(text)
+            elif schema.encoding in ("ros2msg", "ros1msg"):
+                types = get_types_from_msg(text, name)
+            else:
+                return
+        except Exception as exc:
+            raise SourceError(
+                self.path,
+                f"topic {topic}: the {schema.encoding} schema of {name} cannot be parsed: "
+                f"{_reason(exc)}",
+            ) from exc
+        store.register({_normal_type(k): v for k, v in types.items() if k not in store.fielddefs})
+
+
+@contextmanager
+def _open_mcap(log: SourceLog, profile: Profile) -> Iterator[tuple[list[Topic], Messages]]:
+    path = log.path
+    _check_mcap_frame(path)
+    with path.open("rb") as f:
+        try:
+            reader = make_reader(f, validate_crcs=True)
+            index = _mcap_index(reader, f)
+        except Exception as exc:
+            raise SourceError(
+                path, f"not a readable MCAP file (damaged?): {type(exc).__name__}: {_reason(exc)}"
+            ) from exc
+        decoders = _McapDecoders(path, index, profile)
+        topics = [decoders.topic(ch) for ch in index.channels.values()]
+
+        def messages(keys: set[int]) -> Iterator[tuple[int, int, Any]]:
+            decode = {k: decoders.decoder(index.channels[k]) for k in sorted(keys)}
+            wanted = sorted({index.channels[k].topic for k in keys})
+            try:
+                for _s, ch, message in _iter_mcap(reader, f, index, wanted):
+                    if ch.id not in decode:
+                        continue
+                    try:
+                        msg = decode[ch.id](message.data)
+                    except Exception as exc:
+                        raise SourceError(
+                            path,
+                            f"topic {ch.topic}: the message at {message.log_time} ns cannot be "
+                            f"decoded ({ch.message_encoding}): {_reason(exc)}",
+                        ) from exc
+                    yield ch.id, message.log_time, msg
+            except SourceError:
+                raise
+            except Exception as exc:
+                raise SourceError(
+                    path,
+                    f"the MCAP file is damaged: {type(exc).__name__}: {_reason(exc)}",
+                ) from exc
+
+        yield topics, messages
+
+
+# --- choosing topics, reading --------------------------------------------------------------
+
+
+def _matches(spec: ChannelSpec, t: Topic) -> bool:
+    """A topic feeds a channel when it matches the profile's topic and type, where given."""
+    if spec.topic is None and spec.msgtype is None:
+        return False
+    if spec.topic is not None and t.topic != spec.topic:
+        return False
+    return spec.msgtype is None or t.msgtype == _normal_type(spec.msgtype)
+
+
 def _select(
     profile: Profile, topics: list[Topic], log: SourceLog, result: ReadResult
 ) -> list[tuple[ChannelSpec, Topic, str | None]]:
     chosen = []
     for name, spec in profile.channels.items():
         hits = sorted(
-            (
-                t
-                for t in topics
-                if t.count != 0
-                and (
-                    (spec.topic is not None and t.topic == spec.topic)
-                    or (spec.msgtype is not None and t.msgtype == spec.msgtype)
-                )
-            ),
-            key=lambda t: t.topic,
+            (t for t in topics if t.count != 0 and _matches(spec, t)), key=lambda t: t.topic
         )
-        want = spec.topic or spec.msgtype
+        want = " of type ".join(x for x in (spec.topic, spec.msgtype) if x)
         if not hits:
             if spec.required:
                 raise SourceError(
@@ -300,8 +526,10 @@ def _select(
                 f"{hits[0].topic}, ignoring {', '.join(t.topic for t in hits[1:])}"
             )
             hits = hits[:1]
-        for t in hits:
-            chosen.append((spec, t, _instance(t.topic) if spec.multiple == "instances" else None))
+        if spec.multiple == "instances":
+            chosen.extend(_instances(spec, hits, log, result))
+        else:
+            chosen.extend((spec, t, None) for t in hits)
     if not chosen:
         raise SourceError(
             log.path,
@@ -311,33 +539,79 @@ def _select(
     return chosen
 
 
+def _instances(
+    spec: ChannelSpec, hits: list[Topic], log: SourceLog, result: ReadResult
+) -> list[tuple[ChannelSpec, Topic, str | None]]:
+    """One instance per topic, named by the profile's instance pattern or else by the topic."""
+    out: list[tuple[ChannelSpec, Topic, str | None]] = []
+    for t in hits:
+        if spec.instance is None:
+            out.append((spec, t, _instance(t.topic)))
+            continue
+        m = spec.instance.search(t.topic)
+        if m is None or not m["name"]:
+            result.warnings.append(
+                f"channel {spec.name}: topic {t.topic} does not match the instance pattern "
+                f"{spec.instance.pattern!r}; skipped"
+            )
+            continue
+        out.append((spec, t, _instance(m["name"])))
+    names: dict[str | None, str] = {}
+    for _spec, t, name in out:
+        if name in names:
+            raise SourceError(
+                log.path,
+                f"channel {spec.name}: topics {names[name]} and {t.topic} both make instance "
+                f"{name}; give the channel an instance pattern that tells them apart",
+            )
+        names[name] = t.topic
+    return out
+
+
 def _listing(topics: list[Topic]) -> str:
-    return ", ".join(f"{t.topic} ({t.msgtype}, {t.count} messages)" for t in topics) or "nothing"
+    def count(t: Topic) -> str:
+        return "? messages" if t.count is None else f"{t.count} messages"
+
+    return ", ".join(f"{t.topic} ({t.msgtype or 'no schema'}, {count(t)})" for t in topics) or (
+        "no topics"
+    )
+
+
+def _check_counts(log: SourceLog, extractors: dict[int, _Extractor], read: dict[int, int]) -> None:
+    """A log whose index promises more messages than could be read lost some: refuse it."""
+    for key, ex in extractors.items():
+        expected, got = ex.topic.count, read.get(key, 0)
+        if expected is not None and got < expected:
+            raise SourceError(
+                log.path,
+                f"{_describe(log.kind)} is truncated or damaged: topic {ex.topic.topic} holds "
+                f"{expected} messages by its index, but only {got} could be read",
+            )
 
 
 def read_bag_log(log: SourceLog, profile: Profile, spill_dir: Path) -> ReadResult:
     """Stream one bag or MCAP file into raw channel series."""
     result = ReadResult()
-    is_json = log.kind == "mcap" and _json_mcap(log.path)
-    opener = _open_json_mcap(log) if is_json else _open_rosbags(log, profile)
-    with opener as (topics, messages, _types):
+    opener = _open_mcap(log, profile) if log.kind == "mcap" else _open_rosbags(log, profile)
+    read: dict[int, int] = {}
+    with opener as (topics, messages):
         chosen = _select(profile, topics, log, result)
-        extractors = {
-            t.key: _Extractor(spec, t, inst, is_json, log.path) for spec, t, inst in chosen
-        }
+        extractors = {t.key: _Extractor(spec, t, inst, profile) for spec, t, inst in chosen}
         builders: dict[int, SeriesBuilder] = {}
         use_header = profile.stamp == "header"
         for key, log_ns, msg in messages(set(extractors)):
             ex = extractors[key]
             builder = builders.get(key)
             if builder is None:
-                ex.start(msg)
+                ex.start(msg, log.path)
                 units = [canonical(ex.spec.name).unit_of(f) or "" for f in ex.fields]
                 builder = builders[key] = SeriesBuilder(
                     ex.spec.name, ex.fields, units, ex.topic.topic, spill_dir / f"{key}.f64"
                 )
-            stamp = _stamp_ns(msg, log_ns, is_json) if use_header else log_ns
-            builder.append(stamp, ex.row(msg))
+            stamp = _stamp_ns(msg, log_ns) if use_header else log_ns
+            builder.append(stamp, ex.row(msg, log.path))
+            read[key] = read.get(key, 0) + 1
+    _check_counts(log, extractors, read)
     for key, builder in builders.items():
         series = builder.finish()
         result.origins.setdefault(series.channel, []).append(extractors[key].topic.topic)
