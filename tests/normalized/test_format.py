@@ -57,7 +57,9 @@ def test_every_message_reads_with_crcs_and_decodes_with_rosbags(store: Path) -> 
             blocks = 0
             for sch, channel, message in reader.iter_messages(
                 topics=[
-                    c.topic for c in summary.channels.values() if c.topic.startswith("/terrainlog/") and c.topic != "/terrainlog/segments"
+                    c.topic
+                    for c in summary.channels.values()
+                    if c.topic.startswith("/terrainlog/") and c.topic != "/terrainlog/segments"
                 ]
             ):
                 assert sch is not None and sch.name == SAMPLE_BLOCK_TYPE
