@@ -28,6 +28,7 @@ from terrainlog.segment.travel import derive_travel
 
 __all__ = ["ChannelStats", "NormalisedLog", "normalise"]
 
+RESAMPLE_BLOCKS = 64  # blocks resampled per numpy pass
 GRAVITY_RANGE = (3.0, 30.0)  # m/s^2: plausible median |a| of a body IMU that measures gravity
 
 
@@ -142,14 +143,20 @@ def normalise(
         profile_text=profile.text,
         viewer_topics=viewer_topics,
     ) as writer:
-        for i0 in range(0, clock.count, block):
-            i1 = min(i0 + block, clock.count)
+        span = block * RESAMPLE_BLOCKS  # resample many blocks at once, write them one by one
+        for c0 in range(0, clock.count, span):
+            c1 = min(c0 + span, clock.count)
             for name, resamplers in parts.items():
-                blocks = [r.block(i0, i1) for r in resamplers]
-                values = np.concatenate([b[0] for b in blocks], axis=0)
-                valid = np.logical_and.reduce([b[1].astype(bool) for b in blocks])
+                pieces = [r.block(c0, c1) for r in resamplers]
+                values = np.concatenate([p[0] for p in pieces], axis=0)
+                valid = np.logical_and.reduce([p[1].astype(bool) for p in pieces])
                 valid_counts[name] += int(valid.sum())
-                writer.add_block(name, i0, values, valid.astype(np.uint8))
+                flags = valid.astype(np.uint8)
+                for i0 in range(c0, c1, block):
+                    i1 = min(i0 + block, c1)
+                    writer.add_block(
+                        name, i0, values[:, i0 - c0 : i1 - c0], flags[i0 - c0 : i1 - c0]
+                    )
                 if name in captured:
                     captured[name].append((values, valid))
         signals = ArraySignals(

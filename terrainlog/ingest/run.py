@@ -19,7 +19,7 @@ from terrainlog.errors import TerrainlogError
 from terrainlog.ingest.normalise import normalise
 from terrainlog.ingest.readers import read_log
 from terrainlog.ingest.sources import SourceLog, run_key
-from terrainlog.profiles import Profile, load_profile
+from terrainlog.profiles import Profile
 from terrainlog.store import StagedLog, Store, copy_and_hash, hash_file
 
 __all__ = ["LogOutcome", "ingest", "log_id_of"]
@@ -58,7 +58,7 @@ def _relative(log: SourceLog, path: Path) -> str:
 
 def prepare(
     log: SourceLog,
-    profile_ref: str,
+    profile: Profile,
     staging: Path,
     known: frozenset[str],
     viewer_topics: bool,
@@ -68,7 +68,6 @@ def prepare(
     outcome = LogOutcome(name=log.name, path=str(log.path), status="failed")
     folder = staging / f"{run_key(log.name)}-{uuid.uuid4().hex[:8]}"  # names may repeat
     try:
-        profile = load_profile(profile_ref)
         folder.mkdir(parents=True)
         files = log.files()
         hashes = [hash_file(p) for p in files]
@@ -178,16 +177,16 @@ def ingest(
             on_done(outcome)
 
     with store.staging() as staging:
-        ref = profile.path or profile.name
         if jobs <= 1:
             for log in logs:
-                collect(*prepare(log, ref, staging, known, viewer_topics))
+                collect(*prepare(log, profile, staging, known, viewer_topics))
         else:
             # Not fork: the parent holds Delta Lake's native runtime, which must not be forked.
             context = multiprocessing.get_context("forkserver")
             with ProcessPoolExecutor(max_workers=jobs, mp_context=context) as pool:
                 futures = [
-                    pool.submit(prepare, log, ref, staging, known, viewer_topics) for log in logs
+                    pool.submit(prepare, log, profile, staging, known, viewer_topics)
+                    for log in logs
                 ]
                 for future in as_completed(futures):
                     collect(*future.result())

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import json
+import os
 import time
 from pathlib import Path
 from types import TracebackType
@@ -231,6 +232,8 @@ class NormalizedWriter:
         try:
             if exc_type is None:
                 self._finish()
+                self._file.flush()
+                os.fsync(self._file.fileno())  # durable before the store renames it into place
         finally:
             self._file.close()
 

@@ -8,7 +8,6 @@ from __future__ import annotations
 
 import numpy as np
 import numpy.typing as npt
-from scipy.signal import savgol_filter
 
 __all__ = [
     "SegmentationError",
@@ -129,6 +128,8 @@ def accel_sign_contacts(
         raise SegmentationError(
             f"log of {len(x)} samples is shorter than four sliding windows of {window}"
         )
+    from scipy.signal import savgol_filter  # scipy.signal takes seconds to import
+
     smooth = savgol_filter(x, savgol_window, savgol_order)
     m = _window_means(smooth, window)
     a, b, c, d = (m[k * window : len(m) - (3 - k) * window] for k in range(4))

@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import fnmatch
 import hashlib
-from dataclasses import asdict, dataclass
+from dataclasses import dataclass
 from typing import Any, Protocol
 
 import numpy as np
@@ -56,7 +56,7 @@ class SegmentRow:
     purity: float | None
 
     def as_row(self) -> dict[str, Any]:
-        return asdict(self)
+        return dict(vars(self))  # dataclasses.asdict deep-copies, which costs here
 
 
 def segment_id(log_id: str, spec: SegmentSpec, member: str, start: int, end: int) -> str:

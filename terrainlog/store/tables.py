@@ -99,7 +99,10 @@ class Table:
         if not self.exists():
             return self.schema.empty_table()
         table = DeltaTable(str(self.path), version=version)
-        return table.to_pyarrow_dataset().to_table()
+        # The datafusion engine: the pyarrow one is deprecated and its dataset scan left
+        # native threads behind that aborted the interpreter at exit now and then.
+        data = table.to_pyarrow_table(engine="datafusion")
+        return data.select(self.schema.names).cast(self.schema)  # string views to strings
 
     def version(self) -> int | None:
         return int(DeltaTable(str(self.path)).version()) if self.exists() else None

@@ -21,7 +21,9 @@ __all__ = ["read_csv_log"]
 
 def _load(path: Path) -> pd.DataFrame:
     try:
-        frame = pd.read_csv(path, dtype=str, keep_default_na=False, na_values=[""])
+        # Numbers parse as numbers (fast); a column with text in it stays text for _numeric
+        # to name the offending line.
+        frame = pd.read_csv(path, keep_default_na=False, na_values=["", "nan", "NaN"])
     except pd.errors.EmptyDataError as exc:
         raise SourceError(path, "empty file: no header and no rows") from exc
     except (pd.errors.ParserError, UnicodeDecodeError) as exc:
@@ -33,6 +35,9 @@ def _load(path: Path) -> pd.DataFrame:
 
 def _numeric(frame: pd.DataFrame, column: str, path: Path) -> npt.NDArray[np.float64]:
     raw = frame[column]
+    if pd.api.types.is_numeric_dtype(raw.dtype):
+        return raw.to_numpy(dtype=np.float64)
+    raw = raw.astype("string")
     values = pd.to_numeric(raw, errors="coerce")
     spelled_nan = raw.str.strip().str.lower().isin(["nan", "inf", "-inf", "+inf"])
     unreadable = values.isna() & raw.notna() & ~spelled_nan
@@ -131,7 +136,7 @@ def _terrain(
     if spec.column_file in frames and spec.column in frames[spec.column_file][0].columns:
         assert spec.column is not None and spec.column_file is not None
         frame, t_ns = frames[spec.column_file]
-        raw = frame[spec.column]
+        raw = frame[spec.column].astype("string")
         names = sorted({spec.normalise(v) for v in raw.dropna() if spec.normalise(v)})
         codes = np.full(len(raw), -1.0)
         for code, label in enumerate(names):
