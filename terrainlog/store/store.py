@@ -141,12 +141,12 @@ class Store:
             if not fresh:
                 return []
             journal = self.root / "journal" / f"{uuid.uuid4().hex}.json"
-            staged = {sha: path for item in fresh for path, sha in item.objects}
-            placed = [sha for sha in staged if not self.objects.has(sha)]
+            paths = {sha: path for item in fresh for path, sha in item.objects}
+            placed = [sha for sha in paths if not self.objects.has(sha)]
             # Recorded before any object appears, so recovery can take them all back.
             _write_synced(journal, {"log_ids": [s.row["log_id"] for s in fresh], "placed": placed})
             for sha in placed:
-                self.objects.place(staged[sha], sha)
+                self.objects.place(paths[sha], sha)
             # Segments first: until the log rows land they point at no log, and readers join
             # on logs; a retry after a kill skips the ids already there.
             self._append_segments([seg for s in fresh for seg in s.segments], description)

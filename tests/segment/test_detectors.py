@@ -201,3 +201,37 @@ def test_taxel_contacts_use_the_sum_of_a_foots_normal_taxels() -> None:
     assert [(r.member, r.start_index, r.end_index) for r in rows] == [
         ("lf", s, s + 50) for s in range(50, n, 100)
     ]
+
+
+def test_travel_channel_gives_slip_per_wheel_where_dgps_gives_the_ground_speed() -> None:
+    from terrainlog.segment.travel import derive_travel
+
+    n, rate = 2000, 100.0
+    t = np.arange(n) / rate
+    wheels = np.vstack([np.full(n, 1.0), np.full(n, 0.5)])  # left spins, right rolls
+    east = 0.4 * t  # the body moves at 0.4 m/s
+    signals = ArraySignals(
+        rate,
+        n,
+        0,
+        {
+            "wheels": (["left.linear_speed", "right.linear_speed"], wheels, np.ones(n, bool)),
+            "gnss": (["east", "north"], np.vstack([east, np.zeros(n)]), np.ones(n, bool)),
+        },
+    )
+    spec = PatchSpec(speed_fields=("left.linear_speed", "right.linear_speed"))
+    fields, units, values, valid = derive_travel(signals, spec)
+    assert fields == [
+        "distance",
+        "speed",
+        "left.slip",
+        "left.high_slip",
+        "right.slip",
+        "right.high_slip",
+    ]
+    assert units[:2] == ["m", "m/s"] and valid.all()
+    inner = slice(100, -100)  # away from the speed filter's edges
+    np.testing.assert_allclose(values[0, -1], 0.75 * (n - 1) / rate)
+    np.testing.assert_allclose(values[2, inner], 1 - 0.4 / 1.0, atol=1e-6)  # accelerating
+    np.testing.assert_allclose(values[4, inner], 1 - 0.4 / 0.5, atol=1e-6)
+    assert (values[3, inner] == 1.0).all() and (values[5, inner] == 0.0).all()

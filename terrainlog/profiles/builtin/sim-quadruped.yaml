@@ -119,3 +119,24 @@ types:
     float64[] velocity
     float64[] effort
     float64[] current
+# Run at ingest: stance phases by both rules, 0.3 m patches of the DGPS track, 2.56 s windows.
+segments:
+  - kind: contact
+    rule: force_threshold
+    channel: wrench
+    field: force.z
+    high: 3.0
+    low: 1.5
+  - kind: contact
+    rule: accel_sign
+    channel: leg_accel
+    field: x
+    window: 5
+    savgol_window: 9
+    savgol_order: 3
+  - kind: patch
+    source: gnss
+    length_m: 0.3
+  - kind: window
+    length_s: 2.56
+    stride_s: 1.28
