@@ -56,7 +56,20 @@ def object_paths(store_root: Path) -> list[Path]:
 
 
 def read_terrainlog(paths: list[Path]) -> tuple[int, int]:
-    """Every channel of every file with NormalizedLog.read; (time steps, values)."""
+    """Every channel of every file with NormalizedLog.read_all (one pass); (steps, values)."""
+    from terrainlog.normalized import NormalizedLog
+
+    steps = values = 0
+    for path in paths:
+        with NormalizedLog(path) as log:
+            for samples in log.read_all().values():
+                steps += samples.values.shape[1]
+                values += samples.values.size
+    return steps, values
+
+
+def read_per_channel(paths: list[Path]) -> tuple[int, int]:
+    """Every channel of every file with one NormalizedLog.read call each; (steps, values)."""
     from terrainlog.normalized import NormalizedLog
 
     steps = values = 0
@@ -321,6 +334,7 @@ def main() -> None:
         print(f"{len(paths)} normalised logs, {file_bytes / 1e6:.1f} MB")
 
         t_tl, (steps, values) = best_of(args.repeat, lambda: read_terrainlog(paths))
+        t_each, _ = best_of(args.repeat, lambda: read_per_channel(paths))
         t_raw, _ = best_of(args.repeat, lambda: read_raw(paths))
         t_mcap, _ = best_of(args.repeat, lambda: read_mcap_only(paths))
         t_direct, (d_steps, d_values) = best_of(args.repeat, lambda: read_direct(paths))
@@ -351,7 +365,8 @@ def main() -> None:
         r = n_steps / seconds
         rows.append((name, n_steps, r, n_values / seconds, seconds, r / json_rate, r / raw_rate))
 
-    row("NormalizedLog.read (terrainlog)", steps, values, t_tl)
+    row("NormalizedLog.read_all (terrainlog)", steps, values, t_tl)
+    row("NormalizedLog.read, per channel", steps, values, t_each)
     row("baseline: raw bytes, f.read()", steps, values, t_raw)
     row("baseline: one JSON message per sample", j_steps, j_values, t_json)
     row("  diag: mcap iter_messages, no decode", steps, values, t_mcap)

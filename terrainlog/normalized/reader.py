@@ -7,8 +7,9 @@ by another terrainlog version still reads as long as its schema does.
 from __future__ import annotations
 
 import json
-from collections.abc import Iterator
+from collections.abc import Callable, Iterator
 from dataclasses import dataclass
+from functools import lru_cache
 from pathlib import Path
 from types import TracebackType
 from typing import IO, Any
@@ -19,7 +20,9 @@ from mcap.exceptions import McapError
 from mcap.reader import make_reader
 from rosbags.typesys import Stores, get_types_from_msg, get_typestore
 
+from terrainlog.channels import schema_text as schema_text_of
 from terrainlog.errors import SourceError
+from terrainlog.normalized.blocks import BlockDecoder
 from terrainlog.normalized.format import (
     META_CHANNELS,
     META_RESAMPLE,
@@ -76,10 +79,15 @@ class NormalizedLog:
             self._file.close()
             raise
         self._summary = summary
-        self._typestore = get_typestore(Stores.EMPTY)
-        for schema in summary.schemas.values():
-            if schema.encoding == "ros2msg" and schema.name == SAMPLE_BLOCK_TYPE:
-                self._typestore.register(get_types_from_msg(schema.data.decode(), schema.name))
+        block_schema = next(
+            (
+                s.data.decode()
+                for s in summary.schemas.values()
+                if s.encoding == "ros2msg" and s.name == SAMPLE_BLOCK_TYPE
+            ),
+            None,
+        )
+        self._decode = _decoder_for(block_schema)
         for name, raw in self.metadata.get(META_CHANNELS, {}).items():
             layout = json.loads(raw)
             self.channels[name] = ChannelInfo(
@@ -116,16 +124,35 @@ class NormalizedLog:
     def _time_of(self, index: int) -> int:
         return self.clock_start_ns + round(index * 1e9 / self.rate_hz)
 
-    def _block_messages(self, channel: str, begin: int, end: int) -> Iterator[bytes]:
+    def _blocks(
+        self, channels: list[str], begin: int | None, end: int | None
+    ) -> Iterator[tuple[str, Any]]:
+        """Decoded blocks of `channels`, in file order (blocks know their own place)."""
+        topics = {topic_of(c): c for c in channels}
         try:
-            for _schema, _ch, message in self._reader.iter_messages(
-                topics=[topic_of(channel)], starting_at=begin, ending_before=end
+            for _schema, ch, message in self._reader.iter_messages(
+                topics=list(topics), starting_at=begin, ending_before=end, log_time_order=False
             ):
-                yield message.data
+                yield topics[ch.topic], self._decode(message.data)
         except Exception as exc:  # CRC mismatch, bad compression, cut records
             raise SourceError(
                 self.path, f"normalised MCAP is damaged: {type(exc).__name__}: {exc}"
             ) from exc
+
+    def _check(self, channel: str, fields: list[str] | None) -> tuple[list[str], list[int]]:
+        if channel not in self.channels:
+            raise KeyError(
+                f"{self.path}: no channel {channel!r}; it holds: {', '.join(self.channels)}"
+            )
+        info = self.channels[channel]
+        wanted = list(info.fields) if fields is None else list(fields)
+        missing = [f for f in wanted if f not in info.fields]
+        if missing:
+            raise KeyError(
+                f"{self.path}: channel {channel} has no field {missing[0]!r}; "
+                f"it has: {', '.join(info.fields)}"
+            )
+        return wanted, [info.fields.index(f) for f in wanted]
 
     def read(
         self,
@@ -135,38 +162,67 @@ class NormalizedLog:
         stop: int | None = None,
     ) -> Samples:
         """Clock samples start..stop of `channel` (all its fields unless `fields` names some)."""
-        if channel not in self.channels:
-            raise KeyError(
-                f"{self.path}: no channel {channel!r}; it holds: {', '.join(self.channels)}"
-            )
-        info = self.channels[channel]
+        return self.read_many({channel: fields}, start, stop)[channel]
+
+    def read_all(self) -> dict[str, Samples]:
+        """Every channel, whole, in one pass over the file."""
+        return self.read_many(dict.fromkeys(self.channels))
+
+    def read_many(
+        self,
+        channels: dict[str, list[str] | None],
+        start: int = 0,
+        stop: int | None = None,
+    ) -> dict[str, Samples]:
+        """Samples start..stop of several channels ({channel: fields or None}), in one pass."""
         stop = self.sample_count if stop is None else min(stop, self.sample_count)
-        wanted = list(info.fields) if fields is None else list(fields)
-        missing = [f for f in wanted if f not in info.fields]
-        if missing:
-            raise KeyError(
-                f"{self.path}: channel {channel} has no field {missing[0]!r}; "
-                f"it has: {', '.join(info.fields)}"
-            )
-        rows = [info.fields.index(f) for f in wanted]
         n = max(stop - start, 0)
-        values = np.full((len(rows), n), np.nan)
-        valid = np.zeros(n, dtype=bool)
+        out: dict[str, Samples] = {}
+        rows: dict[str, list[int] | None] = {}
+        for channel, fields in channels.items():
+            wanted, index = self._check(channel, fields)
+            whole = index == list(range(len(self.channels[channel].fields)))
+            rows[channel] = None if whole else index
+            out[channel] = Samples(
+                channel, wanted, start, np.full((len(index), n), np.nan), np.zeros(n, dtype=bool)
+            )
         if n == 0:
-            return Samples(channel, wanted, start, values, valid)
-        assert self._file is not None
-        # A block starting before `start` may still hold samples of it: blocks are about a
-        # second long, so look back by the longest block in the file (recorded at write time).
+            return out
+        whole_log = start == 0 and stop == self.sample_count
+        # A block starting before `start` may still hold samples of it: look back by the
+        # block length recorded at write time.
         lookback = int(self.resample_info().get("block_samples", 0))
-        begin = self._time_of(max(start - lookback, 0))
-        end = self._time_of(stop)
-        for data in self._block_messages(channel, begin, end):
-            block: Any = self._typestore.deserialize_cdr(data, SAMPLE_BLOCK_TYPE)
+        begin = None if whole_log else self._time_of(max(start - lookback, 0))
+        end = None if whole_log else self._time_of(stop)
+        for channel, block in self._blocks(list(channels), begin, end):
             first, count = int(block.first_index), int(block.sample_count)
             lo, hi = max(first, start), min(first + count, stop)
             if lo >= hi:
                 continue
             table = block.values.reshape(len(block.fields), count)
-            values[:, lo - start : hi - start] = table[rows, lo - first : hi - first]
-            valid[lo - start : hi - start] = block.valid[lo - first : hi - first].astype(bool)
-        return Samples(channel, wanted, start, values, valid)
+            pick = rows[channel]
+            part = (
+                table[:, lo - first : hi - first]
+                if pick is None
+                else table[pick, lo - first : hi - first]
+            )
+            target = out[channel]
+            target.values[:, lo - start : hi - start] = part
+            target.valid[lo - start : hi - start] = block.valid[lo - first : hi - first]
+        return out
+
+
+@lru_cache(maxsize=16)
+def _decoder_for(schema_text: str | None) -> Callable[[bytes], Any]:
+    """terrainlog's own fast decoder for its own schema; rosbags for any other text."""
+    if schema_text is None:
+        return _no_blocks
+    if schema_text == schema_text_of(SAMPLE_BLOCK_TYPE):
+        return BlockDecoder().decode
+    store = get_typestore(Stores.EMPTY)
+    store.register(get_types_from_msg(schema_text, SAMPLE_BLOCK_TYPE))
+    return lambda data: store.deserialize_cdr(data, SAMPLE_BLOCK_TYPE)
+
+
+def _no_blocks(data: bytes) -> Any:
+    raise ValueError("the file has no SampleBlock schema")

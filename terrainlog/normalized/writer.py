@@ -76,7 +76,8 @@ class NormalizedWriter:
 
     def __enter__(self) -> NormalizedWriter:
         self._file = self.path.open("wb")
-        self._writer = Writer(self._file, compression=CompressionType.ZSTD, chunk_size=1 << 20)
+        # lz4: 10% larger than zstd on float data, but 30% faster to read back (bench/).
+        self._writer = Writer(self._file, compression=CompressionType.LZ4, chunk_size=1 << 20)
         self._writer.start(profile="ros2", library=f"terrainlog format {FORMAT_VERSION}")
         schema_id = self._writer.register_schema(
             name=SAMPLE_BLOCK_TYPE, encoding="ros2msg", data=schema_text(SAMPLE_BLOCK_TYPE).encode()

@@ -1,0 +1,47 @@
+"""terrainlog's own SampleBlock decoder agrees with rosbags on any block."""
+
+from __future__ import annotations
+
+import numpy as np
+from hypothesis import given, settings
+from hypothesis import strategies as st
+
+from terrainlog.channels import SAMPLE_BLOCK_TYPE
+from terrainlog.normalized.blocks import BlockDecoder
+from terrainlog.normalized.format import block_typestore
+
+NAME = st.text(alphabet="abcdefghijklmnopqrstuvwxyz._0123456789", min_size=1, max_size=30)
+
+
+@settings(max_examples=150, deadline=None)
+@given(
+    fields=st.lists(NAME, min_size=1, max_size=12),
+    count=st.integers(1, 300),
+    first=st.integers(0, 2**40),
+    start=st.integers(-(2**62), 2**62),
+    seed=st.integers(0, 1000),
+)
+def test_decoder_matches_rosbags(
+    fields: list[str], count: int, first: int, start: int, seed: int
+) -> None:
+    store = block_typestore()
+    rng = np.random.default_rng(seed)
+    msg = store.types[SAMPLE_BLOCK_TYPE](
+        clock_start_ns=start,
+        rate_hz=float(rng.uniform(1, 1000)),
+        first_index=first,
+        sample_count=count,
+        fields=fields,
+        units=["m/s^2"] * len(fields),
+        values=rng.normal(size=len(fields) * count),
+        valid=rng.integers(0, 2, count, np.uint8),
+    )
+    data = bytes(store.serialize_cdr(msg, SAMPLE_BLOCK_TYPE))
+    reference = store.deserialize_cdr(data, SAMPLE_BLOCK_TYPE)
+    decoder = BlockDecoder()
+    for _ in range(2):  # the second decode takes the cached field list
+        block = decoder.decode(data)
+        assert block.fields == list(reference.fields)
+        assert (block.first_index, block.sample_count) == (first, count)
+        np.testing.assert_array_equal(block.values.ravel(), reference.values)
+        np.testing.assert_array_equal(block.valid, reference.valid)
