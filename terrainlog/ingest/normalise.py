@@ -66,8 +66,8 @@ def _check_gravity(series: CleanSeries, profile: Profile, path: Path) -> None:
     if not all(n in series.raw.fields for n in names) or len(series.t_ns) == 0:
         return
     cols = [series.raw.fields.index(n) for n in names]
-    step = max(1, len(series.t_ns) // 100_000)
-    sample = series.values(0, len(series.t_ns))[::step][:, cols]
+    step = max(1, min(len(series.t_ns), 200_000) // 100_000)
+    sample = series.values(0, min(len(series.t_ns), 200_000))[::step][:, cols]  # bounded
     norm = float(np.median(np.linalg.norm(sample, axis=1)))
     low, high = GRAVITY_RANGE
     if not low <= norm <= high:

@@ -15,10 +15,56 @@ from typing import BinaryIO
 import numpy as np
 import numpy.typing as npt
 
-__all__ = ["RawSeries", "SeriesBuilder"]
+__all__ = ["RawSeries", "SeriesBuilder", "SpilledValues"]
 
 F64 = npt.NDArray[np.float64]
 I64 = npt.NDArray[np.int64]
+
+
+class SpilledValues:
+    """A (rows, fields) float64 array in a file, read on demand.
+
+    Unlike a memmap, the pages it reads do not stay resident in the process, so walking a
+    series of several GB keeps memory flat. Supports the indexing ingest uses: row slices and
+    integer row arrays.
+    """
+
+    dtype = np.dtype(np.float64)
+    ndim = 2
+
+    def __init__(self, path: Path, rows: int, width: int) -> None:
+        self.path = path
+        self.shape = (rows, width)
+
+    def __len__(self) -> int:
+        return self.shape[0]
+
+    def _span(self, start: int, stop: int) -> F64:
+        rows, width = self.shape
+        start, stop = max(start, 0), min(stop, rows)
+        count = max(stop - start, 0) * width
+        data = np.fromfile(self.path, dtype=np.float64, count=count, offset=start * width * 8)
+        return data.reshape(-1, width)
+
+    def __getitem__(self, key: object) -> F64:
+        if isinstance(key, tuple):  # rows first, then anything numpy takes for columns
+            rows: F64 = self[key[0]]
+            return np.asarray(rows[(slice(None), *key[1:])], dtype=np.float64)
+        if isinstance(key, slice):
+            start, stop, step = key.indices(self.shape[0])
+            return self._span(start, stop)[::step] if step > 0 else np.asarray(self)[key]
+        index = np.asarray(key)
+        if index.dtype == bool:
+            index = np.flatnonzero(index)
+        if index.size == 0:
+            return np.empty((0, self.shape[1]))
+        lo, hi = int(index.min()), int(index.max()) + 1
+        picked: F64 = self._span(lo, hi)[index - lo]
+        return picked
+
+    def __array__(self, dtype: npt.DTypeLike | None = None, copy: bool | None = None) -> F64:
+        data = self._span(0, self.shape[0])
+        return data if dtype is None else np.asarray(data, dtype=dtype)
 
 
 @dataclass
@@ -29,7 +75,7 @@ class RawSeries:
     fields: list[str]
     units: list[str]
     t_ns: I64
-    values: F64  # may be a read-only memmap
+    values: F64  # or SpilledValues, which reads from disk what is sliced
     origin: str  # the file or topic it came from
     categorical: bool = False
     labels: list[str] = field(default_factory=list)  # code i means labels[i]; -1 unlabelled
@@ -52,6 +98,8 @@ class SeriesBuilder:
         categorical: bool = False,
         chunk_rows: int = 8192,
         memory_limit: int = 32 << 20,
+        scale: F64 | None = None,
+        offset: F64 | None = None,
     ) -> None:
         self.channel = channel
         self.fields = list(fields)
@@ -60,6 +108,8 @@ class SeriesBuilder:
         self.categorical = categorical
         self.labels: list[str] = []
         self._spill_path = spill_path
+        self._scale = scale  # applied to appended rows (unit conversion), per field
+        self._offset = offset
         self._chunk_rows = chunk_rows
         self._memory_limit = memory_limit
         self._rows: list[Sequence[float]] = []
@@ -85,6 +135,10 @@ class SeriesBuilder:
             return
         t = np.asarray(self._row_t, dtype=np.int64)
         v = np.asarray(self._rows, dtype=np.float64).reshape(len(self._rows), len(self.fields))
+        if self._scale is not None:
+            v *= self._scale
+        if self._offset is not None:
+            v += self._offset
         self._rows, self._row_t = [], []
         self._add_chunk(t, v)
 
@@ -108,7 +162,7 @@ class SeriesBuilder:
         t = np.concatenate(self._t_chunks) if self._t_chunks else np.empty(0, np.int64)
         if self._spill is not None:
             self._spill.close()
-            values: F64 = np.memmap(self._spill_path, dtype=np.float64, mode="r", shape=(n, width))
+            values: F64 = SpilledValues(self._spill_path, n, width)  # type: ignore[assignment]
         elif self._v_chunks:
             values = np.concatenate(self._v_chunks)
         else:

@@ -51,7 +51,7 @@ from rosbags.typesys import get_types_from_msg
 from terrainlog.cli import main
 from terrainlog.errors import SourceError
 from terrainlog.ingest import LogOutcome, discover, ingest
-from terrainlog.ingest.series import SeriesBuilder
+from terrainlog.ingest.series import SeriesBuilder, SpilledValues
 from terrainlog.normalized import NormalizedLog
 from terrainlog.profiles import load_profile
 from terrainlog.store import Store
@@ -643,7 +643,7 @@ def test_series_builder_spills_past_its_memory_limit(tmp_path: Path) -> None:
     builder.extend(t[3000:], rows[3000:])
     series = builder.finish()
     assert spill.stat().st_size == rows.nbytes  # every value went to disk
-    assert isinstance(series.values, np.memmap)
+    assert isinstance(series.values, SpilledValues)  # read from disk on demand
     np.testing.assert_array_equal(series.t_ns, t)
     np.testing.assert_array_equal(np.asarray(series.values), rows)
 
@@ -665,3 +665,28 @@ def test_messages_are_built_with_rosbags_types() -> None:
     assert msg.linear_acceleration.x == pytest.approx(0.5 * math.sin(2 * math.pi * 0.125))
     assert msg.header.stamp.sec * 10**9 + msg.header.stamp.nanosec == T0_NS + 125_000_000
     assert msg.orientation_covariance.shape == (9,)
+
+
+SCALED_PROFILE = """\
+name: scaled
+format: bag
+checks: {gravity: false}
+channels:
+  imu:
+    from: {type: sensor_msgs/msg/Imu}
+    fields:
+      linear_acceleration.x: {path: linear_acceleration.x, unit: g}
+      angular_velocity.z: {path: angular_velocity.z, unit: deg/s, scale: 2.0, offset: 1.5}
+"""
+
+
+def test_units_scale_and_offset_convert_bag_values(tmp_path: Path, store: Store) -> None:
+    bag = write_rosbag2(tmp_path / "run", "mcap", [IMU])
+    plain = ingest_one(store, bag)  # ros2-generic: the bag's numbers as they are
+    scaled = ingest_one(store, bag, str(write_profile(tmp_path / "s.yaml", SCALED_PROFILE)))
+    with open_log(store, plain.log_id) as a, open_log(store, scaled.log_id) as b:
+        raw = a.read("imu", ["linear_acceleration.x", "angular_velocity.z"])
+        got = b.read("imu", ["linear_acceleration.x", "angular_velocity.z"])
+    assert np.ptp(raw.values[1][raw.valid]) > 0.1  # a moving signal: the check can fail
+    np.testing.assert_allclose(got.values[0], raw.values[0] * 9.80665, rtol=1e-12)
+    np.testing.assert_allclose(got.values[1], raw.values[1] * np.pi / 180 * 2.0 + 1.5, rtol=1e-12)

@@ -20,6 +20,7 @@ from pathlib import Path
 from typing import IO, Any
 
 import numpy as np
+import numpy.typing as npt
 from mcap.reader import McapReader, NonSeekingReader, make_reader
 from mcap.records import Channel as McapChannel
 from mcap.records import Schema as McapSchema
@@ -114,6 +115,10 @@ class _Extractor:
             self._sources.append(f.source)
             self._factors.append((f.factor, f.offset))
         self._profile = profile
+        plain = not self.is_json and all("[" not in src for src in self._sources)
+        self._all: Getter | None = (
+            operator.attrgetter(*self._sources) if plain and self._sources else None
+        )
 
     def fail(self, path: Path, exc: Exception, msg: Any) -> SourceError:
         return SourceError(
@@ -152,12 +157,22 @@ class _Extractor:
         except FIELD_ERRORS as exc:
             raise self.fail(path, exc, msg) from exc
 
+    def scale_offset(self) -> tuple[npt.NDArray[np.float64], npt.NDArray[np.float64]]:
+        """Unit factors and offsets of every field, applied to whole chunks of rows."""
+        pairs = [*self._factors, *((f.factor, f.offset) for _, f, _ in self._by_name)]
+        return (
+            np.array([a for a, _ in pairs], dtype=np.float64),
+            np.array([b for _, b in pairs], dtype=np.float64),
+        )
+
     def row(self, msg: Any, path: Path) -> list[float]:
+        """The raw (unconverted) values of one message, in field order."""
         try:
-            out = [
-                float(g(msg)) * a + b
-                for g, (a, b) in zip(self._getters, self._factors, strict=True)
-            ]
+            if self._all is not None:  # every path plain: one C-level attrgetter call
+                got = self._all(msg)
+                out = list(map(float, got)) if len(self._getters) > 1 else [float(got)]
+            else:
+                out = [float(g(msg)) for g in self._getters]
             if self._names_of is not None:
                 out.extend(self._named(msg))
         except FIELD_ERRORS as exc:
@@ -166,16 +181,16 @@ class _Extractor:
 
     def _named(self, msg: Any) -> list[float]:
         assert self._names_of is not None
-        names = tuple(str(n) for n in self._names_of(msg))
+        names = tuple(self._names_of(msg))
         index = self._index_cache.get(names)
         if index is None:
-            where = {n: i for i, n in enumerate(names)}
+            where = {str(n): i for i, n in enumerate(names)}
             index = [where.get(name, -1) for name, _, _ in self._by_name]
             self._index_cache[names] = index
         out = []
-        for (_, f, getter), i in zip(self._by_name, index, strict=True):
+        for (_, _f, getter), i in zip(self._by_name, index, strict=True):
             array = getter(msg)
-            out.append(float(array[i]) * f.factor + f.offset if 0 <= i < len(array) else math.nan)
+            out.append(float(array[i]) if 0 <= i < len(array) else math.nan)
         return out
 
 
@@ -198,6 +213,16 @@ def _part(obj: Any, *names: str) -> Any:
 
 def _stamp_ns(msg: Any, log_ns: int) -> int:
     """The header stamp of a message, or its log time when it has none (or a zero stamp)."""
+    try:  # the common case first: a decoded ROS message with a std_msgs/Header
+        stamp = msg.header.stamp
+        ns = stamp.sec * 1_000_000_000 + stamp.nanosec
+    except AttributeError:
+        return _stamp_any(msg, log_ns)
+    return ns if ns > 0 else log_ns
+
+
+def _stamp_any(msg: Any, log_ns: int) -> int:
+    """_stamp_ns for JSON messages and other spellings of a stamp (secs, nsec, nsecs)."""
     header = _part(msg, "header")
     stamp = None if header is None else _part(header, "stamp")
     if stamp is None:
@@ -605,8 +630,15 @@ def read_bag_log(log: SourceLog, profile: Profile, spill_dir: Path) -> ReadResul
             if builder is None:
                 ex.start(msg, log.path)
                 units = [canonical(ex.spec.name).unit_of(f) or "" for f in ex.fields]
+                scale, offset = ex.scale_offset()
                 builder = builders[key] = SeriesBuilder(
-                    ex.spec.name, ex.fields, units, ex.topic.topic, spill_dir / f"{key}.f64"
+                    ex.spec.name,
+                    ex.fields,
+                    units,
+                    ex.topic.topic,
+                    spill_dir / f"{key}.f64",
+                    scale=None if (scale == 1).all() else scale,
+                    offset=None if (offset == 0).all() else offset,
                 )
             stamp = _stamp_ns(msg, log_ns) if use_header else log_ns
             builder.append(stamp, ex.row(msg, log.path))
