@@ -10,11 +10,12 @@ from __future__ import annotations
 
 import struct
 from dataclasses import dataclass
+from functools import lru_cache
 
 import numpy as np
 import numpy.typing as npt
 
-__all__ = ["BlockDecoder", "DecodedBlock", "decode_block"]
+__all__ = ["BlockDecoder", "DecodedBlock", "decode_block", "encode_block"]
 
 _HEAD = struct.Struct("<qdQI")  # clock_start_ns, rate_hz, first_index, sample_count
 _U32 = struct.Struct("<I")
@@ -83,3 +84,53 @@ class BlockDecoder:
 def decode_block(data: bytes) -> DecodedBlock:
     """One little-endian CDR SampleBlock, as numpy views of `data`."""
     return BlockDecoder().decode(data)
+
+
+def _pad(buffer: bytearray, alignment: int) -> None:
+    buffer.extend(b"\0" * (-(len(buffer) - _BASE) % alignment))
+
+
+def _encode_strings(buffer: bytearray, items: list[str]) -> None:
+    _pad(buffer, 4)
+    buffer.extend(_U32.pack(len(items)))
+    for item in items:
+        raw = item.encode()
+        _pad(buffer, 4)
+        buffer.extend(_U32.pack(len(raw) + 1))
+        buffer.extend(raw + b"\0")
+
+
+@lru_cache(maxsize=256)
+def _names_bytes(fields: tuple[str, ...], units: tuple[str, ...]) -> bytes:
+    """The CDR of the two string lists, which follow the 28-byte head (4-aligned there)."""
+    buffer = bytearray(_BASE + _HEAD.size)
+    _encode_strings(buffer, list(fields))
+    _encode_strings(buffer, list(units))
+    return bytes(buffer[_BASE + _HEAD.size :])
+
+
+def encode_block(
+    values: npt.NDArray[np.float64],
+    valid: npt.NDArray[np.uint8],
+    *,
+    clock_start_ns: int,
+    rate_hz: float,
+    first_index: int,
+    fields: tuple[str, ...],
+    units: tuple[str, ...],
+) -> bytes:
+    """A SampleBlock as little-endian CDR, byte for byte what rosbags would write."""
+    count = int(valid.shape[0])
+    buffer = bytearray(b"\x00\x01\x00\x00")
+    buffer.extend(_HEAD.pack(clock_start_ns, rate_hz, first_index, count))
+    buffer.extend(_names_bytes(fields, units))
+    flat = np.ascontiguousarray(values, dtype="<f8").reshape(-1)
+    _pad(buffer, 4)
+    buffer.extend(_U32.pack(flat.size))
+    if flat.size:
+        _pad(buffer, 8)
+        buffer.extend(flat.tobytes())
+    _pad(buffer, 4)
+    buffer.extend(_U32.pack(count))
+    buffer.extend(np.ascontiguousarray(valid, dtype=np.uint8).tobytes())
+    return bytes(buffer)

@@ -14,6 +14,7 @@ import numpy.typing as npt
 from mcap.writer import CompressionType, Writer
 
 from terrainlog.channels import schema_dir, schema_text
+from terrainlog.normalized.blocks import encode_block
 from terrainlog.normalized.format import (
     FORMAT_VERSION,
     META_CHANNELS,
@@ -67,7 +68,6 @@ class NormalizedWriter:
         self.profile_text = profile_text
         self.viewer_topics = viewer_topics
         self._store = block_typestore()
-        self._block_class = self._store.types[SAMPLE_BLOCK_TYPE]
         self._file: IO[bytes] | None = None
         self._writer: Writer | None = None
         self._channel_ids: dict[str, int] = {}
@@ -160,23 +160,18 @@ class NormalizedWriter:
     ) -> None:
         assert self._writer is not None
         layout = self.layouts[channel]
-        count = int(valid.shape[0])
-        message = self._block_class(
+        stamp = self.time_of(first_index)
+        data = encode_block(
+            values,
+            valid,
             clock_start_ns=self.clock_start_ns,
             rate_hz=self.rate_hz,
             first_index=first_index,
-            sample_count=count,
-            fields=layout.fields,
-            units=layout.units,
-            values=np.ascontiguousarray(values, dtype=np.float64).reshape(-1),
-            valid=np.ascontiguousarray(valid, dtype=np.uint8),
+            fields=tuple(layout.fields),
+            units=tuple(layout.units),
         )
-        stamp = self.time_of(first_index)
         self._writer.add_message(
-            channel_id=self._channel_ids[channel],
-            log_time=stamp,
-            publish_time=stamp,
-            data=bytes(self._store.serialize_cdr(message, SAMPLE_BLOCK_TYPE)),
+            channel_id=self._channel_ids[channel], log_time=stamp, publish_time=stamp, data=data
         )
         if self._viewer_id is not None and channel == "imu":
             self._add_viewer_imu(layout, first_index, values, valid)

@@ -10,6 +10,7 @@ staging folders whose owner is gone.
 from __future__ import annotations
 
 import fcntl
+import hashlib
 import json
 import os
 import shutil
@@ -17,6 +18,7 @@ import uuid
 from collections.abc import Iterator
 from contextlib import contextmanager
 from dataclasses import dataclass, field
+from datetime import UTC, datetime
 from pathlib import Path
 from typing import Any
 
@@ -25,9 +27,9 @@ import pyarrow.compute as pc
 
 from terrainlog.errors import StoreError
 from terrainlog.store.objects import ObjectStore
-from terrainlog.store.tables import LOGS_SCHEMA, SEGMENTS_SCHEMA, Table
+from terrainlog.store.tables import LABELS_SCHEMA, LOGS_SCHEMA, SEGMENTS_SCHEMA, Table
 
-__all__ = ["DEFAULT_STORE", "StagedLog", "Store"]
+__all__ = ["DEFAULT_STORE", "StagedLog", "Store", "source_event_id"]
 
 DEFAULT_STORE = Path("terrainlog-store")
 MARKER = "terrainlog-store.json"
@@ -49,6 +51,7 @@ class Store:
         self.objects = ObjectStore(root)
         self.logs = Table(root / "tables" / "logs", LOGS_SCHEMA)
         self.segments = Table(root / "tables" / "segments", SEGMENTS_SCHEMA)
+        self.labels = Table(root / "tables" / "labels", LABELS_SCHEMA)
 
     @staticmethod
     def exists(root: Path) -> bool:
@@ -176,7 +179,37 @@ class Store:
         unique = list({r["segment_id"]: r for r in fresh}.values())
         if unique:
             self.segments.append(unique, description)
+            self._append_source_labels(unique, description)
         return len(unique)
+
+    def _append_source_labels(self, segments: list[dict[str, Any]], description: str) -> None:
+        """The labels that came with the logs become `source` events (ids derived from the
+        segment and label, so a retried commit adds none twice)."""
+        now = datetime.now(UTC)
+        events = [
+            {
+                "event_id": source_event_id(seg["segment_id"], seg["label"]),
+                "segment_id": seg["segment_id"],
+                "label": seg["label"],
+                "author": "source",
+                "time": now,
+                "origin": "source",
+                "confidence": seg["purity"],
+                "note": None,
+                "attributes": None,
+            }
+            for seg in segments
+            if seg.get("label")
+        ]
+        if events:
+            have = set(self.labels.read().column("event_id").to_pylist())
+            events = [e for e in events if e["event_id"] not in have]
+        if events:
+            self.labels.append(events, f"{description}: source labels")
+
+
+def source_event_id(segment_id: str, label: str) -> str:
+    return hashlib.sha256(f"terrainlog-source-label|{segment_id}|{label}".encode()).hexdigest()[:16]
 
 
 def _write_synced(path: Path, data: dict[str, Any]) -> None:

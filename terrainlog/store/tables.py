@@ -8,7 +8,7 @@ from typing import Any
 import pyarrow as pa
 from deltalake import DeltaTable, write_deltalake
 
-__all__ = ["LOGS_SCHEMA", "SEGMENTS_SCHEMA", "Table"]
+__all__ = ["LABELS_SCHEMA", "LOGS_SCHEMA", "SEGMENTS_SCHEMA", "Table"]
 
 LOGS_SCHEMA = pa.schema(
     [
@@ -70,6 +70,22 @@ SEGMENTS_SCHEMA = pa.schema(
         pa.field("params", pa.string(), nullable=False),
         pa.field("label", pa.string(), nullable=True),
         pa.field("purity", pa.float64(), nullable=True),
+    ]
+)
+
+# Append-only label events. The current label of a segment is its latest event (by time, then
+# event_id); an event with a null label clears it. History is never rewritten.
+LABELS_SCHEMA = pa.schema(
+    [
+        pa.field("event_id", pa.string(), nullable=False),
+        pa.field("segment_id", pa.string(), nullable=False),
+        pa.field("label", pa.string(), nullable=True),  # null: the label is cleared
+        pa.field("author", pa.string(), nullable=False),
+        pa.field("time", pa.timestamp("us", tz="UTC"), nullable=False),
+        pa.field("origin", pa.string(), nullable=False),  # source | human | model:<run id>
+        pa.field("confidence", pa.float64(), nullable=True),
+        pa.field("note", pa.string(), nullable=True),
+        pa.field("attributes", pa.string(), nullable=True),  # JSON {name: value} (softness…)
     ]
 )
 

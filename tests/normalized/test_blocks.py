@@ -7,7 +7,7 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from terrainlog.channels import SAMPLE_BLOCK_TYPE
-from terrainlog.normalized.blocks import BlockDecoder
+from terrainlog.normalized.blocks import BlockDecoder, encode_block
 from terrainlog.normalized.format import block_typestore
 
 NAME = st.text(alphabet="abcdefghijklmnopqrstuvwxyz._0123456789", min_size=1, max_size=30)
@@ -45,3 +45,43 @@ def test_decoder_matches_rosbags(
         assert (block.first_index, block.sample_count) == (first, count)
         np.testing.assert_array_equal(block.values.ravel(), reference.values)
         np.testing.assert_array_equal(block.valid, reference.valid)
+
+
+@settings(max_examples=100, deadline=None)
+@given(
+    fields=st.lists(NAME, min_size=1, max_size=8),
+    count=st.integers(1, 200),
+    first=st.integers(0, 2**40),
+    seed=st.integers(0, 1000),
+)
+def test_encoder_writes_what_rosbags_writes(
+    fields: list[str], count: int, first: int, seed: int
+) -> None:
+    store = block_typestore()
+    rng = np.random.default_rng(seed)
+    values = rng.normal(size=(len(fields), count))
+    valid = rng.integers(0, 2, count, np.uint8)
+    units = [f"u{i}" * (i % 3 + 1) for i in range(len(fields))]
+    msg = store.types[SAMPLE_BLOCK_TYPE](
+        clock_start_ns=-7,
+        rate_hz=123.5,
+        first_index=first,
+        sample_count=count,
+        fields=fields,
+        units=units,
+        values=values.ravel(),
+        valid=valid,
+    )
+    expected = bytes(store.serialize_cdr(msg, SAMPLE_BLOCK_TYPE))
+    assert (
+        encode_block(
+            values,
+            valid,
+            clock_start_ns=-7,
+            rate_hz=123.5,
+            first_index=first,
+            fields=tuple(fields),
+            units=tuple(units),
+        )
+        == expected
+    )
