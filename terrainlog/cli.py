@@ -151,6 +151,33 @@ def _parser() -> argparse.ArgumentParser:
     sim.add_argument("--seed", type=int, default=0)
     sim.add_argument("--storage", choices=["mcap", "sqlite3"], default="mcap")
 
+    store_cmd = sub.add_parser(
+        "store",
+        help="check the store and its history",
+        description="Verify the store or show how its tables grew.",
+    )
+    ssub = store_cmd.add_subparsers(dest="store_command", required=True, metavar="ACTION")
+    ver = ssub.add_parser(
+        "verify",
+        help="check every object, row, segment and label",
+        description="Check that every object a table names is present with the right bytes, "
+        "every normalised file reads with its CRCs, no object is orphaned, every segment lies "
+        "inside its log and every label event points at a segment. Exits 1 naming each fault.",
+    )
+    _store_arg(ver)
+    ver.add_argument(
+        "--quick",
+        action="store_true",
+        help="sizes only: do not re-hash objects or read normalised files",
+    )
+    hist = ssub.add_parser(
+        "log",
+        help="the history of the store's tables",
+        description="Every version of every table, with what it changed.",
+    )
+    _store_arg(hist)
+    hist.add_argument("--json", action="store_true", help="one JSON object per version")
+
     prof = sub.add_parser(
         "profile",
         help="robot profiles",
@@ -180,6 +207,8 @@ def main(argv: Sequence[str] | None = None) -> int:
             return _logs(args)
         if args.command == "show":
             return _show(args)
+        if args.command == "store":
+            return _store(args)
         if args.command == "simulate":
             return _simulate(args)
         if args.command == "segment":
@@ -328,6 +357,31 @@ def _show(args: argparse.Namespace) -> int:
                 print(f"    {f} [{u}]")
         for w in row["warnings"] or []:
             print(f"  warning: {w}")
+    return 0
+
+
+def _store(args: argparse.Namespace) -> int:
+    from terrainlog.store import Store
+    from terrainlog.store.verify import history, verify
+
+    store = Store.open(args.store)
+    if args.store_command == "verify":
+        problems = verify(store, deep=not args.quick)
+        for problem in problems:
+            print(f"FAULT {problem}", file=sys.stderr)
+        tables = {t: getattr(store, t).read().num_rows for t in ("logs", "segments", "labels")}
+        counts = ", ".join(f"{n} {t}" for t, n in tables.items())
+        print(f"{args.store}: {len(problems)} faults ({counts})")
+        return 1 if problems else 0
+    for change in history(store):
+        if args.json:
+            print(json.dumps({**vars(change), "time": change.time.isoformat()}))
+        else:
+            added = "" if change.rows_added is None else f" +{change.rows_added} rows"
+            print(
+                f"{change.time:%Y-%m-%d %H:%M:%S}  {change.table}@{change.version}  "
+                f"{change.operation}{added}  {change.description}"
+            )
     return 0
 
 

@@ -113,11 +113,24 @@ class Store:
             referenced = self._referenced_objects()
             for journal in journals:
                 entry = json.loads(journal.read_text())
-                if not set(entry["log_ids"]) <= committed:
+                dead = sorted(set(entry["log_ids"]) - committed)
+                if dead:
                     for sha in entry["placed"]:
                         if sha not in referenced:
                             self.objects.remove(sha)
+                    self._drop_segments_of(dead)
                 journal.unlink()
+
+    def _drop_segments_of(self, log_ids: list[str]) -> None:
+        """Segments (and their source labels) a killed commit appended before its log rows."""
+        segments = self.segments.read()
+        doomed = segments.filter(pc.is_in(segments.column("log_id"), value_set=pa.array(log_ids)))
+        if doomed.num_rows == 0:
+            return
+        ids = doomed.column("segment_id").to_pylist()
+        self.segments.delete("log_id", log_ids, "roll back a killed ingest")
+        if self.labels.exists():
+            self.labels.delete("segment_id", ids, "roll back a killed ingest: source labels")
 
     def _referenced_objects(self) -> set[str]:
         table = self.logs.read()

@@ -120,6 +120,15 @@ class Table:
         data = table.to_pyarrow_table(engine="datafusion")
         return data.select(self.schema.names).cast(self.schema)  # string views to strings
 
+    def delete(self, column: str, values: list[str], description: str) -> None:
+        """Delete rows whose `column` is one of `values` (a new version; history stays)."""
+        if not values:
+            return
+        quoted = ", ".join("'" + v.replace("'", "''") + "'" for v in values)
+        DeltaTable(str(self.path)).delete(
+            f"{column} IN ({quoted})", commit_properties=_commit_properties(description)
+        )
+
     def version(self) -> int | None:
         return int(DeltaTable(str(self.path)).version()) if self.exists() else None
 
