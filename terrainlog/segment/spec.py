@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import json
 from dataclasses import asdict, dataclass, fields
+from functools import lru_cache
 from typing import Any, Literal
 
 __all__ = [
@@ -79,6 +80,7 @@ KINDS: dict[str, type[SegmentSpec]] = {
 }
 
 
+@lru_cache(maxsize=1024)
 def canonical_json(spec: SegmentSpec) -> str:
     """The spec as sorted, compact JSON: equal specs give equal strings."""
     return json.dumps(asdict(spec), sort_keys=True, separators=(",", ":"))
