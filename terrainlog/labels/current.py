@@ -40,8 +40,9 @@ def resolve(events: pa.Table, rule: str = "latest") -> pa.Table:
     chosen = _admitted(events, rule)
     if chosen.num_rows == 0:
         return chosen
-    order = chosen.sort_by([("segment_id", "ascending"), ("time", "descending"),
-                            ("event_id", "descending")])
+    order = chosen.sort_by(
+        [("segment_id", "ascending"), ("time", "descending"), ("event_id", "descending")]
+    )
     segment = order.column("segment_id").to_numpy(zero_copy_only=False)
     first = [0] + [i for i in range(1, len(segment)) if segment[i] != segment[i - 1]]
     latest = order.take(pa.array(first, pa.int64()))
