@@ -189,7 +189,7 @@ def main() -> None:
         ["data", "detector", "samples", "segments", "samples/s", "leg-samples/s", "x numpy pass"],
         rows,
     )
-    print(f"results written to {write_json('segment_throughput', result)}")
+    write_json("segment_throughput", result)
 
 
 if __name__ == "__main__":
