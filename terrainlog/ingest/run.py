@@ -153,7 +153,11 @@ def ingest(
     viewer_topics: bool = False,
     on_done: Callable[[LogOutcome], None] | None = None,
 ) -> list[LogOutcome]:
-    """Ingest `logs`; failures are reported in the outcomes, good logs still land."""
+    """Ingest `logs`; failures are reported in the outcomes, good logs still land.
+
+    With `jobs` > 1 the logs are read in worker processes started by a fork server, so a
+    script calling this must guard its entry point with `if __name__ == "__main__":`.
+    """
     known = frozenset(store.log_ids())
     outcomes: list[LogOutcome] = []
     pending: list[StagedLog] = []
