@@ -203,7 +203,7 @@ class Signals:
 
 def _smooth_g(x: Array) -> Array:
     """Share of a unit impulse delivered by time x (in impact time scales): a gamma(2) pulse."""
-    return 1.0 - (1.0 + x) * np.exp(-x)
+    return np.asarray(1.0 - (1.0 + x) * np.exp(-x), dtype=np.float64)
 
 
 def quaternion(roll: Array, pitch: Array, yaw: Array) -> Array:

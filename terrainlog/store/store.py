@@ -26,8 +26,14 @@ import pyarrow as pa
 import pyarrow.compute as pc
 
 from terrainlog.errors import StoreError
-from terrainlog.store.objects import ObjectStore
-from terrainlog.store.tables import LABELS_SCHEMA, LOGS_SCHEMA, SEGMENTS_SCHEMA, Table
+from terrainlog.store.objects import ObjectStore, hash_file
+from terrainlog.store.tables import (
+    LABELS_SCHEMA,
+    LOGS_SCHEMA,
+    RUNS_SCHEMA,
+    SEGMENTS_SCHEMA,
+    Table,
+)
 
 __all__ = ["DEFAULT_STORE", "StagedLog", "Store", "source_event_id"]
 
@@ -52,6 +58,7 @@ class Store:
         self.logs = Table(root / "tables" / "logs", LOGS_SCHEMA)
         self.segments = Table(root / "tables" / "segments", SEGMENTS_SCHEMA)
         self.labels = Table(root / "tables" / "labels", LABELS_SCHEMA)
+        self.runs = Table(root / "tables" / "runs", RUNS_SCHEMA)
 
     @staticmethod
     def exists(root: Path) -> bool:
@@ -132,9 +139,20 @@ class Store:
         if self.labels.exists():
             self.labels.delete("segment_id", ids, "roll back a killed ingest: source labels")
 
+    def put_object(self, path: Path) -> str:
+        """Place one file (a model, a prediction table) into objects/; returns its sha256."""
+        sha, _size = hash_file(path)
+        with self.lock():
+            self.objects.place(path, sha)
+        return sha
+
     def _referenced_objects(self) -> set[str]:
         table = self.logs.read()
         refs = set(table.column("object_sha256").to_pylist())
+        if self.runs.exists():
+            runs = self.runs.read()
+            refs.update(runs.column("model_sha256").to_pylist())
+            refs.update(runs.column("predictions_sha256").to_pylist())
         for files in table.column("source_files").to_pylist():
             refs.update(f["sha256"] for f in files or [])
         return refs

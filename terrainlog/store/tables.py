@@ -8,7 +8,7 @@ from typing import Any
 import pyarrow as pa
 from deltalake import DeltaTable, write_deltalake
 
-__all__ = ["LABELS_SCHEMA", "LOGS_SCHEMA", "SEGMENTS_SCHEMA", "Table"]
+__all__ = ["LABELS_SCHEMA", "LOGS_SCHEMA", "RUNS_SCHEMA", "SEGMENTS_SCHEMA", "Table"]
 
 LOGS_SCHEMA = pa.schema(
     [
@@ -86,6 +86,27 @@ LABELS_SCHEMA = pa.schema(
         pa.field("confidence", pa.float64(), nullable=True),
         pa.field("note", pa.string(), nullable=True),
         pa.field("attributes", pa.string(), nullable=True),  # JSON {name: value} (softness…)
+    ]
+)
+
+# One row per training run: what it read, what it fitted, how it scored.
+RUNS_SCHEMA = pa.schema(
+    [
+        pa.field("run_id", pa.string(), nullable=False),
+        pa.field("created_at", pa.timestamp("us", tz="UTC"), nullable=False),
+        pa.field("dataset", pa.string(), nullable=False),  # NAME@N
+        pa.field("dataset_sha256", pa.string(), nullable=False),  # the version's index hash
+        pa.field("pipeline", pa.string(), nullable=False),
+        pa.field("params", pa.string(), nullable=False),  # JSON
+        pa.field("seed", pa.int64(), nullable=False),
+        pa.field("split", pa.string(), nullable=False),  # how folds were made, e.g. "run, 5 folds"
+        pa.field("classes", pa.list_(pa.string())),
+        pa.field("metrics", pa.string(), nullable=False),  # JSON: pooled out-of-fold metrics
+        pa.field("fold_metrics", pa.string(), nullable=False),  # JSON: one entry per fold
+        pa.field("fit_seconds", pa.float64(), nullable=False),  # all folds
+        pa.field("model_sha256", pa.string(), nullable=False),  # object: the final model
+        pa.field("predictions_sha256", pa.string(), nullable=False),  # object: OOF parquet
+        pa.field("terrainlog_version", pa.string(), nullable=False),
     ]
 )
 

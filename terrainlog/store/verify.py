@@ -45,6 +45,12 @@ def _check_objects(store: Store, logs: list[dict[str, Any]], deep: bool) -> list
             wanted.setdefault(
                 f["sha256"], (f"source {f['path']} of log {row['log_id']}", f["bytes"])
             )
+    if store.runs.exists():
+        for run in (
+            store.runs.read().select(["run_id", "model_sha256", "predictions_sha256"]).to_pylist()
+        ):
+            wanted[run["model_sha256"]] = (f"the model of run {run['run_id']}", None)
+            wanted[run["predictions_sha256"]] = (f"the predictions of run {run['run_id']}", None)
     for sha, (owner, size) in sorted(wanted.items()):
         path = store.objects.path_of(sha)
         if not path.is_file():
@@ -58,7 +64,7 @@ def _check_objects(store: Store, logs: list[dict[str, Any]], deep: bool) -> list
             problems.append(f"object {sha[:16]}… of {owner}: its bytes do not hash to its name")
     for path in sorted(store.objects.root.rglob("*")):
         if path.is_file() and path.parent.name + path.name not in wanted:
-            problems.append(f"object {path.parent.name}{path.name[:14]}… belongs to no log")
+            problems.append(f"object {path.parent.name}{path.name[:14]}… belongs to no log or run")
     if deep:
         problems += _check_readable(store, logs)
     return problems
@@ -128,7 +134,7 @@ class TableChange:
 def history(store: Store) -> list[TableChange]:
     """Every version of every table of the store, oldest first."""
     changes = []
-    for name in ("logs", "segments", "labels", "datasets"):
+    for name in ("logs", "segments", "labels", "datasets", "runs"):
         path = store.root / "tables" / name
         if not DeltaTable.is_deltatable(str(path)):
             continue
