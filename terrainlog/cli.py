@@ -12,6 +12,7 @@ from pathlib import Path
 from typing import Any
 
 from terrainlog import __version__
+from terrainlog.datasets import cli as dataset_cli
 from terrainlog.errors import SourceError, TerrainlogError
 
 __all__ = ["main"]
@@ -151,6 +152,49 @@ def _parser() -> argparse.ArgumentParser:
     sim.add_argument("--seed", type=int, default=0)
     sim.add_argument("--storage", choices=["mcap", "sqlite3"], default="mcap")
 
+    tr = sub.add_parser(
+        "train",
+        help="fit and evaluate a pipeline on a dataset version",
+        description="Fit PIPELINE on every fold of the dataset version's split (run-wise unless "
+        "the version was made otherwise), score the out-of-fold predictions, fit a final "
+        "model on everything, and record the run, its model and its predictions in the store.",
+    )
+    tr.add_argument("--dataset", required=True, help="NAME@N or NAME@TAG")
+    tr.add_argument("--pipeline", required=True, help="a registered pipeline (see --list)")
+    tr.add_argument("--param", action="append", default=[], metavar="KEY=VALUE")
+    tr.add_argument("--seed", type=int, default=0)
+    _store_arg(tr)
+    tr.add_argument("--json", action="store_true")
+
+    ev = sub.add_parser(
+        "evaluate",
+        help="re-score runs and compare them",
+        description="Re-score runs from their stored out-of-fold predictions "
+        "and print them side by side (same dataset version only).",
+    )
+    ev.add_argument("runs", nargs="+", metavar="RUN")
+    _store_arg(ev)
+
+    rep = sub.add_parser(
+        "report",
+        help="write an HTML and markdown report of runs",
+        description="Metrics table, per-class precision, recall, specificity "
+        "and F1, confusion matrices and the pipelines' own plots.",
+    )
+    rep.add_argument("runs", nargs="+", metavar="RUN")
+    rep.add_argument("--out", type=Path, default=Path("report"), help="output folder")
+    _store_arg(rep)
+
+    pr = sub.add_parser(
+        "predict",
+        help="label segments with a trained model",
+        description="Append model:<run> label events with confidence for the "
+        "segments of the run's kind in the given logs (default: every log).",
+    )
+    pr.add_argument("--run", required=True)
+    pr.add_argument("logs", nargs="*", metavar="LOG")
+    _store_arg(pr)
+
     store_cmd = sub.add_parser(
         "store",
         help="check the store and its history",
@@ -177,6 +221,8 @@ def _parser() -> argparse.ArgumentParser:
     )
     _store_arg(hist)
     hist.add_argument("--json", action="store_true", help="one JSON object per version")
+
+    dataset_cli.add_commands(sub, _store_arg)
 
     prof = sub.add_parser(
         "profile",
@@ -207,6 +253,10 @@ def main(argv: Sequence[str] | None = None) -> int:
             return _logs(args)
         if args.command == "show":
             return _show(args)
+        if args.command == "dataset":
+            return dataset_cli.run(args)
+        if args.command in ("train", "evaluate", "report", "predict"):
+            return _jobs(args)
         if args.command == "store":
             return _store(args)
         if args.command == "simulate":
@@ -357,6 +407,59 @@ def _show(args: argparse.Namespace) -> int:
                 print(f"    {f} [{u}]")
         for w in row["warnings"] or []:
             print(f"  warning: {w}")
+    return 0
+
+
+def _jobs(args: argparse.Namespace) -> int:
+    from terrainlog.store import Store
+
+    store = Store.open(args.store)
+    if args.command == "train":
+        from terrainlog.jobs.train import train
+
+        params = {}
+        for item in args.param:
+            key, sep, value = item.partition("=")
+            if not sep:
+                raise TerrainlogError(f"--param {item!r}: expected KEY=VALUE")
+            params[key] = value
+        result = train(
+            store,
+            args.dataset,
+            args.pipeline,
+            params,
+            seed=args.seed,
+            progress=lambda step: print(f"  {step}", file=sys.stderr),
+        )
+        summary = {
+            "run_id": result.run_id,
+            "dataset": result.dataset,
+            "pipeline": result.pipeline,
+            "accuracy": result.metrics.accuracy,
+            "macro_f1": result.metrics.macro_f1,
+            "fit_seconds": result.fit_seconds,
+        }
+        print(
+            json.dumps(summary)
+            if args.json
+            else f"run {result.run_id}: {result.pipeline} on {result.dataset}: accuracy "
+            f"{result.metrics.accuracy:.3f}, macro-F1 {result.metrics.macro_f1:.3f} "
+            f"(out-of-fold), fit {result.fit_seconds:.1f} s"
+        )
+        return 0
+    from terrainlog.jobs.report import compare, load_runs, write_report
+
+    if args.command == "evaluate":
+        print(compare(load_runs(store, args.runs)))
+        return 0
+    if args.command == "report":
+        html_path, md_path = write_report(store, load_runs(store, args.runs), args.out)
+        print(f"wrote {html_path} and {md_path}")
+        return 0
+    from terrainlog.jobs.predict import predict
+
+    count = predict(store, args.run, args.logs or None)
+    print(f"{count} segments labelled by run {args.run}")
     return 0
 
 

@@ -1,0 +1,170 @@
+"""Reading the segments of a dataset into one (segments, rows, samples) array.
+
+Logs are read one at a time, in log order, each in one pass with `NormalizedLog.read_many`,
+and all their segments are cut from the decoded channels, so only one log's channels are in
+memory besides the result. A log whose decoded channels would exceed `cache_bytes` is read in
+spans of clock samples that each fit (a single segment longer than that is read alone).
+Segments whose length differs from the dataset's are resampled linearly; a resampled sample
+is valid when both samples it is interpolated from are.
+"""
+
+from __future__ import annotations
+
+import itertools
+from collections.abc import Iterator
+from dataclasses import dataclass
+
+import numpy as np
+import numpy.typing as npt
+import pandas as pd
+
+from terrainlog.datasets.model import DatasetError
+from terrainlog.normalized import NormalizedLog
+from terrainlog.store import Store
+
+__all__ = ["DEFAULT_CACHE_BYTES", "Layout", "read_segments"]
+
+DEFAULT_CACHE_BYTES = 256 << 20
+_BATCH_BYTES = 32 << 20  # the temporaries of one batch of cut segments
+
+I64 = npt.NDArray[np.int64]
+F64 = npt.NDArray[np.float64]
+Bools = npt.NDArray[np.bool_]
+
+
+@dataclass(frozen=True)
+class Layout:
+    """What X holds: rows ("channel/field"), samples per segment and the value type."""
+
+    channel_names: tuple[str, ...]
+    length: int
+    dtype: str
+
+    def channels(self) -> dict[str, list[str]]:
+        """{channel: fields}, in X's row order (rows come channel by channel)."""
+        out: dict[str, list[str]] = {}
+        for name in self.channel_names:
+            channel, _sep, field = name.partition("/")
+            if channel in out and next(reversed(out)) != channel:
+                raise DatasetError(f"rows of channel {channel} are not together: {name}")
+            out.setdefault(channel, []).append(field)
+        return out
+
+
+@dataclass(frozen=True)
+class _Span:
+    first: int  # rows first..stop of the frame
+    stop: int
+    begin: int  # clock samples begin..end of the log
+    end: int
+
+
+def read_segments(
+    store: Store, frame: pd.DataFrame, layout: Layout, cache_bytes: int = DEFAULT_CACHE_BYTES
+) -> tuple[npt.NDArray[np.floating], Bools]:
+    """X (segments, rows, length) and valid (segments, length) for the frame's segments, which
+    are sorted by log and start (the canonical order)."""
+    n = len(frame)
+    values = np.empty((n, len(layout.channel_names), layout.length), dtype=layout.dtype)
+    valid = np.empty((n, layout.length), dtype=bool)
+    channels = layout.channels()
+    per_sample = 8 * len(layout.channel_names) + len(channels)
+    budget = max(cache_bytes // per_sample, 1)
+    starts = frame["start_index"].to_numpy(np.int64)
+    ends = frame["end_index"].to_numpy(np.int64)
+    for first, stop, sha, name in _logs(frame):
+        with NormalizedLog(store.objects.path_of(sha)) as log:
+            _check_channels(log, channels, name)
+            whole = [_Span(first, stop, 0, log.sample_count)]
+            spans = (
+                whole if log.sample_count <= budget else _spans(starts, ends, first, stop, budget)
+            )
+            for span in spans:
+                read = log.read_many(dict(channels), span.begin, span.end)
+                ok = np.logical_and.reduce([read[c].valid for c in channels])
+                valid[span.first : span.stop] = _cut_valid(ok, starts, ends, span, layout.length)
+                row = 0
+                for channel in channels:
+                    data = read[channel].values
+                    rows = slice(row, row + data.shape[0])
+                    _cut_into(values[span.first : span.stop, rows], data, starts, ends, span)
+                    row += data.shape[0]
+    return values, valid
+
+
+def _logs(frame: pd.DataFrame) -> Iterator[tuple[int, int, str, str]]:
+    """(first row, stop row, object sha256, log name) of each log's run of rows."""
+    log_ids = frame["log_id"].to_numpy()
+    breaks = np.flatnonzero(log_ids[1:] != log_ids[:-1]) + 1
+    bounds = [0, *breaks.tolist(), len(frame)]
+    shas, names = frame["object_sha256"].to_numpy(), frame["log_name"].to_numpy()
+    for first, stop in itertools.pairwise(bounds):
+        if stop > first:
+            yield first, stop, str(shas[first]), str(names[first])
+
+
+def _check_channels(log: NormalizedLog, channels: dict[str, list[str]], name: str) -> None:
+    for channel, fields in channels.items():
+        have = log.channels.get(channel)
+        missing = fields if have is None else [f for f in fields if f not in have.fields]
+        if missing:
+            raise DatasetError(f"log {name} ({log.path}) has no {channel}/{missing[0]}")
+
+
+def _spans(starts: I64, ends: I64, first: int, stop: int, budget: int) -> Iterator[_Span]:
+    """Runs of rows first..stop whose clock samples fit `budget` (rows sorted by start)."""
+    i = first
+    while i < stop:
+        begin, end, j = int(starts[i]), int(ends[i]), i + 1
+        while j < stop and max(end, int(ends[j])) - begin <= budget:
+            end = max(end, int(ends[j]))
+            j += 1
+        yield _Span(i, j, begin, end)
+        i = j
+
+
+def _positions(starts: I64, ends: I64, span: _Span, length: int) -> tuple[I64, I64, F64]:
+    """For each segment of the span and each output sample: the two clock samples (relative
+    to the span's start) it lies between and the fraction of the way from the first."""
+    lo, hi = starts[span.first : span.stop], ends[span.first : span.stop]
+    last = np.maximum(hi - lo - 1, 0).astype(np.float64)
+    where = np.linspace(0.0, 1.0, length)[None, :] * last[:, None]
+    before = np.floor(where).astype(np.int64)
+    after = np.minimum(before + 1, last.astype(np.int64)[:, None])
+    offset = (lo - span.begin)[:, None]
+    return before + offset, after + offset, where - before
+
+
+def _same_length(starts: I64, ends: I64, span: _Span, length: int) -> bool:
+    return bool(np.all(ends[span.first : span.stop] - starts[span.first : span.stop] == length))
+
+
+def _cut_into(
+    out: npt.NDArray[np.floating], data: F64, starts: I64, ends: I64, span: _Span
+) -> None:
+    """Fill out (segments of the span, rows, length) from data (rows, span samples)."""
+    length = out.shape[2]
+    step = max(_BATCH_BYTES // max(8 * data.shape[0] * length * 3, 1), 1)
+    for a in range(span.first, span.stop, step):
+        part = _Span(a, min(a + step, span.stop), span.begin, span.end)
+        target = out[a - span.first : part.stop - span.first]
+        if _same_length(starts, ends, part, length):
+            # one slice copy per segment beats a gather of all: it reads and writes rows
+            offsets = (starts[part.first : part.stop] - part.begin).tolist()
+            for i, offset in enumerate(offsets):
+                target[i] = data[:, offset : offset + length]
+            continue
+        before, after, frac = _positions(starts, ends, part, length)
+        left, right = data[:, before], data[:, after]
+        mixed = np.where(frac > 0, left + (right - left) * frac, left)
+        target[...] = mixed.transpose(1, 0, 2)
+
+
+def _cut_valid(ok: Bools, starts: I64, ends: I64, span: _Span, length: int) -> Bools:
+    if _same_length(starts, ends, span, length):
+        windows = np.lib.stride_tricks.sliding_window_view(ok, length)
+        picked: Bools = windows[starts[span.first : span.stop] - span.begin]
+        return picked
+    before, after, frac = _positions(starts, ends, span, length)
+    valid: Bools = ok[before] & (ok[after] | (frac == 0))
+    return valid

@@ -1,0 +1,319 @@
+"""`terrainlog dataset ...`: create, list, show, diff and tag dataset versions.
+
+Only argparse is imported at module level; the work is imported when a command runs, so the
+`terrainlog` command starts as fast with this group as without it.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+from collections.abc import Callable, Sequence
+from typing import Any
+
+from terrainlog.errors import TerrainlogError
+
+__all__ = ["add_commands", "run"]
+
+CREATE_EPILOG = """filters (--filter, repeatable; all must hold):
+  FIELD OP VALUE with OP one of == != < <= > >= in, not in, has
+  purity>=0.9   robot==husky-a200   'terrain in {asphalt, snow}'   'name not in {MIXED/00}'
+  duration>2    distance>=0.25      samples==256    'label!='  (an empty value means missing)
+  'channels has imu'   attr.softness<0.5   param.length_m==0.3
+  fields: label origin author confidence source_label purity member log name robot profile
+          terrain duration distance samples channels attr.NAME param.NAME
+
+Segments of the kind are filtered, then those without a current label under --labels
+(latest: human and source events; human: human only; any: model guesses too) are left out
+and counted. --split run keeps every run (log) in one fold; --split COLUMN groups by a field
+instead. Folds are stratified by label as far as the groups allow. Without --channels, X holds
+every channel the chosen logs share except source_label and travel. Segments of varying
+length (patches, contacts) need --length N: each is resampled linearly to N samples.
+"""
+
+
+def add_commands(
+    subparsers: Any, store_arg: Callable[[argparse.ArgumentParser], None]
+) -> argparse.ArgumentParser:
+    """Add the `dataset` command group to `subparsers`; `store_arg` adds --store to a parser."""
+    group: argparse.ArgumentParser = subparsers.add_parser(
+        "dataset",
+        help="versioned training datasets of labelled segments",
+        description="Record, list, show, compare and tag dataset versions: a choice of labelled "
+        "segments with their split into folds, fixed to the table versions it was made from.",
+    )
+    actions = group.add_subparsers(dest="dataset_command", required=True, metavar="ACTION")
+    _create_parser(actions, store_arg)
+    listing = actions.add_parser(
+        "list", help="list datasets", description="Every dataset version with its tags."
+    )
+    store_arg(listing)
+    listing.add_argument("--json", action="store_true", help="one JSON object per version")
+    show = actions.add_parser(
+        "show",
+        help="describe one dataset version",
+        description="Counts per label and fold, table versions, filters, rule and hash of one "
+        "version (NAME@N, NAME@TAG or NAME for the newest).",
+    )
+    show.add_argument("ref", metavar="NAME@N")
+    store_arg(show)
+    show.add_argument("--verify", action="store_true", help="rebuild the index, check its hash")
+    show.add_argument("--json", action="store_true", help="print the version as JSON")
+    diff = actions.add_parser(
+        "diff",
+        help="compare two dataset versions",
+        description="Segments added and removed and labels changed from the first version to "
+        "the second, with counts and examples.",
+    )
+    diff.add_argument("old", metavar="NAME@A")
+    diff.add_argument("new", metavar="NAME@B")
+    store_arg(diff)
+    diff.add_argument("--examples", type=int, default=5, help="examples of each change")
+    diff.add_argument("--json", action="store_true", help="print the comparison as JSON")
+    tag = actions.add_parser(
+        "tag",
+        help="name a dataset version",
+        description="Point TAG at version NAME@N (moving it if it named another); NAME@TAG "
+        "then refers to that version.",
+    )
+    tag.add_argument("ref", metavar="NAME@N")
+    tag.add_argument("tag", metavar="TAG")
+    store_arg(tag)
+    return group
+
+
+def _create_parser(actions: Any, store_arg: Callable[[argparse.ArgumentParser], None]) -> None:
+    create = actions.add_parser(
+        "create",
+        help="record a new dataset version",
+        formatter_class=argparse.RawDescriptionHelpFormatter,
+        description="Choose labelled segments of one kind, split them into folds by run and "
+        "record the result as the next version of dataset NAME.",
+        epilog=CREATE_EPILOG,
+    )
+    create.add_argument("name", metavar="NAME")
+    create.add_argument("--segments", required=True, metavar="KIND", help="window|patch|contact")
+    create.add_argument("--filter", action="append", default=[], metavar="EXPR")
+    create.add_argument("--labels", default="latest", metavar="RULE", help="latest|human|any")
+    create.add_argument("--split", default="run", metavar="COLUMN", help="run (default) or a field")
+    create.add_argument("--folds", type=int, default=5, help="folds (default 5; 1: no split)")
+    create.add_argument("--seed", type=int, default=0, help="fold assignment seed (default 0)")
+    create.add_argument("--channels", help="comma-separated CHANNEL or CHANNEL/FIELD entries")
+    create.add_argument("--length", type=int, help="samples per segment (resampled linearly)")
+    create.add_argument("--dtype", default="float32", help="float32 (default) or float64")
+    store_arg(create)
+    create.add_argument("--json", action="store_true", help="print the version as JSON")
+
+
+def run(args: argparse.Namespace) -> int:
+    """Run the `dataset` action in `args`; errors are printed and give exit code 1."""
+    commands: dict[str, Callable[[argparse.Namespace], int]] = {
+        "create": _create,
+        "list": _list,
+        "show": _show,
+        "diff": _diff,
+        "tag": _tag,
+    }
+    try:
+        return commands[args.dataset_command](args)
+    except TerrainlogError as exc:
+        print(f"terrainlog: error: {exc}", file=sys.stderr)
+        return 1
+
+
+def _open(args: argparse.Namespace) -> Any:
+    from terrainlog.store import Store
+
+    return Store.open(args.store)
+
+
+def _create(args: argparse.Namespace) -> int:
+    from terrainlog.datasets.create import create_dataset
+    from terrainlog.datasets.model import DatasetSpec
+
+    spec = DatasetSpec(
+        kind=args.segments,
+        filters=tuple(args.filter),
+        label_rule=args.labels,
+        split_by=args.split,
+        folds=args.folds,
+        seed=args.seed,
+        channels=tuple(c.strip() for c in args.channels.split(",")) if args.channels else (),
+        length=args.length,
+        dtype=args.dtype,
+    )
+    outcome = create_dataset(_open(args), args.name, spec)
+    version = outcome.version
+    if args.json:
+        print(json.dumps({"created": outcome.created, **version_json(version)}, default=str))
+        return 0
+    counts = version.counts
+    state = "created" if outcome.created else "unchanged: the newest version is already"
+    print(
+        f"{state} {version.ref}: {counts['segments']} {version.spec.kind} segments, "
+        f"{len(counts['classes'])} labels, {counts['groups']} groups in {version.spec.folds} "
+        f"folds ({counts['candidates']} candidates, {counts['filtered_out']} filtered out, "
+        f"{counts['unlabelled']} unlabelled left out)"
+    )
+    print(f"index sha256 {version.index_sha256}")
+    return 0
+
+
+def version_json(version: Any) -> dict[str, Any]:
+    row: dict[str, Any] = version.as_row()
+    row["created_at"] = version.created_at.isoformat()
+    return row
+
+
+def _list(args: argparse.Namespace) -> int:
+    from terrainlog.datasets.catalog import Catalog
+
+    catalog = Catalog(_open(args))
+    tags = catalog.tags()
+    versions = catalog.all_versions()
+    if args.json:
+        for v in versions:
+            named = sorted(t for t, n in tags.get(v.name, {}).items() if n == v.version)
+            print(json.dumps({**version_json(v), "tags": named}, default=str))
+        return 0
+    head = ("dataset", "kind", "segments", "labels", "groups", "folds", "created", "tags")
+    rows = [head]
+    for v in versions:
+        named = sorted(t for t, n in tags.get(v.name, {}).items() if n == v.version)
+        rows.append(
+            (
+                v.ref,
+                v.spec.kind,
+                str(v.counts["segments"]),
+                str(len(v.counts["classes"])),
+                str(v.counts["groups"]),
+                str(v.spec.folds),
+                v.created_at.strftime("%Y-%m-%d %H:%M:%S"),
+                ",".join(named) or "-",
+            )
+        )
+    _print_rows(rows)
+    names = {v.name for v in versions}
+    print(f"{len(names)} datasets, {len(versions)} versions")
+    return 0
+
+
+def _show(args: argparse.Namespace) -> int:
+    from terrainlog.datasets.catalog import Catalog
+    from terrainlog.datasets.load import load_index
+
+    store = _open(args)
+    catalog = Catalog(store)
+    version = catalog.resolve(args.ref)
+    if args.verify:
+        load_index(store, version.ref)
+    tags = sorted(
+        t for t, n in catalog.tags().get(version.name, {}).items() if n == version.version
+    )
+    if args.json:
+        print(json.dumps({**version_json(version), "tags": tags}, default=str))
+        return 0
+    for line in describe(version, tags):
+        print(line)
+    if args.verify:
+        print("verified: the index rebuilt at the recorded table versions has the recorded hash")
+    return 0
+
+
+def describe(version: Any, tags: list[str]) -> list[str]:
+    """The lines of `dataset show`."""
+    spec, counts = version.spec, version.counts
+    lines = [
+        f"dataset {version.ref}" + (f"  (tags: {', '.join(tags)})" if tags else ""),
+        f"  created    {version.created_at:%Y-%m-%d %H:%M:%S} UTC, terrainlog "
+        f"{version.terrainlog_version}",
+        f"  segments   {counts['segments']} {spec.kind} segments of {counts['candidates']} "
+        f"({counts['filtered_out']} filtered out, {counts['unlabelled']} unlabelled left out)",
+        f"  filters    {'; '.join(spec.filters) or '-'}",
+        f"  labels     rule {spec.label_rule}; {len(counts['classes'])} labels",
+        f"  split      by {spec.split_by}, {spec.folds} folds, seed {spec.seed}; "
+        f"{counts['groups']} groups",
+        f"  channels   {', '.join(spec.channels)} ({len(version.channel_names)} rows)",
+        f"  length     {version.length} samples (resample: {version.resample}), {spec.dtype}",
+        f"  tables     logs v{version.logs_version}, segments v{version.segments_version}, "
+        + (
+            "no labels table"
+            if version.labels_version is None
+            else f"labels v{version.labels_version}"
+        ),
+        f"  index      sha256 {version.index_sha256}",
+        "",
+    ]
+    return lines + _fold_table(counts)
+
+
+def _fold_table(counts: dict[str, Any]) -> list[str]:
+    folds = [f["fold"] for f in counts["fold_counts"]]
+    cell = {(c["label"], c["fold"]): c["count"] for c in counts["fold_label_counts"]}
+    head = ("label", "total", *(f"fold {f}" for f in folds))
+    rows: list[tuple[str, ...]] = [head]
+    for item in counts["label_counts"]:
+        label = item["label"]
+        rows.append((label, str(item["count"]), *(str(cell.get((label, f), 0)) for f in folds)))
+    by_fold = {f["fold"]: f for f in counts["fold_counts"]}
+    rows.append(("(all)", str(counts["segments"]), *(str(by_fold[f]["segments"]) for f in folds)))
+    rows.append(("(groups)", str(counts["groups"]), *(str(by_fold[f]["groups"]) for f in folds)))
+    return _format_rows(rows)
+
+
+def _diff(args: argparse.Namespace) -> int:
+    from terrainlog.datasets.diff import diff_datasets
+
+    result = diff_datasets(_open(args), args.old, args.new, examples=args.examples)
+    if args.json:
+        print(json.dumps(result.as_json(), default=str))
+        return 0
+    print(f"{result.old.ref} -> {result.new.ref}")
+    for key, (old, new) in result.spec_changes.items():
+        print(f"  {key}: {old} -> {new}")
+    print(
+        f"  {result.added} added, {result.removed} removed, {result.relabelled} relabelled, "
+        f"{result.refolded} in another fold, {result.unchanged} unchanged"
+    )
+    _print_counts("added", result.added_by_label)
+    _print_counts("removed", result.removed_by_label)
+    _print_counts("relabelled", result.label_changes)
+    for kind, rows in result.examples.items():
+        for row in rows:
+            print(f"  e.g. {kind}: " + " ".join(f"{k}={v}" for k, v in row.items()))
+    return 0
+
+
+def _print_counts(what: str, counts: dict[str, int]) -> None:
+    if counts:
+        print(f"  {what}: " + ", ".join(f"{k} {v}" for k, v in counts.items()))
+
+
+def _tag(args: argparse.Namespace) -> int:
+    from terrainlog.datasets.catalog import Catalog
+
+    move = Catalog(_open(args)).tag(args.ref, args.tag)
+    if move.previous == move.version:
+        print(f"{move.name}@{move.tag} already is {move.name}@{move.version}")
+    elif move.previous is None:
+        print(f"tagged {move.name}@{move.version} as {move.tag}")
+    else:
+        print(f"moved {move.name}@{move.tag} from version {move.previous} to {move.version}")
+    return 0
+
+
+def _format_rows(rows: Sequence[Sequence[str]]) -> list[str]:
+    widths = [max(len(r[i]) for r in rows) for i in range(len(rows[0]))]
+    return [
+        "  ".join(
+            c.ljust(w) if i == 0 else c.rjust(w)
+            for i, (c, w) in enumerate(zip(r, widths, strict=True))
+        ).rstrip()
+        for r in rows
+    ]
+
+
+def _print_rows(rows: Sequence[Sequence[str]]) -> None:
+    for line in _format_rows(rows):
+        print(line)

@@ -1,0 +1,190 @@
+"""Creating a dataset version: select, split, check the channels, record.
+
+Nothing is written until every check has passed, so a bad request leaves the store as it was.
+Creating a version whose spec and index equal the newest version's records nothing and
+returns that version.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, replace
+from datetime import UTC, datetime
+from typing import Any
+
+import pandas as pd
+
+from terrainlog import __version__
+from terrainlog.datasets.catalog import Catalog
+from terrainlog.datasets.filters import parse_filter
+from terrainlog.datasets.index import DatasetIndex, build_index, current_versions, read_tables
+from terrainlog.datasets.model import DTYPES, DatasetError, DatasetSpec, DatasetVersion, check_name
+from terrainlog.normalized import NormalizedLog
+from terrainlog.store import Store
+
+__all__ = ["DEFAULT_EXCLUDED_CHANNELS", "Created", "create_dataset", "split_channel_name"]
+
+# Left out when --channels is not given: the source's own labels would leak the answer, and
+# the travel channel is derived from the wheels.
+DEFAULT_EXCLUDED_CHANNELS = ("source_label", "travel")
+
+
+@dataclass(frozen=True)
+class Created:
+    version: DatasetVersion
+    created: bool  # False: the newest version already had this spec and index
+
+
+def create_dataset(store: Store, name: str, spec: DatasetSpec) -> Created:
+    """Record a new version of dataset `name` as `spec` selects it from the store now."""
+    check_name(name)
+    _check_spec_values(spec)
+    versions = current_versions(store)
+    index = build_index(read_tables(store, versions), spec)
+    if index.frame.empty:
+        raise DatasetError(
+            f"dataset {name}: no segments left of {index.candidates} {spec.kind} segments "
+            f"({index.filtered_out} filtered out, {index.unlabelled} unlabelled)"
+        )
+    channels, channel_names = resolve_channels(store, index.frame, spec.channels)
+    length, resample = resolve_length(index.frame, spec.kind, spec.length)
+    filters = tuple(str(parse_filter(text)) for text in spec.filters)  # canonical text
+    spec = replace(spec, filters=filters, channels=channels, length=length)
+    catalog = Catalog(store)
+    previous = catalog.versions_of(name)
+    if previous and _same(previous[-1], spec, channel_names, index):
+        return Created(previous[-1], created=False)
+
+    def make(number: int) -> DatasetVersion:
+        return DatasetVersion(
+            name=name,
+            version=number,
+            created_at=datetime.now(UTC),
+            spec=spec,
+            channel_names=channel_names,
+            length=length,
+            resample=resample,
+            logs_version=versions.logs,
+            segments_version=versions.segments,
+            labels_version=versions.labels,
+            index_sha256=index.sha256,
+            counts=index.counts(),
+            terrainlog_version=__version__,
+        )
+
+    return Created(catalog.add(name, make), created=True)
+
+
+def _check_spec_values(spec: DatasetSpec) -> None:
+    if spec.dtype not in DTYPES:
+        raise DatasetError(f"dtype {spec.dtype!r}: expected one of {', '.join(DTYPES)}")
+    if spec.length is not None and spec.length < 1:
+        raise DatasetError(f"--length {spec.length}: need at least 1 sample")
+    if spec.folds < 1:
+        raise DatasetError(f"--folds {spec.folds}: need at least 1")
+
+
+def _same(
+    newest: DatasetVersion, spec: DatasetSpec, names: tuple[str, ...], index: DatasetIndex
+) -> bool:
+    return (
+        newest.spec == spec
+        and newest.channel_names == names
+        and newest.index_sha256 == index.sha256
+    )
+
+
+def split_channel_name(entry: str) -> tuple[str, str | None]:
+    """`imu` -> (imu, None); `imu/linear_acceleration.z` -> (imu, linear_acceleration.z)."""
+    channel, sep, field = entry.partition("/")
+    if not channel or (sep and not field) or any(c.isspace() for c in entry):
+        raise DatasetError(f"--channels entry {entry!r}: expected CHANNEL or CHANNEL/FIELD")
+    return channel, field or None
+
+
+def resolve_channels(
+    store: Store, frame: pd.DataFrame, asked: tuple[str, ...]
+) -> tuple[tuple[str, ...], tuple[str, ...]]:
+    """The channel entries (as asked, or the default) and the rows of X they give."""
+    logs = frame.drop_duplicates("log_id")[["log_id", "log_name", "log_channels", "object_sha256"]]
+    rows = [{str(k): v for k, v in row.items()} for row in logs.to_dict("records")]
+    entries = asked or _default_channels(rows)
+    parsed = [split_channel_name(e) for e in entries]
+    _check_logs_have(rows, sorted({channel for channel, _f in parsed}))
+    fields = _fields_of(store, rows, sorted({channel for channel, _f in parsed}))
+    names: list[str] = []
+    for channel, field in parsed:
+        names += [f"{channel}/{f}" for f in _pick(fields, channel, field)]
+    duplicated = sorted({n for n in names if names.count(n) > 1})
+    if duplicated:
+        raise DatasetError(f"--channels names {', '.join(duplicated)} more than once")
+    # X's rows come channel by channel (each log is read one channel after another)
+    order = list(dict.fromkeys(channel for channel, _f in parsed))
+    names.sort(key=lambda n: order.index(n.partition("/")[0]))  # stable within a channel
+    return tuple(entries), tuple(names)
+
+
+def _default_channels(rows: list[dict[str, Any]]) -> tuple[str, ...]:
+    common = set(rows[0]["log_channels"])
+    for row in rows[1:]:
+        common &= set(row["log_channels"])
+    chosen = [
+        c for c in rows[0]["log_channels"] if c in common and c not in DEFAULT_EXCLUDED_CHANNELS
+    ]
+    if not chosen:
+        raise DatasetError("the chosen logs share no sensor channel; name some with --channels")
+    return tuple(chosen)
+
+
+def _check_logs_have(rows: list[dict[str, Any]], channels: list[str]) -> None:
+    for channel in channels:
+        lacking = [r for r in rows if channel not in r["log_channels"]]
+        if lacking:
+            named = ", ".join(f"{r['log_name']} ({r['log_id']})" for r in lacking[:10])
+            more = f" and {len(lacking) - 10} more" if len(lacking) > 10 else ""
+            raise DatasetError(
+                f"channel {channel!r} is missing from {len(lacking)} of {len(rows)} logs: "
+                f"{named}{more}; leave them out with --filter 'channels has {channel}' or "
+                "choose other --channels"
+            )
+
+
+def _fields_of(
+    store: Store, rows: list[dict[str, Any]], channels: list[str]
+) -> dict[str, list[str]]:
+    """The fields of every channel, which must be the same in every chosen log."""
+    seen: dict[str, tuple[list[str], str]] = {}
+    for row in rows:
+        with NormalizedLog(store.objects.path_of(row["object_sha256"])) as log:
+            for channel in channels:
+                fields = list(log.channels[channel].fields)
+                first = seen.setdefault(channel, (fields, row["log_name"]))
+                if first[0] != fields:
+                    raise DatasetError(
+                        f"channel {channel!r} has fields {', '.join(first[0])} in log "
+                        f"{first[1]} but {', '.join(fields)} in log {row['log_name']} "
+                        f"({row['log_id']}); pick common fields as --channels {channel}/FIELD"
+                    )
+    return {channel: fields for channel, (fields, _log) in seen.items()}
+
+
+def _pick(fields: dict[str, list[str]], channel: str, field: str | None) -> list[str]:
+    if field is None:
+        return fields[channel]
+    if field not in fields[channel]:
+        raise DatasetError(
+            f"channel {channel!r} has no field {field!r}; it has: {', '.join(fields[channel])}"
+        )
+    return [field]
+
+
+def resolve_length(frame: pd.DataFrame, kind: str, asked: int | None) -> tuple[int, str]:
+    """The samples per segment in X and how segments get there (`none` or `linear`)."""
+    lengths = frame["samples"].astype("int64")
+    if asked is not None:
+        return asked, "none" if bool((lengths == asked).all()) else "linear"
+    if lengths.nunique() == 1:
+        return int(lengths.iloc[0]), "none"
+    raise DatasetError(
+        f"the {kind} segments vary in length ({lengths.min()} to {lengths.max()} samples, "
+        f"median {int(lengths.median())}); give --length N to resample each linearly to N"
+    )

@@ -1,0 +1,251 @@
+"""The index of a dataset: which segments, with which labels, groups and folds.
+
+Built from the logs, segments and labels tables read at given Delta versions, so the same
+versions and the same spec always give the same index; its sha256 (over segment id, label,
+group and fold, in the canonical order) is what a dataset version records and what loading
+checks.
+
+Order of the steps: segments of the kind whose log is in the logs table; the filters; then
+segments without a current label (under the label rule) are left out and counted; at last
+the groups are split into folds.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import json
+import math
+from collections import Counter
+from dataclasses import dataclass
+from typing import Any
+
+import pandas as pd
+import pyarrow as pa
+import pyarrow.compute as pc
+
+from terrainlog.datasets.filters import FIELDS, apply_filters, parse_filter
+from terrainlog.datasets.folds import assign_folds
+from terrainlog.datasets.model import KINDS, DatasetError, DatasetSpec
+from terrainlog.labels.current import RULES, resolve
+from terrainlog.store import Store
+
+__all__ = [
+    "CANONICAL_ORDER",
+    "DatasetIndex",
+    "TableVersions",
+    "TablesAt",
+    "build_index",
+    "current_versions",
+    "index_sha256",
+    "read_tables",
+]
+
+CANONICAL_ORDER = ["log_id", "start_index", "end_index", "member", "segment_id"]
+HASH_HEADER = "terrainlog-dataset-index/1"
+RUN = "run"
+
+_LOG_COLUMNS = {
+    "log_id": "log_id",
+    "name": "log_name",
+    "robot": "robot",
+    "profile": "profile",
+    "terrain": "terrain",
+    "channels": "log_channels",
+    "object_sha256": "object_sha256",
+}
+_LABEL_COLUMNS = {
+    "segment_id": "segment_id",
+    "label": "label",
+    "origin": "label_origin",
+    "author": "label_author",
+    "confidence": "label_confidence",
+    "event_id": "label_event",
+    "attributes": "attributes",
+}
+
+
+@dataclass(frozen=True)
+class TableVersions:
+    logs: int
+    segments: int
+    labels: int | None
+
+
+@dataclass(frozen=True)
+class TablesAt:
+    """The three tables, each as it was at its version."""
+
+    versions: TableVersions
+    logs: pa.Table
+    segments: pa.Table
+    labels: pa.Table
+
+
+@dataclass(frozen=True)
+class DatasetIndex:
+    frame: pd.DataFrame  # the chosen segments, canonical order, with group and fold
+    classes: tuple[str, ...]
+    candidates: int
+    filtered_out: int
+    unlabelled: int
+    sha256: str
+
+    def counts(self) -> dict[str, Any]:
+        """The count columns of a dataset version's row."""
+        labels = [str(x) for x in self.frame["label"]]
+        folds = [int(x) for x in self.frame["fold"]]
+        groups = [str(x) for x in self.frame["group"]]
+        groups_in: dict[int, set[str]] = {}
+        for fold, group in zip(folds, groups, strict=True):
+            groups_in.setdefault(fold, set()).add(group)
+        per_fold = Counter(folds)
+        per_fold_label = Counter(zip(folds, labels, strict=True))
+        return {
+            "candidates": self.candidates,
+            "filtered_out": self.filtered_out,
+            "unlabelled": self.unlabelled,
+            "segments": len(labels),
+            "groups": len(set(groups)),
+            "classes": list(self.classes),
+            "label_counts": [{"label": k, "count": v} for k, v in sorted(Counter(labels).items())],
+            "fold_counts": [
+                {"fold": f, "segments": n, "groups": len(groups_in[f])}
+                for f, n in sorted(per_fold.items())
+            ],
+            "fold_label_counts": [
+                {"fold": f, "label": label, "count": n}
+                for (f, label), n in sorted(per_fold_label.items())
+            ],
+        }
+
+
+def current_versions(store: Store) -> TableVersions:
+    logs, segments = store.logs.version(), store.segments.version()
+    if logs is None or segments is None:
+        raise DatasetError(f"{store.root}: the store has no logs or segments yet; ingest first")
+    return TableVersions(logs, segments, store.labels.version())
+
+
+def read_tables(store: Store, versions: TableVersions) -> TablesAt:
+    """The tables at `versions` (Delta time travel); a version no longer readable is an error."""
+    try:
+        logs = store.logs.read(versions.logs)
+        segments = store.segments.read(versions.segments)
+        labels = (
+            store.labels.schema.empty_table()
+            if versions.labels is None
+            else store.labels.read(versions.labels)
+        )
+    except Exception as exc:  # deltalake raises its own errors for a missing version
+        raise DatasetError(
+            f"{store.root}: cannot read the tables at logs v{versions.logs}, segments "
+            f"v{versions.segments}, labels v{versions.labels}: {exc}"
+        ) from exc
+    return TablesAt(versions, logs, segments, labels)
+
+
+def build_index(tables: TablesAt, spec: DatasetSpec) -> DatasetIndex:
+    """The dataset index `spec` selects from `tables`."""
+    filters = [parse_filter(text) for text in spec.filters]
+    _check_spec(spec)
+    frame = candidate_frame(tables, spec.kind, spec.label_rule)
+    candidates = len(frame)
+    frame = frame[apply_filters(frame, filters)]
+    passed = len(frame)
+    frame = frame[frame["label"].notna()]
+    _check_one_segmentation(frame, spec.kind)
+    frame = frame.sort_values(CANONICAL_ORDER, kind="stable").reset_index(drop=True)
+    frame["group"] = _groups(frame, spec.split_by)
+    _check_runs_stay_whole(frame, spec.split_by)
+    frame["fold"] = assign_folds(
+        frame["group"].tolist(), frame["label"].tolist(), spec.folds, spec.seed
+    )
+    return DatasetIndex(
+        frame=frame,
+        classes=tuple(sorted(frame["label"].unique())),
+        candidates=candidates,
+        filtered_out=candidates - passed,
+        unlabelled=passed - len(frame),
+        sha256=index_sha256(frame),
+    )
+
+
+def _check_spec(spec: DatasetSpec) -> None:
+    if spec.kind not in KINDS:
+        raise DatasetError(f"unknown segment kind {spec.kind!r}; kinds: {', '.join(KINDS)}")
+    if spec.label_rule not in RULES:
+        raise DatasetError(f"unknown label rule {spec.label_rule!r}; rules: {', '.join(RULES)}")
+    if spec.split_by != RUN and spec.split_by not in FIELDS:
+        raise DatasetError(
+            f"--split {spec.split_by!r}: expected run or a field: {', '.join(FIELDS)}"
+        )
+    if spec.split_by == "channels":
+        raise DatasetError("--split channels: a list field cannot group segments")
+
+
+def candidate_frame(tables: TablesAt, kind: str, rule: str) -> pd.DataFrame:
+    """Every segment of `kind` whose log is in the logs table, joined with its log and its
+    current label (null where it has none); one row per segment."""
+    kinds = pc.value_counts(tables.segments.column("kind")).to_pylist()
+    if kind not in {k["values"] for k in kinds}:
+        listed = ", ".join(f"{k['values']} ({k['counts']})" for k in kinds) or "none"
+        raise DatasetError(f"the store has no {kind} segments; segments it has: {listed}")
+    of_kind = tables.segments.filter(pc.equal(tables.segments.column("kind"), kind))
+    segments = of_kind.to_pandas().rename(
+        columns={"label": "source_label", "sample_count": "samples"}
+    )
+    logs = tables.logs.select(list(_LOG_COLUMNS)).to_pandas().rename(columns=_LOG_COLUMNS)
+    labels = resolve(tables.labels, rule).select(list(_LABEL_COLUMNS)).to_pandas()
+    frame = segments.merge(logs, on="log_id", how="inner").merge(
+        labels.rename(columns=_LABEL_COLUMNS), on="segment_id", how="left"
+    )
+    frame = frame.drop_duplicates("segment_id")
+    frame["duration_s"] = (frame["end_ns"] - frame["start_ns"]) / 1e9
+    frame["distance_m"] = frame["end_m"] - frame["start_m"]
+    return pd.DataFrame(frame)
+
+
+def _check_one_segmentation(frame: pd.DataFrame, kind: str) -> None:
+    """Segments of one kind cut with different parameters do not mix in one dataset."""
+    params = frame.groupby("params").size()
+    if len(params) <= 1:
+        return
+    listed = "; ".join(f"{p} ({n} segments)" for p, n in params.items())
+    raise DatasetError(
+        f"the chosen {kind} segments come from {len(params)} segmentations: {listed}; "
+        "choose one with a filter such as --filter 'param.length_m == 0.3'"
+    )
+
+
+def _groups(frame: pd.DataFrame, split_by: str) -> list[str]:
+    column = "log_id" if split_by == RUN else FIELDS[split_by][0]
+    return ["" if _missing(v) else str(v) for v in frame[column]]
+
+
+def _check_runs_stay_whole(frame: pd.DataFrame, split_by: str) -> None:
+    """A group column must be constant within each run, or a run could be on both sides."""
+    per_run = frame.groupby("log_id")["group"].nunique()
+    split = per_run[per_run > 1]
+    if split.empty:
+        return
+    log_id = str(split.index[0])
+    name = frame.loc[frame["log_id"] == log_id, "log_name"].iloc[0]
+    raise DatasetError(
+        f"--split {split_by}: run {name} ({log_id}) has segments in {int(split.iloc[0])} "
+        f"groups ({len(split)} runs do), so a run would be on both sides of a split; group by "
+        "run or by a column that is the same for the whole run (name, robot, profile, terrain)"
+    )
+
+
+def _missing(value: Any) -> bool:
+    return value is None or (isinstance(value, float) and math.isnan(value))
+
+
+def index_sha256(frame: pd.DataFrame) -> str:
+    """sha256 of a header line and the JSON list of [segment id, label, group, fold] rows, in
+    the frame's (canonical) order."""
+    columns = [frame[c].tolist() for c in ("segment_id", "label", "group")]
+    folds = [int(f) for f in frame["fold"]]
+    rows = [list(row) for row in zip(*columns, folds, strict=True)]
+    text = HASH_HEADER + "\n" + json.dumps(rows, separators=(",", ":"), ensure_ascii=True)
+    return hashlib.sha256(text.encode()).hexdigest()
