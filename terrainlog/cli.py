@@ -14,6 +14,7 @@ from typing import Any
 from terrainlog import __version__
 from terrainlog.datasets import cli as dataset_cli
 from terrainlog.errors import SourceError, TerrainlogError
+from terrainlog.labels import cli as labels_cli
 
 __all__ = ["main"]
 
@@ -222,6 +223,7 @@ def _parser() -> argparse.ArgumentParser:
     _store_arg(hist)
     hist.add_argument("--json", action="store_true", help="one JSON object per version")
 
+    labels_cli.add_commands(sub, _store_arg)
     dataset_cli.add_commands(sub, _store_arg)
 
     prof = sub.add_parser(
@@ -253,6 +255,8 @@ def main(argv: Sequence[str] | None = None) -> int:
             return _logs(args)
         if args.command == "show":
             return _show(args)
+        if args.command == "labels":
+            return labels_cli.run(args)
         if args.command == "dataset":
             return dataset_cli.run(args)
         if args.command in ("train", "evaluate", "report", "predict"):

@@ -1,0 +1,104 @@
+"""Labels: append-only label events per segment, the store's terrain taxonomy, and label
+files exchanged with other tools.
+
+The names below load their module on first use, so `terrainlog --help` does not pay for
+pyarrow and deltalake.
+"""
+
+from __future__ import annotations
+
+import importlib
+from typing import TYPE_CHECKING, Any
+
+if TYPE_CHECKING:
+    from terrainlog.labels.current import RULES, resolve
+    from terrainlog.labels.events import (
+        Appended,
+        LabelError,
+        LabelEvent,
+        append_events,
+        check_events,
+        commit_events,
+        current_labels,
+        label_counts,
+        label_history,
+        labels_outside,
+        read_events,
+    )
+    from terrainlog.labels.io import Imported, export_labels, import_labels
+    from terrainlog.labels.taxonomy import (
+        Attribute,
+        Taxonomy,
+        TaxonomyError,
+        Terrain,
+        builtin_taxonomy,
+        ensure_taxonomy,
+        install_taxonomy,
+        load_taxonomy,
+        store_taxonomy,
+    )
+
+__all__ = [
+    "RULES",
+    "Appended",
+    "Attribute",
+    "Imported",
+    "LabelError",
+    "LabelEvent",
+    "Taxonomy",
+    "TaxonomyError",
+    "Terrain",
+    "append_events",
+    "builtin_taxonomy",
+    "check_events",
+    "commit_events",
+    "current_labels",
+    "ensure_taxonomy",
+    "export_labels",
+    "import_labels",
+    "install_taxonomy",
+    "label_counts",
+    "label_history",
+    "labels_outside",
+    "load_taxonomy",
+    "read_events",
+    "resolve",
+    "store_taxonomy",
+]
+
+_MODULES = {
+    "current": ("RULES", "resolve"),
+    "events": (
+        "Appended",
+        "LabelError",
+        "LabelEvent",
+        "append_events",
+        "check_events",
+        "commit_events",
+        "current_labels",
+        "label_counts",
+        "label_history",
+        "labels_outside",
+        "read_events",
+    ),
+    "io": ("Imported", "export_labels", "import_labels"),
+    "taxonomy": (
+        "Attribute",
+        "Taxonomy",
+        "TaxonomyError",
+        "Terrain",
+        "builtin_taxonomy",
+        "ensure_taxonomy",
+        "install_taxonomy",
+        "load_taxonomy",
+        "store_taxonomy",
+    ),
+}
+_HOME = {name: module for module, names in _MODULES.items() for name in names}
+
+
+def __getattr__(name: str) -> Any:
+    module = _HOME.get(name)
+    if module is None:
+        raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
+    return getattr(importlib.import_module(f"terrainlog.labels.{module}"), name)

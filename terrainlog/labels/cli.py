@@ -1,0 +1,403 @@
+"""`terrainlog labels`: add, clear, import, export, list and trace label events; show or
+check the store's taxonomy."""
+
+from __future__ import annotations
+
+import argparse
+import getpass
+import json
+import os
+import sys
+from collections.abc import Callable
+from pathlib import Path
+from typing import TYPE_CHECKING, Any
+
+from terrainlog.errors import TerrainlogError
+
+if TYPE_CHECKING:
+    import pyarrow as pa
+
+    from terrainlog.labels.taxonomy import Taxonomy
+
+__all__ = ["add_commands", "run"]
+
+StoreArg = Callable[[argparse.ArgumentParser], None]
+
+RULE_HELP = (
+    "resolution rule: latest (human and source events; default), human (human events only), "
+    "any (model events too)"
+)
+
+
+def add_commands(subparsers: Any, store_arg: StoreArg) -> None:
+    """Add the `labels` command group to the `terrainlog` subparsers."""
+    labels = subparsers.add_parser(
+        "labels",
+        help="label segments and exchange labels with other tools",
+        description="Label events per segment: append-only, checked against the store's "
+        "segments and terrain taxonomy (<store>/taxonomy.yaml, the builtin default where "
+        "absent). The current label of a segment is its latest event under a rule.",
+    )
+    actions = labels.add_subparsers(dest="labels_command", required=True, metavar="ACTION")
+    for build in (
+        _add_parser,
+        _clear_parser,
+        _import_parser,
+        _export_parser,
+        _list_parser,
+        _history_parser,
+        _taxonomy_parser,
+    ):
+        build(actions, store_arg)
+
+
+def _author_args(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument(
+        "--author", help="who labels (default: $TERRAINLOG_AUTHOR or the login name)"
+    )
+    parser.add_argument(
+        "--origin", default="human", help="human (default), source or model:<run id>"
+    )
+    parser.add_argument("--note", help="a note kept with the events")
+
+
+def _add_parser(actions: Any, store_arg: StoreArg) -> None:
+    add = actions.add_parser(
+        "add",
+        help="label segments",
+        description="Append one label event per segment: LABEL, a terrain of the taxonomy.",
+    )
+    add.add_argument("label", help="terrain name (see `terrainlog labels taxonomy`)")
+    add.add_argument("segment_ids", nargs="+", metavar="SEGMENT_ID")
+    _author_args(add)
+    add.add_argument("--confidence", type=float, help="in [0, 1]")
+    add.add_argument(
+        "--attr",
+        action="append",
+        default=[],
+        metavar="NAME=VALUE",
+        help="a terrain attribute of the taxonomy, e.g. softness=0.4 (repeatable)",
+    )
+    store_arg(add)
+
+
+def _clear_parser(actions: Any, store_arg: StoreArg) -> None:
+    clear = actions.add_parser(
+        "clear",
+        help="clear the label of segments",
+        description="Append one clearing event per segment; earlier events stay in history.",
+    )
+    clear.add_argument("segment_ids", nargs="+", metavar="SEGMENT_ID")
+    _author_args(clear)
+    store_arg(clear)
+
+
+def _import_parser(actions: Any, store_arg: StoreArg) -> None:
+    imp = actions.add_parser(
+        "import",
+        help="import label events from a CSV or Parquet file",
+        description="One event per row. Columns: segment_id, label (blank clears), and "
+        "optionally author, origin, confidence, note, one column per taxonomy attribute "
+        "(softness, ...) or attributes (JSON). Columns an export adds are ignored. A file "
+        "with any bad row imports nothing; every bad row is listed (CSV rows are numbered "
+        "with the header as row 1).",
+    )
+    imp.add_argument("file", type=Path, metavar="FILE", help="a .csv or .parquet file")
+    imp.add_argument("--author", help="author of rows without one (default: login name)")
+    imp.add_argument("--origin", default="human", help="origin of rows without one")
+    imp.add_argument("--dry-run", action="store_true", help="check the file, append nothing")
+    store_arg(imp)
+
+
+def _export_parser(actions: Any, store_arg: StoreArg) -> None:
+    exp = actions.add_parser(
+        "export",
+        help="export labels to a CSV or Parquet file",
+        description="Write the current label of every labelled segment (or, with "
+        "--all-events, every event), with the terrain class and the segment's log id, log "
+        "name, kind, member and start/end time (ns).",
+    )
+    exp.add_argument("--output", "-o", type=Path, required=True, metavar="FILE")
+    exp.add_argument("--format", choices=["csv", "parquet"], help="default: from the suffix")
+    exp.add_argument("--rule", choices=["latest", "human", "any"], help=RULE_HELP)
+    exp.add_argument("--all-events", action="store_true", help="every event, not a rule's")
+    store_arg(exp)
+
+
+def _list_parser(actions: Any, store_arg: StoreArg) -> None:
+    lst = actions.add_parser(
+        "list",
+        help="list the current labels",
+        description="The current label of every labelled segment, or counts per terrain.",
+    )
+    lst.add_argument("--rule", choices=["latest", "human", "any"], default="latest", help=RULE_HELP)
+    lst.add_argument("--kind", choices=["window", "patch", "contact"])
+    lst.add_argument("--log", help="only this log (id prefix)")
+    lst.add_argument("--counts", action="store_true", help="segments per terrain and class")
+    lst.add_argument("--json", action="store_true", help="one JSON object per segment")
+    store_arg(lst)
+
+
+def _history_parser(actions: Any, store_arg: StoreArg) -> None:
+    hist = actions.add_parser(
+        "history",
+        help="every label event of one segment",
+        description="The label events of one segment, oldest first.",
+    )
+    hist.add_argument("segment_id")
+    hist.add_argument("--json", action="store_true", help="one JSON object per event")
+    store_arg(hist)
+
+
+def _taxonomy_parser(actions: Any, store_arg: StoreArg) -> None:
+    tax = actions.add_parser(
+        "taxonomy",
+        help="show, check or set the store's terrain taxonomy",
+        description="Print the store's taxonomy: terrains by class and the terrain "
+        "attributes with units and ranges. --check validates a taxonomy file (and, where "
+        "the store exists, that it holds every label the store's events use); --set also "
+        "makes it the store's.",
+    )
+    which = tax.add_mutually_exclusive_group()
+    which.add_argument("--check", type=Path, metavar="FILE", help="validate a taxonomy file")
+    which.add_argument("--set", type=Path, metavar="FILE", help="check, then install FILE")
+    store_arg(tax)
+
+
+def run(args: argparse.Namespace) -> int:
+    """Run a `terrainlog labels` action; errors are printed and give exit code 1."""
+    handlers: dict[str, Callable[[argparse.Namespace], int]] = {
+        "add": _add,
+        "clear": _clear,
+        "import": _import,
+        "export": _export,
+        "list": _list,
+        "history": _history,
+        "taxonomy": _taxonomy,
+    }
+    try:
+        return handlers[args.labels_command](args)
+    except TerrainlogError as exc:
+        print(f"terrainlog: error: {exc}", file=sys.stderr)
+        return 1
+
+
+def _author(args: argparse.Namespace) -> str:
+    if args.author:
+        return str(args.author)
+    try:
+        return os.environ.get("TERRAINLOG_AUTHOR") or getpass.getuser()
+    except (KeyError, OSError) as exc:
+        raise TerrainlogError("no login name to use as author; give --author") from exc
+
+
+def _attributes(items: list[str]) -> dict[str, float]:
+    attributes = {}
+    for item in items:
+        name, _, value = item.partition("=")
+        try:
+            attributes[name.strip()] = float(value)
+        except ValueError:
+            raise TerrainlogError(
+                f"--attr {item!r}: expected NAME=NUMBER, e.g. softness=0.4"
+            ) from None
+    return attributes
+
+
+def _append(args: argparse.Namespace, label: str | None, extra: dict[str, Any]) -> int:
+    from terrainlog.labels.events import LabelEvent, append_events
+    from terrainlog.store import Store
+
+    author = _author(args)
+    events = [
+        LabelEvent(
+            segment_id=seg, label=label, author=author, origin=args.origin, note=args.note, **extra
+        )
+        for seg in args.segment_ids
+    ]
+    appended = append_events(
+        Store.open(args.store),
+        events,
+        names=[f"segment {seg}" for seg in args.segment_ids],
+        description=f"labels {args.labels_command}",
+    )
+    print(
+        f"{len(appended.event_ids)} label events appended: {label or 'cleared'} "
+        f"(author {author}, origin {args.origin})"
+    )
+    return 0
+
+
+def _add(args: argparse.Namespace) -> int:
+    extra = {"confidence": args.confidence, "attributes": _attributes(args.attr)}
+    return _append(args, args.label, extra)
+
+
+def _clear(args: argparse.Namespace) -> int:
+    return _append(args, None, {})
+
+
+def _import(args: argparse.Namespace) -> int:
+    from terrainlog.labels.io import import_labels
+    from terrainlog.store import Store
+
+    done = import_labels(
+        Store.open(args.store),
+        args.file,
+        author=_author(args),
+        origin=args.origin,
+        dry_run=args.dry_run,
+    )
+    verb = "would append" if args.dry_run else "appended"
+    print(f"{args.file}: {verb} {done.events} label events ({done.cleared} clearing)")
+    return 0
+
+
+def _export(args: argparse.Namespace) -> int:
+    from terrainlog.labels.io import export_labels
+    from terrainlog.store import Store
+
+    if args.all_events and args.rule:
+        raise TerrainlogError("--all-events writes every event; it takes no --rule")
+    rows = export_labels(
+        Store.open(args.store),
+        args.output,
+        fmt=args.format,
+        rule=args.rule or "latest",
+        all_events=args.all_events,
+    )
+    what = "label events" if args.all_events else f"current labels (rule {args.rule or 'latest'})"
+    print(f"{args.output}: {rows} {what}")
+    return 0
+
+
+def _list(args: argparse.Namespace) -> int:
+    import pyarrow.compute as pc
+
+    from terrainlog.labels.events import current_labels, label_counts
+    from terrainlog.store import Store
+
+    current = current_labels(Store.open(args.store), args.rule)
+    if args.kind:
+        current = current.filter(pc.equal(current.column("kind"), args.kind))
+    if args.log:
+        current = current.filter(pc.starts_with(current.column("log_id"), args.log))
+    if args.counts:
+        return _print_counts(label_counts(current), current)
+    rows = current.to_pylist()
+    if args.json:
+        for row in rows:
+            print(json.dumps(row, default=str))
+        return 0
+    for r in rows:
+        confidence = "" if r["confidence"] is None else f" ({r['confidence']:.2f})"
+        print(
+            f"{r['segment_id']}  {r['log_id']}  {r['kind']:7} {r['member'] or '-':8} "
+            f"{r['label']:12} {r['class'] or '-':14} {r['origin']}{confidence}"
+        )
+    print(f"{len(rows)} labelled segments (rule {args.rule})")
+    return 0
+
+
+def _print_counts(counts: list[tuple[str, int]], current: pa.Table) -> int:
+    classes = dict(
+        zip(current.column("label").to_pylist(), current.column("class").to_pylist(), strict=True)
+    )
+    width = max([len(label) for label, _ in counts] + [5])
+    for label, count in counts:
+        print(f"{label:{width}}  {classes.get(label) or '-':14} {count}")
+    print(f"{sum(c for _, c in counts)} labelled segments")
+    return 0
+
+
+def _history(args: argparse.Namespace) -> int:
+    from terrainlog.labels.events import label_history
+    from terrainlog.store import Store
+
+    rows = label_history(Store.open(args.store), args.segment_id).to_pylist()
+    if not rows:
+        raise TerrainlogError(f"{args.store}: no label events for segment {args.segment_id!r}")
+    for r in rows:
+        if args.json:
+            print(json.dumps(r, default=str))
+            continue
+        label = r["label"] or "(cleared)"
+        confidence = "" if r["confidence"] is None else f" confidence {r['confidence']:.2f}"
+        extra = "".join(f"  {k}: {r[k]}" for k in ("attributes", "note") if r[k])
+        print(
+            f"{r['time'].isoformat()}  {label:12} {r['origin']:8} {r['author']}{confidence}{extra}"
+        )
+    return 0
+
+
+def _taxonomy(args: argparse.Namespace) -> int:
+    from terrainlog.labels.taxonomy import load_taxonomy
+
+    if args.check or args.set:
+        taxonomy = load_taxonomy(args.check or args.set)
+        print(f"{taxonomy.path}: valid taxonomy {_summary(taxonomy)}")
+        _check_store_labels(args, taxonomy)
+        if args.set:
+            _install(args)
+        return 0
+    return _print_taxonomy(args)
+
+
+def _check_store_labels(args: argparse.Namespace, taxonomy: Taxonomy) -> None:
+    from terrainlog.labels.events import LabelError, labels_outside
+    from terrainlog.store import Store
+
+    if not Store.exists(args.store):
+        if args.set:
+            Store.open(args.store)  # raises: not a store
+        return
+    outside = labels_outside(Store.open(args.store), taxonomy)
+    if outside:
+        raise LabelError(
+            f"{taxonomy.path}: lacks terrains the label events of {args.store} use",
+            [f"{label} ({count} events)" for label, count in outside.items()],
+        )
+
+
+def _install(args: argparse.Namespace) -> None:
+    from terrainlog.labels.taxonomy import install_taxonomy
+    from terrainlog.store import Store
+
+    taxonomy = install_taxonomy(Store.open(args.store), args.set)
+    print(f"{taxonomy.path}: now the store's taxonomy")
+
+
+def _summary(taxonomy: Taxonomy) -> str:
+    return (
+        f"{taxonomy.name!r}: {len(taxonomy.terrains)} terrains in {len(taxonomy.classes)} "
+        f"classes; attributes: {taxonomy.attributes_text()}"
+    )
+
+
+def _print_taxonomy(args: argparse.Namespace) -> int:
+    from terrainlog.labels.taxonomy import store_taxonomy, taxonomy_path
+    from terrainlog.store import Store
+
+    store = Store.open(args.store)
+    taxonomy = store_taxonomy(store)
+    where = taxonomy_path(store)
+    origin = (
+        str(where)
+        if where.is_file()
+        else f"builtin default; the first label event writes it to {where}"
+    )
+    print(f"taxonomy {taxonomy.name} ({origin})")
+    print("classes and terrains:")
+    for name, description in taxonomy.classes.items():
+        terrains = [t.name for t in taxonomy.terrains.values() if t.terrain_class == name]
+        print(
+            f"  {name}: {', '.join(terrains) or '-'}"
+            + (f"  ({description})" if description else "")
+        )
+    print("attributes:")
+    for a in taxonomy.attributes.values():
+        print(
+            f"  {a.name} [{a.unit}] in {a.range_text()}"
+            + (f": {a.description}" if a.description else "")
+        )
+    return 0
