@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import random
+import time
 from pathlib import Path
 from typing import Any
 
@@ -9,6 +11,8 @@ import pyarrow as pa
 from deltalake import DeltaTable, write_deltalake
 
 __all__ = ["LABELS_SCHEMA", "LOGS_SCHEMA", "RUNS_SCHEMA", "SEGMENTS_SCHEMA", "Table"]
+
+APPEND_ATTEMPTS = 12  # commits lost to concurrent writers before an append gives up
 
 LOGS_SCHEMA = pa.schema(
     [
@@ -122,14 +126,24 @@ class Table:
         return DeltaTable.is_deltatable(str(self.path))
 
     def append(self, rows: list[dict[str, Any]], description: str) -> int:
-        """Append rows in one commit; returns the new table version."""
+        """Append rows in one commit, retrying when another writer took the version first;
+        returns the new table version."""
+        from deltalake.exceptions import CommitFailedError
+
         data = pa.Table.from_pylist(rows, schema=self.schema)
-        write_deltalake(
-            str(self.path),
-            data,
-            mode="append",
-            commit_properties=_commit_properties(description),
-        )
+        for attempt in range(APPEND_ATTEMPTS):
+            try:
+                write_deltalake(
+                    str(self.path),
+                    data,
+                    mode="append",
+                    commit_properties=_commit_properties(description),
+                )
+                break
+            except CommitFailedError:
+                if attempt == APPEND_ATTEMPTS - 1:
+                    raise
+                time.sleep(min(1.0, 0.02 * 2**attempt) * (0.5 + random.random()))
         return int(DeltaTable(str(self.path)).version())
 
     def read(self, version: int | None = None) -> pa.Table:
