@@ -1,0 +1,138 @@
+"""The common shape of terrainlog's pipelines: a classifier of segments with named rows.
+
+A `SegmentClassifier` takes X shaped (segments, channels, samples), one row per name of its
+`channel_names`, or the same flattened channel-major to (segments, channels * samples). It
+checks X and y, encodes the labels, builds its inner model (usually a scikit-learn
+`Pipeline` of a feature transformer and a classifier) and fits it. Subclasses say which
+model (`_make_model`) and how to fit it (`_fit_model`, which gets the run ids `groups` when
+the caller passes them).
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+from typing import Any
+
+import numpy as np
+import numpy.typing as npt
+from sklearn.base import BaseEstimator, ClassifierMixin  # type: ignore[import-untyped,unused-ignore]
+from sklearn.preprocessing import LabelEncoder  # type: ignore[import-untyped,unused-ignore]
+from sklearn.utils.metaestimators import available_if  # type: ignore[import-untyped,unused-ignore]
+from sklearn.utils.multiclass import check_classification_targets  # type: ignore[import-untyped,unused-ignore]
+from sklearn.utils.validation import (  # type: ignore[import-untyped,unused-ignore]
+    check_is_fitted,
+    column_or_1d,
+)
+
+from terrainlog.features.channels import check_channel_names
+from terrainlog.features.segments import F64, as_segments, check_n_features
+
+__all__ = ["SegmentClassifier", "check_labels"]
+
+
+def check_labels(y: object, n_samples: int, who: str) -> npt.NDArray[Any]:
+    """y as a 1D array of class labels, one per segment, with at least two classes."""
+    if y is None:
+        raise ValueError(f"{who} requires y to be passed, but the target y is None")
+    labels = column_or_1d(y, warn=True)
+    check_classification_targets(labels)
+    if len(labels) != n_samples:
+        raise ValueError(f"{who}: X has {n_samples} segments but y has {len(labels)} labels")
+    classes = np.unique(labels)
+    if len(classes) < 2:
+        raise ValueError(
+            f"{who}: y has only one class ({classes.tolist()[0]!r}); "
+            "a classifier needs at least two"
+        )
+    out: npt.NDArray[Any] = labels
+    return out
+
+
+def _offers(method: str) -> Callable[[Any], bool]:
+    def check(self: SegmentClassifier) -> bool:
+        return method in self._methods()
+
+    return check
+
+
+class SegmentClassifier(ClassifierMixin, BaseEstimator):  # type: ignore[misc]
+    """Base of the pipelines: checks X and y, then fits the model `_make_model` builds."""
+
+    channel_names: tuple[str, ...]
+
+    def _methods(self) -> frozenset[str]:
+        """Which of decision_function and predict_proba the model offers (subclasses)."""
+        return frozenset()
+
+    def _make_model(self) -> Any:
+        raise NotImplementedError
+
+    def _fit_model(
+        self, model: Any, segments: F64, codes: npt.NDArray[np.intp], groups: Any
+    ) -> None:
+        model.fit(segments, codes)
+
+    def _check_params(self) -> None:
+        """Raise a ValueError for a bad parameter (subclasses add theirs)."""
+        check_channel_names(self.channel_names)
+
+    def _segments(self, X: object) -> F64:
+        return as_segments(X, len(self.channel_names), type(self).__name__)
+
+    def _prepare(self, segments: F64) -> F64:
+        """What the model gets of checked segments (subclasses may pad them)."""
+        return segments
+
+    def fit(self, X: object, y: object, groups: object = None) -> SegmentClassifier:
+        """Fit on X (segments, channels, samples) and labels y; `groups` are run ids."""
+        self._check_params()
+        segments = self._segments(X)
+        labels = check_labels(y, len(segments), type(self).__name__)
+        runs = None if groups is None else np.asarray(column_or_1d(groups))
+        if runs is not None and len(runs) != len(labels):
+            raise ValueError(f"groups has {len(runs)} entries but y has {len(labels)}")
+        self.n_features_in_ = segments.shape[1] * segments.shape[2]
+        self.n_timepoints_ = segments.shape[2]
+        encoder = LabelEncoder().fit(labels)
+        self.classes_ = encoder.classes_
+        model = self._make_model()
+        self._fit_model(model, self._prepare(segments), encoder.transform(labels), runs)
+        self.model_ = model
+        self._after_fit()
+        return self
+
+    def _after_fit(self) -> None:
+        """Copy what reports need from the fitted model (subclasses)."""
+
+    def _checked(self, X: object) -> F64:
+        check_is_fitted(self)
+        segments = self._segments(X)
+        check_n_features(segments, self.n_features_in_, type(self).__name__)
+        return self._prepare(segments)
+
+    def predict(self, X: object) -> npt.NDArray[Any]:
+        """The class of each segment."""
+        segments = self._checked(X)
+        codes = np.asarray(self.model_.predict(segments), dtype=np.intp)
+        out: npt.NDArray[Any] = self.classes_[codes]
+        return out
+
+    @available_if(_offers("decision_function"))  # type: ignore[untyped-decorator]
+    def decision_function(self, X: object) -> F64:
+        """Scores per class (or, for two classes, of the second) where the model has them."""
+        segments = self._checked(X)
+        out: F64 = self.model_.decision_function(segments)
+        return out
+
+    @available_if(_offers("predict_proba"))  # type: ignore[untyped-decorator]
+    def predict_proba(self, X: object) -> F64:
+        """Probability of each class, columns in `classes_` order, where the model has them."""
+        segments = self._checked(X)
+        out: F64 = self.model_.predict_proba(segments)
+        return out
+
+    def __sklearn_tags__(self):  # type: ignore[no-untyped-def]
+        tags = super().__sklearn_tags__()
+        tags.input_tags.allow_nan = False
+        tags.input_tags.three_d_array = True
+        return tags

@@ -1,0 +1,177 @@
+"""Baselines from aeon that users would pick instead: MiniRocket, MultiRocket-Hydra, QUANT.
+
+- `MiniRocketPipeline` (minirocket): aeon's `MiniRocket` transform, features scaled (no
+  centring) and a `RidgeClassifierCV` head over ten alphas from 1e-3 to 1e3, the head aeon's
+  own MiniRocket classifier uses;
+- `MultiRocketHydraPipeline` (multirocket-hydra): aeon's `MultiRocketHydraClassifier`
+  (Hydra and MultiRocket features, ridge head); needs torch;
+- `QuantPipeline` (quant): aeon's `QUANTClassifier` (interval quantiles, extra trees);
+  needs torch.
+
+Segments shorter than 9 samples (the rockets' kernel length) are padded with their last
+sample. aeon compiles MiniRocket and MultiRocket with numba on first use (about 40 and 55 s on two
+cores, then cached in aeon's `__pycache__`). Their fitted states are persisted without torch
+objects (see `torchfree`).
+"""
+
+from __future__ import annotations
+
+from typing import Any
+
+import numpy as np
+from sklearn.ensemble import ExtraTreesClassifier  # type: ignore[import-untyped,unused-ignore]
+from sklearn.linear_model import RidgeClassifierCV  # type: ignore[import-untyped,unused-ignore]
+from sklearn.pipeline import Pipeline  # type: ignore[import-untyped,unused-ignore]
+from sklearn.preprocessing import StandardScaler  # type: ignore[import-untyped,unused-ignore]
+
+from terrainlog.features.segments import F64
+from terrainlog.models.base import SegmentClassifier
+from terrainlog.models.torchfree import torch_free, with_torch
+
+__all__ = ["MiniRocketPipeline", "MultiRocketHydraPipeline", "QuantPipeline"]
+
+MIN_SAMPLES = 9  # the convolution kernels of the rockets are 9 samples long
+
+
+class _AeonPipeline(SegmentClassifier):
+    """Common parts: a minimum segment length and a torch-free persisted state."""
+
+    min_samples = 1
+
+    def _prepare(self, segments: F64) -> F64:
+        """Segments shorter than `min_samples` repeated at their last sample up to it."""
+        short = self.min_samples - segments.shape[2]
+        if short <= 0:
+            return segments
+        padded: F64 = np.pad(segments, ((0, 0), (0, 0), (0, short)), mode="edge")
+        return padded
+
+    def __getstate__(self) -> dict[str, Any]:
+        state: dict[str, Any] = super().__getstate__()
+        if "model_" in state:
+            state = {**state, "model_": torch_free(state["model_"])}
+        return state
+
+    def __setstate__(self, state: dict[str, Any]) -> None:
+        if "model_" in state:
+            state = {**state, "model_": with_torch(state["model_"])}
+        super().__setstate__(state)
+
+
+class MiniRocketPipeline(_AeonPipeline):
+    """minirocket: aeon's MiniRocket transform and a ridge classifier head."""
+
+    min_samples = MIN_SAMPLES
+
+    def __init__(
+        self,
+        channel_names: tuple[str, ...] = (),
+        *,
+        n_kernels: int = 10_000,
+        max_dilations_per_kernel: int = 32,
+        n_jobs: int = 1,
+        random_state: Any = 0,
+    ) -> None:
+        self.channel_names = channel_names
+        self.n_kernels = n_kernels
+        self.max_dilations_per_kernel = max_dilations_per_kernel
+        self.n_jobs = n_jobs
+        self.random_state = random_state
+
+    def _methods(self) -> frozenset[str]:
+        return frozenset({"decision_function"})
+
+    def _make_model(self) -> Pipeline:
+        from aeon.transformations.collection.convolution_based import (  # type: ignore[import-untyped,unused-ignore]
+            MiniRocket,
+        )
+
+        rocket = MiniRocket(
+            n_kernels=self.n_kernels,
+            max_dilations_per_kernel=self.max_dilations_per_kernel,
+            n_jobs=self.n_jobs,
+            random_state=self.random_state,
+        )
+        return Pipeline(
+            [
+                ("minirocket", rocket),
+                ("scale", StandardScaler(with_mean=False)),
+                ("ridge", RidgeClassifierCV(alphas=np.logspace(-3, 3, 10))),
+            ]
+        )
+
+
+class MultiRocketHydraPipeline(_AeonPipeline):
+    """multirocket-hydra: aeon's MultiRocketHydraClassifier (ridge head)."""
+
+    min_samples = MIN_SAMPLES + 1  # MultiRocket convolves the first differences too
+
+    def __init__(
+        self,
+        channel_names: tuple[str, ...] = (),
+        *,
+        n_kernels: int = 8,
+        n_groups: int = 64,
+        n_jobs: int = 1,
+        random_state: Any = 0,
+    ) -> None:
+        self.channel_names = channel_names
+        self.n_kernels = n_kernels
+        self.n_groups = n_groups
+        self.n_jobs = n_jobs
+        self.random_state = random_state
+
+    def _make_model(self) -> Any:
+        from aeon.classification.convolution_based import (  # type: ignore[import-untyped,unused-ignore]
+            MultiRocketHydraClassifier,
+        )
+
+        return MultiRocketHydraClassifier(
+            n_kernels=self.n_kernels,
+            n_groups=self.n_groups,
+            n_jobs=self.n_jobs,
+            random_state=self.random_state,
+        )
+
+
+class QuantPipeline(_AeonPipeline):
+    """quant: aeon's QUANTClassifier (quantiles over dyadic intervals) with the extra trees
+    head aeon uses by default (max_features 0.1, entropy), `n_estimators` of them."""
+
+    min_samples = MIN_SAMPLES
+
+    def __init__(
+        self,
+        channel_names: tuple[str, ...] = (),
+        *,
+        interval_depth: int = 6,
+        quantile_divisor: int = 4,
+        n_estimators: int = 200,
+        random_state: Any = 0,
+    ) -> None:
+        self.channel_names = channel_names
+        self.interval_depth = interval_depth
+        self.quantile_divisor = quantile_divisor
+        self.n_estimators = n_estimators
+        self.random_state = random_state
+
+    def _methods(self) -> frozenset[str]:
+        return frozenset({"predict_proba"})
+
+    def _make_model(self) -> Any:
+        from aeon.classification.interval_based import (  # type: ignore[import-untyped,unused-ignore]
+            QUANTClassifier,
+        )
+
+        trees = ExtraTreesClassifier(
+            n_estimators=self.n_estimators,
+            max_features=0.1,
+            criterion="entropy",
+            random_state=self.random_state,
+        )
+        return QUANTClassifier(
+            interval_depth=self.interval_depth,
+            quantile_divisor=self.quantile_divisor,
+            estimator=trees,
+            random_state=self.random_state,
+        )
