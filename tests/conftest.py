@@ -10,6 +10,8 @@ import pytest
 from terrainlog.normalized import NormalizedLog
 from terrainlog.store import Store
 
+pytest_plugins = ["model_fixtures"]  # tests/models' session fixtures (one conftest per suite)
+
 REPO = Path(__file__).resolve().parents[1]
 SAMPLE = REPO / "data" / "sample" / "borealtc"
 SHARED_BOREALTC = REPO.parent / "shared" / "data" / "borealtc"
