@@ -24,27 +24,17 @@ from __future__ import annotations
 
 import argparse
 import tempfile
-import time
 import tracemalloc
 from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
-from _common import DEFAULT_BOREALTC, machine, print_table, run_ingest, write_json
+from _common import DEFAULT_BOREALTC, best_of, machine, print_table, run_ingest, write_json
 
 NAME = "dataset_load"
 WINDOWS = "bench-windows"
 PATCHES = "bench-patches"
 SMALL_CACHE = 1 << 20
-
-
-def best_of(repeat: int, fn: Callable[[], Any]) -> tuple[float, Any]:
-    best, result = float("inf"), None
-    for _ in range(repeat):
-        t0 = time.perf_counter()
-        result = fn()
-        best = min(best, time.perf_counter() - t0)
-    return best, result
 
 
 def build_store(args: argparse.Namespace, tmp: Path) -> tuple[Path, dict[str, Any]]:

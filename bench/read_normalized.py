@@ -27,13 +27,13 @@ import json
 import struct
 import tempfile
 import time
-from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 from _common import (
     DEFAULT_BOREALTC,
+    best_of,
     check_free_space,
     machine,
     print_table,
@@ -282,15 +282,6 @@ def read_json_mcap(path: Path) -> tuple[int, int]:
 
 
 # --------------------------------------------------------------------------- main
-
-
-def best_of(repeat: int, fn: Callable[[], Any]) -> tuple[float, Any]:
-    best, result = float("inf"), None
-    for _ in range(repeat):
-        t0 = time.perf_counter()
-        result = fn()
-        best = min(best, time.perf_counter() - t0)
-    return best, result
 
 
 def build_store(args: argparse.Namespace, tmp: Path) -> tuple[Path, dict[str, Any]]:

@@ -20,12 +20,10 @@ from __future__ import annotations
 import argparse
 import tempfile
 import time
-from collections.abc import Callable
 from pathlib import Path
-from typing import Any
 
 import numpy as np
-from _common import DEFAULT_BOREALTC, machine, print_table, write_json
+from _common import DEFAULT_BOREALTC, best_of, machine, print_table, write_json
 
 from terrainlog.segment import (
     ArraySignals,
@@ -42,15 +40,6 @@ FORCE = ContactSpec(rule="force_threshold", channel="wrench", field="force.z", h
 ACCEL = ContactSpec(
     rule="accel_sign", channel="leg_accel", field="x", window=5, savgol_window=9, savgol_order=3
 )
-
-
-def best_of(repeat: int, fn: Callable[[], Any]) -> tuple[float, Any]:
-    best, out = float("inf"), None
-    for _ in range(repeat):
-        t0 = time.perf_counter()
-        out = fn()
-        best = min(best, time.perf_counter() - t0)
-    return best, out
 
 
 def borealtc_signals(folder: Path, scratch: Path) -> list[ArraySignals]:
