@@ -414,6 +414,17 @@ def _show(args: argparse.Namespace) -> int:
     return 0
 
 
+def _key_values(items: list[str]) -> dict[str, str]:
+    """`--param KEY=VALUE` arguments as a dict of strings."""
+    out = {}
+    for item in items:
+        key, sep, value = item.partition("=")
+        if not sep:
+            raise TerrainlogError(f"--param {item!r}: expected KEY=VALUE")
+        out[key] = value
+    return out
+
+
 def _jobs(args: argparse.Namespace) -> int:
     from terrainlog.store import Store
 
@@ -421,12 +432,7 @@ def _jobs(args: argparse.Namespace) -> int:
     if args.command == "train":
         from terrainlog.jobs.train import train
 
-        params = {}
-        for item in args.param:
-            key, sep, value = item.partition("=")
-            if not sep:
-                raise TerrainlogError(f"--param {item!r}: expected KEY=VALUE")
-            params[key] = value
+        params = _key_values(args.param)
         result = train(
             store,
             args.dataset,
@@ -525,11 +531,7 @@ def _segment(args: argparse.Namespace) -> int:
     from terrainlog.store import Store
 
     raw: dict[str, Any] = {"kind": args.kind}
-    for item in args.param:
-        key, sep, value = item.partition("=")
-        if not sep:
-            raise TerrainlogError(f"--param {item!r}: expected KEY=VALUE")
-        raw[key] = yaml.safe_load(value)
+    raw.update({k: yaml.safe_load(v) for k, v in _key_values(args.param).items()})
     try:
         spec = parse_spec(raw, "--param")
     except SpecError as exc:
