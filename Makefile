@@ -18,8 +18,8 @@ demo: $(BIN)/terrainlog
 	$(BIN)/terrainlog logs --store $(STORE)
 
 lint: $(BIN)/terrainlog
-	$(BIN)/ruff check terrainlog tests bench
-	$(BIN)/ruff format --check terrainlog tests bench
+	$(BIN)/ruff check terrainlog tests bench web
+	$(BIN)/ruff format --check terrainlog tests bench web
 	$(BIN)/mypy
 
 # Set up, then lint, type-check and run the default test suite (slow tests: -m slow).

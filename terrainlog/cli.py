@@ -14,6 +14,7 @@ from typing import Any
 from terrainlog import __version__
 from terrainlog.datasets import cli as dataset_cli
 from terrainlog.errors import SourceError, TerrainlogError
+from terrainlog.label_ui import cli as label_cli
 from terrainlog.labels import cli as labels_cli
 
 __all__ = ["main"]
@@ -196,6 +197,8 @@ def _parser() -> argparse.ArgumentParser:
     pr.add_argument("logs", nargs="*", metavar="LOG")
     _store_arg(pr)
 
+    label_cli.add_command(sub, _store_arg)
+
     store_cmd = sub.add_parser(
         "store",
         help="check the store and its history",
@@ -257,6 +260,8 @@ def main(argv: Sequence[str] | None = None) -> int:
             return _show(args)
         if args.command == "labels":
             return labels_cli.run(args)
+        if args.command == "label":
+            return label_cli.run(args)
         if args.command == "dataset":
             return dataset_cli.run(args)
         if args.command in ("train", "evaluate", "report", "predict"):

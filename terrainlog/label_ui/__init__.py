@@ -1,0 +1,22 @@
+"""The labelling UI (`terrainlog label`): review segments in the browser and label them.
+
+- `queue`: which segments a session shows, ordered and filtered, with their labels;
+- `session`: the label actions, each appended to the store before it returns;
+- `views`: windowed reads, whole-log overviews and the robot's path;
+- `app`: the viser server and one view per browser;
+- `cli`: the `terrainlog label` command.
+"""
+
+from terrainlog.label_ui.queue import QueueFilter, SegmentQueue, SegmentRow
+from terrainlog.label_ui.session import Action, LabelSession, SessionError
+from terrainlog.label_ui.views import LogViews
+
+__all__ = [
+    "Action",
+    "LabelSession",
+    "LogViews",
+    "QueueFilter",
+    "SegmentQueue",
+    "SegmentRow",
+    "SessionError",
+]

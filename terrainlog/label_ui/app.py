@@ -1,0 +1,620 @@
+"""The labelling UI: a viser server whose panels review segments and append label events.
+
+One `LabelApp` serves every browser that connects; each browser (`ClientView`) has its own
+author, queue order and filters, current segment and undo history. Label actions go
+through the shared `LabelSession`, which commits to the store before the status line says
+"saved". A poller re-reads the labels table a few times a second and redraws what changed,
+so every browser sees the others' labels within a second.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import threading
+import time
+from collections.abc import Callable
+from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
+import viser
+
+from terrainlog.errors import TerrainlogError
+from terrainlog.label_ui.queue import ORDERS, STATES, QueueFilter, SegmentQueue, SegmentRow
+from terrainlog.label_ui.session import Action, LabelSession
+from terrainlog.label_ui.views import LogViews
+
+__all__ = ["POLL_S", "ClientView", "LabelApp", "terrain_colours"]
+
+POLL_S = 0.3  # how often the labels table is re-read for other writers' events
+DEFAULT_CHANNELS = 2  # channels plotted when a log opens
+MAX_MARKERS = 300  # clickable markers around the current segment
+UNLABELLED = (150, 150, 150)
+PALETTE = (
+    (31, 119, 180),
+    (255, 127, 14),
+    (44, 160, 44),
+    (214, 39, 40),
+    (148, 103, 189),
+    (140, 86, 75),
+    (227, 119, 194),
+    (188, 189, 34),
+    (23, 190, 207),
+    (90, 90, 200),
+)
+HOTKEYS = tuple("123456789")
+
+
+def terrain_colours(terrains: list[str]) -> dict[str, tuple[int, int, int]]:
+    return {t: PALETTE[i % len(PALETTE)] for i, t in enumerate(terrains)}
+
+
+def _hex(rgb: tuple[int, int, int]) -> str:
+    return "#{:02x}{:02x}{:02x}".format(*rgb)
+
+
+class LabelApp:
+    """The server: the store's queue, the session, and one `ClientView` per browser."""
+
+    def __init__(
+        self,
+        session: LabelSession,
+        views: LogViews,
+        *,
+        host: str = "127.0.0.1",
+        port: int = 8080,
+        author: str = "",
+        context_fraction: float = 0.25,
+    ) -> None:
+        self.session = session
+        self.views = views
+        self.author = author
+        self.context_fraction = context_fraction
+        self.terrains = list(session.taxonomy.terrains)
+        self.colours = terrain_colours(self.terrains)
+        self.server = viser.ViserServer(host=host, port=port, verbose=False)
+        self.server.gui.configure_theme(control_width="large", show_share_button=False)
+        self._clients: dict[int, ClientView] = {}
+        self._lock = threading.Lock()
+        self._stop = threading.Event()
+        self.server.on_client_connect(self._connect)
+        self.server.on_client_disconnect(self._disconnect)
+        self._poller = threading.Thread(target=self._poll, name="label-poll", daemon=True)
+        self._poller.start()
+
+    @property
+    def queue(self) -> SegmentQueue:
+        return self.session.queue
+
+    @property
+    def url(self) -> str:
+        host = self.server.get_host()
+        shown = "127.0.0.1" if host in ("0.0.0.0", "::") else host
+        return f"http://{shown}:{self.server.get_port()}"
+
+    def stop(self) -> None:
+        self._stop.set()
+        self._poller.join(timeout=2)
+        self.server.stop()
+        self.views.close()
+
+    def clients(self) -> list[ClientView]:
+        with self._lock:
+            return list(self._clients.values())
+
+    def _connect(self, client: viser.ClientHandle) -> None:
+        view = ClientView(self, client)
+        with self._lock:
+            self._clients[client.client_id] = view
+        view.build()
+
+    def _disconnect(self, client: viser.ClientHandle) -> None:
+        with self._lock:
+            self._clients.pop(client.client_id, None)
+
+    def _poll(self) -> None:
+        while not self._stop.wait(POLL_S):
+            try:
+                changed = self.session.refresh()
+            except Exception:  # a table mid-commit; the next poll reads it
+                continue
+            if changed:
+                self.labels_changed()
+
+    def labels_changed(self) -> None:
+        for view in self.clients():
+            with contextlib.suppress(Exception):  # a browser that just left
+                view.labels_changed()
+
+
+@dataclass
+class _Plot:
+    fields: tuple[str, ...]
+    handle: Any
+
+
+class ClientView:
+    """One browser's panels and state."""
+
+    def __init__(self, app: LabelApp, client: viser.ClientHandle) -> None:
+        self.app = app
+        self.client = client
+        self.current: str | None = None
+        self.order_ids: list[str] = []
+        self.history: list[Action] = []  # this browser's actions, for undo
+        self.shown_channels: dict[str, bool] = {}
+        self.marker_log: str | None = None
+        self.lock = threading.RLock()
+        self._plots: dict[str, _Plot] = {}
+        self._markers: dict[str, Any] = {}
+        self._channel_boxes: dict[str, Any] = {}
+        self._overview_plot: Any = None
+        self._overview_key: tuple[str, str] | None = None
+
+    # ---------------------------------------------------------------- building the panels
+    def build(self) -> None:
+        gui, app = self.client.gui, self.app
+        queue = app.queue
+        with self.lock:
+            with gui.add_folder("Session"):
+                self.author = gui.add_text("Author", initial_value=app.author)
+                self.order = gui.add_dropdown(
+                    "Order", tuple(ORDERS), initial_value="unlabelled first"
+                )
+                self.log_filter = gui.add_dropdown(
+                    "Log", ("all", *queue.log_names()), initial_value="all"
+                )
+                self.source_filter = gui.add_dropdown(
+                    "Source label", ("all", *queue.source_labels()), initial_value="all"
+                )
+                self.state_filter = gui.add_dropdown("Show", STATES, initial_value="all")
+                self.progress = gui.add_markdown("")
+            with gui.add_folder("Segment"):
+                self.info = gui.add_markdown("")
+                prev_button = gui.add_button("Previous [P]")
+                next_button = gui.add_button("Next [N]")
+            with gui.add_folder("Label"):
+                self.terrain_buttons = {}
+                for i, terrain in enumerate(app.terrains):
+                    key = HOTKEYS[i] if i < len(HOTKEYS) else None
+                    name = f"{terrain} [{key}]" if key else terrain
+                    button = gui.add_button(name, color=None)
+                    button.on_click(self._on_terrain(terrain))
+                    self.terrain_buttons[terrain] = button
+                    if key:
+                        command = gui.add_command(f"Label {terrain}", hotkey=key)  # type: ignore[arg-type]
+                        command.on_trigger(self._on_terrain(terrain))
+                self.other = gui.add_dropdown(
+                    "Other terrain", tuple(app.terrains), initial_value=app.terrains[0]
+                )
+                gui.add_button("Apply other terrain").on_click(
+                    lambda _: self.label(self.other.value)
+                )
+                self.run_length = gui.add_number(
+                    "Run length", initial_value=1, min=1, max=10_000, step=1
+                )
+                self.advance = gui.add_checkbox("Label and next", initial_value=True)
+                self.attach = gui.add_checkbox("Attach attributes", initial_value=False)
+                self.attribute_inputs = {
+                    a.name: gui.add_number(
+                        f"{a.name} [{a.unit}]",
+                        initial_value=a.minimum,
+                        min=a.minimum,
+                        max=a.maximum,
+                        step=(a.maximum - a.minimum) / 100 or 0.01,
+                    )
+                    for a in app.session.taxonomy.attributes.values()
+                }
+                self.note = gui.add_text("Note", initial_value="")
+                gui.add_button("Undo [U]").on_click(lambda _: self.undo())
+                self.status = gui.add_markdown("Nothing saved yet in this browser.")
+            self.contact_folder = gui.add_folder("Contact")
+            with self.contact_folder:
+                gui.add_button("Accept contact [A]").on_click(lambda _: self.review("accept"))
+                gui.add_button("Reject contact [R]").on_click(lambda _: self.review("reject"))
+                self.bounds = gui.add_multi_slider(
+                    "Boundaries (s)", min=0.0, max=1.0, step=0.001, initial_value=(0.25, 0.75)
+                )
+                gui.add_button("Save boundaries").on_click(lambda _: self.save_bounds())
+            self.plot_folder = gui.add_folder("Plots")
+            self.overview_folder = gui.add_folder("Whole log")
+            self.channel_folder = gui.add_folder("Channels", expand_by_default=False)
+            gui.add_command("Next segment", hotkey="N").on_trigger(lambda _: self.step(1))
+            gui.add_command("Previous segment", hotkey="P").on_trigger(lambda _: self.step(-1))
+            gui.add_command("Undo last label", hotkey="U").on_trigger(lambda _: self.undo())
+            gui.add_command("Accept contact", hotkey="A").on_trigger(
+                lambda _: self.review("accept")
+            )
+            gui.add_command("Reject contact", hotkey="R").on_trigger(
+                lambda _: self.review("reject")
+            )
+            prev_button.on_click(lambda _: self.step(-1))
+            next_button.on_click(lambda _: self.step(1))
+            for handle in (self.order, self.log_filter, self.source_filter, self.state_filter):
+                handle.on_update(lambda _: self.reorder())
+            self.client.scene.set_up_direction("+z")
+            self.reorder()
+
+    def _on_terrain(self, terrain: str) -> Callable[[Any], None]:
+        return lambda _event: self.label(terrain)
+
+    # ---------------------------------------------------------------- queue and navigation
+    def where(self) -> QueueFilter:
+        return QueueFilter(
+            order=self.order.value,
+            log=self.log_filter.value,
+            source_label=self.source_filter.value,
+            state=self.state_filter.value,
+        )
+
+    def reorder(self) -> None:
+        with self.lock:
+            self.order_ids = self.app.queue.ordered(self.where())
+            target = self.order_ids[0] if self.order_ids else None
+            self.show(target)
+
+    def step(self, delta: int) -> None:
+        with self.lock:
+            if not self.order_ids:
+                return
+            at = self.order_ids.index(self.current) if self.current in self.order_ids else -1
+            self.show(self.order_ids[(at + delta) % len(self.order_ids)])
+
+    def show(self, segment_id: str | None) -> None:
+        """Open `segment_id`: its plots, its place on the path, its label."""
+        with self.lock:
+            self.current = segment_id
+            if segment_id is None:
+                self.info.content = "**No segment matches the filters.**"
+                self._update_progress()
+                return
+            row = self.app.queue.row(segment_id)
+            self._update_info(row)
+            self._update_plots(row)
+            self._update_bounds(row)
+            self._update_scene(row)
+            self._update_progress()
+            threading.Thread(target=self._update_overview, args=(row,), daemon=True).start()
+
+    # ---------------------------------------------------------------- labelling
+    def _author(self) -> str | None:
+        name = self.author.value.strip()
+        if not name:
+            self._say("Not saved: type your name in Author first.", error=True)
+            return None
+        return name
+
+    def label(self, terrain: str) -> None:
+        with self.lock:
+            author = self._author()
+            if author is None or self.current is None:
+                return
+            run = self.app.queue.following(self.current, int(self.run_length.value))
+            attributes = (
+                {k: float(h.value) for k, h in self.attribute_inputs.items()}
+                if self.attach.value
+                else None
+            )
+            self._act(
+                lambda: self.app.session.label(
+                    run, terrain, author, attributes=attributes, note=self.note.value.strip()
+                )
+            )
+            if self.advance.value and self.history and self.history[-1].segment_ids == tuple(run):
+                self._advance_past(run[-1])
+
+    def undo(self) -> None:
+        with self.lock:
+            author = self._author()
+            if author is None:
+                return
+            if not self.history:
+                self._say("Nothing to undo in this browser.")
+                return
+            last = self.history[-1]
+            self._act(lambda: self.app.session.undo(last, author), undo=True)
+            if last.segment_ids:
+                self.show(last.segment_ids[0])
+
+    def review(self, verdict: str) -> None:
+        with self.lock:
+            author = self._author()
+            if author is None or self.current is None:
+                return
+            if self.app.queue.row(self.current).kind != "contact":
+                self._say("Accept and reject apply to contact segments.", error=True)
+                return
+            act = self.app.session.accept if verdict == "accept" else self.app.session.reject
+            segment = self.current
+            self._act(lambda: act(segment, author))
+            if self.advance.value:
+                self._advance_past(segment)
+
+    def save_bounds(self) -> None:
+        with self.lock:
+            author = self._author()
+            if author is None or self.current is None:
+                return
+            row = self.app.queue.row(self.current)
+            log = self.app.views.log(row.log_id)
+            low, high = self.bounds.value
+            start = round(float(low) * log.rate_hz)
+            end = round(float(high) * log.rate_hz)
+            holder: dict[str, SegmentRow] = {}
+
+            def correct() -> Action:
+                action, new = self.app.session.correct(row.segment_id, start, end, author)
+                holder["new"] = new
+                return action
+
+            self._act(correct)
+            if "new" in holder:
+                self.order_ids.insert(
+                    self.order_ids.index(row.segment_id) + 1, holder["new"].segment_id
+                )
+                self.show(holder["new"].segment_id)
+
+    def _act(self, action: Callable[[], Action], undo: bool = False) -> None:
+        self._say("Saving…")
+        try:
+            done = action()
+        except TerrainlogError as exc:
+            self._say(f"Not saved: {exc}", error=True)
+            return
+        except Exception as exc:  # the store failed: say so, never pretend
+            self._say(f"Not saved: {type(exc).__name__}: {exc}", error=True)
+            return
+        if undo:
+            self.history.pop()
+        else:
+            self.history.append(done)
+        stamp = done.time.astimezone().strftime("%H:%M:%S")
+        self._say(f"Saved: {done.summary()} at {stamp} ({len(done.event_ids)} events in the store)")
+        self.app.labels_changed()
+
+    def _advance_past(self, segment_id: str) -> None:
+        ids = self.order_ids
+        if segment_id in ids:
+            at = ids.index(segment_id)
+            self.show(ids[(at + 1) % len(ids)])
+
+    def _say(self, text: str, error: bool = False) -> None:
+        self.status.content = text + (" ⚠" if error else "")
+
+    # ---------------------------------------------------------------- redrawing
+    def labels_changed(self) -> None:
+        with self.lock:
+            self._update_progress()
+            if self.current is not None:
+                row = self.app.queue.row(self.current)
+                self._update_info(row)
+                self._colour_scene(row)
+
+    def _update_progress(self) -> None:
+        labelled, total, counts = self.app.queue.progress()
+        per = ", ".join(f"{label} {n}" for label, n in counts) or "none yet"
+        self.progress.content = (
+            f"{labelled} of {total} labelled ({100 * labelled / max(total, 1):.1f}%)  \n"
+            f"{per}  \nthis view: {len(self.order_ids)} segments"
+        )
+
+    def _update_info(self, row: SegmentRow) -> None:
+        queue = self.app.queue
+        log = self.app.views.log(row.log_id)
+        start_s = row.start_index / log.rate_hz
+        end_s = row.end_index / log.rate_hz
+        label = queue.labels.get(row.segment_id)
+        by = queue.label_authors.get(row.segment_id, "")
+        suggestion = queue.suggestions.get(row.segment_id)
+        place = self.order_ids.index(row.segment_id) + 1 if row.segment_id in self.order_ids else 0
+        distance = (
+            f"  \ndistance {row.start_m:.3f} to {row.end_m:.3f} m"
+            if row.start_m is not None and row.end_m is not None
+            else ""
+        )
+        model = f"{suggestion[0]} ({suggestion[1]:.2f})" if suggestion else "none"
+        self.info.content = (
+            f"**{row.log_name}** · {row.kind} {row.member} · {place} of {len(self.order_ids)}  \n"
+            f"segment `{row.segment_id}`  \n"
+            f"t = {start_s:.6f} to {end_s:.6f} s ({end_s - start_s:.6f} s, "
+            f"{row.samples} samples){distance}  \n"
+            f"label: **{label or 'unlabelled'}**{f' by {by}' if label else ''} · "
+            f"source: {row.source_label or 'none'} · model: {model}"
+        )
+
+    def _channels_for(self, row: SegmentRow) -> list[str]:
+        available = self.app.views.channels(row.log_id)
+        for i, channel in enumerate(available):
+            if channel not in self.shown_channels:
+                self.shown_channels[channel] = i < DEFAULT_CHANNELS
+                with self.channel_folder:
+                    box = self.client.gui.add_checkbox(
+                        channel, initial_value=self.shown_channels[channel]
+                    )
+                box.on_update(self._on_channel(channel))
+                self._channel_boxes[channel] = box
+        return [c for c in available if self.shown_channels.get(c)]
+
+    def _on_channel(self, channel: str) -> Callable[[Any], None]:
+        def toggled(_event: Any) -> None:
+            with self.lock:
+                self.shown_channels[channel] = bool(self._channel_boxes[channel].value)
+                if self.current is not None:
+                    self._update_plots(self.app.queue.row(self.current))
+
+        return toggled
+
+    def _update_plots(self, row: SegmentRow) -> None:
+        channels = self._channels_for(row)
+        context = max(int(row.samples * self.app.context_fraction), 1)
+        window = self.app.views.window(
+            row.log_id, row.start_index, row.end_index, channels, context
+        )
+        log = self.app.views.log(row.log_id)
+        start_s = row.start_index / log.rate_hz
+        ms = (window.times_s - start_s) * 1e3
+        inside = ((ms >= 0) & (ms < row.samples / log.rate_hz * 1e3)).astype(np.float64)
+        for channel in list(self._plots):
+            if channel not in window.series:
+                self._plots.pop(channel).handle.remove()
+        for channel, (fields, values) in window.series.items():
+            data = (ms, *values, inside)
+            plot = self._plots.get(channel)
+            if plot is not None and plot.fields == tuple(fields):
+                plot.handle.data = data
+                plot.handle.title = f"{channel} · ms from t = {start_s:.6f} s"
+                continue
+            if plot is not None:
+                plot.handle.remove()
+            series = (
+                {"label": "ms"},
+                *(
+                    {"label": f, "stroke": _hex(PALETTE[i % len(PALETTE)]), "width": 1}
+                    for i, f in enumerate(fields)
+                ),
+                {
+                    "label": "segment",
+                    "stroke": "rgba(0,0,0,0)",
+                    "fill": "rgba(255,200,0,0.18)",
+                    "scale": "segment",
+                },
+            )
+            with self.plot_folder:
+                handle = self.client.gui.add_uplot(
+                    data,
+                    series,  # type: ignore[arg-type]
+                    title=f"{channel} · ms from t = {start_s:.6f} s",
+                    scales={"x": {"time": False}, "segment": {"range": [0, 1]}},
+                    axes=({"label": "ms from segment start"}, {}),
+                    height=200,
+                )
+            self._plots[channel] = _Plot(tuple(fields), handle)
+
+    def _update_overview(self, row: SegmentRow) -> None:
+        channels = self._channels_for(row) or self.app.views.channels(row.log_id)
+        if not channels:
+            return
+        overview = self.app.views.overview(row.log_id, channels[0])
+        log = self.app.views.log(row.log_id)
+        lo, hi = row.start_index / log.rate_hz, row.end_index / log.rate_hz
+        marked = ((overview.times_s >= lo) & (overview.times_s <= hi)).astype(np.float64)
+        data = (overview.times_s, overview.values, marked)
+        with self.lock:
+            if self.current != row.segment_id:
+                return
+            handle = self._overview_plot
+            title = (
+                f"{row.log_name}: {overview.channel}/{overview.field}, {overview.duration_s:.1f} s"
+            )
+            if handle is not None and self._overview_key == (row.log_id, overview.channel):
+                handle.data = data
+                handle.title = title
+                return
+            if handle is not None:
+                handle.remove()
+            with self.overview_folder:
+                self._overview_plot = self.client.gui.add_uplot(
+                    data,
+                    (
+                        {"label": "s"},
+                        {"label": overview.field, "stroke": "#1f77b4", "width": 1},
+                        {
+                            "label": "segment",
+                            "stroke": "#d62728",
+                            "fill": "rgba(214,39,40,0.3)",
+                            "scale": "segment",
+                        },
+                    ),
+                    title=title,
+                    scales={"x": {"time": False}, "segment": {"range": [0, 1]}},
+                    height=120,
+                )
+            self._overview_key = (row.log_id, overview.channel)
+
+    def _update_bounds(self, row: SegmentRow) -> None:
+        log = self.app.views.log(row.log_id)
+        rate = log.rate_hz
+        context = max(int(row.samples * self.app.context_fraction), 1)
+        lo = max(row.start_index - context, 0) / rate
+        hi = min(row.end_index + context, log.sample_count) / rate
+        self.contact_folder.visible = row.kind == "contact"
+        self.bounds.min, self.bounds.max = lo, hi
+        self.bounds.step = 1 / rate
+        self.bounds.value = (row.start_index / rate, row.end_index / rate)  # type: ignore[misc]
+
+    def _update_scene(self, row: SegmentRow) -> None:
+        scene = self.client.scene
+        path = self.app.views.path(row.log_id)
+        if self.marker_log != row.log_id:
+            for marker in self._markers.values():
+                marker.remove()
+            self._markers.clear()
+            self.marker_log = row.log_id
+        rows = self.app.queue.of_log(row.log_id)
+        near = sorted(rows, key=lambda r: abs(r.start_index - row.start_index))[:MAX_MARKERS]
+        keep = {r.segment_id for r in near}
+        for segment_id in list(self._markers):
+            if segment_id not in keep:
+                self._markers.pop(segment_id).remove()
+        for r in near:
+            if r.segment_id not in self._markers:
+                x, y = path.at((r.start_index + r.end_index) / 2)
+                marker = scene.add_icosphere(
+                    f"/markers/{r.segment_id}", radius=0.04, color=UNLABELLED, position=(x, y, 0.0)
+                )
+                marker.on_click(self._on_marker(r.segment_id))
+                self._markers[r.segment_id] = marker
+        self._colour_scene(row)
+        x, y = path.at((row.start_index + row.end_index) / 2)
+        self.client.camera.position = (x - 1.0, y - 1.0, 1.5)
+        self.client.camera.look_at = (x, y, 0.0)
+
+    def _on_marker(self, segment_id: str) -> Callable[[Any], None]:
+        def clicked(_event: Any) -> None:
+            with self.lock:
+                if segment_id not in self.order_ids:
+                    self.order_ids.append(segment_id)
+                self.show(segment_id)
+
+        return clicked
+
+    def _colour_scene(self, row: SegmentRow) -> None:
+        labels = self.app.queue.labels
+        for segment_id, marker in self._markers.items():
+            label = labels.get(segment_id)
+            marker.color = self.app.colours.get(label, UNLABELLED) if label else UNLABELLED
+            marker.scale = 2.5 if segment_id == row.segment_id else 1.0
+        path = self.app.views.path(row.log_id)
+        rows = sorted(self.app.queue.of_log(row.log_id), key=lambda r: r.start_index)
+        starts = np.array([r.start_index for r in rows])
+        ends = np.array([r.end_index for r in rows])
+        points = np.column_stack([path.xy, np.zeros(len(path.xy))])
+        if len(points) < 2:
+            return
+        which = np.searchsorted(starts, path.indices[:-1], side="right") - 1
+        colours = np.tile(np.array(UNLABELLED, dtype=np.uint8), (len(points) - 1, 1))
+        for k, index in enumerate(path.indices[:-1]):
+            j = which[k]
+            if j >= 0 and index < ends[j]:
+                label = labels.get(rows[j].segment_id)
+                if label:
+                    colours[k] = self.app.colours.get(label, UNLABELLED)
+        segments = np.stack([points[:-1], points[1:]], axis=1)
+        self.client.scene.add_line_segments(
+            "/path",
+            points=segments.astype(np.float32),
+            colors=np.stack([colours, colours], axis=1),
+            thickness=3.0,
+            thickness_units="screen",
+        )
+
+
+def wait_for_clients(app: LabelApp, count: int, timeout_s: float = 30.0) -> list[ClientView]:
+    """The first `count` browsers to connect (tests and demos)."""
+    deadline = time.monotonic() + timeout_s
+    while time.monotonic() < deadline:
+        views = app.clients()
+        if len(views) >= count and all(v.current is not None for v in views):
+            return views
+        time.sleep(0.05)
+    raise TimeoutError(f"{count} browsers did not connect within {timeout_s} s")

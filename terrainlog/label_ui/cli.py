@@ -1,0 +1,87 @@
+"""`terrainlog label`: serve the labelling UI for a store until interrupted."""
+
+from __future__ import annotations
+
+import argparse
+import os
+import signal
+import sys
+import threading
+from collections.abc import Callable
+from typing import Any
+
+__all__ = ["add_command", "run"]
+
+StoreArg = Callable[[argparse.ArgumentParser], None]
+
+
+def add_command(subparsers: Any, store_arg: StoreArg) -> None:
+    """Add `label` to the `terrainlog` subparsers."""
+    parser = subparsers.add_parser(
+        "label",
+        help="label segments in the browser",
+        description="Serve the labelling UI (viser) on HOST:PORT: a queue of segments with "
+        "filters and progress, plots of each segment with context and of the whole log, the "
+        "robot's path with a marker per segment, hotkeys for the taxonomy's terrains. Every "
+        "label is appended to the store before the page says saved.",
+    )
+    store_arg(parser)
+    which = parser.add_mutually_exclusive_group()
+    which.add_argument(
+        "--segments", metavar="KIND", help="segments of one kind (patch, window, contact, …)"
+    )
+    which.add_argument("--dataset", metavar="NAME@N", help="the segments of a dataset version")
+    parser.add_argument(
+        "--host", default="127.0.0.1", help="address to serve on (default 127.0.0.1)"
+    )
+    parser.add_argument("--port", type=int, default=8080)
+    parser.add_argument(
+        "--author",
+        default=os.environ.get("TERRAINLOG_AUTHOR", ""),
+        help="the name filled in for each browser (each can change it)",
+    )
+
+
+def run(args: argparse.Namespace) -> int:
+    from terrainlog.label_ui.app import LabelApp
+    from terrainlog.label_ui.queue import SegmentQueue
+    from terrainlog.label_ui.session import LabelSession
+    from terrainlog.label_ui.views import LogViews
+    from terrainlog.store import Store
+
+    if not Store.exists(args.store):
+        from terrainlog.errors import TerrainlogError
+
+        raise TerrainlogError(f"{args.store}: no terrainlog store here")
+    store = Store.open(args.store)
+    segment_ids = None
+    if args.dataset:
+        from terrainlog.datasets import load_index
+
+        _info, index = load_index(store, args.dataset)
+        segment_ids = set(index.frame["segment_id"].astype(str))
+    queue = SegmentQueue.open(store, kind=args.segments, segment_ids=segment_ids)
+    if args.host not in ("127.0.0.1", "localhost", "::1"):
+        print(
+            f"terrainlog: warning: serving on {args.host}: anyone who can reach this machine "
+            "can label this store",
+            file=sys.stderr,
+        )
+    app = LabelApp(
+        LabelSession(store, queue),
+        LogViews(store),
+        host=args.host,
+        port=args.port,
+        author=args.author,
+    )
+    done = threading.Event()
+    signal.signal(signal.SIGTERM, lambda *_: done.set())
+    labelled, total, _ = queue.progress()
+    print(f"terrainlog label: {total} segments ({labelled} labelled) at {app.url}", flush=True)
+    try:
+        done.wait()
+    except KeyboardInterrupt:
+        pass
+    finally:
+        app.stop()
+    return 0

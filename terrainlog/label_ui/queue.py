@@ -1,0 +1,269 @@
+"""The labelling queue: which segments a session shows, in which order, with what label.
+
+A `SegmentQueue` holds one row per segment (log, kind, member, bounds, source label) and the
+labels the UI shows beside it: the current label under the `latest` rule (human and source
+events, what training uses) and the latest model suggestion with its confidence. It orders
+and filters the rows for the UI and counts progress. `refresh_labels` re-reads the labels
+table; nothing here writes.
+"""
+
+from __future__ import annotations
+
+from collections import Counter
+from dataclasses import dataclass, field
+from typing import Any
+
+import numpy as np
+import pyarrow as pa
+import pyarrow.compute as pc
+
+from terrainlog.errors import TerrainlogError
+from terrainlog.labels.current import resolve
+from terrainlog.store import Store
+
+__all__ = ["ORDERS", "STATES", "QueueError", "QueueFilter", "SegmentQueue", "SegmentRow"]
+
+ORDERS = {
+    "unlabelled first": "segments with no label first, then by log and time",
+    "by log": "log by log, in time order",
+    "by source label": "grouped by the label the source gave",
+    "disagrees with model": "where the model's suggestion differs from the label first",
+    "least confident": "the model's least confident suggestions first",
+}
+STATES = ("all", "unlabelled", "labelled")
+ALL = "all"
+
+
+class QueueError(TerrainlogError):
+    """The store has nothing the session could show."""
+
+
+@dataclass(frozen=True)
+class SegmentRow:
+    """One segment as the UI knows it."""
+
+    segment_id: str
+    log_id: str
+    log_name: str
+    kind: str
+    member: str
+    start_index: int
+    end_index: int
+    start_ns: int
+    end_ns: int
+    start_m: float | None
+    end_m: float | None
+    source_label: str | None
+    params: str
+
+    @property
+    def samples(self) -> int:
+        return self.end_index - self.start_index
+
+
+@dataclass(frozen=True)
+class QueueFilter:
+    """What part of the queue to show and in what order."""
+
+    order: str = "unlabelled first"
+    log: str = ALL  # a log name or all
+    source_label: str = ALL  # a source label, "(none)" or all
+    state: str = ALL  # all | unlabelled | labelled
+
+
+@dataclass
+class SegmentQueue:
+    """Every segment a session may show, with its labels, in a stable base order."""
+
+    rows: list[SegmentRow]
+    labels: dict[str, str] = field(default_factory=dict)  # segment -> label (latest rule)
+    label_authors: dict[str, str] = field(default_factory=dict)
+    suggestions: dict[str, tuple[str, float]] = field(default_factory=dict)  # model
+    labels_version: int | None = None
+
+    @classmethod
+    def open(
+        cls, store: Store, kind: str | None = None, segment_ids: set[str] | None = None
+    ) -> SegmentQueue:
+        """The queue of `kind` segments (every kind if None), or of `segment_ids` only."""
+        segments = store.segments_table()
+        if kind is not None:
+            kinds = sorted(set(segments.column("kind").to_pylist()))
+            if kind not in kinds:
+                raise QueueError(
+                    f"{store.root}: no {kind} segments; the store has: {', '.join(kinds) or 'none'}"
+                )
+            segments = segments.filter(pc.equal(segments.column("kind"), kind))
+        if segment_ids is not None:
+            segments = segments.filter(
+                pc.is_in(segments.column("segment_id"), value_set=pa.array(sorted(segment_ids)))
+            )
+        if segments.num_rows == 0:
+            raise QueueError(f"{store.root}: no segments to label")
+        logs = store.logs_table().select(["log_id", "name"])
+        names = dict(
+            zip(logs.column("log_id").to_pylist(), logs.column("name").to_pylist(), strict=True)
+        )
+        rows = _rows(segments, names)
+        queue = cls(rows=rows)
+        queue.refresh_labels(store)
+        return queue
+
+    def __post_init__(self) -> None:
+        self._position = {row.segment_id: i for i, row in enumerate(self.rows)}
+
+    def add(self, row: SegmentRow, after: str | None = None) -> None:
+        """A new segment (a corrected contact), placed after `after` in the base order."""
+        at = self._position[after] + 1 if after in self._position else len(self.rows)
+        self.rows.insert(at, row)
+        self._position = {r.segment_id: i for i, r in enumerate(self.rows)}
+
+    def __len__(self) -> int:
+        return len(self.rows)
+
+    def __contains__(self, segment_id: object) -> bool:
+        return segment_id in self._position
+
+    def row(self, segment_id: str) -> SegmentRow:
+        return self.rows[self._position[segment_id]]
+
+    def refresh_labels(self, store: Store) -> bool:
+        """Re-read the labels table if it changed; True when it did."""
+        version = store.labels.version()
+        if version == self.labels_version and version is not None:
+            return False
+        events = store.labels.read(version)
+        current = resolve(events, "latest")
+        self.labels = _mapping(current, "label")
+        self.label_authors = _mapping(current, "author")
+        self.suggestions = _suggestions(events)
+        self.labels_version = version
+        return True
+
+    def ordered(self, where: QueueFilter) -> list[str]:
+        """Segment ids that pass `where`, in its order."""
+        chosen = [r for r in self.rows if self._passes(r, where)]
+        key = _ORDER_KEYS.get(where.order)
+        if key is None:
+            raise QueueError(f"unknown order {where.order!r}; orders: {', '.join(ORDERS)}")
+        return [r.segment_id for r in sorted(chosen, key=lambda r: key(self, r))]
+
+    def _passes(self, row: SegmentRow, where: QueueFilter) -> bool:
+        if where.log not in (ALL, row.log_name):
+            return False
+        if where.source_label not in (ALL, row.source_label or "(none)"):
+            return False
+        labelled = row.segment_id in self.labels
+        return where.state == ALL or (where.state == "labelled") == labelled
+
+    def following(self, segment_id: str, count: int) -> list[str]:
+        """`segment_id` and the next `count - 1` segments of its log, kind and member, in
+        time order (a run of consecutive patches)."""
+        row = self.row(segment_id)
+        same = sorted(
+            (
+                r
+                for r in self.rows
+                if (r.log_id, r.kind, r.member) == (row.log_id, row.kind, row.member)
+                and r.start_index >= row.start_index
+            ),
+            key=lambda r: (r.start_index, r.end_index),
+        )
+        return [r.segment_id for r in same[: max(count, 1)]]
+
+    def of_log(self, log_id: str) -> list[SegmentRow]:
+        return [r for r in self.rows if r.log_id == log_id]
+
+    def progress(self) -> tuple[int, int, list[tuple[str, int]]]:
+        """(labelled, total, [(label, count)] by count) over the whole queue."""
+        counts = Counter(
+            self.labels[r.segment_id] for r in self.rows if r.segment_id in self.labels
+        )
+        labelled = sum(counts.values())
+        return labelled, len(self.rows), sorted(counts.items(), key=lambda kv: (-kv[1], kv[0]))
+
+    def log_names(self) -> list[str]:
+        return sorted({r.log_name for r in self.rows})
+
+    def source_labels(self) -> list[str]:
+        return sorted({r.source_label or "(none)" for r in self.rows})
+
+
+def _time_key(queue: SegmentQueue, row: SegmentRow) -> tuple[Any, ...]:
+    return (row.log_name, row.kind, row.member, row.start_index, row.segment_id)
+
+
+def _unlabelled_key(queue: SegmentQueue, row: SegmentRow) -> tuple[Any, ...]:
+    return (row.segment_id in queue.labels, *_time_key(queue, row))
+
+
+def _source_key(queue: SegmentQueue, row: SegmentRow) -> tuple[Any, ...]:
+    return (row.source_label or "~", *_time_key(queue, row))
+
+
+def _disagree_key(queue: SegmentQueue, row: SegmentRow) -> tuple[Any, ...]:
+    suggestion = queue.suggestions.get(row.segment_id)
+    label = queue.labels.get(row.segment_id)
+    disagrees = suggestion is not None and suggestion[0] != label
+    confidence = suggestion[1] if suggestion else np.inf
+    return (not disagrees, confidence, *_time_key(queue, row))
+
+
+def _confidence_key(queue: SegmentQueue, row: SegmentRow) -> tuple[Any, ...]:
+    suggestion = queue.suggestions.get(row.segment_id)
+    return (suggestion is None, suggestion[1] if suggestion else 0.0, *_time_key(queue, row))
+
+
+_ORDER_KEYS = {
+    "unlabelled first": _unlabelled_key,
+    "by log": _time_key,
+    "by source label": _source_key,
+    "disagrees with model": _disagree_key,
+    "least confident": _confidence_key,
+}
+
+
+def _rows(segments: pa.Table, names: dict[str, str]) -> list[SegmentRow]:
+    columns = {name: segments.column(name).to_pylist() for name in segments.column_names}
+    return [
+        SegmentRow(
+            segment_id=columns["segment_id"][i],
+            log_id=columns["log_id"][i],
+            log_name=names.get(columns["log_id"][i], columns["log_id"][i]),
+            kind=columns["kind"][i],
+            member=columns["member"][i],
+            start_index=int(columns["start_index"][i]),
+            end_index=int(columns["end_index"][i]),
+            start_ns=int(columns["start_ns"][i]),
+            end_ns=int(columns["end_ns"][i]),
+            start_m=columns["start_m"][i],
+            end_m=columns["end_m"][i],
+            source_label=columns["label"][i],
+            params=columns["params"][i],
+        )
+        for i in range(segments.num_rows)
+    ]
+
+
+def _mapping(table: pa.Table, column: str) -> dict[str, str]:
+    return dict(
+        zip(table.column("segment_id").to_pylist(), table.column(column).to_pylist(), strict=True)
+    )
+
+
+def _suggestions(events: pa.Table) -> dict[str, tuple[str, float]]:
+    """The latest model event of each segment: (label, confidence; NaN when not given)."""
+    models = events.filter(pc.starts_with(events.column("origin"), "model:"))
+    latest = resolve(models, "any")
+    confidence = [
+        np.nan if c is None else float(c) for c in latest.column("confidence").to_pylist()
+    ]
+    return {
+        s: (label, c)
+        for s, label, c in zip(
+            latest.column("segment_id").to_pylist(),
+            latest.column("label").to_pylist(),
+            confidence,
+            strict=True,
+        )
+    }

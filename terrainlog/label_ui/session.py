@@ -1,0 +1,209 @@
+"""The labelling actions of a session, independent of the browser.
+
+Every action appends label events to the store (one Delta commit, retried against other
+writers) and only then returns; the UI shows "saved" after that. The queue's labels are
+updated from what was committed, so the author sees it at once, and other sessions see it
+at their next poll of the labels table.
+
+- `label`: one terrain for one or several segments (a run of consecutive patches);
+- `undo`: an event that puts back each segment's label from before an action;
+- `accept` / `reject`: a contact segment's review (accept confirms its label, reject clears
+  it, both with a note saying so);
+- `correct`: a contact segment with moved boundaries becomes a new segment of the same
+  segmentation (labelled as the old one was), and the old one is cleared.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import threading
+from collections.abc import Mapping, Sequence
+from dataclasses import dataclass, replace
+from datetime import UTC, datetime
+
+from terrainlog.errors import TerrainlogError
+from terrainlog.label_ui.queue import SegmentQueue, SegmentRow
+from terrainlog.labels.events import LabelEvent, commit_events, event_problems
+from terrainlog.labels.taxonomy import Taxonomy, ensure_taxonomy
+from terrainlog.store import Store
+
+__all__ = ["Action", "LabelSession", "SessionError"]
+
+
+class SessionError(TerrainlogError):
+    """An action the session refuses (bad label, unknown segment, no label to accept)."""
+
+
+@dataclass(frozen=True)
+class Action:
+    """What one action appended: its events, and the labels they replaced (for undo)."""
+
+    kind: str  # label | undo | accept | reject | correct
+    author: str
+    event_ids: tuple[str, ...]
+    segment_ids: tuple[str, ...]
+    labels: tuple[str | None, ...]
+    before: tuple[str | None, ...]
+    time: datetime
+
+    def summary(self) -> str:
+        shown = ", ".join(sorted({str(label) if label else "cleared" for label in self.labels}))
+        count = len(self.segment_ids)
+        what = f"{count} segments" if count > 1 else "1 segment"
+        return f"{self.kind}: {what} → {shown}"
+
+
+class LabelSession:
+    """Label actions on one store; thread-safe (one server serves many browsers)."""
+
+    def __init__(self, store: Store, queue: SegmentQueue, taxonomy: Taxonomy | None = None) -> None:
+        self.store = store
+        self.queue = queue
+        self.taxonomy = taxonomy or ensure_taxonomy(store)
+        self._lock = threading.RLock()
+
+    def refresh(self) -> bool:
+        """Pick up events other writers appended; True when the labels changed."""
+        with self._lock:
+            return self.queue.refresh_labels(self.store)
+
+    def label(
+        self,
+        segment_ids: Sequence[str],
+        label: str,
+        author: str,
+        *,
+        attributes: Mapping[str, float] | None = None,
+        note: str | None = None,
+    ) -> Action:
+        """Label every segment of `segment_ids` with terrain `label`."""
+        problem = self.taxonomy.check_label(label)
+        if problem:
+            raise SessionError(problem)
+        events = [
+            LabelEvent(s, label, author, attributes=dict(attributes or {}), note=note or None)
+            for s in segment_ids
+        ]
+        return self._commit("label", events)
+
+    def undo(self, action: Action, author: str) -> Action:
+        """Put back the labels `action` replaced, as new events (history stays)."""
+        events = [
+            LabelEvent(s, before, author, note=f"undo of {event_id}")
+            for s, before, event_id in zip(
+                action.segment_ids, action.before, action.event_ids, strict=True
+            )
+        ]
+        return self._commit("undo", events)
+
+    def accept(self, segment_id: str, author: str) -> Action:
+        """Confirm a contact segment and its current label."""
+        label = self.queue.labels.get(segment_id)
+        if label is None:
+            raise SessionError("the segment has no label to accept; choose a terrain first")
+        return self._commit(
+            "accept", [LabelEvent(segment_id, label, author, note="contact accepted")]
+        )
+
+    def reject(self, segment_id: str, author: str) -> Action:
+        """Reject a contact segment: its label is cleared, so no dataset takes it."""
+        return self._commit(
+            "reject", [LabelEvent(segment_id, None, author, note="contact rejected")]
+        )
+
+    def correct(
+        self, segment_id: str, start_index: int, end_index: int, author: str
+    ) -> tuple[Action, SegmentRow]:
+        """A new segment with bounds [start_index, end_index) in place of `segment_id`."""
+        with self._lock:
+            old = self._row(segment_id)
+            if not 0 <= start_index < end_index:
+                raise SessionError(f"bounds {start_index}..{end_index} are empty")
+            if (start_index, end_index) == (old.start_index, old.end_index):
+                raise SessionError("the boundaries did not move")
+            new = _corrected(self.store, old, start_index, end_index)
+            self.store.add_segments(
+                [_segment_record(new)], f"label ui: {author} corrects {segment_id}"
+            )
+            self.queue.add(new, after=segment_id)
+            label = self.queue.labels.get(segment_id)
+            note = f"boundaries corrected from {segment_id}"
+            events = [LabelEvent(segment_id, None, author, note=f"replaced by {new.segment_id}")]
+            if label is not None:
+                events.insert(0, LabelEvent(new.segment_id, label, author, note=note))
+            return self._commit("correct", events), new
+
+    def _row(self, segment_id: str) -> SegmentRow:
+        if segment_id not in self.queue:
+            raise SessionError(f"unknown segment {segment_id}")
+        return self.queue.row(segment_id)
+
+    def _commit(self, kind: str, events: Sequence[LabelEvent]) -> Action:
+        if not events:
+            raise SessionError("nothing to save")
+        now = datetime.now(UTC)
+        with self._lock:
+            for event in events:
+                self._row(event.segment_id)
+            known = {e.segment_id for e in events}
+            problems = [p for e in events for p in event_problems(e, self.taxonomy, known)]
+            if problems:
+                raise SessionError("; ".join(problems))
+            stamped = [replace(e, time=now) for e in events]
+            before = tuple(self.queue.labels.get(e.segment_id) for e in stamped)
+            appended = commit_events(self.store, stamped, f"label ui: {kind} by {events[0].author}")
+            for event in stamped:  # what is committed is what the author sees, at once
+                if event.label is None:
+                    self.queue.labels.pop(event.segment_id, None)
+                    self.queue.label_authors.pop(event.segment_id, None)
+                else:
+                    self.queue.labels[event.segment_id] = event.label
+                    self.queue.label_authors[event.segment_id] = event.author
+            return Action(
+                kind=kind,
+                author=events[0].author,
+                event_ids=tuple(appended.event_ids),
+                segment_ids=tuple(e.segment_id for e in stamped),
+                labels=tuple(e.label for e in stamped),
+                before=before,
+                time=now,
+            )
+
+
+def _corrected(store: Store, old: SegmentRow, start: int, end: int) -> SegmentRow:
+    """`old` with new bounds: same log, kind, member and segmentation parameters."""
+    logs = store.logs_table().to_pylist()
+    row = next(r for r in logs if r["log_id"] == old.log_id)
+    end = min(end, int(row["sample_count"]))
+    rate, first_ns = float(row["rate_hz"]), int(row["start_ns"])
+    text = f"terrainlog-segment-1|{old.log_id}|{old.params}|{old.member}|{start}|{end}"
+    return replace(
+        old,
+        segment_id=hashlib.sha256(text.encode()).hexdigest()[:16],
+        start_index=start,
+        end_index=end,
+        start_ns=first_ns + round(start * 1e9 / rate),
+        end_ns=first_ns + round((end - 1) * 1e9 / rate),  # the last sample, as segment.run
+        start_m=None,
+        end_m=None,
+        source_label=None,
+    )
+
+
+def _segment_record(row: SegmentRow) -> dict[str, object]:
+    return {
+        "segment_id": row.segment_id,
+        "log_id": row.log_id,
+        "kind": row.kind,
+        "member": row.member,
+        "start_index": row.start_index,
+        "end_index": row.end_index,
+        "start_ns": row.start_ns,
+        "end_ns": row.end_ns,
+        "start_m": row.start_m,
+        "end_m": row.end_m,
+        "sample_count": row.samples,
+        "params": row.params,
+        "label": None,
+        "purity": None,
+    }

@@ -1,0 +1,269 @@
+"""The labelling UI in a real browser: Debian's chromium driven by Playwright.
+
+Each test runs `terrainlog label` (a real process, or in-process where the test must steer
+the camera) on a copy of a small store made from a simulated hexapod log, and checks what
+the page did against the store's labels table.
+"""
+
+from __future__ import annotations
+
+import re
+import shutil
+import time
+from pathlib import Path
+
+import pyarrow.compute as pc
+import pytest
+from conftest import ingest_cli
+from harness import (
+    LabelServer,
+    blur,
+    browser,
+    choose,
+    chromium_path,
+    input_in_row,
+    open_ui,
+    screenshot,
+    wait_saved,
+)
+
+from terrainlog.labels.events import read_events
+from terrainlog.simulate import simulate
+from terrainlog.store import Store
+
+pytestmark = [
+    pytest.mark.browser,
+    pytest.mark.skipif(
+        chromium_path() is None, reason="needs chromium (apt-get install -y chromium)"
+    ),
+]
+
+
+@pytest.fixture(scope="module")
+def base_store(tmp_path_factory: pytest.TempPathFactory) -> Path:
+    out = tmp_path_factory.mktemp("ui-sim")
+    log = simulate(out, robot="hexapod", duration_s=20.0, seed=3)
+    store = out / "store"
+    assert ingest_cli(str(log.bag), "--profile", log.profile, "--store", str(store)) == 0
+    return store
+
+
+@pytest.fixture
+def store(base_store: Path, tmp_path: Path) -> Path:
+    copy = tmp_path / "store"
+    shutil.copytree(base_store, copy)
+    return copy
+
+
+def human_events(root: Path) -> list[dict[str, object]]:
+    events = read_events(Store.open(root))
+    human = events.filter(pc.equal(events.column("origin"), "human"))
+    return human.sort_by([("time", "ascending"), ("event_id", "ascending")]).to_pylist()
+
+
+def info(page) -> str:  # type: ignore[no-untyped-def]
+    """The segment panel's text."""
+    return str(page.locator("text=/segment [0-9a-f]{16}/").first.inner_text())
+
+
+def shown_segment(page) -> str:  # type: ignore[no-untyped-def]
+    """The id of the segment the page shows."""
+    found = re.search(r"segment ([0-9a-f]{16})", info(page))
+    assert found, info(page)
+    return found.group(1)
+
+
+def label_line(page) -> str:  # type: ignore[no-untyped-def]
+    return next(line for line in info(page).splitlines() if line.startswith("label:"))
+
+
+def wait_for(predicate, timeout_s: float = 10.0, what: str = "condition"):  # type: ignore[no-untyped-def]
+    deadline = time.monotonic() + timeout_s
+    while time.monotonic() < deadline:
+        value = predicate()
+        if value:
+            return value
+        time.sleep(0.1)
+    raise AssertionError(f"{what} not met within {timeout_s} s")
+
+
+def test_label_by_hotkey_and_by_button_lands_in_the_store(store: Path) -> None:
+    with LabelServer(store, "--segments", "patch") as server, browser() as chromium:
+        page = open_ui(chromium, server.url, author="ann")
+        first = shown_segment(page)
+        page.keyboard.press("1")  # the taxonomy's first terrain: asphalt
+        wait_saved(page, "asphalt")
+        second = shown_segment(page)
+        assert second != first  # label and next moved on
+        page.get_by_role("button", name="ice [3]").click()
+        wait_saved(page, "ice")
+        screenshot(page, "label-ui-main")
+    events = {e["segment_id"]: e for e in human_events(store)}
+    assert events[first]["label"] == "asphalt" and events[first]["author"] == "ann"
+    assert events[second]["label"] == "ice" and events[second]["author"] == "ann"
+    assert len(events) == 2
+
+
+def progress(page) -> str:  # type: ignore[no-untyped-def]
+    return str(page.locator("text=/ labelled/").first.inner_text())
+
+
+def test_two_browsers_see_each_others_labels_and_lose_none(store: Path) -> None:
+    with LabelServer(store, "--segments", "patch") as server, browser() as chromium:
+        ann = open_ui(chromium, server.url, author="ann")
+        bob = open_ui(chromium, server.url, author="bob")
+        input_in_row(bob, "Label and next").uncheck()
+        blur(bob)
+        labelled = set()
+        for _ in range(3):
+            labelled.add(shown_segment(ann))
+            ann.keyboard.press("3")  # ice, then the next segment
+            wait_saved(ann, "ice")
+            before = shown_segment(bob)
+            bob.get_by_role("button", name="Previous [P]").click()  # back from the queue's end
+            wait_for(lambda b=before: shown_segment(bob) != b, what="bob's previous segment")
+            labelled.add(shown_segment(bob))
+            bob.keyboard.press("6")  # mud
+            wait_saved(bob, "mud")
+        assert len(labelled) == 6  # six different segments
+        for page in (ann, bob):  # each sees the other's labels in its counts
+            wait_for(
+                lambda p=page: "ice 3" in progress(p) and "mud 3" in progress(p),
+                timeout_s=5,
+                what="counts",
+            )
+    events = human_events(store)
+    assert (
+        sorted((e["author"], e["label"]) for e in events)
+        == [("ann", "ice")] * 3 + [("bob", "mud")] * 3
+    )
+    assert {e["segment_id"] for e in events} == labelled
+
+
+def test_both_label_one_segment_and_every_event_is_kept(store: Path) -> None:
+    with LabelServer(store, "--segments", "patch") as server, browser() as chromium:
+        ann = open_ui(chromium, server.url, author="ann")
+        bob = open_ui(chromium, server.url, author="bob")
+        for page in (ann, bob):
+            input_in_row(page, "Label and next").uncheck()
+            blur(page)
+        segment = shown_segment(ann)
+        assert shown_segment(bob) == segment  # same order, same first segment
+        ann.keyboard.press("1")
+        wait_saved(ann, "asphalt")
+        wait_for(lambda: "asphalt by ann" in label_line(bob), what="bob sees ann's label")
+        bob.keyboard.press("3")
+        wait_saved(bob, "ice")
+        wait_for(lambda: "ice by bob" in label_line(ann), what="ann sees bob's label")
+    events = [e for e in human_events(store) if e["segment_id"] == segment]
+    assert sorted((e["author"], e["label"]) for e in events) == [("ann", "asphalt"), ("bob", "ice")]
+
+
+def test_a_label_shown_as_saved_survives_a_killed_server(store: Path) -> None:
+    server = LabelServer(store, "--segments", "patch").start()
+    try:
+        with browser() as chromium:
+            page = open_ui(chromium, server.url, author="ann")
+            segment = shown_segment(page)
+            page.keyboard.press("6")
+            wait_saved(page)
+            server.kill()
+    finally:
+        server.stop()
+    with LabelServer(store, "--segments", "patch") as again, browser() as chromium:
+        page = open_ui(chromium, again.url)
+        choose(page, "Show", "labelled")
+        wait_for(
+            lambda: shown_segment(page) == segment, what="the saved segment listed as labelled"
+        )
+        assert "by ann" in label_line(page)
+    assert [e["segment_id"] for e in human_events(store)] == [segment]
+
+
+def test_undo_is_an_event_that_restores_the_label(store: Path) -> None:
+    with LabelServer(store, "--segments", "patch") as server, browser() as chromium:
+        page = open_ui(chromium, server.url, author="ann")
+        input_in_row(page, "Label and next").uncheck()
+        blur(page)
+        segment = shown_segment(page)
+        before = label_line(page)
+        page.keyboard.press("4")
+        wait_saved(page)
+        page.get_by_role("button", name="Undo [U]").click()
+        wait_saved(page, "undo")
+        wait_for(lambda: label_line(page) == before, what="label restored")
+    events = [e for e in human_events(store) if e["segment_id"] == segment]
+    assert len(events) == 2 and events[1]["note"].startswith("undo of")
+
+
+def test_clicking_a_path_marker_opens_its_segment(store: Path) -> None:
+    from harness import free_port
+
+    from terrainlog.label_ui.app import LabelApp, wait_for_clients
+    from terrainlog.label_ui.queue import SegmentQueue
+    from terrainlog.label_ui.session import LabelSession
+    from terrainlog.label_ui.views import LogViews
+
+    opened = Store.open(store)
+    app = LabelApp(
+        LabelSession(opened, SegmentQueue.open(opened, kind="patch")),
+        LogViews(opened),
+        port=free_port(),
+        author="ann",
+    )
+    try:
+        with browser() as chromium:
+            page = open_ui(chromium, app.url)
+            (view,) = wait_for_clients(app, 1)
+            shown = view.current
+            assert shown is not None
+            target = next(s for s in view._markers if s != shown)
+            row = app.queue.row(target)
+            x, y = app.views.path(row.log_id).at((row.start_index + row.end_index) / 2)
+            view.client.camera.position = (x, y - 0.01, 0.6)  # straight down onto the marker
+            view.client.camera.look_at = (x, y, 0.0)
+            time.sleep(1.0)
+            canvas = page.locator("canvas").first.bounding_box()
+            page.mouse.click(
+                canvas["x"] + canvas["width"] / 2, canvas["y"] + canvas["height"] / 2, delay=50
+            )
+            wait_for(
+                lambda: shown_segment(page) == target, what="the clicked marker's segment open"
+            )
+            assert view.current == target
+            screenshot(page, "label-ui-marker")
+    finally:
+        app.stop()
+
+
+def test_contact_boundaries_move_into_a_corrected_segment(store: Path) -> None:
+    with LabelServer(store, "--segments", "contact") as server, browser() as chromium:
+        page = open_ui(chromium, server.url, author="ann")
+        input_in_row(page, "Label and next").uncheck()
+        blur(page)
+        old = shown_segment(page)
+        page.keyboard.press("1")
+        wait_saved(page, "asphalt")
+        page.keyboard.press("a")  # accept
+        wait_saved(page, "accept")
+        handle = page.locator(".multi-slider-thumb").first
+        handle.scroll_into_view_if_needed()
+        thumb = handle.bounding_box()
+        x, y = thumb["x"] + thumb["width"] / 2, thumb["y"] + thumb["height"] / 2
+        page.mouse.move(x, y)
+        page.mouse.down()
+        page.mouse.move(x + 25, y, steps=5)  # the start moves later
+        page.mouse.up()
+        time.sleep(0.5)
+        page.get_by_role("button", name="Save boundaries").click()
+        wait_saved(page, "correct")
+        new = shown_segment(page)
+        assert new != old
+    segments = Store.open(store).segments_table().to_pylist()
+    by_id = {s["segment_id"]: s for s in segments}
+    assert by_id[new]["start_index"] > by_id[old]["start_index"]
+    assert by_id[new]["end_index"] == by_id[old]["end_index"]
+    assert by_id[new]["params"] == by_id[old]["params"]
+    latest = {e["segment_id"]: e for e in human_events(store)}
+    assert latest[new]["label"] == "asphalt"
+    assert latest[old]["label"] is None and latest[old]["note"].startswith("replaced by")

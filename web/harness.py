@@ -1,0 +1,197 @@
+"""Browser test harness for the labelling UI: Debian's chromium driven by Playwright.
+
+Playwright's own browsers are never downloaded (`playwright install` cannot work offline);
+the system chromium is launched with `executable_path`. `LabelServer` runs
+`terrainlog label` as a real process on a free port, so a test can kill it outright.
+
+    with LabelServer(store, "--segments", "patch") as server, browser() as chromium:
+        page = open_ui(chromium, server.url)
+        page.keyboard.press("1")
+        wait_saved(page)
+"""
+
+from __future__ import annotations
+
+import contextlib
+import os
+import shutil
+import signal
+import socket
+import subprocess
+import sys
+import time
+from collections.abc import Iterator
+from pathlib import Path
+from typing import Any
+
+__all__ = [
+    "CHROMIUM_FLAGS",
+    "LabelServer",
+    "blur",
+    "browser",
+    "choose",
+    "chromium_path",
+    "close_webgl_notice",
+    "free_port",
+    "input_in_row",
+    "open_ui",
+    "status_text",
+    "wait_saved",
+]
+
+CHROMIUM_FLAGS = [
+    "--no-sandbox",
+    "--disable-gpu",
+    "--disable-background-networking",
+    "--disable-component-update",
+    "--disable-sync",
+    "--no-first-run",
+]
+ARTIFACTS = Path(os.environ.get("TERRAINLOG_WEB_ARTIFACTS", Path(__file__).parent / "artifacts"))
+
+
+def chromium_path() -> str | None:
+    return shutil.which("chromium") or shutil.which("chromium-browser")
+
+
+@contextlib.contextmanager
+def browser() -> Iterator[Any]:
+    """A headless chromium (the system's), closed afterwards."""
+    from playwright.sync_api import sync_playwright
+
+    path = chromium_path()
+    if path is None:
+        raise RuntimeError("no chromium on PATH: apt-get install -y chromium")
+    with sync_playwright() as playwright:
+        chromium = playwright.chromium.launch(executable_path=path, args=CHROMIUM_FLAGS)
+        try:
+            yield chromium
+        finally:
+            chromium.close()
+
+
+def free_port() -> int:
+    with socket.socket() as probe:
+        probe.bind(("127.0.0.1", 0))
+        return int(probe.getsockname()[1])
+
+
+class LabelServer:
+    """`terrainlog label --store STORE ARGS…` in its own process, serving on a free port."""
+
+    def __init__(self, store: Path, *args: str, port: int | None = None) -> None:
+        self.store = store
+        self.args = args
+        self.port = port or free_port()
+        self.url = f"http://127.0.0.1:{self.port}"
+        self.process: subprocess.Popen[str] | None = None
+        self.output: list[str] = []
+
+    def start(self, timeout_s: float = 60.0) -> LabelServer:
+        command = [sys.executable, "-m", "terrainlog", "label", "--store", str(self.store)]
+        command += ["--port", str(self.port), *self.args]
+        self.process = subprocess.Popen(
+            command, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True
+        )
+        deadline = time.monotonic() + timeout_s
+        assert self.process.stdout is not None
+        while time.monotonic() < deadline:
+            line = self.process.stdout.readline()
+            if not line:
+                raise RuntimeError("terrainlog label exited:\n" + "".join(self.output))
+            self.output.append(line)
+            if line.startswith("terrainlog label:"):
+                return self
+        raise RuntimeError("terrainlog label did not start:\n" + "".join(self.output))
+
+    def kill(self) -> None:
+        """SIGKILL: no clean-up of any kind, as when a machine's process is killed."""
+        if self.process and self.process.poll() is None:
+            self.process.send_signal(signal.SIGKILL)
+            self.process.wait(timeout=10)
+
+    def stop(self) -> None:
+        if self.process and self.process.poll() is None:
+            self.process.terminate()
+            try:
+                self.process.wait(timeout=10)
+            except subprocess.TimeoutExpired:
+                self.kill()
+
+    def __enter__(self) -> LabelServer:
+        return self.start()
+
+    def __exit__(self, *exc: object) -> None:
+        self.stop()
+
+
+def close_webgl_notice(page: Any) -> None:
+    """Headless chromium renders WebGL in software and viser says so; close the notice."""
+    notice = page.locator(".mantine-Notification-root", has_text="Software WebGL rendering")
+    with contextlib.suppress(Exception):
+        notice.first.wait_for(timeout=5000)
+        notice.first.locator("button").first.click()
+        notice.first.wait_for(state="detached", timeout=5000)
+
+
+def open_ui(
+    chromium: Any, url: str, author: str | None = None, width: int = 1600, height: int = 1000
+) -> Any:
+    """A new page on the UI, loaded, notice closed, the author typed in if given."""
+    page = chromium.new_page(viewport={"width": width, "height": height})
+    page.goto(url)
+    page.get_by_role("button", name="Next [N]").wait_for(timeout=60_000)
+    page.get_by_text(" of ", exact=False).first.wait_for(timeout=30_000)
+    close_webgl_notice(page)
+    if author is not None:
+        field = input_in_row(page, "Author")
+        field.fill(author)
+        blur(page)  # hotkeys do not fire inside inputs
+        time.sleep(0.3)  # the value reaches the server
+    return page
+
+
+def input_in_row(page: Any, label: str) -> Any:
+    """The input in the row whose label reads `label` (viser lays out label | input)."""
+    literal = label.replace("'", "\\'")
+    return page.locator(
+        f"xpath=//*[normalize-space(text())='{literal}']/ancestor::*[.//input][1]//input"
+    ).first
+
+
+def choose(page: Any, label: str, option: str) -> None:
+    """Pick `option` in the dropdown of row `label`, then leave the input (for hotkeys)."""
+    input_in_row(page, label).click()
+    page.get_by_role("option", name=option, exact=True).click()
+    blur(page)
+
+
+def blur(page: Any) -> None:
+    page.evaluate("() => document.activeElement && document.activeElement.blur()")
+
+
+def status_text(page: Any) -> str:
+    return str(page.locator("text=/Saved|Not saved|Saving|Nothing/").last.inner_text())
+
+
+def wait_saved(page: Any, contains: str = "", timeout_s: float = 20.0) -> str:
+    """Wait until the status line says saved (and contains `contains`); its text."""
+    deadline = time.monotonic() + timeout_s
+    text = ""
+    while time.monotonic() < deadline:
+        with contextlib.suppress(Exception):
+            text = status_text(page)
+            if text.startswith("Saved") and contains in text:
+                return text
+            if "Not saved" in text:
+                raise AssertionError(text)
+        time.sleep(0.1)
+    raise AssertionError(f"not saved within {timeout_s} s; status: {text!r}")
+
+
+def screenshot(page: Any, name: str) -> Path:
+    """Save the page as web/artifacts/NAME.png (or under $TERRAINLOG_WEB_ARTIFACTS)."""
+    ARTIFACTS.mkdir(parents=True, exist_ok=True)
+    path = ARTIFACTS / f"{name}.png"
+    page.screenshot(path=str(path))
+    return path
