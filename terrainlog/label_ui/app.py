@@ -173,12 +173,14 @@ class ClientView:
                 self.info = gui.add_markdown("")
                 prev_button = gui.add_button("Previous [P]")
                 next_button = gui.add_button("Next [N]")
+            self.plot_folder = gui.add_folder("Plots")
+            self.overview_folder = gui.add_folder("Whole log")
             with gui.add_folder("Label"):
                 self.terrain_buttons = {}
                 for i, terrain in enumerate(app.terrains):
                     key = HOTKEYS[i] if i < len(HOTKEYS) else None
                     name = f"{terrain} [{key}]" if key else terrain
-                    button = gui.add_button(name, color=None)
+                    button = gui.add_button(name, color=app.colours[terrain])
                     button.on_click(self._on_terrain(terrain))
                     self.terrain_buttons[terrain] = button
                     if key:
@@ -216,8 +218,6 @@ class ClientView:
                     "Boundaries (s)", min=0.0, max=1.0, step=0.001, initial_value=(0.25, 0.75)
                 )
                 gui.add_button("Save boundaries").on_click(lambda _: self.save_bounds())
-            self.plot_folder = gui.add_folder("Plots")
-            self.overview_folder = gui.add_folder("Whole log")
             self.channel_folder = gui.add_folder("Channels", expand_by_default=False)
             gui.add_command("Next segment", hotkey="N").on_trigger(lambda _: self.step(1))
             gui.add_command("Previous segment", hotkey="P").on_trigger(lambda _: self.step(-1))

@@ -89,15 +89,16 @@ def wait_for(predicate, timeout_s: float = 10.0, what: str = "condition"):  # ty
 
 def test_label_by_hotkey_and_by_button_lands_in_the_store(store: Path) -> None:
     with LabelServer(store, "--segments", "patch") as server, browser() as chromium:
-        page = open_ui(chromium, server.url, author="ann")
+        page = open_ui(chromium, server.url, author="ann", height=1300)
         first = shown_segment(page)
         page.keyboard.press("1")  # the taxonomy's first terrain: asphalt
         wait_saved(page, "asphalt")
         second = shown_segment(page)
         assert second != first  # label and next moved on
+        time.sleep(1.0)  # the whole-log strip is drawn after the segment
+        screenshot(page, "label-ui-main")
         page.get_by_role("button", name="ice [3]").click()
         wait_saved(page, "ice")
-        screenshot(page, "label-ui-main")
     events = {e["segment_id"]: e for e in human_events(store)}
     assert events[first]["label"] == "asphalt" and events[first]["author"] == "ann"
     assert events[second]["label"] == "ice" and events[second]["author"] == "ann"

@@ -1,0 +1,142 @@
+"""The labelling UI's queue, actions and reads, without a browser, on a real store."""
+
+from __future__ import annotations
+
+import shutil
+from pathlib import Path
+
+import numpy as np
+import pyarrow.compute as pc
+import pytest
+from conftest import ingest_cli
+
+from terrainlog.label_ui import LabelSession, LogViews, QueueFilter, SegmentQueue, SessionError
+from terrainlog.label_ui.queue import QueueError
+from terrainlog.label_ui.views import reduce_minmax
+from terrainlog.labels.events import LabelEvent, commit_events, read_events
+from terrainlog.store import Store
+
+
+@pytest.fixture(scope="module")
+def base_store(tmp_path_factory: pytest.TempPathFactory, sample_dir_module: Path) -> Path:
+    root = tmp_path_factory.mktemp("ui-queue") / "store"
+    runs = [str(sample_dir_module / "ASPHALT"), str(sample_dir_module / "SNOW")]
+    assert ingest_cli(*runs, "--profile", "husky-borealtc", "--store", str(root)) == 0
+    return root
+
+
+@pytest.fixture(scope="module")
+def sample_dir_module() -> Path:
+    return Path(__file__).resolve().parents[2] / "data" / "sample" / "borealtc"
+
+
+@pytest.fixture
+def store(base_store: Path, tmp_path: Path) -> Store:
+    shutil.copytree(base_store, tmp_path / "store")
+    return Store.open(tmp_path / "store")
+
+
+def test_queue_orders_unlabelled_first_and_filters(store: Store) -> None:
+    queue = SegmentQueue.open(store, kind="patch")
+    ids = queue.ordered(QueueFilter())
+    assert len(ids) == len(queue) > 10
+    first = ids[0]
+    session = LabelSession(store, queue)
+    session.label([first], "ice", "ann")
+    after = queue.ordered(QueueFilter())
+    unlabelled = [s for s in after if s not in queue.labels]
+    assert after[: len(unlabelled)] == unlabelled  # still unlabelled ones first
+    assert first not in unlabelled and queue.labels[first] == "ice"
+    labelled = queue.ordered(QueueFilter(state="labelled"))
+    assert first in labelled
+    snow = queue.ordered(QueueFilter(source_label="snow"))
+    assert snow and all(queue.row(s).source_label == "snow" for s in snow)
+    one_log = queue.row(first).log_name
+    assert all(queue.row(s).log_name == one_log for s in queue.ordered(QueueFilter(log=one_log)))
+
+
+def test_queue_sorts_by_model_confidence_and_disagreement(store: Store) -> None:
+    queue = SegmentQueue.open(store, kind="patch")
+    a, b, c = queue.ordered(QueueFilter(order="by log"))[:3]
+    source = queue.labels[a]
+    other = "ice" if source != "ice" else "snow"
+    commit_events(
+        store,
+        [
+            LabelEvent(a, source, "model", origin="model:run1", confidence=0.9),
+            LabelEvent(b, other, "model", origin="model:run1", confidence=0.8),
+            LabelEvent(c, source, "model", origin="model:run1", confidence=0.2),
+        ],
+    )
+    assert queue.refresh_labels(store)
+    assert queue.ordered(QueueFilter(order="least confident"))[:3] == [c, b, a]
+    assert queue.ordered(QueueFilter(order="disagrees with model"))[0] == b
+    assert not queue.refresh_labels(store)  # nothing new
+
+
+def test_run_of_patches_labelled_in_one_action_and_undone(store: Store) -> None:
+    queue = SegmentQueue.open(store, kind="patch")
+    start = queue.ordered(QueueFilter(order="by log"))[2]
+    run = queue.following(start, 4)
+    rows = [queue.row(s) for s in run]
+    assert [r.start_index for r in rows] == sorted(r.start_index for r in rows)
+    assert all(r.log_id == rows[0].log_id for r in rows)
+    before = [queue.labels.get(s) for s in run]
+    session = LabelSession(store, queue)
+    action = session.label(run, "gravel", "ann", attributes={"softness": 0.3}, note="stones")
+    events = read_events(store)
+    mine = events.filter(pc.equal(events.column("author"), "ann")).to_pylist()
+    assert sorted(e["segment_id"] for e in mine) == sorted(run)
+    assert all(e["attributes"] == '{"softness": 0.3}' and e["note"] == "stones" for e in mine)
+    session.undo(action, "ann")
+    assert [queue.labels.get(s) for s in run] == before
+    fresh = SegmentQueue.open(store, kind="patch")  # what another session reads
+    assert [fresh.labels.get(s) for s in run] == before
+
+
+def test_bad_actions_are_refused_and_append_nothing(store: Store) -> None:
+    queue = SegmentQueue.open(store, kind="patch")
+    session = LabelSession(store, queue)
+    count = read_events(store).num_rows
+    segment = queue.rows[0].segment_id
+    with pytest.raises(SessionError, match="not in the taxonomy"):
+        session.label([segment], "lava", "ann")
+    with pytest.raises(SessionError, match="unknown segment"):
+        session.label(["nope"], "ice", "ann")
+    with pytest.raises(SessionError, match="softness"):
+        session.label([segment], "ice", "ann", attributes={"softness": 7.0})
+    with pytest.raises(SessionError, match="did not move"):
+        row = queue.row(segment)
+        session.correct(segment, row.start_index, row.end_index, "ann")
+    assert read_events(store).num_rows == count
+    with pytest.raises(QueueError, match="no contact segments"):
+        SegmentQueue.open(store, kind="contact")
+
+
+def test_windowed_read_matches_the_whole_log(store: Store) -> None:
+    queue = SegmentQueue.open(store, kind="patch")
+    row = queue.rows[len(queue) // 2]
+    views = LogViews(store)
+    window = views.window(row.log_id, row.start_index, row.end_index, ["imu", "wheels"], 50)
+    whole = views.log(row.log_id).read_all()
+    for channel, (fields, values) in window.series.items():
+        expected = whole[channel].values[:, window.first : window.stop]
+        assert fields == whole[channel].fields
+        np.testing.assert_array_equal(
+            values, np.where(whole[channel].valid[window.first : window.stop], expected, np.nan)
+        )
+    assert window.first == max(row.start_index - 50, 0)
+    path = views.path(row.log_id)
+    assert path.source == "distance"  # BorealTC has no odometry or DGPS
+    views.close()
+
+
+def test_minmax_reduction_keeps_every_peak() -> None:
+    times = np.arange(100_000, dtype=np.float64)
+    values = np.sin(times / 1000)[None, :]
+    values[0, 12_345] = 50.0
+    values[0, 54_321] = -50.0
+    t, v = reduce_minmax(times, values, 1000)
+    assert v.shape == (1, 2000) and len(t) == 2000
+    assert v.max() == 50.0 and v.min() == -50.0
+    assert np.all(np.diff(t) >= 0)
