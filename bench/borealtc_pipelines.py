@@ -1,12 +1,17 @@
 """Every registered pipeline on the real BorealTC set, run-wise 5-fold, all in one run.
 
-Ingests ../shared/data/borealtc (or uses --store), records a dataset version of 2.56 s windows
-for each channel set (IMU alone; IMU with the wheels' current and speed resampled onto the
-IMU clock), trains every pipeline whose channels the set has with `terrainlog.jobs.train`,
-and prints accuracy, macro-F1 (pooled over out-of-fold predictions), per-class recall and fit
-time. Folds group by run, so no run is on both sides. Nothing is asserted.
+Ingests ../shared/data/borealtc (or uses --store), records dataset versions of 2.56 s windows
+(IMU alone; IMU with the wheels' current and speed resampled onto the IMU clock; and the IMU
+windows split window-wise, only to show why splits are by run), trains pipelines with
+`terrainlog.jobs.train`, and prints accuracy, macro-F1 (pooled over out-of-fold predictions),
+per-class recall and fit time. Run-wise folds group by run, so no run is on both sides.
+Nothing is asserted.
 
-    python bench/borealtc_pipelines.py [--store DIR] [--pipelines minirocket,alof-adaboost]
+By default every pipeline runs on the IMU windows, and the fast ones plus MiniRocket on the
+other two sets, with n_jobs=2 where a pipeline has it, to stay within 30 minutes on 2 cores;
+--full runs every pipeline on every set.
+
+    python bench/borealtc_pipelines.py [--store DIR] [--pipelines minirocket,alof-adaboost] [--full]
 """
 
 from __future__ import annotations
@@ -19,22 +24,28 @@ from typing import Any
 
 from _common import DEFAULT_BOREALTC, machine, print_table, run_ingest, write_json
 
-CHANNEL_SETS = {"imu": "imu", "imu+wheels": "imu,wheels"}
+# name: (channels, split, pipelines run by default; None: all)
+SETS: dict[str, tuple[str, str, tuple[str, ...] | None]] = {
+    "imu": ("imu", "run", None),
+    "imu+wheels": ("imu,wheels", "run", ("sherpatt-svm", "alof-adaboost", "minirocket")),
+    "imu, window-wise": ("imu", "segment", ("alof-adaboost", "minirocket")),
+}
+PARALLEL = {"n_jobs": "2"}
 
 
 def main() -> None:
     from terrainlog.datasets import DatasetSpec, create_dataset
     from terrainlog.errors import TerrainlogError
     from terrainlog.jobs.train import train
-    from terrainlog.models.registry import pipeline_names
+    from terrainlog.models.registry import pipeline_names, pipeline_params
     from terrainlog.store import Store
 
     parser = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     parser.add_argument("--borealtc", type=Path, default=DEFAULT_BOREALTC)
     parser.add_argument("--store", type=Path, help="an existing store holding BorealTC")
-    parser.add_argument("--pipelines", help="comma-separated (default: every registered one)")
+    parser.add_argument("--pipelines", help="comma-separated (default: see above)")
+    parser.add_argument("--full", action="store_true", help="every pipeline on every set")
     args = parser.parse_args()
-    names = args.pipelines.split(",") if args.pipelines else pipeline_names()
 
     with tempfile.TemporaryDirectory(prefix="terrainlog-pipebench-") as scratch:
         root = args.store or Path(scratch) / "store"
@@ -42,23 +53,30 @@ def main() -> None:
             run_ingest([args.borealtc], "husky-borealtc", root, jobs=2)
         store = Store.open(root)
         rows, result = [], {"machine": machine(), "runs": []}
-        for set_name, channels in CHANNEL_SETS.items():
-            name = f"bench-boreal-{set_name.replace('+', '-')}"
+        bench_started = time.perf_counter()
+        for set_name, (channels, split, default) in SETS.items():
+            name = "bench-boreal-" + "".join(c if c.isalnum() else "-" for c in set_name)
             spec = DatasetSpec(
                 kind="window",
                 filters=("channels has imu",),
-                split_by="run",
+                split_by=split,
                 folds=5,
                 channels=tuple(channels.split(",")),
             )
             create_dataset(store, name, spec)
+            if args.pipelines:
+                names = args.pipelines.split(",")
+            else:
+                names = list(pipeline_names() if args.full or default is None else default)
             for pipeline in names:
                 started = time.perf_counter()
+                params = PARALLEL if "n_jobs" in pipeline_params(pipeline) else {}
                 try:
-                    run = train(store, f"{name}", pipeline, {})
+                    run = train(store, f"{name}", pipeline, dict(params))
                 except TerrainlogError as exc:
-                    print(f"{set_name} {pipeline}: skipped: {exc}")
+                    print(f"{set_name} {pipeline}: skipped: {exc}", flush=True)
                     continue
+                print(f"{set_name} {pipeline}: accuracy {run.metrics.accuracy:.3f}", flush=True)
                 recall = ", ".join(f"{c.label} {c.recall:.2f}" for c in run.metrics.per_class)
                 rows.append(
                     (
@@ -85,6 +103,9 @@ def main() -> None:
             ],
             rows,
         )
+        total = time.perf_counter() - bench_started
+        print(f"\nwhole bench after ingest: {total:.0f} s")
+        result["total_seconds"] = total
         write_json("borealtc_pipelines", result)
 
 

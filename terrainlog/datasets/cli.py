@@ -96,7 +96,13 @@ def _create_parser(actions: Any, store_arg: Callable[[argparse.ArgumentParser], 
     create.add_argument("--segments", required=True, metavar="KIND", help="window|patch|contact")
     create.add_argument("--filter", action="append", default=[], metavar="EXPR")
     create.add_argument("--labels", default="latest", metavar="RULE", help="latest|human|any")
-    create.add_argument("--split", default="run", metavar="COLUMN", help="run (default) or a field")
+    create.add_argument(
+        "--split",
+        default="run",
+        metavar="COLUMN",
+        help="run (default), a field, or segment (window-wise: a run on both sides; only to "
+        "compare with papers that split so)",
+    )
     create.add_argument("--folds", type=int, default=5, help="folds (default 5; 1: no split)")
     create.add_argument("--seed", type=int, default=0, help="fold assignment seed (default 0)")
     create.add_argument("--channels", help="comma-separated CHANNEL or CHANNEL/FIELD entries")

@@ -43,6 +43,7 @@ __all__ = [
 CANONICAL_ORDER = ["log_id", "start_index", "end_index", "member", "segment_id"]
 HASH_HEADER = "terrainlog-dataset-index/1"
 RUN = "run"
+SEGMENT = "segment"  # each segment its own group: a window-wise split, for paper comparisons
 
 _LOG_COLUMNS = {
     "log_id": "log_id",
@@ -156,7 +157,8 @@ def build_index(tables: TablesAt, spec: DatasetSpec) -> DatasetIndex:
     _check_one_segmentation(frame, spec.kind)
     frame = frame.sort_values(CANONICAL_ORDER, kind="stable").reset_index(drop=True)
     frame["group"] = _groups(frame, spec.split_by)
-    _check_runs_stay_whole(frame, spec.split_by)
+    if spec.split_by != SEGMENT:
+        _check_runs_stay_whole(frame, spec.split_by)
     frame["fold"] = assign_folds(
         frame["group"].tolist(), frame["label"].tolist(), spec.folds, spec.seed
     )
@@ -175,9 +177,9 @@ def _check_spec(spec: DatasetSpec) -> None:
         raise DatasetError(f"unknown segment kind {spec.kind!r}; kinds: {', '.join(KINDS)}")
     if spec.label_rule not in RULES:
         raise DatasetError(f"unknown label rule {spec.label_rule!r}; rules: {', '.join(RULES)}")
-    if spec.split_by != RUN and spec.split_by not in FIELDS:
+    if spec.split_by not in (RUN, SEGMENT) and spec.split_by not in FIELDS:
         raise DatasetError(
-            f"--split {spec.split_by!r}: expected run or a field: {', '.join(FIELDS)}"
+            f"--split {spec.split_by!r}: expected run, segment or a field: {', '.join(FIELDS)}"
         )
     if spec.split_by == "channels":
         raise DatasetError("--split channels: a list field cannot group segments")
@@ -218,6 +220,8 @@ def _check_one_segmentation(frame: pd.DataFrame, kind: str) -> None:
 
 
 def _groups(frame: pd.DataFrame, split_by: str) -> list[str]:
+    if split_by == SEGMENT:
+        return [str(v) for v in frame["segment_id"]]
     column = "log_id" if split_by == RUN else FIELDS[split_by][0]
     return ["" if _missing(v) else str(v) for v in frame[column]]
 

@@ -174,6 +174,11 @@ def _split_text(dataset: Any) -> str:
     """How the folds were made, in words a report can print."""
     spec = dataset.info.spec
     groups = len(set(dataset.groups.tolist()))
+    if spec.split_by == "segment":
+        return (
+            f"{spec.folds} folds, segment-wise (window-wise): segments of one run on both "
+            f"sides, optimistic, for comparison with papers only; seed {spec.seed}"
+        )
     return (
         f"{spec.folds} folds grouped by {spec.split_by} ({groups} groups, none on both "
         f"sides), seed {spec.seed}"

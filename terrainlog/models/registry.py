@@ -147,6 +147,7 @@ class QuantConfig:
     interval_depth: int = 6
     quantile_divisor: int = 4
     n_estimators: int = 200  # extra trees of the head
+    n_jobs: int = 1  # processes for the trees
     random_state: int = 0
 
     def __post_init__(self) -> None:

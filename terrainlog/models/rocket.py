@@ -147,12 +147,14 @@ class QuantPipeline(_AeonPipeline):
         interval_depth: int = 6,
         quantile_divisor: int = 4,
         n_estimators: int = 200,
+        n_jobs: int = 1,
         random_state: Any = 0,
     ) -> None:
         self.channel_names = channel_names
         self.interval_depth = interval_depth
         self.quantile_divisor = quantile_divisor
         self.n_estimators = n_estimators
+        self.n_jobs = n_jobs
         self.random_state = random_state
 
     def _methods(self) -> frozenset[str]:
@@ -167,6 +169,7 @@ class QuantPipeline(_AeonPipeline):
             n_estimators=self.n_estimators,
             max_features=0.1,
             criterion="entropy",
+            n_jobs=self.n_jobs,
             random_state=self.random_state,
         )
         return QUANTClassifier(

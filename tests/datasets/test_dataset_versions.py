@@ -140,6 +140,25 @@ def test_folds_never_share_a_run_and_split_by_another_column(root: Path) -> None
     assert grouped.info.spec.split_by == "terrain" and grouped.info.counts["groups"] == 6
 
 
+def test_a_window_wise_split_puts_runs_on_both_sides_and_says_so(root: Path) -> None:
+    from dataclasses import replace
+
+    from terrainlog.jobs.train import _split_text
+
+    store = Store.open(root)
+    version = create_dataset(store, "window-wise", replace(WINDOWS, split_by="segment")).version
+    data = load_dataset(store, version.ref)
+    assert data.groups.tolist() == data.segments.column("segment_id").to_pylist()
+    runs = np.array(data.segments.column("log_id").to_pylist())
+    shared = [set(runs[data.folds == f]) & set(runs[data.folds != f]) for f in range(5)]
+    assert all(shared)  # every fold shares runs with its training part
+    counts = np.bincount(data.folds, minlength=5)
+    assert counts.max() - counts.min() <= len(data.classes)  # balanced to a segment per label
+    assert "window-wise" in _split_text(data) and "papers only" in _split_text(data)
+    run_wise = load_dataset(store, create_dataset(store, "run-wise", WINDOWS).version.ref)
+    assert "window-wise" not in _split_text(run_wise)
+
+
 def replace_folds(spec: DatasetSpec, folds: int) -> DatasetSpec:
     from dataclasses import replace
 
