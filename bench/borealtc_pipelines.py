@@ -7,8 +7,9 @@ windows split window-wise, only to show why splits are by run), trains pipelines
 per-class recall and fit time. Run-wise folds group by run, so no run is on both sides.
 Nothing is asserted.
 
-By default every pipeline runs on the IMU windows, and the fast ones plus MiniRocket on the
-other two sets, with n_jobs=2 where a pipeline has it, to stay within 30 minutes on 2 cores;
+By default every pipeline runs on the IMU windows, the fast ones, MiniRocket and rocket-fusion
+(terrainlog's own, tuned on inner folds of the training runs) on IMU+wheels, and ALoF and
+MiniRocket window-wise, with n_jobs=2 where a pipeline has it, to stay within 30 minutes on 2 cores;
 --full runs every pipeline on every set.
 
     python bench/borealtc_pipelines.py [--store DIR] [--pipelines minirocket,alof-adaboost] [--full]
@@ -27,7 +28,11 @@ from _common import DEFAULT_BOREALTC, machine, print_table, run_ingest, write_js
 # name: (channels, split, pipelines run by default; None: all)
 SETS: dict[str, tuple[str, str, tuple[str, ...] | None]] = {
     "imu": ("imu", "run", None),
-    "imu+wheels": ("imu,wheels", "run", ("sherpatt-svm", "alof-adaboost", "minirocket")),
+    "imu+wheels": (
+        "imu,wheels",
+        "run",
+        ("sherpatt-svm", "alof-adaboost", "minirocket", "rocket-fusion"),
+    ),
     "imu, window-wise": ("imu", "segment", ("alof-adaboost", "minirocket")),
 }
 PARALLEL = {"n_jobs": "2"}

@@ -1,12 +1,13 @@
 """Training pipelines: scikit-learn classifiers of segments X (segments, channels, samples).
 
-One module per method family (`sherpatt`, `alof`, `sailr`, `rocket`), a registry of named
+One module per method family (`sherpatt`, `alof`, `sailr`, `rocket`, `fusion`), a registry of named
 pipelines (`registry`: `make_pipeline`, `pipeline_names`, `required_channels`) and skops
 persistence with sha256 checks (`persist`: `save_model`, `load_model`).
 """
 
 from terrainlog.models.alof import AlofClassifier
 from terrainlog.models.base import SegmentClassifier
+from terrainlog.models.fusion import RocketFusionClassifier
 from terrainlog.models.persist import (
     ModelIntegrityError,
     UntrustedModelError,
@@ -38,6 +39,7 @@ __all__ = [
     "MultiRocketHydraPipeline",
     "ParamError",
     "QuantPipeline",
+    "RocketFusionClassifier",
     "SailRClassifier",
     "SegmentClassifier",
     "SherpaTTClassifier",

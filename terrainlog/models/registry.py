@@ -28,6 +28,7 @@ from terrainlog.features.sherpatt import SHERPATT_SOURCES
 from terrainlog.features.steps import STEP_SOURCES
 from terrainlog.models.alof import AlofClassifier
 from terrainlog.models.base import SegmentClassifier
+from terrainlog.models.fusion import BLOCKS, RocketFusionClassifier
 from terrainlog.models.rocket import MiniRocketPipeline, MultiRocketHydraPipeline, QuantPipeline
 from terrainlog.models.sailr import SailRClassifier
 from terrainlog.models.sherpatt import VALIDITY, SherpaTTClassifier
@@ -41,6 +42,7 @@ __all__ = [
     "ParamError",
     "PipelineSpec",
     "QuantConfig",
+    "RocketFusionConfig",
     "SailRConfig",
     "SherpaTTConfig",
     "make_config",
@@ -197,6 +199,30 @@ class PipelineSpec(NamedTuple):
     summary: str
 
 
+@dataclass(frozen=True)
+class RocketFusionConfig:
+    """rocket-fusion: MiniRocket + haptic + moment features, blocks and ridge penalty tuned
+    on inner folds of the training runs."""
+
+    rate_hz: float = 100.0  # sampling rate of X
+    n_kernels: int = 10_000
+    blocks: str = "auto"  # auto (inner folds choose) or e.g. rocket+haptic
+    inner_folds: int = 3
+    n_jobs: int = 1
+    random_state: int = 0
+
+    def __post_init__(self) -> None:
+        _positive(self, "rate_hz", "n_kernels")
+        parts = self.blocks.split("+")
+        if self.blocks != "auto" and ("rocket" not in parts or set(parts) - set(BLOCKS)):
+            raise ParamError(
+                "blocks must be auto or rocket joined by + with haptic, moments; "
+                f"got {self.blocks!r}"
+            )
+        if self.inner_folds < 2:
+            raise ParamError(f"inner_folds must be at least 2, got {self.inner_folds}")
+
+
 def _factory(cls: type[SegmentClassifier]) -> Callable[[Any, tuple[str, ...]], SegmentClassifier]:
     def build(config: Any, channel_names: tuple[str, ...]) -> SegmentClassifier:
         return cls(channel_names=channel_names, **dataclasses.asdict(config))
@@ -232,6 +258,12 @@ PIPELINES: dict[str, PipelineSpec] = {
         MultiRocketHydraConfig.__doc__ or "",
     ),
     "quant": PipelineSpec(QuantConfig, _factory(QuantPipeline), _ANY, QuantConfig.__doc__ or ""),
+    "rocket-fusion": PipelineSpec(
+        RocketFusionConfig,
+        _factory(RocketFusionClassifier),
+        _ANY,
+        RocketFusionConfig.__doc__ or "",
+    ),
 }
 
 

@@ -89,6 +89,7 @@ FAST: dict[str, dict[str, Any]] = {
     "multirocket-hydra": {"n_groups": 16},
     "quant": {"n_estimators": 50},
     "alof-adaboost": {"n_estimators": 30},
+    "rocket-fusion": {"n_kernels": 500},
 }
 
 # numba compiles MultiRocket for about a minute in a fresh environment (then caches it), so

@@ -29,6 +29,7 @@ from terrainlog.models import (
     MiniRocketPipeline,
     MultiRocketHydraPipeline,
     QuantPipeline,
+    RocketFusionClassifier,
     SailRClassifier,
     SherpaTTClassifier,
 )
@@ -52,6 +53,7 @@ def _expected_failures(estimator: object) -> dict[str, str]:
         SailRClassifier(channel_names=("taxels/f.normal_0",)),
         MiniRocketPipeline(channel_names=("imu/linear_acceleration.z",), n_kernels=84),
         QuantPipeline(channel_names=("imu/linear_acceleration.z",), n_estimators=20),
+        RocketFusionClassifier(channel_names=("imu/linear_acceleration.z",), n_kernels=84),
         ForwardSelectionSVC(),
         PUKSVC(),
     ],

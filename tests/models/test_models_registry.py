@@ -26,6 +26,7 @@ EXPECTED = {
     "minirocket",
     "multirocket-hydra",
     "quant",
+    "rocket-fusion",
 }
 
 

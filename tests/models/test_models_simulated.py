@@ -25,6 +25,7 @@ PARAMS: dict[str, dict[str, Any]] = {
     "sherpatt-svm": {"drive_joint": f"_{JOINT}"},
     "sailr-svm-puk": {"drive_joint": f"_{JOINT}", "rate_hz": 200.0},
     "alof-adaboost": {"rate_hz": 200.0},
+    "rocket-fusion": {"rate_hz": 200.0},
 }
 
 

@@ -1,0 +1,255 @@
+"""rocket-fusion: MiniRocket features fused with haptic features and moments, tuned on inner
+folds of the training runs only.
+
+Each channel row is standardised with the training segments' mean and spread (MiniRocket
+mixes channels in its kernels, and wheel current in amperes next to accelerations in m/s²
+skews them otherwise). Three feature blocks are made:
+
+- `rocket`: aeon's MiniRocket features of the standardised segments;
+- `haptic`: ALoF's six haptic features per channel (seed 003);
+- `moments`: mean, variance, skewness and kurtosis per channel (SherpaTT's equations 11-14).
+
+Every block is standardised and weighted by 1/sqrt(its width), so a block's weight, not its
+width, sets its share of the linear kernel. Which blocks join `rocket` and the ridge penalty
+are chosen by macro-F1 on inner folds of the training data: grouped by run when the caller
+passes the runs (3 folds), stratified otherwise. Candidates are scored with a kernel ridge
+on the inner training part (one Cholesky solve per penalty), the winner is refitted as a
+`RidgeClassifier` on all of the training data. Nothing outside the training data is seen.
+"""
+
+from __future__ import annotations
+
+from itertools import combinations
+from typing import Any
+
+import numpy as np
+import numpy.typing as npt
+from scipy.linalg import cho_factor, cho_solve  # type: ignore[import-untyped,unused-ignore]
+from sklearn.base import BaseEstimator  # type: ignore[import-untyped,unused-ignore]
+from sklearn.linear_model import RidgeClassifier  # type: ignore[import-untyped,unused-ignore]
+from sklearn.metrics import f1_score  # type: ignore[import-untyped,unused-ignore]
+from sklearn.model_selection import (  # type: ignore[import-untyped,unused-ignore]
+    GroupKFold,
+    StratifiedKFold,
+)
+
+from terrainlog.features.haptic import haptic_features
+from terrainlog.features.moments import moments
+from terrainlog.features.segments import F64
+from terrainlog.models.base import SegmentClassifier
+from terrainlog.models.rocket import MIN_SAMPLES
+
+__all__ = ["ALPHAS", "BLOCKS", "FusionModel", "RocketFusionClassifier"]
+
+BLOCKS = ("rocket", "haptic", "moments")
+ALPHAS = tuple(float(a) for a in np.logspace(-3, 2, 6))
+
+
+class FusionModel(BaseEstimator):  # type: ignore[misc]
+    """The fitted parts: channel scaling, MiniRocket, block scaling, the chosen ridge."""
+
+    def __init__(
+        self,
+        *,
+        rate_hz: float = 100.0,
+        n_kernels: int = 10_000,
+        blocks: str = "auto",
+        inner_folds: int = 3,
+        n_jobs: int = 1,
+        random_state: Any = 0,
+    ) -> None:
+        self.rate_hz = rate_hz
+        self.n_kernels = n_kernels
+        self.blocks = blocks
+        self.inner_folds = inner_folds
+        self.n_jobs = n_jobs
+        self.random_state = random_state
+
+    def fit(self, segments: F64, codes: npt.NDArray[np.intp], groups: Any = None) -> FusionModel:
+        from aeon.transformations.collection.convolution_based import (  # type: ignore[import-untyped,unused-ignore]
+            MiniRocket,
+        )
+
+        self.channel_mean_ = np.nanmean(segments, axis=(0, 2))
+        spread = np.nanstd(segments, axis=(0, 2))
+        self.channel_scale_ = np.where(spread > 0, spread, 1.0)
+        self.rocket_ = MiniRocket(
+            n_kernels=self.n_kernels, n_jobs=self.n_jobs, random_state=self.random_state
+        ).fit(self._standardised(segments))
+        blocks = self._blocks(segments)
+        self.block_mean_ = {b: v.mean(axis=0) for b, v in blocks.items()}
+        self.block_scale_ = {b: _spread(v) * np.sqrt(v.shape[1]) for b, v in blocks.items()}
+        scaled = {b: self._scale(b, v) for b, v in blocks.items()}
+        candidates = _candidates(self.blocks)
+        scores = _inner_scores(scaled, codes, groups, candidates, self)
+        if not scores:  # too few segments to tune: the simplest candidate, a middle penalty
+            scores = {(candidates[0], 1.0): float("nan")}
+        best = max(scores, key=lambda k: (scores[k], -len(k[0]), k[1]))  # ties: simpler, stiffer
+        self.blocks_, self.alpha_ = best
+        self.inner_scores_ = {f"{'+'.join(b)}@{a:g}": v for (b, a), v in scores.items()}
+        features = np.hstack([scaled[b] for b in self.blocks_])
+        self.ridge_ = RidgeClassifier(alpha=self.alpha_).fit(features, codes)
+        return self
+
+    def _standardised(self, segments: F64) -> F64:
+        out: F64 = (segments - self.channel_mean_[None, :, None]) / self.channel_scale_[
+            None, :, None
+        ]
+        return out
+
+    def _blocks(self, segments: F64, only: tuple[str, ...] = BLOCKS) -> dict[str, F64]:
+        out: dict[str, F64] = {}
+        if "rocket" in only:
+            out["rocket"] = np.asarray(
+                self.rocket_.transform(self._standardised(segments)), dtype=np.float64
+            )
+        if "haptic" in only:
+            haptic = haptic_features(segments, self.rate_hz, 5.0).reshape(len(segments), -1)
+            out["haptic"] = np.nan_to_num(haptic)
+        if "moments" in only:
+            out["moments"] = np.nan_to_num(moments(segments).reshape(len(segments), -1))
+        return out
+
+    def _scale(self, block: str, values: F64) -> F64:
+        out: F64 = (values - self.block_mean_[block]) / self.block_scale_[block]
+        return out
+
+    def _features(self, segments: F64) -> F64:
+        blocks = self._blocks(segments, self.blocks_)
+        return np.hstack([self._scale(b, blocks[b]) for b in self.blocks_])
+
+    def decision_function(self, segments: F64) -> F64:
+        out: F64 = self.ridge_.decision_function(self._features(segments))
+        return out
+
+    def predict(self, segments: F64) -> npt.NDArray[np.intp]:
+        out: npt.NDArray[np.intp] = self.ridge_.predict(self._features(segments))
+        return out
+
+
+def _spread(values: F64) -> F64:
+    spread = values.std(axis=0)
+    out: F64 = np.where(spread > 0, spread, 1.0)
+    return out
+
+
+def _candidates(blocks: str) -> list[tuple[str, ...]]:
+    if blocks != "auto":
+        chosen = tuple(b for b in BLOCKS if b in blocks.split("+"))
+        return [chosen]
+    extra = BLOCKS[1:]
+    return [("rocket", *c) for n in range(len(extra) + 1) for c in combinations(extra, n)]
+
+
+def _inner_splits(codes: npt.NDArray[np.intp], groups: Any, folds: int, seed: Any) -> list[Any]:
+    """Inner folds: by run where runs are given, else stratified; none where a class has a
+    single segment (then the simplest candidate is taken)."""
+    if groups is not None and len(set(np.asarray(groups).tolist())) >= folds:
+        return list(GroupKFold(n_splits=folds).split(codes, codes, groups))
+    smallest = int(np.bincount(codes).min())
+    if smallest < 2:
+        return []
+    folds = min(folds, smallest)
+    splitter = StratifiedKFold(n_splits=folds, shuffle=True, random_state=seed)
+    return list(splitter.split(codes, codes))
+
+
+def _inner_scores(
+    scaled: dict[str, F64],
+    codes: npt.NDArray[np.intp],
+    groups: Any,
+    candidates: list[tuple[str, ...]],
+    model: FusionModel,
+) -> dict[tuple[tuple[str, ...], float], float]:
+    """Mean inner-fold macro-F1 of every (blocks, alpha), by kernel ridge per inner split."""
+    n_classes = int(codes.max()) + 1
+    targets = np.where(np.arange(n_classes)[None, :] == codes[:, None], 1.0, -1.0)
+    scores: dict[tuple[tuple[str, ...], float], list[float]] = {}
+    for train, test in _inner_splits(codes, groups, model.inner_folds, model.random_state):
+        kernels = {}
+        for block, values in scaled.items():
+            part = values[train] - values[train].mean(axis=0)
+            held = values[test] - values[train].mean(axis=0)
+            kernels[block] = (part @ part.T, held @ part.T)
+        y = targets[train]
+        y_mean = y.mean(axis=0)
+        for blocks in candidates:
+            k_train = sum(kernels[b][0] for b in blocks)
+            k_test = sum(kernels[b][1] for b in blocks)
+            for alpha in ALPHAS:
+                factor = cho_factor(k_train + alpha * np.eye(len(train)))
+                decision = k_test @ cho_solve(factor, y - y_mean) + y_mean
+                f1 = f1_score(codes[test], decision.argmax(axis=1), average="macro")
+                scores.setdefault((blocks, alpha), []).append(float(f1))
+    return {key: float(np.mean(values)) for key, values in scores.items()}
+
+
+class RocketFusionClassifier(SegmentClassifier):
+    """rocket-fusion: MiniRocket + haptic + moment features, blocks and ridge penalty chosen
+    on inner folds of the training runs.
+
+    After fit: `blocks_` (the chosen blocks), `alpha_`, `inner_scores_` ({"blocks@alpha":
+    mean inner macro-F1}).
+    """
+
+    def __init__(
+        self,
+        channel_names: tuple[str, ...] = (),
+        *,
+        rate_hz: float = 100.0,
+        n_kernels: int = 10_000,
+        blocks: str = "auto",
+        inner_folds: int = 3,
+        n_jobs: int = 1,
+        random_state: Any = 0,
+    ) -> None:
+        self.channel_names = channel_names
+        self.rate_hz = rate_hz
+        self.n_kernels = n_kernels
+        self.blocks = blocks
+        self.inner_folds = inner_folds
+        self.n_jobs = n_jobs
+        self.random_state = random_state
+
+    def _methods(self) -> frozenset[str]:
+        return frozenset({"decision_function"})
+
+    def _check_params(self) -> None:
+        super()._check_params()
+        if self.blocks != "auto":
+            parts = self.blocks.split("+")
+            unknown = [p for p in parts if p not in BLOCKS]
+            if unknown or "rocket" not in parts:
+                raise ValueError(
+                    f"blocks must be auto or rocket joined by + with any of haptic, moments; "
+                    f"got {self.blocks!r}"
+                )
+        if self.inner_folds < 2:
+            raise ValueError(f"inner_folds must be at least 2, got {self.inner_folds}")
+
+    def _prepare(self, segments: F64) -> F64:
+        short = MIN_SAMPLES - segments.shape[2]
+        if short <= 0:
+            return segments
+        padded: F64 = np.pad(segments, ((0, 0), (0, 0), (0, short)), mode="edge")
+        return padded
+
+    def _make_model(self) -> FusionModel:
+        return FusionModel(
+            rate_hz=self.rate_hz,
+            n_kernels=self.n_kernels,
+            blocks=self.blocks,
+            inner_folds=self.inner_folds,
+            n_jobs=self.n_jobs,
+            random_state=self.random_state,
+        )
+
+    def _fit_model(
+        self, model: Any, segments: F64, codes: npt.NDArray[np.intp], groups: Any
+    ) -> None:
+        model.fit(segments, codes, groups)
+
+    def _after_fit(self) -> None:
+        self.blocks_ = "+".join(self.model_.blocks_)
+        self.alpha_ = float(self.model_.alpha_)
+        self.inner_scores_ = dict(self.model_.inner_scores_)
