@@ -103,7 +103,7 @@ def main() -> None:
         )
         try:
             with browser() as chromium:
-                open_ui(chromium, app.url)
+                page = open_ui(chromium, app.url)
                 (view,) = wait_for_clients(app, 1)
                 for channel, box in view._channel_boxes.items():
                     view.shown_channels[channel] = channel == "imu"
@@ -115,6 +115,7 @@ def main() -> None:
                     view.step(1)
                     times.append(time.perf_counter() - t0)
                 plotted = {c: len(p.fields) for c, p in view._plots.items()}
+                seen = [_seen_by_browser(root, page, view.current, i) for i in range(5)]
         finally:
             app.stop()
 
@@ -145,6 +146,14 @@ def main() -> None:
             p95 / baseline_read,
             "< 200 ms",
         ),
+        (
+            "another writer's label on screen (max of 5)",
+            len(seen),
+            max(seen) * 1e3,
+            POLL_MS,
+            max(seen) * 1e3 / POLL_MS,
+            "< 1000 ms",
+        ),
     ]
     print_table(
         f"Labelling UI, simulated hexapod {args.minutes:g} min at 200 Hz ({values:,} values), "
@@ -154,7 +163,8 @@ def main() -> None:
     )
     print(
         "baselines: reading the segments table alone (open); reading the whole log "
-        "(next segment, what a whole-file tool does per log)"
+        "(next segment, what a whole-file tool does per log); the labels poll interval "
+        "(another writer's label: committed by a second store handle, as by another process)"
     )
     write_json(
         "label_ui",
@@ -168,8 +178,26 @@ def main() -> None:
             "next_p95_ms": p95 * 1e3,
             "whole_log_read_ms": baseline_read * 1e3,
             "plotted": plotted,
+            "other_writer_ms": [t * 1e3 for t in seen],
         },
     )
+
+
+POLL_MS = 250.0
+
+
+def _seen_by_browser(root: Path, page: object, segment: str | None, i: int) -> float:
+    """Seconds from another writer's commit to the page showing its label."""
+    from terrainlog.labels.events import LabelEvent, commit_events
+    from terrainlog.store import Store
+
+    assert segment is not None
+    terrain = ("ice", "snow")[i % 2]
+    author = f"other{i}"
+    commit_events(Store.open(root), [LabelEvent(segment, terrain, author)])
+    committed = time.perf_counter()
+    page.get_by_text(f"{terrain} by {author}").first.wait_for(timeout=10_000)  # type: ignore[attr-defined]
+    return time.perf_counter() - committed
 
 
 if __name__ == "__main__":

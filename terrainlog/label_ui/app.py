@@ -26,7 +26,7 @@ from terrainlog.label_ui.views import LogViews
 
 __all__ = ["POLL_S", "ClientView", "LabelApp", "terrain_colours"]
 
-POLL_S = 0.3  # how often the labels table is re-read for other writers' events
+POLL_S = 0.25  # how often the labels table is re-read for other writers' events
 DEFAULT_CHANNELS = 2  # channels plotted when a log opens
 MAX_MARKERS = 300  # clickable markers around the current segment
 UNLABELLED = (150, 150, 150)
@@ -150,6 +150,8 @@ class ClientView:
         self._channel_boxes: dict[str, Any] = {}
         self._overview_plot: Any = None
         self._overview_key: tuple[str, str] | None = None
+        self._marker_looks: dict[str, tuple[tuple[int, int, int], float]] = {}
+        self._path_key: tuple[str, bytes] | None = None
 
     # ---------------------------------------------------------------- building the panels
     def build(self) -> None:
@@ -549,6 +551,7 @@ class ClientView:
             for marker in self._markers.values():
                 marker.remove()
             self._markers.clear()
+            self._marker_looks.clear()
             self.marker_log = row.log_id
         rows = self.app.queue.of_log(row.log_id)
         near = sorted(rows, key=lambda r: abs(r.start_index - row.start_index))[:MAX_MARKERS]
@@ -556,6 +559,7 @@ class ClientView:
         for segment_id in list(self._markers):
             if segment_id not in keep:
                 self._markers.pop(segment_id).remove()
+                self._marker_looks.pop(segment_id, None)
         for r in near:
             if r.segment_id not in self._markers:
                 x, y = path.at((r.start_index + r.end_index) / 2)
@@ -579,30 +583,36 @@ class ClientView:
         return clicked
 
     def _colour_scene(self, row: SegmentRow) -> None:
+        """Colour markers and path by label; only what changed is sent to the browser."""
         labels = self.app.queue.labels
         for segment_id, marker in self._markers.items():
             label = labels.get(segment_id)
-            marker.color = self.app.colours.get(label, UNLABELLED) if label else UNLABELLED
-            marker.scale = 2.5 if segment_id == row.segment_id else 1.0
+            look = (
+                self.app.colours.get(label, UNLABELLED) if label else UNLABELLED,
+                2.5 if segment_id == row.segment_id else 1.0,
+            )
+            if self._marker_looks.get(segment_id) != look:
+                marker.color, marker.scale = look
+                self._marker_looks[segment_id] = look
         path = self.app.views.path(row.log_id)
+        if len(path.xy) < 2:
+            return
         rows = sorted(self.app.queue.of_log(row.log_id), key=lambda r: r.start_index)
         starts = np.array([r.start_index for r in rows])
         ends = np.array([r.end_index for r in rows])
-        points = np.column_stack([path.xy, np.zeros(len(path.xy))])
-        if len(points) < 2:
-            return
+        palette = [self.app.colours.get(labels.get(r.segment_id, ""), UNLABELLED) for r in rows]
         which = np.searchsorted(starts, path.indices[:-1], side="right") - 1
-        colours = np.tile(np.array(UNLABELLED, dtype=np.uint8), (len(points) - 1, 1))
-        for k, index in enumerate(path.indices[:-1]):
-            j = which[k]
-            if j >= 0 and index < ends[j]:
-                label = labels.get(rows[j].segment_id)
-                if label:
-                    colours[k] = self.app.colours.get(label, UNLABELLED)
-        segments = np.stack([points[:-1], points[1:]], axis=1)
+        covered = (which >= 0) & (path.indices[:-1] < ends[np.maximum(which, 0)])
+        table = np.array([*palette, UNLABELLED], dtype=np.uint8)  # last row: not covered
+        colours = table[np.where(covered, which, len(palette))]
+        key = (row.log_id, colours.tobytes())
+        if key == self._path_key:
+            return
+        self._path_key = key
+        points = np.column_stack([path.xy, np.zeros(len(path.xy))]).astype(np.float32)
         self.client.scene.add_line_segments(
             "/path",
-            points=segments.astype(np.float32),
+            points=np.stack([points[:-1], points[1:]], axis=1),
             colors=np.stack([colours, colours], axis=1),
             thickness=3.0,
             thickness_units="screen",

@@ -140,3 +140,40 @@ def test_minmax_reduction_keeps_every_peak() -> None:
     assert v.shape == (1, 2000) and len(t) == 2000
     assert v.max() == 50.0 and v.min() == -50.0
     assert np.all(np.diff(t) >= 0)
+
+
+def test_a_dataset_version_limits_the_queue(store: Store) -> None:
+    from terrainlog.datasets import DatasetSpec, create_dataset, load_index
+
+    spec = DatasetSpec(kind="window", filters=("terrain == 'snow'",), folds=1)
+    version = create_dataset(store, "snow", spec).version
+    _info, index = load_index(store, version.ref)
+    ids = set(index.frame["segment_id"].astype(str))
+    queue = SegmentQueue.open(store, segment_ids=ids)
+    assert {r.segment_id for r in queue.rows} == ids
+    assert {r.kind for r in queue.rows} == {"window"}
+
+
+def test_label_command_errors_name_the_problem(
+    store: Store, capsys: pytest.CaptureFixture[str]
+) -> None:
+    from terrainlog.cli import main
+
+    assert main(["label", "--store", str(store.root / "missing")]) == 1
+    assert "no terrainlog store here" in capsys.readouterr().err
+    assert main(["label", "--store", str(store.root), "--segments", "contact"]) == 1
+    assert "no contact segments; the store has: patch, window" in capsys.readouterr().err
+    assert main(["label", "--store", str(store.root), "--dataset", "nothing@1"]) == 1
+    assert "nothing" in capsys.readouterr().err
+
+
+def test_serving_beyond_loopback_warns(store: Store) -> None:
+    from harness import LabelServer
+
+    server = LabelServer(store.root, "--segments", "patch", "--host", "0.0.0.0").start()
+    try:
+        text = "".join(server.output)
+        assert "anyone who can reach this machine can label" in text
+        assert f"at http://127.0.0.1:{server.port}" in text
+    finally:
+        server.kill()
