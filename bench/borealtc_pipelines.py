@@ -7,10 +7,10 @@ windows split window-wise, only to show why splits are by run), trains pipelines
 per-class recall and fit time. Run-wise folds group by run, so no run is on both sides.
 Nothing is asserted.
 
-By default every pipeline runs on the IMU windows, the fast ones, MiniRocket and rocket-fusion
-(terrainlog's own, tuned on inner folds of the training runs) on IMU+wheels, and ALoF and
-MiniRocket window-wise, with n_jobs=2 where a pipeline has it, to stay within 30 minutes on 2 cores;
---full runs every pipeline on every set.
+By default the seed pipelines and aeon's baselines run on the IMU windows; the fast ones,
+MiniRocket and rocket-fusion (terrainlog's own, tuned on inner folds of the training runs) on
+IMU+wheels; MiniRocket window-wise; n_jobs=2 where a pipeline has it. That stays within 30
+minutes on 2 cores; --full runs every pipeline on every set.
 
     python bench/borealtc_pipelines.py [--store DIR] [--pipelines minirocket,alof-adaboost] [--full]
 """
@@ -26,14 +26,25 @@ from typing import Any
 from _common import DEFAULT_BOREALTC, machine, print_table, run_ingest, write_json
 
 # name: (channels, split, pipelines run by default; None: all)
-SETS: dict[str, tuple[str, str, tuple[str, ...] | None]] = {
-    "imu": ("imu", "run", None),
+SETS: dict[str, tuple[str, str, tuple[str, ...]]] = {
+    "imu": (
+        "imu",
+        "run",
+        (
+            "sherpatt-svm",
+            "alof-adaboost",
+            "sailr-svm-puk",
+            "minirocket",
+            "multirocket-hydra",
+            "quant",
+        ),
+    ),
     "imu+wheels": (
         "imu,wheels",
         "run",
         ("sherpatt-svm", "alof-adaboost", "minirocket", "rocket-fusion"),
     ),
-    "imu, window-wise": ("imu", "segment", ("alof-adaboost", "minirocket")),
+    "imu, window-wise": ("imu", "segment", ("minirocket",)),
 }
 PARALLEL = {"n_jobs": "2"}
 
@@ -72,7 +83,7 @@ def main() -> None:
             if args.pipelines:
                 names = args.pipelines.split(",")
             else:
-                names = list(pipeline_names() if args.full or default is None else default)
+                names = pipeline_names() if args.full else list(default)
             for pipeline in names:
                 started = time.perf_counter()
                 params = PARALLEL if "n_jobs" in pipeline_params(pipeline) else {}

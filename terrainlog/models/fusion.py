@@ -1,11 +1,11 @@
-"""rocket-fusion: MiniRocket features fused with haptic features and moments, tuned on inner
-folds of the training runs only.
+"""rocket-fusion: MiniRocket features fused with other feature blocks, the blocks and the
+ridge penalty tuned on inner folds of the training runs only.
 
-Each channel row is standardised with the training segments' mean and spread (MiniRocket
-mixes channels in its kernels, and wheel current in amperes next to accelerations in m/s²
-skews them otherwise). Three feature blocks are made:
+Four feature blocks are made from the segments as they come (standardising the channels
+first lowered MiniRocket's run-wise accuracy on BorealTC from 0.858 to 0.836):
 
-- `rocket`: aeon's MiniRocket features of the standardised segments;
+- `rocket`: aeon's MiniRocket features of the segments;
+- `diff`: MiniRocket features of their first differences (another seed), as MultiRocket adds;
 - `haptic`: ALoF's six haptic features per channel (seed 003);
 - `moments`: mean, variance, skewness and kurtosis per channel (SherpaTT's equations 11-14).
 
@@ -41,12 +41,12 @@ from terrainlog.models.rocket import MIN_SAMPLES
 
 __all__ = ["ALPHAS", "BLOCKS", "FusionModel", "RocketFusionClassifier"]
 
-BLOCKS = ("rocket", "haptic", "moments")
+BLOCKS = ("rocket", "diff", "haptic", "moments")
 ALPHAS = tuple(float(a) for a in np.logspace(-3, 2, 6))
 
 
 class FusionModel(BaseEstimator):  # type: ignore[misc]
-    """The fitted parts: channel scaling, MiniRocket, block scaling, the chosen ridge."""
+    """The fitted parts: the two MiniRockets, block scaling, the chosen ridge."""
 
     def __init__(
         self,
@@ -70,12 +70,13 @@ class FusionModel(BaseEstimator):  # type: ignore[misc]
             MiniRocket,
         )
 
-        self.channel_mean_ = np.nanmean(segments, axis=(0, 2))
-        spread = np.nanstd(segments, axis=(0, 2))
-        self.channel_scale_ = np.where(spread > 0, spread, 1.0)
+        seed = self.random_state if isinstance(self.random_state, int) else 0
         self.rocket_ = MiniRocket(
-            n_kernels=self.n_kernels, n_jobs=self.n_jobs, random_state=self.random_state
-        ).fit(self._standardised(segments))
+            n_kernels=self.n_kernels, n_jobs=self.n_jobs, random_state=seed
+        ).fit(segments)
+        self.diff_rocket_ = MiniRocket(
+            n_kernels=self.n_kernels, n_jobs=self.n_jobs, random_state=seed + 1
+        ).fit(np.diff(segments, axis=2))
         blocks = self._blocks(segments)
         self.block_mean_ = {b: v.mean(axis=0) for b, v in blocks.items()}
         self.block_scale_ = {b: _spread(v) * np.sqrt(v.shape[1]) for b, v in blocks.items()}
@@ -91,18 +92,13 @@ class FusionModel(BaseEstimator):  # type: ignore[misc]
         self.ridge_ = RidgeClassifier(alpha=self.alpha_).fit(features, codes)
         return self
 
-    def _standardised(self, segments: F64) -> F64:
-        out: F64 = (segments - self.channel_mean_[None, :, None]) / self.channel_scale_[
-            None, :, None
-        ]
-        return out
-
     def _blocks(self, segments: F64, only: tuple[str, ...] = BLOCKS) -> dict[str, F64]:
         out: dict[str, F64] = {}
         if "rocket" in only:
-            out["rocket"] = np.asarray(
-                self.rocket_.transform(self._standardised(segments)), dtype=np.float64
-            )
+            out["rocket"] = np.asarray(self.rocket_.transform(segments), dtype=np.float64)
+        if "diff" in only:
+            changes = np.diff(segments, axis=2)
+            out["diff"] = np.asarray(self.diff_rocket_.transform(changes), dtype=np.float64)
         if "haptic" in only:
             haptic = haptic_features(segments, self.rate_hz, 5.0).reshape(len(segments), -1)
             out["haptic"] = np.nan_to_num(haptic)
@@ -185,8 +181,8 @@ def _inner_scores(
 
 
 class RocketFusionClassifier(SegmentClassifier):
-    """rocket-fusion: MiniRocket + haptic + moment features, blocks and ridge penalty chosen
-    on inner folds of the training runs.
+    """rocket-fusion: MiniRocket of the segments and of their differences, haptic and moment
+    features; blocks and ridge penalty chosen on inner folds of the training runs.
 
     After fit: `blocks_` (the chosen blocks), `alpha_`, `inner_scores_` ({"blocks@alpha":
     mean inner macro-F1}).
@@ -221,14 +217,14 @@ class RocketFusionClassifier(SegmentClassifier):
             unknown = [p for p in parts if p not in BLOCKS]
             if unknown or "rocket" not in parts:
                 raise ValueError(
-                    f"blocks must be auto or rocket joined by + with any of haptic, moments; "
+                    f"blocks must be auto or rocket joined by + with any of diff, haptic, moments; "
                     f"got {self.blocks!r}"
                 )
         if self.inner_folds < 2:
             raise ValueError(f"inner_folds must be at least 2, got {self.inner_folds}")
 
     def _prepare(self, segments: F64) -> F64:
-        short = MIN_SAMPLES - segments.shape[2]
+        short = MIN_SAMPLES + 1 - segments.shape[2]  # the differences are one shorter
         if short <= 0:
             return segments
         padded: F64 = np.pad(segments, ((0, 0), (0, 0), (0, short)), mode="edge")

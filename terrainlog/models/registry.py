@@ -201,12 +201,12 @@ class PipelineSpec(NamedTuple):
 
 @dataclass(frozen=True)
 class RocketFusionConfig:
-    """rocket-fusion: MiniRocket + haptic + moment features, blocks and ridge penalty tuned
-    on inner folds of the training runs."""
+    """rocket-fusion: MiniRocket of segments and differences, haptic and moment features;
+    blocks and ridge penalty tuned on inner folds of the training runs."""
 
     rate_hz: float = 100.0  # sampling rate of X
     n_kernels: int = 10_000
-    blocks: str = "auto"  # auto (inner folds choose) or e.g. rocket+haptic
+    blocks: str = "auto"  # auto (inner folds choose) or e.g. rocket+diff+haptic
     inner_folds: int = 3
     n_jobs: int = 1
     random_state: int = 0
@@ -216,7 +216,7 @@ class RocketFusionConfig:
         parts = self.blocks.split("+")
         if self.blocks != "auto" and ("rocket" not in parts or set(parts) - set(BLOCKS)):
             raise ParamError(
-                "blocks must be auto or rocket joined by + with haptic, moments; "
+                "blocks must be auto or rocket joined by + with diff, haptic, moments; "
                 f"got {self.blocks!r}"
             )
         if self.inner_folds < 2:
