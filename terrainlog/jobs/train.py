@@ -19,6 +19,7 @@ import pyarrow as pa
 import pyarrow.parquet as pq
 
 import terrainlog
+from terrainlog.datasets.index import SEGMENT
 from terrainlog.errors import TerrainlogError
 from terrainlog.evaluation import Metrics, score
 from terrainlog.store import Store
@@ -174,7 +175,7 @@ def _split_text(dataset: Any) -> str:
     """How the folds were made, in words a report can print."""
     spec = dataset.info.spec
     groups = len(set(dataset.groups.tolist()))
-    if spec.split_by == "segment":
+    if spec.split_by == SEGMENT:
         return (
             f"{spec.folds} folds, segment-wise (window-wise): segments of one run on both "
             f"sides, optimistic, for comparison with papers only; seed {spec.seed}"

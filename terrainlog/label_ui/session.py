@@ -15,7 +15,6 @@ at their next poll of the labels table.
 
 from __future__ import annotations
 
-import hashlib
 import threading
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, replace
@@ -25,6 +24,8 @@ from terrainlog.errors import TerrainlogError
 from terrainlog.label_ui.queue import SegmentQueue, SegmentRow
 from terrainlog.labels.events import LabelEvent, commit_events, event_problems
 from terrainlog.labels.taxonomy import Taxonomy, ensure_taxonomy
+from terrainlog.segment.run import SegmentRow as StoredRow
+from terrainlog.segment.run import segment_id_of
 from terrainlog.store import Store
 
 __all__ = ["Action", "LabelSession", "SessionError"]
@@ -176,10 +177,9 @@ def _corrected(store: Store, old: SegmentRow, start: int, end: int) -> SegmentRo
     row = next(r for r in logs if r["log_id"] == old.log_id)
     end = min(end, int(row["sample_count"]))
     rate, first_ns = float(row["rate_hz"]), int(row["start_ns"])
-    text = f"terrainlog-segment-1|{old.log_id}|{old.params}|{old.member}|{start}|{end}"
     return replace(
         old,
-        segment_id=hashlib.sha256(text.encode()).hexdigest()[:16],
+        segment_id=segment_id_of(old.log_id, old.params, old.member, start, end),
         start_index=start,
         end_index=end,
         start_ns=first_ns + round(start * 1e9 / rate),
@@ -191,19 +191,20 @@ def _corrected(store: Store, old: SegmentRow, start: int, end: int) -> SegmentRo
 
 
 def _segment_record(row: SegmentRow) -> dict[str, object]:
-    return {
-        "segment_id": row.segment_id,
-        "log_id": row.log_id,
-        "kind": row.kind,
-        "member": row.member,
-        "start_index": row.start_index,
-        "end_index": row.end_index,
-        "start_ns": row.start_ns,
-        "end_ns": row.end_ns,
-        "start_m": row.start_m,
-        "end_m": row.end_m,
-        "sample_count": row.samples,
-        "params": row.params,
-        "label": None,
-        "purity": None,
-    }
+    """The segments table row of a corrected segment (no source label)."""
+    return StoredRow(
+        segment_id=row.segment_id,
+        log_id=row.log_id,
+        kind=row.kind,
+        member=row.member,
+        start_index=row.start_index,
+        end_index=row.end_index,
+        start_ns=row.start_ns,
+        end_ns=row.end_ns,
+        start_m=row.start_m,
+        end_m=row.end_m,
+        sample_count=row.samples,
+        params=row.params,
+        label=None,
+        purity=None,
+    ).as_row()

@@ -59,6 +59,7 @@ class SegmentClassifier(ClassifierMixin, BaseEstimator):  # type: ignore[misc]
     """Base of the pipelines: checks X and y, then fits the model `_make_model` builds."""
 
     channel_names: tuple[str, ...]
+    min_samples = 1  # shorter segments are padded with their last sample (kernel lengths)
 
     def _methods(self) -> frozenset[str]:
         """Which of decision_function and predict_proba the model offers (subclasses)."""
@@ -80,8 +81,12 @@ class SegmentClassifier(ClassifierMixin, BaseEstimator):  # type: ignore[misc]
         return as_segments(X, len(self.channel_names), type(self).__name__)
 
     def _prepare(self, segments: F64) -> F64:
-        """What the model gets of checked segments (subclasses may pad them)."""
-        return segments
+        """Segments shorter than `min_samples` repeated at their last sample up to it."""
+        short = self.min_samples - segments.shape[2]
+        if short <= 0:
+            return segments
+        padded: F64 = np.pad(segments, ((0, 0), (0, 0), (0, short)), mode="edge")
+        return padded
 
     def fit(self, X: object, y: object, groups: object = None) -> SegmentClassifier:
         """Fit on X (segments, channels, samples) and labels y; `groups` are run ids."""

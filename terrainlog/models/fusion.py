@@ -39,7 +39,7 @@ from terrainlog.features.segments import F64
 from terrainlog.models.base import SegmentClassifier
 from terrainlog.models.rocket import MIN_SAMPLES
 
-__all__ = ["ALPHAS", "BLOCKS", "FusionModel", "RocketFusionClassifier"]
+__all__ = ["ALPHAS", "BLOCKS", "FusionModel", "RocketFusionClassifier", "blocks_problem"]
 
 BLOCKS = ("rocket", "diff", "haptic", "moments")
 ALPHAS = tuple(float(a) for a in np.logspace(-3, 2, 6))
@@ -180,6 +180,14 @@ def _inner_scores(
     return {key: float(np.mean(values)) for key, values in scores.items()}
 
 
+def blocks_problem(blocks: str) -> str | None:
+    """What is wrong with a `blocks` setting, or None."""
+    parts = blocks.split("+")
+    if blocks == "auto" or ("rocket" in parts and not set(parts) - set(BLOCKS)):
+        return None
+    return f"blocks must be auto or rocket joined by + with diff, haptic, moments; got {blocks!r}"
+
+
 class RocketFusionClassifier(SegmentClassifier):
     """rocket-fusion: MiniRocket of the segments and of their differences, haptic and moment
     features; blocks and ridge penalty chosen on inner folds of the training runs.
@@ -210,35 +218,20 @@ class RocketFusionClassifier(SegmentClassifier):
     def _methods(self) -> frozenset[str]:
         return frozenset({"decision_function"})
 
+    min_samples = MIN_SAMPLES + 1  # the differences are one sample shorter
+
     def _check_params(self) -> None:
         super()._check_params()
-        if self.blocks != "auto":
-            parts = self.blocks.split("+")
-            unknown = [p for p in parts if p not in BLOCKS]
-            if unknown or "rocket" not in parts:
-                raise ValueError(
-                    f"blocks must be auto or rocket joined by + with any of diff, haptic, moments; "
-                    f"got {self.blocks!r}"
-                )
+        problem = blocks_problem(self.blocks)
+        if problem:
+            raise ValueError(problem)
         if self.inner_folds < 2:
             raise ValueError(f"inner_folds must be at least 2, got {self.inner_folds}")
 
-    def _prepare(self, segments: F64) -> F64:
-        short = MIN_SAMPLES + 1 - segments.shape[2]  # the differences are one shorter
-        if short <= 0:
-            return segments
-        padded: F64 = np.pad(segments, ((0, 0), (0, 0), (0, short)), mode="edge")
-        return padded
-
     def _make_model(self) -> FusionModel:
-        return FusionModel(
-            rate_hz=self.rate_hz,
-            n_kernels=self.n_kernels,
-            blocks=self.blocks,
-            inner_folds=self.inner_folds,
-            n_jobs=self.n_jobs,
-            random_state=self.random_state,
-        )
+        params = self.get_params()
+        del params["channel_names"]
+        return FusionModel(**params)
 
     def _fit_model(
         self, model: Any, segments: F64, codes: npt.NDArray[np.intp], groups: Any

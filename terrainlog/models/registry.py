@@ -28,7 +28,7 @@ from terrainlog.features.sherpatt import SHERPATT_SOURCES
 from terrainlog.features.steps import STEP_SOURCES
 from terrainlog.models.alof import AlofClassifier
 from terrainlog.models.base import SegmentClassifier
-from terrainlog.models.fusion import BLOCKS, RocketFusionClassifier
+from terrainlog.models.fusion import RocketFusionClassifier, blocks_problem
 from terrainlog.models.rocket import MiniRocketPipeline, MultiRocketHydraPipeline, QuantPipeline
 from terrainlog.models.sailr import SailRClassifier
 from terrainlog.models.sherpatt import VALIDITY, SherpaTTClassifier
@@ -213,12 +213,9 @@ class RocketFusionConfig:
 
     def __post_init__(self) -> None:
         _positive(self, "rate_hz", "n_kernels")
-        parts = self.blocks.split("+")
-        if self.blocks != "auto" and ("rocket" not in parts or set(parts) - set(BLOCKS)):
-            raise ParamError(
-                "blocks must be auto or rocket joined by + with diff, haptic, moments; "
-                f"got {self.blocks!r}"
-            )
+        problem = blocks_problem(self.blocks)
+        if problem:
+            raise ParamError(problem)
         if self.inner_folds < 2:
             raise ParamError(f"inner_folds must be at least 2, got {self.inner_folds}")
 

@@ -24,7 +24,6 @@ from sklearn.linear_model import RidgeClassifierCV  # type: ignore[import-untype
 from sklearn.pipeline import Pipeline  # type: ignore[import-untyped,unused-ignore]
 from sklearn.preprocessing import StandardScaler  # type: ignore[import-untyped,unused-ignore]
 
-from terrainlog.features.segments import F64
 from terrainlog.models.base import SegmentClassifier
 from terrainlog.models.torchfree import torch_free, with_torch
 
@@ -34,17 +33,7 @@ MIN_SAMPLES = 9  # the convolution kernels of the rockets are 9 samples long
 
 
 class _AeonPipeline(SegmentClassifier):
-    """Common parts: a minimum segment length and a torch-free persisted state."""
-
-    min_samples = 1
-
-    def _prepare(self, segments: F64) -> F64:
-        """Segments shorter than `min_samples` repeated at their last sample up to it."""
-        short = self.min_samples - segments.shape[2]
-        if short <= 0:
-            return segments
-        padded: F64 = np.pad(segments, ((0, 0), (0, 0), (0, short)), mode="edge")
-        return padded
+    """Common part: a torch-free persisted state."""
 
     def __getstate__(self) -> dict[str, Any]:
         state: dict[str, Any] = super().__getstate__()

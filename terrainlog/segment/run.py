@@ -20,7 +20,7 @@ from terrainlog.segment.detectors import (
 )
 from terrainlog.segment.spec import ContactSpec, PatchSpec, SegmentSpec, WindowSpec, canonical_json
 
-__all__ = ["SegmentRow", "Signals", "distance_of", "segment_id", "segment_log"]
+__all__ = ["SegmentRow", "Signals", "distance_of", "segment_id", "segment_id_of", "segment_log"]
 
 F64 = npt.NDArray[np.float64]
 B = npt.NDArray[np.bool_]
@@ -61,7 +61,12 @@ class SegmentRow:
 
 def segment_id(log_id: str, spec: SegmentSpec, member: str, start: int, end: int) -> str:
     """Same log, kind, parameters and bounds: same id."""
-    text = f"terrainlog-segment-1|{log_id}|{canonical_json(spec)}|{member}|{start}|{end}"
+    return segment_id_of(log_id, canonical_json(spec), member, start, end)
+
+
+def segment_id_of(log_id: str, params: str, member: str, start: int, end: int) -> str:
+    """`segment_id` from a segmentation's stored parameters (its canonical JSON)."""
+    text = f"terrainlog-segment-1|{log_id}|{params}|{member}|{start}|{end}"
     return hashlib.sha256(text.encode()).hexdigest()[:16]
 
 
