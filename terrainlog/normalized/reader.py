@@ -25,6 +25,7 @@ from terrainlog.channels import schema_text as schema_text_of
 from terrainlog.errors import SourceError
 from terrainlog.normalized.blocks import BlockDecoder
 from terrainlog.normalized.cache import CachedChannel, CachedLog, build_cache, load_cache
+from terrainlog.normalized.chunks import indexed_messages
 from terrainlog.normalized.format import (
     META_CHANNELS,
     META_RESAMPLE,
@@ -206,15 +207,23 @@ class NormalizedLog:
     def _blocks(
         self, channels: list[str], begin: int | None, end: int | None
     ) -> Iterator[tuple[str, Any]]:
-        """Decoded blocks of `channels`, in file order (blocks know their own place)."""
+        """Decoded blocks of `channels`, in file order (blocks know their own place): through
+        the file's chunk and message indexes (chunks.py), or the `mcap` reader without them."""
         topics = {topic_of(c): c for c in channels}
         self._open_file()
+        assert self._file is not None
+        by_id = {i: topics[c.topic] for i, c in self._summary.channels.items() if c.topic in topics}
         try:
+            indexed = indexed_messages(self._file, self._summary, set(by_id), begin, end)
+            if indexed is not None:
+                for channel_id, data in indexed:
+                    yield by_id[channel_id], self._decode(data)
+                return
             for _schema, ch, message in self._reader.iter_messages(
                 topics=list(topics), starting_at=begin, ending_before=end, log_time_order=False
             ):
                 yield topics[ch.topic], self._decode(message.data)
-        except Exception as exc:  # CRC mismatch, bad compression, cut records
+        except Exception as exc:  # CRC mismatch, bad compression, cut records, bad indexes
             raise SourceError(
                 self.path, f"normalised MCAP is damaged: {type(exc).__name__}: {exc}"
             ) from exc
