@@ -10,21 +10,52 @@ not among the dataset's classes get -1 (no label: neither trained on nor scored)
 
 The labels come from the same content-addressed log objects as X, so a version's step
 labels never change.
+
+Two more things turn a loaded version into what the per-step pipelines take:
+
+- `run_sequences(dataset)`: the whole continuous runs as sequences. Abutting or overlapping
+  segments of one log in one fold (windows with stride <= length tile a run) join into one
+  sequence; a segment with an invalid sample, a gap or another fold starts a new one. The
+  sequences keep their own lengths: X is padded at the end with NaN on every row (the mark
+  the per-step pipelines read as a sequence's end), `valid` is false and `step_y` NO_LABEL
+  there, so nothing past a run's end is trained on or scored, and no run is cut.
+- `truth_step_labels(store, dataset, truths)`: per-step labels from a per-sample truth kept
+  beside the store (`StepTruth`, such as a simulator's terrain under the robot at every
+  stamp): each step takes the truth at its clock time (the latest truth sample at or before
+  it), so the labels switch where the truth switched. `truth_label_events` labels whole
+  segments by the truth's majority, as label events.
 """
 
 from __future__ import annotations
 
+import dataclasses
 import json
-from typing import Any
+from collections.abc import Iterable, Mapping
+from dataclasses import dataclass
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 import numpy.typing as npt
 import pandas as pd
+import pyarrow as pa
 
 from terrainlog.datasets.arrays import _logs
+from terrainlog.datasets.model import DatasetError
 from terrainlog.store import Store
 
-__all__ = ["NO_LABEL", "SOURCE_CHANNEL", "read_step_labels"]
+if TYPE_CHECKING:
+    from terrainlog.datasets.load import Dataset
+    from terrainlog.labels.events import LabelEvent
+
+__all__ = [
+    "NO_LABEL",
+    "SOURCE_CHANNEL",
+    "StepTruth",
+    "read_step_labels",
+    "run_sequences",
+    "truth_label_events",
+    "truth_step_labels",
+]
 
 NO_LABEL = -1
 SOURCE_CHANNEL = "source_label"
@@ -32,6 +63,7 @@ _FIELD = "terrain"
 _SOURCE_ORIGIN = "source"
 
 I64 = npt.NDArray[np.int64]
+Bools = npt.NDArray[np.bool_]
 
 
 def read_step_labels(
@@ -78,3 +110,204 @@ def _label_names(metadata: dict[str, dict[str, str]]) -> list[str]:
             if isinstance(names, list):
                 return [str(n) for n in names]
     return []
+
+
+# --- whole runs as sequences ---------------------------------------------------------------
+
+
+@dataclass
+class _Run:
+    """The segments (positions) of one sequence and the clock samples it spans."""
+
+    log_id: str
+    fold: int
+    start: int
+    end: int
+    members: list[int]
+
+
+def run_sequences(dataset: Dataset) -> Dataset:
+    """The dataset's whole continuous runs as sequences of their own lengths (see the
+    module docstring); y is each run's most common segment label."""
+    if dataset.step_y is None:
+        raise DatasetError(f"{dataset.ref}: whole runs as sequences need step targets")
+    if dataset.info.resample != "none":
+        raise DatasetError(f"{dataset.ref}: resampled segments cannot be joined into runs")
+    runs = _runs(dataset)
+    if not runs:
+        raise DatasetError(f"{dataset.ref}: no segment without invalid samples to join")
+    longest = max(r.end - r.start for r in runs)
+    n, rows = len(runs), dataset.X.shape[1]
+    X = np.full((n, rows, longest), np.nan, dtype=dataset.X.dtype)
+    step_y = np.full((n, longest), NO_LABEL, dtype=np.int64)
+    valid = np.zeros((n, longest), dtype=bool)
+    starts = dataset.segments.column("start_index").to_numpy()
+    width = dataset.X.shape[2]
+    for k, run in enumerate(runs):
+        for i in run.members:
+            offset = int(starts[i]) - run.start
+            X[k, :, offset : offset + width] = dataset.X[i]
+            step_y[k, offset : offset + width] = dataset.step_y[i]
+        valid[k, : run.end - run.start] = True
+    y = np.asarray([np.bincount(dataset.y[r.members]).argmax() for r in runs], np.int64)
+    first = [r.members[0] for r in runs]
+    return dataclasses.replace(
+        dataset,
+        X=X,
+        valid=valid,
+        y=y,
+        groups=dataset.groups[first],
+        folds=dataset.folds[first],
+        segments=_run_rows(dataset, runs, y),
+        step_y=step_y,
+    )
+
+
+def _runs(dataset: Dataset) -> list[_Run]:
+    """Runs of whole, abutting or overlapping segments of one log and fold (canonical
+    order: by log, then start)."""
+    table = dataset.segments
+    log_ids = table.column("log_id").to_pylist()
+    starts = table.column("start_index").to_numpy()
+    whole: Bools = np.asarray(dataset.valid.all(axis=1), dtype=bool)
+    width = dataset.X.shape[2]
+    runs: list[_Run] = []
+    for i in np.lexsort((starts, np.asarray(log_ids, dtype=str))):
+        if not whole[i]:
+            continue
+        start, fold, log_id = int(starts[i]), int(dataset.folds[i]), str(log_ids[i])
+        last = runs[-1] if runs else None
+        if last and last.log_id == log_id and last.fold == fold and start <= last.end:
+            last.end = max(last.end, start + width)
+            last.members.append(int(i))
+        else:
+            runs.append(_Run(log_id, fold, start, start + width, [int(i)]))
+    return runs
+
+
+def _run_rows(dataset: Dataset, runs: list[_Run], y: I64) -> pa.Table:
+    """The side table of the runs: their first segment's row, spanning the whole run."""
+    table = dataset.segments.take([r.members[0] for r in runs])
+    rate = dataset.rate_hz
+    last_ends = dataset.segments.column("end_ns").take([r.members[-1] for r in runs])
+    ends = last_ends.to_pylist()
+    ids = dataset.segments.column("segment_id").to_pylist()
+    changes: dict[str, Any] = {
+        "segment_id": [f"{ids[r.members[0]]}+{len(r.members) - 1}" for r in runs],
+        "end_index": [r.end for r in runs],
+        "samples": [r.end - r.start for r in runs],
+        "end_ns": ends,
+        "duration_s": [(r.end - r.start) / rate if rate else None for r in runs],
+        "label": [dataset.classes[int(code)] for code in y],
+    }
+    for name, values in changes.items():
+        position = table.schema.get_field_index(name)
+        field = table.schema.field(position)
+        table = table.set_column(position, field, pa.array(values, field.type))
+    return table.append_column("joined_segments", pa.array([len(r.members) for r in runs]))
+
+
+# --- a per-sample truth as the label source ------------------------------------------------
+
+
+@dataclass(frozen=True)
+class StepTruth:
+    """A log's label at every stamp of an outside truth (a simulator's terrain)."""
+
+    time_ns: I64  # increasing
+    labels: npt.NDArray[np.str_]
+
+    def __post_init__(self) -> None:
+        if len(self.time_ns) != len(self.labels) or len(self.time_ns) == 0:
+            raise DatasetError("a step truth needs one label per stamp, and at least one")
+        if np.any(np.diff(self.time_ns) <= 0):
+            raise DatasetError("a step truth's stamps must increase")
+
+    def at(self, times_ns: I64) -> npt.NDArray[np.str_]:
+        """The label at each time: the latest truth sample at or before it ("" before the
+        first, or more than 1.5 truth periods after the last)."""
+        period = float(np.median(np.diff(self.time_ns))) if len(self.time_ns) > 1 else 0.0
+        index = np.searchsorted(self.time_ns, times_ns, side="right") - 1
+        inside = (index >= 0) & (times_ns - self.time_ns[-1] <= 1.5 * period)
+        out = np.full(len(times_ns), "", dtype=object)
+        out[inside] = self.labels[index[inside]]
+        return np.asarray(out, dtype=str)
+
+
+def truth_step_labels(store: Store, dataset: Dataset, truths: Mapping[str, StepTruth]) -> Dataset:
+    """`dataset` with the steps of every log that `truths` names (by log name) labelled by
+    that truth; labels outside the dataset's classes and times the truth does not cover are
+    NO_LABEL, and the steps of other logs keep their labels."""
+    if dataset.step_y is None:
+        raise DatasetError(f"{dataset.ref}: a truth per step needs a dataset with step targets")
+    names = dataset.segments.column("log_name").to_pylist()
+    unknown = sorted(set(truths) - set(names))
+    if unknown:
+        raise DatasetError(f"{dataset.ref} has no log named {unknown[0]!r} (truth given)")
+    lookup = {c: k for k, c in enumerate(dataset.classes)}
+    step_y = dataset.step_y.copy()
+    for log_row, positions in _log_positions(store, dataset, set(truths)):
+        truth = truths[str(log_row["name"])]
+        for i, times in _segment_times(store, log_row, dataset, positions):
+            codes = [lookup.get(label, NO_LABEL) for label in truth.at(times).tolist()]
+            step_y[i, : len(codes)] = codes
+    return dataclasses.replace(dataset, step_y=step_y)
+
+
+def truth_label_events(
+    store: Store,
+    segment_rows: Iterable[Mapping[str, Any]],
+    truths: Mapping[str, StepTruth],
+    *,
+    author: str = "simulator-truth",
+    note: str = "SYNTHETIC: the simulator's terrain",
+) -> list[LabelEvent]:
+    """A label event per segment (rows of the segments table) of a log `truths` names:
+    the truth's most common label over the segment's samples, its share as confidence."""
+    from terrainlog.labels.events import LabelEvent
+
+    logs = {r["log_id"]: r for r in store.logs_table().to_pylist()}
+    out = []
+    for row in segment_rows:
+        log_row = logs.get(row["log_id"])
+        if log_row is None or log_row["name"] not in truths:
+            continue
+        with store.open_log(log_row) as log:
+            times = log.times_ns(int(row["start_index"]), int(row["end_index"]))
+        labels = truths[log_row["name"]].at(times)
+        names, counts = np.unique(labels[labels != ""], return_counts=True)
+        if len(names) == 0:
+            continue
+        best = int(np.argmax(counts))
+        confidence = float(counts[best] / len(labels))
+        out.append(
+            LabelEvent(str(row["segment_id"]), str(names[best]), author, "human", confidence, note)
+        )
+    return out
+
+
+def _log_positions(
+    store: Store, dataset: Dataset, names: set[str]
+) -> Iterable[tuple[dict[str, Any], list[int]]]:
+    """(the log's row, positions of its segments in the dataset) of each log named."""
+    logs = {r["log_id"]: r for r in store.logs_table().to_pylist() if r["name"] in names}
+    log_ids = dataset.segments.column("log_id").to_pylist()
+    for log_id, row in logs.items():
+        positions = [i for i, x in enumerate(log_ids) if x == log_id]
+        if positions:
+            yield row, positions
+
+
+def _segment_times(
+    store: Store, log_row: dict[str, Any], dataset: Dataset, positions: list[int]
+) -> Iterable[tuple[int, I64]]:
+    """(position, clock times of its real steps) of the log's segments."""
+    if dataset.info.resample != "none":
+        raise DatasetError(f"{dataset.ref}: resampled segments have no clock time per step")
+    starts = dataset.segments.column("start_index").to_numpy()
+    samples = np.minimum(dataset.segments.column("samples").to_numpy(), dataset.X.shape[2])
+    with store.open_log(log_row) as log:
+        times = log.times_ns()
+    for i in positions:
+        first = int(starts[i])
+        yield i, times[first : first + int(samples[i])]

@@ -17,7 +17,7 @@ from dataset_helpers import append_labels, label_event, sample_store
 
 from terrainlog.datasets import DatasetError, DatasetSpec, create_dataset, load_dataset
 from terrainlog.datasets.describe import describe
-from terrainlog.datasets.steps import NO_LABEL, SOURCE_CHANNEL
+from terrainlog.datasets.steps import NO_LABEL, SOURCE_CHANNEL, run_sequences
 from terrainlog.segment.spec import WindowSpec
 from terrainlog.segment.stored import segment_stored
 from terrainlog.store import Store
@@ -123,3 +123,80 @@ def test_segment_targets_load_no_step_labels(root: Path) -> None:
     data = load_dataset(store, create_dataset(store, "plain", spec).version.ref)
     assert data.step_y is None and not data.per_step
     assert data.info.spec.targets == "segment"
+
+
+# --- whole runs of different lengths as sequences -----------------------------------------
+
+
+def _log_row(store: Store, name: str) -> dict:  # type: ignore[type-arg]
+    return next(r for r in store.logs_table().to_pylist() if r["name"] == name)
+
+
+def test_whole_runs_keep_their_own_lengths_with_nan_past_each_end(root: Path) -> None:
+    store = Store.open(root)
+    data = load_dataset(store, create_dataset(store, "steps", STEPS).version.ref)
+    runs = run_sequences(data)
+    lengths = runs.segments.column("samples").to_numpy()
+    names = runs.segments.column("log_name").to_pylist()
+    assert len(set(lengths.tolist())) > 2  # runs of unequal length, none cut to another's
+    assert runs.X.shape == (len(runs), data.X.shape[1], lengths.max())
+    whole = data.valid.all(axis=1)
+    starts = data.segments.column("start_index").to_numpy()
+    window = data.X.shape[2]
+    for k, name in enumerate(names):
+        n = int(lengths[k])
+        first = int(runs.segments.column("start_index")[k].as_py())
+        assert np.isnan(runs.X[k, :, n:]).all() and not np.isnan(runs.X[k, :, :n]).any()
+        assert runs.valid[k, :n].all() and not runs.valid[k, n:].any()
+        assert (runs.step_y[k, n:] == NO_LABEL).all()  # type: ignore[index]
+        with store.open_log(_log_row(store, name)) as log:
+            wheels = log.read_many({"wheels": list(log.channels["wheels"].fields)})["wheels"]
+        expected = wheels.values[:, first : first + n].astype(runs.X.dtype)
+        assert np.array_equal(runs.X[k, :, :n], expected)  # the log's own samples, in order
+        members = [
+            i
+            for i, x in enumerate(data.segments.column("log_name").to_pylist())
+            if x == name and whole[i] and first <= starts[i] < first + n
+        ]
+        assert n == int(starts[members[-1]]) + window - first  # every whole window, joined
+        for i in members:
+            offset = int(starts[i]) - first
+            assert np.array_equal(runs.step_y[k, offset : offset + window], data.step_y[i])  # type: ignore[index]
+    codes = _source_codes(store, "MIXED/00", data.classes)
+    mixed = [k for k, name in enumerate(names) if name == "MIXED/00"]
+    for k in mixed:  # its per-row labels, a stretch of labelled windows per sequence
+        n, first = int(lengths[k]), int(runs.segments.column("start_index")[k].as_py())
+        assert np.array_equal(runs.step_y[k, :n], codes[first : first + n])  # type: ignore[index]
+    joined = runs.segments.column("joined_segments").to_numpy()
+    in_mixed = np.asarray([x == "MIXED/00" for x in data.segments.column("log_name").to_pylist()])
+    assert joined[mixed].sum() == int(whole[in_mixed].sum())  # every whole window is in a run
+    assert joined[mixed].max() > 10
+    assert set(runs.folds.tolist()) == set(data.folds.tolist())
+
+
+def test_a_per_step_pipeline_trains_on_whole_runs_of_unequal_length(root: Path) -> None:
+    from terrainlog.jobs.train import score_steps
+    from terrainlog.models.puppy import PuppyELMClassifier
+
+    store = Store.open(root)
+    runs = run_sequences(load_dataset(store, create_dataset(store, "steps", STEPS).version.ref))
+    model = PuppyELMClassifier(channel_names=runs.channel_names, n_nodes=30)
+    model.fit(runs.X, runs.y, step_labels=runs.step_y, step_valid=runs.step_y >= 0)  # type: ignore[operator]
+    predicted = model.predict_steps(runs.X)
+    assert predicted.shape == runs.step_y.shape  # type: ignore[union-attr]
+    metrics = score_steps(runs.step_y, predicted, runs.classes)
+    assert metrics is not None
+    alone = [
+        model.predict_steps(runs.X[k : k + 1, :, : int(n)])[0]
+        for k, n in enumerate(runs.segments.column("samples").to_pylist())
+    ]
+    for k, steps in enumerate(alone):  # a run in the padded batch is classified as alone
+        assert np.array_equal(predicted[k, : len(steps)], steps)
+
+
+def test_runs_need_step_targets(root: Path) -> None:
+    store = Store.open(root)
+    spec = DatasetSpec(kind="window", filters=STEPS.filters, channels=("wheels",), folds=2)
+    data = load_dataset(store, create_dataset(store, "plain", spec).version.ref)
+    with pytest.raises(DatasetError, match="need step targets"):
+        run_sequences(data)

@@ -31,6 +31,7 @@ from terrainlog.models.puppy import (
     StepClassifier,
 )
 from terrainlog.models.puppy.dynamics import leaky, random_reservoir, reservoir_states
+from terrainlog.models.puppy.sequences import pad_sequences
 from terrainlog.models.puppy_registry import PUPPY_PIPELINES
 from terrainlog.models.registry import ParamError, make_config
 
@@ -144,6 +145,57 @@ def test_the_reservoir_remembers_what_the_elm_forgets() -> None:
             np.mean(est.predict_steps(X[40:])[:, 50:] == y[40:, None])
         )
     assert scores["PuppyRCClassifier"] > scores["PuppyELMClassifier"] + 0.15, scores
+
+
+def _unequal_runs(n: int, seed: int) -> tuple[list[np.ndarray], np.ndarray]:
+    """Runs of 60 to 400 samples of the synthetic touch forces, and their terrains."""
+    X, y, _runs = touch_sequences(n, samples=400, seed=seed)
+    lengths = np.random.default_rng(seed).integers(60, 401, size=n)
+    return [X[i, :, : lengths[i]] for i in range(n)], y
+
+
+@pytest.mark.parametrize("estimator", _all(CHANNELS, nodes=30), ids=lambda e: type(e).__name__)
+def test_runs_of_unequal_length_leave_no_trace_of_their_padding(
+    estimator: StepClassifier,
+) -> None:
+    runs, y = _unequal_runs(24, seed=4)
+    X = pad_sequences(runs)
+    assert X.shape[2] == max(r.shape[1] for r in runs)
+    wider = np.concatenate([X, np.full((len(runs), X.shape[1], 150), np.nan)], axis=2)
+    model = estimator.fit(X, y)
+    scores = model.step_scores(X)
+    again = type(estimator)(**estimator.get_params()).fit(wider, y)
+    assert np.array_equal(again.step_scores(X), scores)  # more padding: the same model
+    segments = model.predict(X)
+    steps = model.predict_steps(X)
+    # a histogram bin edge may fall between two roundings of the same state
+    share = 0.99 if isinstance(model, PuppyRCSFAClassifier | PuppySFA2Classifier) else 1.0
+    for k, run in enumerate(runs):  # alone, without padding: what it got in the batch
+        n = run.shape[1]
+        close = np.isclose(model.step_scores(run[None])[0], scores[k, :n]).all(axis=1)
+        assert close.mean() >= share, (k, close.mean())
+        assert model.predict(run[None])[0] == segments[k]
+        assert (steps[k, n:] == segments[k]).all()  # past its end: the run's class
+    test_runs, test_y = _unequal_runs(18, seed=9)
+    right = float(np.mean(model.predict(pad_sequences(test_runs)) == test_y))
+    assert right > 1 / 3 + 0.1, right
+
+
+def test_nan_inside_a_sequence_is_refused() -> None:
+    runs, y = _unequal_runs(12, seed=1)
+    X = pad_sequences(runs)
+    inside = X.copy()
+    inside[2, :, 10] = np.nan
+    one_row = X.copy()
+    n = runs[3].shape[1]
+    one_row[3, 0, n - 5 : n] = np.nan  # a tail on one row only is not an end
+    model = PuppyLRClassifier(channel_names=CHANNELS)
+    for bad, segment in ((inside, 2), (one_row, 3)):
+        with pytest.raises(ValueError, match=f"NaN inside segment {segment}"):
+            model.fit(bad, y)
+    model.fit(X, y)
+    with pytest.raises(ValueError, match="NaN inside segment 2"):
+        model.predict(inside)
 
 
 def test_dynamics_follow_the_seed_equations() -> None:

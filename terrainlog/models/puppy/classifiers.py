@@ -18,7 +18,13 @@ step carries its segment's label; with them (segments, samples) each step has it
 `step_valid` marks the steps that have one. The first `washout` steps of each sequence (the
 state forgetting its zero start) are neither trained on nor used for the segment's class.
 `predict_steps(X)` gives every step's class, `step_scores(X)` the readout per step and class;
-a segment's class (`predict`) is the argmax of its steps' mean score. Parameters set to
+a segment's class (`predict`) is the argmax of its steps' mean score.
+
+Sequences of different lengths (whole runs) share one X padded at the end with NaN on every
+row (`terrainlog.models.puppy.sequences`): the steps past a sequence's end are neither
+trained on nor part of its segment's score, and take the segment's class and mean score in
+`predict_steps` and `step_scores`. A 3D X may have any number of samples once fitted (each
+step is classified on its own); a flattened 2D X must have the fitted length. Parameters set to
 `cma_generations > 0` are tuned by CMA-ES on inner folds of the training groups before the
 final fit (`terrainlog.models.puppy.tuning`).
 """
@@ -32,8 +38,12 @@ import numpy as np
 import numpy.typing as npt
 from sklearn.preprocessing import LabelEncoder  # type: ignore[import-untyped,unused-ignore]
 from sklearn.utils import check_random_state  # type: ignore[import-untyped,unused-ignore]
-from sklearn.utils.validation import column_or_1d  # type: ignore[import-untyped,unused-ignore]
+from sklearn.utils.validation import (  # type: ignore[import-untyped,unused-ignore]
+    check_is_fitted,
+    column_or_1d,
+)
 
+from terrainlog.features.segments import check_n_features
 from terrainlog.models.base import SegmentClassifier, check_labels, softmax_scores
 from terrainlog.models.puppy.dynamics import (
     InputMap,
@@ -44,6 +54,7 @@ from terrainlog.models.puppy.dynamics import (
     random_reservoir,
     reservoir_states,
 )
+from terrainlog.models.puppy.sequences import as_sequences, length_batches, real_steps
 from terrainlog.models.puppy.slow import CellHistograms, Moments, fit_cells, slow_projection
 
 __all__ = [
@@ -56,6 +67,7 @@ __all__ = [
 ]
 
 F64 = npt.NDArray[np.float64]
+I64 = npt.NDArray[np.int64]
 Bools = npt.NDArray[np.bool_]
 _BATCH_BYTES = 32 << 20
 _ICA_STEPS = 20_000
@@ -90,11 +102,12 @@ class StepClassifier(SegmentClassifier):
         """(sequences, steps, dims) inputs -> (sequences, steps, features) states."""
         raise NotImplementedError
 
-    def _fit_readout(self, u: F64, codes: npt.NDArray[np.int64], mask: Bools) -> None:
+    def _fit_readout(self, u: F64, lengths: I64, codes: npt.NDArray[np.int64], mask: Bools) -> None:
         raise NotImplementedError
 
-    def step_scores(self, X: object) -> F64:
-        """The readout of every step and class, (segments, samples, classes)."""
+    def _raw_scores(self, X: object) -> tuple[F64, I64]:
+        """(the readout of every step and class (segments, samples, classes), NaN past a
+        sequence's end; the length of each sequence)."""
         raise NotImplementedError
 
     def tunable(self) -> dict[str, tuple[float, float, bool]]:
@@ -125,17 +138,22 @@ class StepClassifier(SegmentClassifier):
         """Fit on X (segments, channels, samples), segment labels y and, where given, a
         label per step (`step_labels`, with `step_valid` marking the steps that have one)."""
         self._check_params()
-        segments = self._segments(X)
+        segments, lengths = self._sequences(X)
         labels = check_labels(y, len(segments), type(self).__name__)
         steps, valid = _step_targets(labels, segments.shape, step_labels, step_valid)
+        real = real_steps(lengths, segments.shape[2])
+        valid = valid & real
+        if not valid.any():
+            raise ValueError("no step has a label (step_valid is false everywhere)")
         runs = None if groups is None else np.asarray(column_or_1d(groups))
         if runs is not None and len(runs) != len(labels):
             raise ValueError(f"groups has {len(runs)} entries but y has {len(labels)}")
         if self.cma_generations > 0:
             from terrainlog.models.puppy.tuning import tune_on_inner_folds
 
+            padded = np.where(real[:, None, :], segments, np.nan)  # the inner fits see ends
             best = tune_on_inner_folds(
-                self, segments, labels=labels, steps=steps, valid=valid, groups=runs
+                self, padded, labels=labels, steps=steps, valid=valid, groups=runs
             )
             self.set_params(**best)
             self.tuned_params_ = best
@@ -145,7 +163,7 @@ class StepClassifier(SegmentClassifier):
         self.classes_ = encoder.classes_
         codes = np.zeros(steps.shape, dtype=np.int64)
         codes[valid] = encoder.transform(steps[valid])
-        mask = valid & self._after_washout(segments.shape[2])[None, :]
+        mask = valid & self._decisive(lengths, segments.shape[2])
         if not mask.any():
             mask = valid
         u = segments.transpose(0, 2, 1)
@@ -155,25 +173,47 @@ class StepClassifier(SegmentClassifier):
         self.input_components_ = inputs.components
         self._init_weights(rng, inputs.dims)
         self.model_ = None  # the readout lives in attributes of the estimator itself
-        self._fit_readout(u, codes, mask)
+        self._fit_readout(u, lengths, codes, mask)
         return self
 
-    def _after_washout(self, samples: int) -> Bools:
-        """Steps past the washout (all steps when the sequences are not longer than it)."""
-        after = np.arange(samples) >= self.washout
-        return after if after.any() else np.ones(samples, dtype=bool)
+    def _sequences(self, X: object) -> tuple[F64, I64]:
+        """X zero-filled past each sequence's end, and the sequences' lengths."""
+        read = as_sequences(X, len(self.channel_names), type(self).__name__)
+        return read.values, read.lengths
+
+    def _segments(self, X: object) -> F64:
+        return self._sequences(X)[0]
+
+    def _checked_sequences(self, X: object) -> tuple[F64, I64]:
+        """As `_sequences`, on a fitted estimator; a 2D X must have the fitted length."""
+        check_is_fitted(self)
+        read = as_sequences(X, len(self.channel_names), type(self).__name__)
+        if read.flattened:
+            check_n_features(read.values, self.n_features_in_, type(self).__name__)
+        return read.values, read.lengths
+
+    def _checked(self, X: object) -> F64:
+        return self._checked_sequences(X)[0]
+
+    def _decisive(self, lengths: I64, samples: int) -> Bools:
+        """(sequences, samples): the steps before each end and past the washout (all of a
+        sequence's steps when it is not longer than the washout)."""
+        steps = np.arange(samples)[None, :]
+        short = lengths[:, None] <= self.washout
+        out: Bools = (steps < lengths[:, None]) & ((steps >= self.washout) | short)
+        return out
 
     def _inputs(self) -> InputMap:
         return InputMap(self.input_mean_, self.input_scale_, self.input_components_)
 
-    def _state_batches(self, u: F64) -> Iterator[tuple[slice, F64]]:
-        """(sequence slice, expanded states) over batches of sequences that fit in memory."""
+    def _state_batches(self, u: F64, lengths: I64) -> Iterator[tuple[I64, int, F64]]:
+        """(positions, steps, states (batch, steps, features)) over batches of sequences of
+        similar length that fit in memory; each batch runs up to its longest member's end."""
         inputs = self._inputs()
         width = max(self._state_width(inputs.dims), 1)
-        step = max(_BATCH_BYTES // (8 * width * u.shape[1] * 3), 1)
-        for first in range(0, u.shape[0], step):
-            part = slice(first, min(first + step, u.shape[0]))
-            yield part, self._expand(inputs.apply(u[part]))
+        for rows in length_batches(lengths, 8 * width * 3, _BATCH_BYTES):
+            steps = int(lengths[rows].max())
+            yield rows, steps, self._expand(inputs.apply(u[rows, :steps]))
 
     def _state_width(self, dims: int) -> int:
         return dims
@@ -182,25 +222,36 @@ class StepClassifier(SegmentClassifier):
         return frozenset({"decision_function"})
 
     # --- predicting ---------------------------------------------------------------------
-    def _segment_scores(self, scores: F64) -> F64:
+    def _segment_scores(self, scores: F64, lengths: I64) -> F64:
         """A segment's score per class: the mean over its steps past the washout."""
-        after = self._after_washout(scores.shape[1])
-        out: F64 = scores[:, after].mean(axis=1)
+        keep = self._decisive(lengths, scores.shape[1])
+        total = np.where(keep[:, :, None], scores, 0.0).sum(axis=1)
+        out: F64 = total / keep.sum(axis=1)[:, None]
         return out
 
+    def step_scores(self, X: object) -> F64:
+        """The readout of every step and class, (segments, samples, classes); the steps past
+        a sequence's end hold its segment's mean score."""
+        scores, lengths = self._raw_scores(X)
+        pad = ~real_steps(lengths, scores.shape[1])
+        if pad.any():
+            means = self._segment_scores(scores, lengths)
+            scores[pad] = np.broadcast_to(means[:, None, :], scores.shape)[pad]
+        return scores
+
     def predict_steps(self, X: object) -> npt.NDArray[Any]:
-        """The class of every step, (segments, samples)."""
+        """The class of every step, (segments, samples); past a sequence's end, its class."""
         out: npt.NDArray[Any] = self.classes_[np.argmax(self.step_scores(X), axis=2)]
         return out
 
     def predict(self, X: object) -> npt.NDArray[Any]:
         """The class of each segment: the argmax of its steps' mean score."""
-        scores = self._segment_scores(self.step_scores(X))
+        scores = self._segment_scores(*self._raw_scores(X))
         out: npt.NDArray[Any] = self.classes_[np.argmax(scores, axis=1)]
         return out
 
     def predict_confidence(self, X: object) -> tuple[npt.NDArray[Any], F64]:
-        probs = self._segment_probabilities(self._segment_scores(self.step_scores(X)))
+        probs = self._segment_probabilities(self._segment_scores(*self._raw_scores(X)))
         codes = np.argmax(probs, axis=1)
         out: npt.NDArray[Any] = self.classes_[codes]
         return out, probs[np.arange(len(codes)), codes]
@@ -246,16 +297,17 @@ class _SupervisedStepClassifier(StepClassifier):
         if not self.ridge >= 0:
             raise ValueError(f"ridge must not be negative, got {self.ridge!r}")
 
-    def _fit_readout(self, u: F64, codes: npt.NDArray[np.int64], mask: Bools) -> None:
+    def _fit_readout(self, u: F64, lengths: I64, codes: npt.NDArray[np.int64], mask: Bools) -> None:
         k = len(self.classes_)
         gram: F64 | None = None
         cross: F64 | None = None
         count = 0
-        for part, states in self._state_batches(u):
-            picked = states[mask[part]]
+        for rows, steps, states in self._state_batches(u, lengths):
+            chosen = mask[rows, :steps]
+            picked = states[chosen]
             design = np.hstack([picked, np.ones((len(picked), 1))])
             targets = -np.ones((len(picked), k))
-            targets[np.arange(len(picked)), codes[part][mask[part]]] = 1.0
+            targets[np.arange(len(picked)), codes[rows, :steps][chosen]] = 1.0
             gram = design.T @ design if gram is None else gram + design.T @ design
             cross = design.T @ targets if cross is None else cross + design.T @ targets
             count += len(picked)
@@ -264,17 +316,19 @@ class _SupervisedStepClassifier(StepClassifier):
         penalty[-1, -1] = 0.0  # the bias is not penalised
         self.readout_ = np.linalg.lstsq(gram / count + penalty, cross / count, rcond=None)[0]
 
-    def step_scores(self, X: object) -> F64:
-        u = self._checked(X).transpose(0, 2, 1)
-        out = np.empty((u.shape[0], u.shape[1], len(self.classes_)))
-        for part, states in self._state_batches(u):
-            out[part] = states @ self.readout_[:-1] + self.readout_[-1]
-        return out
+    def _raw_scores(self, X: object) -> tuple[F64, I64]:
+        segments, lengths = self._checked_sequences(X)
+        u = segments.transpose(0, 2, 1)
+        out = np.full((u.shape[0], u.shape[1], len(self.classes_)), np.nan)
+        for rows, steps, states in self._state_batches(u, lengths):
+            out[rows, :steps] = states @ self.readout_[:-1] + self.readout_[-1]
+        out[~real_steps(lengths, u.shape[1])] = np.nan
+        return out, lengths
 
     def decision_function(self, X: object) -> F64:
         """Each segment's mean readout per class (past the washout); for two classes, the
         second's minus the first's (positive: the second class)."""
-        scores = self._segment_scores(self.step_scores(X))
+        scores = self._segment_scores(*self._raw_scores(X))
         if scores.shape[1] == 2:
             binary: F64 = scores[:, 1] - scores[:, 0]
             return binary
@@ -412,35 +466,36 @@ class _SlowStepClassifier(StepClassifier):
     def tunable(self) -> dict[str, tuple[float, float, bool]]:
         return {"leak_rate": (0.01, 1.0, True), "pca_rate": (0.2, 1.0, False)}
 
-    def _fit_readout(self, u: F64, codes: npt.NDArray[np.int64], mask: Bools) -> None:
+    def _fit_readout(self, u: F64, lengths: I64, codes: npt.NDArray[np.int64], mask: Bools) -> None:
         moments: Moments | None = None
-        for part, states in self._state_batches(u):
+        for rows, steps, states in self._state_batches(u, lengths):
             moments = moments or Moments(states.shape[2])
-            moments.add(states, mask[part])
+            moments.add(states, mask[rows, :steps])
         assert moments is not None
         self.slow_mean_, self.slow_projection_ = slow_projection(moments, self.n_slow)
-        slow_sample = self._sample(u, mask)
+        slow_sample = self._sample(u, lengths, mask)
         seed = int(check_random_state(self.random_state).randint(2**31 - 1))
         self.ica_mean_, self.ica_unmixing_ = fit_cells(slow_sample, seed)
         cells = self._cells_of_slow(slow_sample)
         edges = CellHistograms.edges_from(cells, self.n_bins)
         counts = np.zeros((cells.shape[1], len(self.classes_), self.n_bins))
-        for part, states in self._state_batches(u):
-            bins = CellHistograms.bins_of(self._cells_of_states(states[mask[part]]), edges)
-            labels = codes[part][mask[part]]
+        for rows, steps, states in self._state_batches(u, lengths):
+            chosen = mask[rows, :steps]
+            bins = CellHistograms.bins_of(self._cells_of_states(states[chosen]), edges)
+            labels = codes[rows, :steps][chosen]
             for i in range(bins.shape[1]):
                 np.add.at(counts[i], (labels, bins[:, i]), 1.0)
         readout = CellHistograms.from_counts(edges, counts)
         self.bin_edges_, self.log_likelihood_ = readout.edges, readout.log_likelihood
         self.log_prior_ = readout.log_prior
 
-    def _sample(self, u: F64, mask: Bools) -> F64:
+    def _sample(self, u: F64, lengths: I64, mask: Bools) -> F64:
         """Slow features of an evenly spaced sample of at most _ICA_STEPS training steps."""
         total = int(mask.sum())
         stride = max(1, total // _ICA_STEPS)
         parts, seen = [], 0
-        for part, states in self._state_batches(u):
-            picked = states[mask[part]]
+        for rows, steps, states in self._state_batches(u, lengths):
+            picked = states[mask[rows, :steps]]
             offset = (-seen) % stride
             parts.append(picked[offset::stride])
             seen += len(picked)
@@ -454,25 +509,28 @@ class _SlowStepClassifier(StepClassifier):
     def _cells_of_states(self, states: F64) -> F64:
         return self._cells_of_slow((states - self.slow_mean_) @ self.slow_projection_)
 
-    def step_scores(self, X: object) -> F64:
-        """P(terrain | terrain cells) of every step, (segments, samples, classes)."""
-        u = self._checked(X).transpose(0, 2, 1)
+    def _raw_scores(self, X: object) -> tuple[F64, I64]:
+        """P(terrain | terrain cells) of every step, (segments, samples, classes), NaN past
+        a sequence's end; the sequences' lengths."""
+        segments, lengths = self._checked_sequences(X)
+        u = segments.transpose(0, 2, 1)
         readout = CellHistograms(self.bin_edges_, self.log_likelihood_, self.log_prior_)
-        out = np.empty((u.shape[0], u.shape[1], len(self.classes_)))
-        for part, states in self._state_batches(u):
+        out = np.full((u.shape[0], u.shape[1], len(self.classes_)), np.nan)
+        for rows, steps, states in self._state_batches(u, lengths):
             bins = CellHistograms.bins_of(self._cells_of_states(states), self.bin_edges_)
             log_post = readout.log_posterior(bins)
             log_post -= log_post.max(axis=-1, keepdims=True)
             probs = np.exp(log_post)
-            out[part] = probs / probs.sum(axis=-1, keepdims=True)
-        return out
+            out[rows, :steps] = probs / probs.sum(axis=-1, keepdims=True)
+        out[~real_steps(lengths, u.shape[1])] = np.nan
+        return out, lengths
 
     def _segment_probabilities(self, scores: F64) -> F64:
         return scores  # the mean of the steps' posteriors sums to one already
 
     def predict_proba(self, X: object) -> F64:
         """Each segment's mean posterior per class over its steps past the washout."""
-        return self._segment_scores(self.step_scores(X))
+        return self._segment_scores(*self._raw_scores(X))
 
 
 class PuppyRCSFAClassifier(_SlowStepClassifier):
