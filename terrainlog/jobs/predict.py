@@ -1,11 +1,22 @@
-"""`terrainlog predict`: a stored model labels segments as `model:<run id>` events."""
+"""`terrainlog predict`: a stored model labels segments as `model:<run id>` events.
+
+A model that estimates terrain attributes (contrastive-attributes: `attributes(X)`, the
+coordinates of each segment's GMM component mean in its reduced space, on [0, 1] over the
+training segments) writes them into the events' `attributes`, so the labelling UI can show
+them: coordinate k takes the name of the store taxonomy's k-th numeric attribute, scaled
+onto that attribute's range (min + v * (max - min)); coordinates beyond the taxonomy's
+attributes keep the model's own names (`attribute_k`, k from 1) on [0, 1]. The scaling is
+not a calibration: which coordinate tracks a measured property, and in which direction, is
+what `contrastive.attribute_metrics` measures.
+"""
 
 from __future__ import annotations
 
+import dataclasses
 import json
-from collections.abc import Callable
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 import pandas as pd
@@ -14,7 +25,10 @@ from terrainlog.errors import TerrainlogError
 from terrainlog.models.base import SegmentClassifier
 from terrainlog.store import Store
 
-__all__ = ["Predicted", "predict", "predict_segments"]
+if TYPE_CHECKING:
+    from terrainlog.labels.taxonomy import Taxonomy
+
+__all__ = ["Predicted", "estimated_attributes", "predict", "predict_segments"]
 
 
 def _logs_of(
@@ -132,6 +146,7 @@ def predict_segments(
     from terrainlog.datasets import load_index
     from terrainlog.datasets.arrays import Layout, read_segments
     from terrainlog.labels.events import LabelEvent, append_events
+    from terrainlog.labels.taxonomy import ensure_taxonomy
 
     run = _run_of(store, run_id)
     info, index = load_index(store, run["dataset"])
@@ -149,7 +164,12 @@ def predict_segments(
         return Predicted(0, len(frame), skipped)
     predicted, confidence = model.predict_confidence(X[whole])
     classes = run["classes"]
-    note = json.dumps({"dataset": run["dataset"], "pipeline": run["pipeline"]})
+    taxonomy = ensure_taxonomy(store)
+    attributes, taxonomy = estimated_attributes(model, X[whole], taxonomy)
+    about = {"dataset": run["dataset"], "pipeline": run["pipeline"]}
+    if any(attributes):
+        about["attributes"] = "the GMM component mean of the segment, reduced coordinates"
+    note = json.dumps(about)
     events = [
         LabelEvent(
             segment_id=str(seg),
@@ -158,8 +178,44 @@ def predict_segments(
             origin=f"model:{run['run_id']}",
             confidence=float(c),
             note=note,
+            attributes=values,
         )
-        for seg, p, c in zip(frame["segment_id"].iloc[whole], predicted, confidence, strict=True)
+        for seg, p, c, values in zip(
+            frame["segment_id"].iloc[whole], predicted, confidence, attributes, strict=True
+        )
     ]
-    append_events(store, events, description=f"predict with run {run['run_id']}")
+    append_events(store, events, taxonomy=taxonomy, description=f"predict with run {run['run_id']}")
     return Predicted(len(events), len(frame) - len(whole), skipped)
+
+
+def estimated_attributes(
+    model: Any, X: Any, taxonomy: Taxonomy
+) -> tuple[list[dict[str, float]], Taxonomy]:
+    """Each segment's estimated attributes, named and scaled as the module says, and the
+    taxonomy to check them against: `taxonomy`, with the model's own attribute names it
+    lacks added on [0, 1]. A model without `attributes` gives every segment none."""
+    if not callable(getattr(model, "attributes", None)):
+        return [{} for _ in range(len(X))], taxonomy
+    rows: Sequence[dict[str, float]] = model.attributes(X)
+    own = list(model.attribute_names_)
+    named = list(taxonomy.attributes.values())[: len(own)]
+    generic = own[len(named) :]
+    out = []
+    for row in rows:
+        coordinates = np.clip([row[name] for name in own], 0.0, 1.0)
+        values = {a.name: a.minimum + v * (a.maximum - a.minimum)
+                  for a, v in zip(named, coordinates, strict=False)}  # fmt: skip
+        values.update(zip(generic, coordinates[len(named) :].tolist(), strict=True))
+        out.append({k: float(v) for k, v in values.items()})
+    return out, _with_generic(taxonomy, generic)
+
+
+def _with_generic(taxonomy: Taxonomy, names: list[str]) -> Taxonomy:
+    """`taxonomy` with attributes `names` on [0, 1] where it lacks them."""
+    from terrainlog.labels.taxonomy import Attribute
+
+    missing = [n for n in names if n not in taxonomy.attributes]
+    if not missing:
+        return taxonomy
+    added = {n: Attribute(n, "1", 0.0, 1.0, "a reduced coordinate of a model") for n in missing}
+    return dataclasses.replace(taxonomy, attributes={**taxonomy.attributes, **added})

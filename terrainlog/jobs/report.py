@@ -288,7 +288,8 @@ def _class_table(m: Metrics) -> list[list[str]]:
 
 
 def _model_plots(store: Store, run: StoredRun) -> tuple[str, list[str]]:
-    """The pipeline's own figures: a feature-selection curve, feature importances."""
+    """The pipeline's own figures: a feature-selection curve, feature importances, a learned
+    pipeline's training curves, contrastive-attributes' GMM components."""
     from terrainlog.models.persist import load_model
 
     try:
@@ -323,7 +324,64 @@ def _model_plots(store: Store, run: StoredRun) -> tuple[str, list[str]]:
         )
         html_parts.append(f"<h3>Feature importances</h3><table>{bars}</table>")
         md += ["", "Feature importances:", ""] + [f"- {n}: {v:.3f}" for n, v in top]
+    for figure in (_curves_figure, _attributes_figure):
+        try:
+            figure_html, figure_md = figure(store, run, model)
+        except (TerrainlogError, ValueError) as exc:  # the metrics are reported all the same
+            figure_html, figure_md = "", [f"figure {figure.__name__[1:]} not drawn: {exc}"]
+        html_parts.append(figure_html)
+        md += figure_md
     return "".join(html_parts), md
+
+
+def _curves_figure(_store: Store, _run: StoredRun, model: Any) -> tuple[str, list[str]]:
+    """A learned pipeline's training curves (loss and accuracy per epoch, the epoch kept) and
+    where each network's training stopped; nothing for other pipelines."""
+    curves = getattr(model, "curves_", None)
+    if not curves or not any(c.get("train_loss") for c in curves):
+        return "", []
+    from terrainlog.models.learned_plots import curves_svg, stopping_text
+
+    lines = [f"network {i + 1}: {stopping_text(c)}" for i, c in enumerate(curves)]
+    items = "".join(f"<li>{html.escape(line)}</li>" for line in lines)
+    figure = f"<h3>Training curves</h3>{curves_svg(curves)}<ul>{items}</ul>"
+    return figure, ["", "Training curves (the HTML report draws them):", ""] + [
+        f"- {line}" for line in lines
+    ]
+
+
+ATTRIBUTE_POINTS = 1500  # segments drawn at most in the attributes figure
+
+
+def _attributes_figure(store: Store, run: StoredRun, model: Any) -> tuple[str, list[str]]:
+    """contrastive-attributes: the dataset's segments in the reduced space with the GMM's
+    components as one-sigma ellipses (at most ATTRIBUTE_POINTS segments, drawn at random);
+    nothing for other pipelines."""
+    if not hasattr(model, "gmm_means_") or not hasattr(model, "embed"):
+        return "", []
+    from terrainlog.datasets import load_dataset
+    from terrainlog.models.learned_plots import attributes_svg
+
+    dataset = load_dataset(store, run.dataset)
+    whole = np.flatnonzero(dataset.valid.all(axis=1))
+    if len(whole) > ATTRIBUTE_POINTS:
+        whole = np.sort(np.random.default_rng(0).choice(whole, ATTRIBUTE_POINTS, replace=False))
+    labels = np.asarray(dataset.classes)[dataset.y[whole]]
+    svg = attributes_svg(model, dataset.X[whole], labels)
+    names = ", ".join(model.attribute_names_[:2])
+    text = (
+        f"{len(whole)} segments of {run.dataset} (the final model's training data) in the "
+        f"first two reduced dimensions ({names}), coloured by label; black: the GMM's "
+        f"{len(model.gmm_means_)} components, one-sigma ellipses and their means"
+    )
+    means = [
+        "- component {}: {} (weight {:.3f})".format(
+            k + 1, ", ".join(f"{v:.3f}" for v in mean), float(weight)
+        )
+        for k, (mean, weight) in enumerate(zip(model.gmm_means_, model.gmm_weights_, strict=True))
+    ]
+    figure = f"<h3>Terrain attributes (GMM)</h3>{svg}<p>{html.escape(text)}</p>"
+    return figure, ["", "Terrain attributes (GMM component means):", "", *means]
 
 
 def _left_out(run: StoredRun) -> list[str]:

@@ -1,7 +1,8 @@
 """SVG figures of the learned pipelines, for reports (plain strings, no plotting library).
 
-- `curves_svg(curves)`: training and validation loss per epoch of each network (the
-  `curves_` of a torch pipeline), the epoch kept marked.
+- `curves_svg(curves)`: training and validation loss and accuracy per epoch of each network
+  (the `curves_` of a torch pipeline), the epoch kept marked; `stopping_text(curve)` says
+  where training stopped and which epoch it kept.
 - `attributes_svg(model, X, y)`: contrastive-attributes' reduced space, the segments as dots
   coloured by terrain, and the GMM components as one-sigma ellipses (as the seed's figures).
 """
@@ -14,7 +15,7 @@ from typing import Any
 import numpy as np
 import numpy.typing as npt
 
-__all__ = ["attributes_svg", "curves_svg", "ellipse_axes"]
+__all__ = ["attributes_svg", "curves_svg", "ellipse_axes", "stopping_text"]
 
 WIDTH, HEIGHT, PAD = 420, 300, 36
 COLOURS = ("#1f77b4", "#d62728", "#2ca02c", "#9467bd", "#ff7f0e", "#8c564b", "#17becf", "#7f7f7f")
@@ -25,14 +26,18 @@ def _scale(values: npt.ArrayLike, low: float, high: float, out: tuple[float, flo
     return out[0] + (np.asarray(values, dtype=np.float64) - low) / span * (out[1] - out[0])
 
 
-def _frame(title: str) -> list[str]:
-    return [
-        f'<svg xmlns="http://www.w3.org/2000/svg" width="{WIDTH}" height="{HEIGHT}" '
-        f'viewBox="0 0 {WIDTH} {HEIGHT}" font-family="sans-serif" font-size="11">',
+def _frame(title: str, panels: int = 1) -> list[str]:
+    """The SVG's opening, its title and the box of each of `panels` stacked panels."""
+    height = HEIGHT * panels
+    parts = [
+        f'<svg xmlns="http://www.w3.org/2000/svg" width="{WIDTH}" height="{height}" '
+        f'viewBox="0 0 {WIDTH} {height}" font-family="sans-serif" font-size="11">',
         f'<text x="{PAD}" y="16">{escape(title)}</text>',
-        f'<rect x="{PAD}" y="{PAD}" width="{WIDTH - 2 * PAD}" height="{HEIGHT - 2 * PAD}" '
-        'fill="none" stroke="#999"/>',
     ]
+    for i in range(panels):
+        parts.append(f'<rect x="{PAD}" y="{PAD + i * HEIGHT}" width="{WIDTH - 2 * PAD}" '
+                     f'height="{HEIGHT - 2 * PAD}" fill="none" stroke="#999"/>')  # fmt: skip
+    return parts
 
 
 def _polyline(xs: Any, ys: Any, colour: str, dash: str = "") -> str:
@@ -41,29 +46,68 @@ def _polyline(xs: Any, ys: Any, colour: str, dash: str = "") -> str:
     return f'<polyline points="{points}" fill="none" stroke="{colour}"{extra}/>'
 
 
-def curves_svg(curves: list[dict[str, Any]], title: str = "training curves") -> str:
-    """Loss per epoch (solid: training, dashed: validation) of each network's curves."""
-    losses = [c[k] for c in curves for k in ("train_loss", "val_loss") if c.get(k)]
-    parts = _frame(title)
-    if not losses:
-        return "\n".join([*parts, "</svg>"])
-    top = max(max(v) for v in losses)
-    epochs = max(len(v) for v in losses)
-    xs_range, ys_range = (PAD, WIDTH - PAD), (HEIGHT - PAD, PAD)
+def _panel(
+    curves: list[dict[str, Any]], keys: tuple[str, str], top: float, epochs: int, offset: int
+) -> list[str]:
+    """Polylines of `keys` (training solid, validation dashed) of each curve in the panel
+    whose frame starts `offset` pixels down, values 0 .. `top`; the kept epoch as a line."""
+    xs_range, ys_range = (PAD, WIDTH - PAD), (offset + HEIGHT - PAD, offset + PAD)
+    parts = []
     for i, curve in enumerate(curves):
         colour = COLOURS[i % len(COLOURS)]
-        for key, dash in (("train_loss", ""), ("val_loss", "4 3")):
+        for key, dash in zip(keys, ("", "4 3"), strict=True):
             values = np.asarray(curve.get(key) or [], dtype=np.float64)
             if len(values):
                 xs = _scale(np.arange(1, len(values) + 1.0), 1.0, float(epochs), xs_range)
                 parts.append(_polyline(xs, _scale(values, 0.0, top, ys_range), colour, dash))
         best = int(curve.get("best_epoch") or 0)
-        if best:
+        if best and curve.get("val_loss"):
             x = float(_scale(np.asarray([float(best)]), 1.0, float(epochs), xs_range)[0])
-            parts.append(f'<line x1="{x:.1f}" y1="{PAD}" x2="{x:.1f}" y2="{HEIGHT - PAD}" '
-                         f'stroke="{colour}" stroke-opacity="0.4"/>')  # fmt: skip
-    parts.append(f'<text x="{PAD}" y="{HEIGHT - 10}">epoch 1 .. {epochs}; loss 0 .. {top:.3g}; '
-                 "solid: training, dashed: validation</text>")  # fmt: skip
+            parts.append(f'<line x1="{x:.1f}" y1="{offset + PAD}" x2="{x:.1f}" '
+                         f'y2="{offset + HEIGHT - PAD}" stroke="{colour}" stroke-opacity="0.5"'
+                         ' class="kept"/>')  # fmt: skip
+    return parts
+
+
+def stopping_text(curve: dict[str, Any]) -> str:
+    """Where a network's training stopped and which epoch it kept, in words."""
+    ran = len(curve.get("train_loss") or [])
+    unit = "epochs" if curve.get("val_loss") else "iterations"
+    best = int(curve.get("best_epoch") or 0)
+    if not curve.get("val_loss") or not best:
+        return f"{ran} {unit}, no validation split (the last weights kept)"
+    losses, accuracies = curve["val_loss"], curve.get("val_accuracy") or []
+    kept = f"kept epoch {best} (validation loss {losses[best - 1]:.3f}"
+    kept += f", accuracy {accuracies[best - 1]:.3f})" if accuracies else ")"
+    limit = int(curve.get("max_epochs") or 0)
+    if limit and ran < limit:
+        how = f"early stopping after epoch {ran} of at most {limit}"
+    else:
+        how = f"ran all {ran} epochs"
+    return f"{how}; {kept}"
+
+
+def curves_svg(curves: list[dict[str, Any]], title: str = "training curves") -> str:
+    """Two panels per run of a learned pipeline: loss per epoch (above) and terrain accuracy
+    per epoch (below; solid: training, dashed: validation, one colour per network), with a
+    line at the epoch whose weights were kept. Curves without accuracies (the contrastive
+    encoders: loss per iteration) get the loss panel only."""
+    losses = [c[k] for c in curves for k in ("train_loss", "val_loss") if c.get(k)]
+    accuracies = [c[k] for c in curves for k in ("train_accuracy", "val_accuracy") if c.get(k)]
+    panels = 2 if accuracies else 1
+    parts = _frame(title, panels)
+    if not losses:
+        return "\n".join([*parts, "</svg>"])
+    top = max(max(v) for v in losses)
+    epochs = max(len(v) for v in losses)
+    unit = "epoch" if any(c.get("val_loss") for c in curves) else "iteration"
+    parts += _panel(curves, ("train_loss", "val_loss"), top, epochs, 0)
+    parts.append(f'<text x="{PAD}" y="{HEIGHT - 10}">loss 0 .. {top:.3g} over {unit} 1 .. '
+                 f"{epochs}; solid: training, dashed: validation</text>")  # fmt: skip
+    if accuracies:
+        parts += _panel(curves, ("train_accuracy", "val_accuracy"), 1.0, epochs, HEIGHT)
+        parts.append(f'<text x="{PAD}" y="{2 * HEIGHT - 10}">terrain accuracy 0 .. 1 over '
+                     f"{unit} 1 .. {epochs}; vertical line: the epoch kept</text>")  # fmt: skip
     return "\n".join([*parts, "</svg>"])
 
 

@@ -13,8 +13,9 @@ max-pool /2 after each, dropout 0.5, then two fully connected layers with ReLU b
 
 Two heads share the convolutions and the first FC layer: the terrain and the taxonomy's
 higher-level class (`class_head`: "builtin", the builtin taxonomy's classes; "none"; or
-"terrain=class,..." pairs). Training labels with no class leave the class head out of their
-loss; with fewer than two classes among the labels there is no class head. Early stopping on
+"terrain=class,..." pairs; `class_head_of(taxonomy, labels)` gives the pairs of a store's
+taxonomy). Training labels with no class leave the class head out of their loss; with fewer
+than two classes among the labels there is no class head. Early stopping on
 an inner validation split grouped by run (`val_fraction` of the segments, whole runs); the
 weights of the epoch with the lowest validation loss are kept.
 
@@ -26,6 +27,7 @@ Deterministic on CPU for a `random_state`; a CUDA device is used when present (`
 
 from __future__ import annotations
 
+from collections.abc import Iterable
 from typing import Any
 
 import numpy as np
@@ -34,7 +36,7 @@ import numpy.typing as npt
 from terrainlog.features.segments import F64
 from terrainlog.models.learned import LearnedClassifier, seed_of
 
-__all__ = ["FEATURE_VARIANTS", "SailRCNNClassifier", "class_mapping"]
+__all__ = ["FEATURE_VARIANTS", "SailRCNNClassifier", "class_head_of", "class_mapping"]
 
 FEATURE_VARIANTS = ("raw", "all", "control")
 
@@ -56,6 +58,22 @@ def class_mapping(spec: str) -> dict[str, str] | None:
             )
         pairs[terrain.strip()] = name.strip()
     return pairs
+
+
+def class_head_of(taxonomy: Any, labels: Iterable[str]) -> str:
+    """The `class_head` value that gives `labels` their class in `taxonomy` (a store's
+    `Taxonomy`): "terrain=class,..." pairs of the labels it classifies (terrains it lacks or
+    leaves unclassified get no class), or "none" where fewer than two classes remain."""
+    from terrainlog.labels.taxonomy import UNCLASSIFIED
+
+    pairs = {}
+    for label in sorted({str(v) for v in labels}):
+        found = taxonomy.class_of(label)
+        if found and found != UNCLASSIFIED:
+            pairs[label] = found
+    if len(set(pairs.values())) < 2:
+        return "none"
+    return ",".join(f"{terrain}={name}" for terrain, name in pairs.items())
 
 
 def _class_of(labels: npt.NDArray[Any], spec: str) -> list[str | None]:

@@ -13,7 +13,7 @@ Only the torch pipelines import this module (the registry builds them lazily), s
   stratified, without groups.
 - `train_network(...)`: Adam(W) over shuffled mini-batches, the validation loss after each
   epoch, the best epoch's weights kept, stopped after `patience` epochs without a better
-  loss; returns the training curves.
+  loss; returns the training curves (loss and accuracy per epoch, the epoch kept).
 - `NetworkModel`: the fitted part of a pipeline (networks plus arrays such as channel means),
   with `payload()` / `restore()` giving and taking plain JSON and numpy arrays: what
   `terrainlog.models.persist` writes as safetensors + JSON.
@@ -201,24 +201,31 @@ class TrainSettings:
 
 @dataclass
 class Curves:
-    """Per-epoch training loss, validation loss and validation accuracy (terrain head);
-    `best_epoch` is the epoch (1-based) whose weights were kept."""
+    """Per-epoch training loss and accuracy (over the epoch's augmented mini-batches, in
+    training mode), validation loss and accuracy (terrain head); `best_epoch` is the epoch
+    (1-based) whose weights were kept, `max_epochs` the most the training could run."""
 
     train_loss: list[float] = field(default_factory=list)
     val_loss: list[float] = field(default_factory=list)
     val_accuracy: list[float] = field(default_factory=list)
     best_epoch: int = 0
+    train_accuracy: list[float] = field(default_factory=list)
+    max_epochs: int = 0
 
     def as_json(self) -> dict[str, Any]:
         return asdict(self)
 
     @classmethod
     def from_json(cls, raw: dict[str, Any]) -> Curves:
+        """The curves `as_json` wrote (files of earlier versions lack the training accuracy
+        and `max_epochs`)."""
         return cls(
             train_loss=[float(v) for v in raw["train_loss"]],
             val_loss=[float(v) for v in raw["val_loss"]],
             val_accuracy=[float(v) for v in raw["val_accuracy"]],
             best_epoch=int(raw["best_epoch"]),
+            train_accuracy=[float(v) for v in raw.get("train_accuracy", [])],
+            max_epochs=int(raw.get("max_epochs", 0)),
         )
 
 
@@ -254,23 +261,27 @@ def _epoch(
     *,
     generator: torch.Generator,
     augment: Augment | None,
-) -> float:
+) -> tuple[float, float]:
+    """One pass over `data` in shuffled mini-batches: (mean loss, terrain accuracy)."""
     net.train()
     order = torch.randperm(len(data), generator=generator).to(data.x.device)
     weights = dict(settings.head_weights)
-    total, count = 0.0, 0
+    total, right, count = 0.0, 0, 0
     for start in range(0, len(data), settings.batch_size):
         batch = data.take(order[start : start + settings.batch_size])
         if len(batch) < 2 and len(data) >= 2:
             continue  # a lone sample gives batch norm nothing to normalise
         x = augment(batch.x, generator) if augment is not None else batch.x
         optimiser.zero_grad()
-        loss = _loss(net(x, batch.extra), batch.targets, weights)
+        outputs = net(x, batch.extra)
+        loss = _loss(outputs, batch.targets, weights)
         loss.backward()  # type: ignore[no-untyped-call]
         optimiser.step()
         total += float(loss.detach()) * len(batch)
+        predicted = outputs["terrain"].detach().argmax(dim=1)
+        right += int((predicted == batch.targets["terrain"]).sum())
         count += len(batch)
-    return total / max(count, 1)
+    return total / max(count, 1), right / max(count, 1)
 
 
 def train_network(
@@ -289,11 +300,14 @@ def train_network(
     )
     generator = torch.Generator().manual_seed(seed)
     weights = dict(settings.head_weights)
-    curves = Curves()
+    curves = Curves(max_epochs=settings.max_epochs)
     best_loss, best_state = math.inf, copy.deepcopy(net.state_dict())
     for epoch in range(1, settings.max_epochs + 1):
-        loss_now = _epoch(net, train, optimiser, settings, generator=generator, augment=augment)
+        loss_now, accuracy_now = _epoch(
+            net, train, optimiser, settings, generator=generator, augment=augment
+        )
         curves.train_loss.append(loss_now)
+        curves.train_accuracy.append(accuracy_now)
         if val is None or len(val) == 0:
             curves.best_epoch = epoch
             continue

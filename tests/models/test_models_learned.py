@@ -61,6 +61,10 @@ def test_training_curves_and_the_epoch_kept(fitted_cnn: Any) -> None:
     best = curves["best_epoch"]
     assert curves["val_loss"][best - 1] <= min(curves["val_loss"]) + 1e-6  # the improvement step
     assert curves["train_loss"][-1] < curves["train_loss"][0]
+    accuracy = curves["train_accuracy"]
+    assert len(accuracy) == len(curves["val_accuracy"]) == QUICK["max_epochs"]
+    assert accuracy[-1] > accuracy[0] and all(0.0 <= v <= 1.0 for v in accuracy)
+    assert curves["max_epochs"] == QUICK["max_epochs"]
 
 
 def test_a_fit_is_deterministic_for_a_seed(fitted_cnn: Any, data: tuple[Any, ...]) -> None:
@@ -215,3 +219,21 @@ def test_the_registry_does_not_import_torch() -> None:
         "assert 'torch' not in sys.modules, 'torch was imported'\n"
     )
     subprocess.run([sys.executable, "-c", code], check=True)
+
+
+def test_the_class_head_of_a_stores_taxonomy() -> None:
+    import dataclasses
+
+    from terrainlog.labels.taxonomy import Terrain, builtin_taxonomy
+    from terrainlog.models.sailr_cnn import class_head_of, class_mapping
+
+    taxonomy = builtin_taxonomy()
+    own = dataclasses.replace(
+        taxonomy, terrains={**taxonomy.terrains, "moss": Terrain("moss", "deformable")}
+    )
+    head = class_head_of(own, ["moss", "ice", "asphalt", "lava", "moss"])
+    assert head == "asphalt=high_friction,ice=low_friction,moss=deformable"
+    assert class_mapping(head) == {"asphalt": "high_friction", "ice": "low_friction",
+                                   "moss": "deformable"}  # fmt: skip
+    assert class_head_of(taxonomy, ["asphalt", "flooring", "lava"]) == "none"  # one class
+    make_pipeline("sailr-cnn", CHANNELS, class_head=head)._check_params()
