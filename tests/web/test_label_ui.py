@@ -7,46 +7,34 @@ the page did against the store's labels table.
 
 from __future__ import annotations
 
-import re
 import shutil
 import time
 from pathlib import Path
 
 import pyarrow.compute as pc
 import pytest
-from conftest import ingest_cli
 from harness import (
     LabelServer,
     blur,
     browser,
     choose,
-    chromium_path,
     input_in_row,
     open_ui,
     press,
     screenshot,
     wait_saved,
 )
+from ui_support import BROWSER_TEST, segment_info, shown_segment, simulated_store, wait_for
 
 from terrainlog.labels.events import read_events
-from terrainlog.simulate import simulate
 from terrainlog.store import Store
 
-pytestmark = [
-    pytest.mark.browser,
-    pytest.mark.skipif(
-        chromium_path() is None, reason="needs chromium (apt-get install -y chromium)"
-    ),
-]
+pytestmark = BROWSER_TEST
 
 
 @pytest.fixture(scope="module")
 def base_store(tmp_path_factory: pytest.TempPathFactory) -> Path:
-    out = tmp_path_factory.mktemp("ui-sim")
-    log = simulate(out, robot="hexapod", duration_s=20.0, seed=3)
-    store = out / "store"
-    assert ingest_cli(str(log.bag), "--profile", log.profile, "--store", str(store)) == 0
-    return store
+    return simulated_store(tmp_path_factory, "ui-sim")
 
 
 @pytest.fixture
@@ -62,30 +50,8 @@ def human_events(root: Path) -> list[dict[str, object]]:
     return human.sort_by([("time", "ascending"), ("event_id", "ascending")]).to_pylist()
 
 
-def info(page) -> str:  # type: ignore[no-untyped-def]
-    """The segment panel's text."""
-    return str(page.locator("text=/segment [0-9a-f]{16}/").first.inner_text())
-
-
-def shown_segment(page) -> str:  # type: ignore[no-untyped-def]
-    """The id of the segment the page shows."""
-    found = re.search(r"segment ([0-9a-f]{16})", info(page))
-    assert found, info(page)
-    return found.group(1)
-
-
 def label_line(page) -> str:  # type: ignore[no-untyped-def]
-    return next(line for line in info(page).splitlines() if line.startswith("label:"))
-
-
-def wait_for(predicate, timeout_s: float = 10.0, what: str = "condition"):  # type: ignore[no-untyped-def]
-    deadline = time.monotonic() + timeout_s
-    while time.monotonic() < deadline:
-        value = predicate()
-        if value:
-            return value
-        time.sleep(0.1)
-    raise AssertionError(f"{what} not met within {timeout_s} s")
+    return next(line for line in segment_info(page).splitlines() if line.startswith("label:"))
 
 
 def test_label_by_hotkey_and_by_button_lands_in_the_store(store: Path) -> None:

@@ -6,17 +6,13 @@ from __future__ import annotations
 
 import re
 import time
-from collections.abc import Iterator
 from pathlib import Path
 from typing import Any
 
-import pytest
 from harness import (
     LabelServer,
     blur,
-    browser,
     choose,
-    chromium_path,
     generation,
     input_in_row,
     open_ui,
@@ -26,33 +22,12 @@ from harness import (
     wait_ready,
     wait_saved,
 )
-from ui_support import events_by, segment_info, shown_segment, simulated_store, wait_for
+from ui_support import BROWSER_TEST, events_by, segment_info, shown_segment, wait_for
 
 from terrainlog.store import Store
 
-pytestmark = [
-    pytest.mark.browser,
-    pytest.mark.skipif(
-        chromium_path() is None, reason="needs chromium (apt-get install -y chromium)"
-    ),
-]
-
-
-@pytest.fixture(scope="module")
-def store(tmp_path_factory: pytest.TempPathFactory) -> Path:
-    return simulated_store(tmp_path_factory, "ui-contact")
-
-
-@pytest.fixture(scope="module")
-def server(store: Path) -> Iterator[LabelServer]:
-    with LabelServer(store, "--segments", "contact") as running:
-        yield running
-
-
-@pytest.fixture(scope="module")
-def chromium() -> Iterator[Any]:
-    with browser() as launched:
-        yield launched
+pytestmark = BROWSER_TEST
+SEGMENTS = "contact"  # the conftest `server` serves these
 
 
 def bounds_text(page: Any) -> str:

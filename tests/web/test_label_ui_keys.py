@@ -7,41 +7,19 @@ each test opens its own page with its own author and checks that author's events
 from __future__ import annotations
 
 import time
-from collections.abc import Iterator
 from pathlib import Path
 from typing import Any
 
 import pytest
-from harness import LabelServer, browser, chromium_path, open_ui, press, wait_ready, wait_saved
-from ui_support import events_by, shown_segment, simulated_store
+from harness import LabelServer, open_ui, press, wait_ready, wait_saved
+from ui_support import BROWSER_TEST, events_by, shown_segment
 
 from terrainlog.labels.current import resolve
 from terrainlog.labels.events import read_events
 from terrainlog.store import Store
 
-pytestmark = [
-    pytest.mark.browser,
-    pytest.mark.skipif(
-        chromium_path() is None, reason="needs chromium (apt-get install -y chromium)"
-    ),
-]
-
-
-@pytest.fixture(scope="module")
-def store(tmp_path_factory: pytest.TempPathFactory) -> Path:
-    return simulated_store(tmp_path_factory, "ui-keys")
-
-
-@pytest.fixture(scope="module")
-def server(store: Path) -> Iterator[LabelServer]:
-    with LabelServer(store, "--segments", "patch") as running:
-        yield running
-
-
-@pytest.fixture(scope="module")
-def chromium() -> Iterator[Any]:
-    with browser() as launched:
-        yield launched
+pytestmark = BROWSER_TEST
+SEGMENTS = "patch"  # the conftest `server` serves these
 
 
 def sync_text(page: Any) -> str:

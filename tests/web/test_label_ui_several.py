@@ -5,7 +5,6 @@ survives a server restart."""
 from __future__ import annotations
 
 import time
-from collections.abc import Iterator
 from pathlib import Path
 from typing import Any
 
@@ -14,9 +13,7 @@ import pytest
 from harness import (
     LabelServer,
     blur,
-    browser,
     choose,
-    chromium_path,
     generation,
     input_in_row,
     open_ui,
@@ -24,30 +21,14 @@ from harness import (
     wait_ready,
     wait_saved,
 )
-from ui_support import segment_info, shown_segment, simulated_store, wait_for
+from ui_support import BROWSER_TEST, segment_info, shown_segment, wait_for
 
 from terrainlog.label_ui.claims import SETTLE_S, ClaimBook
 from terrainlog.labels.events import read_events
 from terrainlog.store import Store
 
-pytestmark = [
-    pytest.mark.browser,
-    pytest.mark.skipif(
-        chromium_path() is None, reason="needs chromium (apt-get install -y chromium)"
-    ),
-]
+pytestmark = BROWSER_TEST
 TOKEN = "a-fixed-token-for-the-restart-test"
-
-
-@pytest.fixture(scope="module")
-def store(tmp_path_factory: pytest.TempPathFactory) -> Path:
-    return simulated_store(tmp_path_factory, "ui-several")
-
-
-@pytest.fixture(scope="module")
-def chromium() -> Iterator[Any]:
-    with browser() as launched:
-        yield launched
 
 
 def human_events(store: Path) -> list[dict[str, Any]]:
