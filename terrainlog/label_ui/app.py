@@ -5,11 +5,20 @@ author, queue order and filters, current segment and undo history. Label actions
 through the shared `LabelSession`, which commits to the store before the status line says
 "saved". A poller re-reads the labels table a few times a second and redraws what changed,
 so every browser sees the others' labels within a second.
+
+Besides keys and buttons, a page moves by clicking: a segment's marker on the path, a place
+on the whole-log strip (the segment there opens; the shown segment's mark is never narrower
+than `MIN_MARK_FRACTION` of the strip, so a 0.6 s contact in a 3 min log stays visible),
+or a hit of the queue search (segment id prefix, label or log). A model's suggestion is
+drawn as colour: a band in every plot, in the suggested terrain's colour, as high as the
+model's confidence, and pale markers on the path for segments nobody labelled yet.
 """
 
 from __future__ import annotations
 
 import contextlib
+import html
+import math
 import secrets
 import threading
 import time
@@ -25,13 +34,21 @@ from terrainlog.errors import TerrainlogError
 from terrainlog.label_ui.attach import start_guarded
 from terrainlog.label_ui.claims import ClaimBook
 from terrainlog.label_ui.guard import Guard, new_token
-from terrainlog.label_ui.page import SYNC_LABEL, parse_ack, sync_html
+from terrainlog.label_ui.page import (
+    CURSOR_SYNC,
+    PICK_LABEL,
+    SYNC_LABEL,
+    parse_ack,
+    parse_pick,
+    script_html,
+    sync_html,
+)
 from terrainlog.label_ui.queue import ORDERS, STATES, QueueFilter, SegmentQueue, SegmentRow
 from terrainlog.label_ui.session import Action, LabelSession
 from terrainlog.label_ui.signals import SIGNAL_PALETTE, PlotGroup, plot_groups
-from terrainlog.label_ui.views import LogViews, SegmentWindow
+from terrainlog.label_ui.views import LogViews, SegmentWindow, strip_mark
 
-__all__ = ["POLL_S", "ClientView", "LabelApp", "terrain_colours"]
+__all__ = ["POLL_S", "ClientView", "LabelApp", "suggestion_colour", "terrain_colours"]
 
 POLL_S = 0.25  # how often the labels table is re-read for other writers' events
 RENEW_S = 5.0  # how often this server renews its pages' claims (a lease is claims.LEASE_S)
@@ -58,6 +75,15 @@ HOTKEYS = tuple("123456789")
 COMMAND_KEYS = "npuarzxcvs"  # next, previous, undo, accept, reject, four nudges, save
 NUDGE_S = 0.01  # one boundary key moves an edge this far (at least one sample)
 BRUSH_LABEL = "tlbrush"  # the hidden input a drag on a plot reports its region through
+MIN_MARK_FRACTION = 0.008  # the shown segment's mark on the whole-log strip: at least this
+SEARCH_HITS = 12  # queue search hits listed
+SUGGESTED_SCALE = 0.7  # markers of segments only the model labelled are this much smaller
+COLOUR_LEGEND = (
+    "**Path and markers**: a terrain's colour is a label; pale and small, the model's "
+    "suggestion (paler: less confident); grey: unlabelled; the large marker is the segment "
+    "shown.  \n**Plots**: the amber band is the segment; the coloured band is the model's "
+    "suggestion, as high as its confidence (hover: the model value)."
+)
 
 
 def terrain_colours(terrains: list[str]) -> dict[str, tuple[int, int, int]]:
@@ -66,6 +92,14 @@ def terrain_colours(terrains: list[str]) -> dict[str, tuple[int, int, int]]:
 
 def _hex(rgb: tuple[int, int, int]) -> str:
     return "#{:02x}{:02x}{:02x}".format(*rgb)
+
+
+def suggestion_colour(rgb: tuple[int, int, int], confidence: float) -> tuple[int, int, int]:
+    """A terrain colour paled towards white the less confident the model is (an unknown
+    confidence counts as 0.5): the look of a segment only a model labelled."""
+    sure = 0.5 if not math.isfinite(confidence) else min(max(confidence, 0.0), 1.0)
+    share = 0.25 + 0.6 * sure
+    return tuple(round(255 * (1 - share) + c * share) for c in rgb)  # type: ignore[return-value]
 
 
 class LabelApp:
@@ -167,6 +201,18 @@ class LabelApp:
             if changed:
                 self.labels_changed()
 
+    def add_terrain(self, name: str) -> bool:
+        """Make `name` a terrain of the store's taxonomy (unclassified) unless it is one;
+        True when it was added. Every page's terrain list follows."""
+        added = self.session.add_terrain(name)
+        if name not in self.terrains:
+            self.terrains.append(name)
+            self.colours = terrain_colours(self.terrains)
+            for view in self.clients():
+                with contextlib.suppress(Exception):  # a browser that just left
+                    view.terrains_changed()
+        return added
+
     def labels_changed(self) -> None:
         for view in self.clients():
             with contextlib.suppress(Exception):  # a browser that just left
@@ -194,8 +240,9 @@ class ClientView:
         self._plots: dict[str, _Plot] = {}
         self._markers: dict[str, Any] = {}
         self._channel_boxes: dict[str, Any] = {}
-        self._overview_plot: Any = None
-        self._overview_key: tuple[str, str] | None = None
+        self._overview_plot: Any = None  # the whole-log strip, made with the panels
+        self._band_colour = ""  # the model band's colour in the plots ("" : no suggestion)
+        self._band_height = 0.0  # the model band's height: the suggestion's confidence
         self._marker_looks: dict[str, tuple[tuple[int, int, int], float]] = {}
         self._path_key: tuple[str, bytes] | None = None
         self._nonce = secrets.token_hex(3)  # generations of this view, not of an earlier one
@@ -225,6 +272,7 @@ class ClientView:
                 self.author = gui.add_text("Author", initial_value=app.author)
                 self.progress = gui.add_markdown("")
             with gui.add_folder("Segment"):
+                gui.add_html(script_html())  # the page script, sent once
                 self.sync = gui.add_html(self._sync_html())
                 self.sync_input = gui.add_text(SYNC_LABEL, initial_value="")
                 self.sync_input.on_update(lambda _: self._on_ack())
@@ -264,6 +312,13 @@ class ClientView:
                 )
                 self.goto = gui.add_text("Go to segment", initial_value="", hint="a segment id")
                 self.goto.on_update(lambda _: self._go_to())
+                self.search = gui.add_text(
+                    "Search queue", initial_value="", hint="segment id prefix, label or log"
+                )
+                self.search.on_update(lambda _: self._search())
+                self.search_hits = gui.add_html("")
+                self.pick = gui.add_text(PICK_LABEL, initial_value="")
+                self.pick.on_update(lambda _: self._picked())
             with gui.add_folder("Label options"):
                 self.other = gui.add_dropdown(
                     "Other terrain", tuple(app.terrains), initial_value=app.terrains[0]
@@ -271,6 +326,10 @@ class ClientView:
                 apply = gui.add_button(f"Apply {app.terrains[0]}")
                 apply.on_click(lambda _: self.label(self.other.value))
                 self.other.on_update(lambda _: setattr(apply, "label", f"Apply {self.other.value}"))
+                self.new_terrain = gui.add_text(
+                    "New terrain", initial_value="", hint="a terrain name, e.g. lava"
+                )
+                gui.add_button("Add terrain and label").on_click(lambda _: self.add_terrain())
                 self.run_length = gui.add_number(
                     "Run length", initial_value=1, min=1, max=10_000, step=1
                 )
@@ -289,6 +348,8 @@ class ClientView:
                 self.note = gui.add_text("Note", initial_value="")
             with gui.add_folder("Hotkeys", expand_by_default=False):
                 gui.add_markdown(self._hotkey_help())
+            with gui.add_folder("Colours", expand_by_default=False):
+                gui.add_markdown(COLOUR_LEGEND)
             self.channel_folder = gui.add_folder("Channels", expand_by_default=False)
             keyed = self._keyed
             gui.add_command("Next segment", hotkey="N").on_trigger(keyed(lambda _: self.step(1)))
@@ -328,9 +389,26 @@ class ClientView:
         gui = self.client.gui
         self.signals_panel = gui.add_panel()
         with self.signals_panel.add_tab("Signals"):
-            self.overview_folder = gui.add_folder(
-                "Whole log (click a segment's marker on the path)"
-            )
+            self.overview_folder = gui.add_folder("Whole log (click: open the segment there)")
+            with self.overview_folder:
+                self._overview_plot = gui.add_uplot(
+                    (np.array([0.0, 1.0]), np.full(2, np.nan), np.zeros(2)),
+                    (
+                        {"label": "s"},
+                        {"label": "signal", "stroke": "#1f77b4", "width": 1},
+                        {
+                            "label": "segment",
+                            "stroke": "#d62728",
+                            "fill": "rgba(214,39,40,0.35)",
+                            "scale": "segment",
+                        },
+                    ),
+                    title="Whole log",
+                    scales={"x": {"time": False}, "segment": {"range": [0, 1]}},
+                    cursor={"drag": {"x": False, "y": False}},
+                    height=120,
+                )
+            self.band_legend = gui.add_html("")
             self.plot_folder = gui.add_folder("Segment signals (drag across a plot: zoom all)")
             self.bounds_folder = gui.add_folder("Contact boundaries (drag across a plot: set)")
             with self.bounds_folder:
@@ -397,6 +475,8 @@ class ClientView:
             self.current or "",
             refused=self.ignored_keys,
             brush=brush,
+            strip=self._overview_plot._impl.uuid,
+            suggest=self._band_colour,
         )
 
     def _publish(self) -> None:
@@ -461,12 +541,80 @@ class ClientView:
 
     def _go_to(self) -> None:
         """Open the segment whose id was typed (or pasted) into "Go to segment"."""
-        wanted = self.goto.value.strip()
+        self.open_segment(self.goto.value.strip())
+
+    def open_segment(self, segment_id: str) -> None:
+        """Show `segment_id` (a search hit, a strip click, a typed id), kept in this view's
+        order so N and P go on from it."""
         with self.lock:
-            if wanted in self.app.queue and wanted != self.current:
-                if wanted not in self.order_ids:
-                    self.order_ids.append(wanted)
-                self.show(wanted)
+            if segment_id in self.app.queue and segment_id != self.current:
+                if segment_id not in self.order_ids:
+                    self.order_ids.append(segment_id)
+                self.show(segment_id)
+
+    def _search(self) -> None:
+        """List the queue's segments matching the search (this view's order first)."""
+        query = self.search.value.strip()
+        with self.lock:
+            hits = self.app.queue.search(query, first=self.order_ids) if query else []
+            self.search_hits.content = self._hits_html(query, hits)
+
+    def _hits_html(self, query: str, hits: list[str]) -> str:
+        if not query:
+            return ""
+        if not hits:
+            return f"<div>no segment matches <b>{html.escape(query)}</b></div>"
+        queue = self.app.queue
+        lines = []
+        for segment_id in hits[:SEARCH_HITS]:
+            row = queue.row(segment_id)
+            label = queue.labels.get(segment_id) or "unlabelled"
+            lines.append(
+                f'<div data-tl-segment="{segment_id}" class="tl-hit" style="cursor:pointer;'
+                'padding:1px 0;border-bottom:1px solid #eee">'
+                f"<code>{segment_id}</code> · {html.escape(row.log_name)} · "
+                f"{html.escape(row.kind)} {html.escape(row.member)} · {html.escape(label)}</div>"
+            )
+        more = len(hits) - SEARCH_HITS
+        tail = f"<div>… and {more} more: type more of the id</div>" if more > 0 else ""
+        count = f"<div>{len(hits)} match{'es' if len(hits) > 1 else ''} (click to open)</div>"
+        return f'<div style="font-size:0.85em">{count}{"".join(lines)}{tail}</div>'
+
+    def _picked(self) -> None:
+        """A search hit clicked, or a place on the whole-log strip."""
+        what, fields = parse_pick(self.pick.value)
+        if what == "segment":
+            self.open_segment(fields[0])
+            return
+        if what != "strip":
+            return
+        try:
+            at_s, tolerance_s = float(fields[0]), abs(float(fields[1]))
+        except ValueError:
+            return
+        with self.lock:
+            target = self._segment_at(at_s, tolerance_s)
+            if target is not None:
+                self.open_segment(target)
+
+    def _segment_at(self, at_s: float, tolerance_s: float) -> str | None:
+        """The segment of the shown log at `at_s` s (or within `tolerance_s` of it): this
+        view's segments before others, the shown leg and detector before others, then the
+        nearest."""
+        if self.current is None:
+            return None
+        shown = self.app.queue.row(self.current)
+        rate = self.app.views.log(shown.log_id).rate_hz
+        in_view = set(self.order_ids)
+
+        def rank(r: SegmentRow) -> tuple[float, ...]:
+            lo, hi = r.start_index / rate, r.end_index / rate
+            gap = max(lo - at_s, at_s - hi, 0.0)
+            other = (r.member, r.detector) != (shown.member, shown.detector)
+            return (gap > tolerance_s, r.segment_id not in in_view, other, gap)
+
+        near = [r for r in self.app.queue.of_log(shown.log_id) if rank(r)[0] is False]
+        return min(near, key=rank).segment_id if near else None
 
     def _done_since_open(self, segment_id: str) -> bool:
         """Labelled by anyone after this page opened, or cleared by a person (a rejected or
@@ -527,6 +675,34 @@ class ClientView:
             return True
 
     # ---------------------------------------------------------------- labelling
+    def add_terrain(self) -> None:
+        """Label the segment with the terrain typed into "New terrain", adding it to the
+        store's taxonomy first when it is new; a name the taxonomy cannot take is refused
+        with the taxonomy's own message."""
+        name = self.new_terrain.value.strip()
+        with self.lock:
+            if not name:
+                self._say("Not saved: type a terrain name into New terrain first.", error=True)
+                return
+            if self._author() is None or self.current is None:
+                return
+            try:
+                added = self.app.add_terrain(name)
+            except TerrainlogError as exc:
+                self._say(f"Not saved: {exc}", error=True)
+                return
+            self.label(name)
+            if added and self.status.content.startswith("Saved"):
+                self._say(
+                    f"{self.status.content} · {name} added to the taxonomy as unclassified "
+                    f"(`terrainlog labels taxonomy add {name} --class CLASS` gives it a class)"
+                )
+
+    def terrains_changed(self) -> None:
+        """The taxonomy grew: the Other terrain dropdown lists every terrain."""
+        with self.lock:
+            self.other.options = tuple(self.app.terrains)
+
     def _author(self) -> str | None:
         name = self.author.value.strip()
         if not name:
@@ -646,7 +822,7 @@ class ClientView:
         for channel, plot in self._plots.items():
             times, values = self._plot_data[channel]
             inside = ((times >= low) & (times < high)).astype(np.float64)
-            plot.handle.data = (times, *values, inside)
+            plot.handle.data = (times, *values, inside * self._band_height, inside)
 
     def _show_bounds(self) -> None:
         if self.current is None:
@@ -842,6 +1018,7 @@ class ClientView:
         low = row.start_index / log.rate_hz + self._offset
         high = row.end_index / log.rate_hz + self._offset
         inside = ((times >= low) & (times < high)).astype(np.float64)
+        self._suggest(row)
         self._x0 = float(times[0]) if len(times) else 0.0
         keys = {g.key for g in groups}
         for key in list(self._plots):
@@ -853,7 +1030,25 @@ class ClientView:
             rows = [fields.index(f) for f in group.fields if f in fields]
             chosen = values[rows] if rows else np.full((len(group.fields), len(times)), np.nan)
             self._plot_data[group.key] = (times, chosen)
-            self._draw(group, order, (times, *chosen, inside))
+            self._draw(group, order, (times, *chosen, inside * self._band_height, inside))
+
+    def _suggest(self, row: SegmentRow) -> None:
+        """The model band of the plots for `row`: colour, height and the line above them."""
+        suggestion = self.app.queue.suggestions.get(row.segment_id)
+        if suggestion is None:
+            self._band_colour, self._band_height = "", 0.0
+            self.band_legend.content = ""
+            return
+        label, confidence = suggestion
+        rgb = self.app.colours.get(label, UNLABELLED)
+        self._band_colour = "rgba({},{},{},0.45)".format(*rgb)
+        self._band_height = 0.5 if not math.isfinite(confidence) else max(confidence, 0.02)
+        sure = "confidence unknown" if not math.isfinite(confidence) else f"{confidence:.2f}"
+        self.band_legend.content = (
+            f'<div style="font-size:0.85em">model suggests <span style="background:'
+            f'{_hex(rgb)};color:white;padding:0 4px">{html.escape(label)}</span> ({sure}): '
+            "the coloured band, as high as the confidence</div>"
+        )
 
     def _draw(self, group: PlotGroup, order: int, data: tuple[Any, ...]) -> None:
         """Plot `group`: new data into its chart when it has one with the same series."""
@@ -873,6 +1068,12 @@ class ClientView:
                 }
                 for i, label in enumerate(group.labels)
             ),
+            {  # coloured by the page (data-suggest), its height the model's confidence
+                "label": "model",
+                "stroke": "rgba(0,0,0,0)",
+                "fill": "rgba(0,0,0,0)",
+                "scale": "segment",
+            },
             {
                 "label": "segment",
                 "stroke": "rgba(0,0,0,0)",
@@ -887,52 +1088,33 @@ class ClientView:
                 title=group.key,
                 scales={"x": {"time": False}, "segment": {"range": [0, 1]}},
                 axes=({"label": "s since the log's start"}, {"label": group.unit}),
-                cursor={"drag": {"x": True, "y": False, "setScale": False}},
+                cursor={
+                    "drag": {"x": True, "y": False, "setScale": False},
+                    "sync": {"key": CURSOR_SYNC},  # one crosshair across the plots
+                },
                 height=PLOT_HEIGHT,
                 order=order,
             )
         self._plots[group.key] = _Plot(group.labels, handle)
 
     def _update_overview(self, row: SegmentRow) -> None:
+        """The whole-log strip: the log's first plotted channel, the segment marked (never
+        narrower than MIN_MARK_FRACTION of the log); its data updated in place."""
         channels = self._channels_for(row) or self.app.views.channels(row.log_id)
         if not channels:
             return
         overview = self.app.views.overview(row.log_id, channels[0])
         log = self.app.views.log(row.log_id)
         lo, hi = row.start_index / log.rate_hz, row.end_index / log.rate_hz
-        marked = ((overview.times_s >= lo) & (overview.times_s <= hi)).astype(np.float64)
-        data = (overview.times_s, overview.values, marked)
+        marked = strip_mark(overview.times_s, lo, hi, MIN_MARK_FRACTION * overview.duration_s)
         with self.lock:
             if self.current != row.segment_id:
                 return
-            handle = self._overview_plot
-            title = (
-                f"{row.log_name}: {overview.channel}/{overview.field}, {overview.duration_s:.1f} s"
+            self._overview_plot.data = (overview.times_s, overview.values, marked)
+            self._overview_plot.title = (
+                f"{row.log_name}: {overview.channel}/{overview.field}, "
+                f"{overview.duration_s:.1f} s (click: open the segment there)"
             )
-            if handle is not None and self._overview_key == (row.log_id, overview.channel):
-                handle.data = data
-                handle.title = title
-                return
-            if handle is not None:
-                handle.remove()
-            with self.overview_folder:
-                self._overview_plot = self.client.gui.add_uplot(
-                    data,
-                    (
-                        {"label": "s"},
-                        {"label": overview.field, "stroke": "#1f77b4", "width": 1},
-                        {
-                            "label": "segment",
-                            "stroke": "#d62728",
-                            "fill": "rgba(214,39,40,0.3)",
-                            "scale": "segment",
-                        },
-                    ),
-                    title=title,
-                    scales={"x": {"time": False}, "segment": {"range": [0, 1]}},
-                    height=120,
-                )
-            self._overview_key = (row.log_id, overview.channel)
 
     def _update_bounds(self, row: SegmentRow) -> None:
         log = self.app.views.log(row.log_id)
@@ -1014,15 +1196,26 @@ class ClientView:
 
         return clicked
 
+    def _marker_look(self, segment_id: str, shown: bool) -> tuple[tuple[int, int, int], float]:
+        """(colour, scale) of a segment's marker: its label's colour; else, pale and small,
+        the model's suggestion; else grey. The shown segment's marker is large."""
+        queue = self.app.queue
+        label = queue.labels.get(segment_id)
+        suggestion = queue.suggestions.get(segment_id)
+        if label:
+            colour, scale = self.app.colours.get(label, UNLABELLED), 1.0
+        elif suggestion is not None and suggestion[0] in self.app.colours:
+            colour = suggestion_colour(self.app.colours[suggestion[0]], suggestion[1])
+            scale = SUGGESTED_SCALE
+        else:
+            colour, scale = UNLABELLED, 1.0
+        return colour, 2.5 if shown else scale
+
     def _colour_scene(self, row: SegmentRow) -> None:
         """Colour markers and path by label; only what changed is sent to the browser."""
         labels = self.app.queue.labels
         for segment_id, marker in self._markers.items():
-            label = labels.get(segment_id)
-            look = (
-                self.app.colours.get(label, UNLABELLED) if label else UNLABELLED,
-                2.5 if segment_id == row.segment_id else 1.0,
-            )
+            look = self._marker_look(segment_id, segment_id == row.segment_id)
             if self._marker_looks.get(segment_id) != look:
                 marker.color, marker.scale = look
                 self._marker_looks[segment_id] = look

@@ -1,9 +1,10 @@
 """The page side of the labelling UI: keys that act only on a segment whose plots are drawn.
 
 viser 1.1.1 sends hotkeys to the server as they come, auto-repeat included, and has no way
-to say when a plot is drawn. The UI adds a small script to the page (run once, from an
-`add_html` element: the page is served by this server, the script is a constant of this
-module and carries no user text) that:
+to say when a plot is drawn. The UI adds a small script to the page (`script_html`, sent
+once per page in an `add_html` element of its own: the page is served by this server, the
+script is a constant of this module and carries no user text; the sync element it reads,
+`sync_html`, carries data only, so each switch sends a few hundred bytes) that:
 
 - drops auto-repeated key presses (`KeyboardEvent.repeat`) before viser sees them;
 - reads the sync element's `data-gen` (a new value each time the server shows a segment or
@@ -16,6 +17,13 @@ module and carries no user text) that:
   them, and the sync element shows "drawing… N keys ignored";
 - hooks each plot's drag selection: for a contact it reports the region (the boundaries)
   through the hidden brush input, otherwise it zooms every plot to it (double-click: back);
+  the plots share one crosshair through uPlot's cursor sync (`CURSOR_SYNC`, set by the
+  server in each plot's options);
+- colours the "model" band of every plot in the suggested terrain's colour (`data-suggest`;
+  the band's height is the model's confidence);
+- reports a click on the whole-log strip (`data-strip`, the strip's plot id) as the time
+  clicked and a tolerance of a few pixels, and a click on a queue search hit
+  (`data-tl-segment`) as that segment, through the hidden pick input (`PICK_LABEL`);
 - keeps the author in the page address (`?author=NAME`, via `history.replaceState`) and,
   after a reload or a reconnect, puts that name back into the Author field.
 
@@ -30,9 +38,20 @@ import html
 import json
 from collections.abc import Sequence
 
-__all__ = ["SYNC_LABEL", "parse_ack", "sync_html"]
+__all__ = [
+    "CURSOR_SYNC",
+    "PICK_LABEL",
+    "SYNC_LABEL",
+    "parse_ack",
+    "parse_pick",
+    "script_html",
+    "sync_html",
+]
 
 SYNC_LABEL = "tlsync"  # the hidden text input the page acknowledges through
+PICK_LABEL = "tlpick"  # the hidden text input strip clicks and search hits come through
+CURSOR_SYNC = "tl-signals"  # uPlot's cursor sync key shared by the segment's plots
+STRIP_TOLERANCE_PX = 8  # a click on the strip this close to a segment opens it
 
 _SCRIPT = r"""
 (function () {
@@ -135,6 +154,46 @@ _SCRIPT = r"""
       if (xs && xs.length) c.setScale("x", {min: xs[0], max: xs[xs.length - 1]});
     });
   }
+  function pick(value) {
+    var input = rowInput("tlpick");
+    if (!input) return;
+    tl.picks = (tl.picks || 0) + 1;
+    setInput(input, value + "|" + tl.picks);
+  }
+  document.addEventListener("click", function (e) {
+    var hit = e.target && e.target.closest ? e.target.closest("[data-tl-segment]") : null;
+    if (!hit) return;
+    e.preventDefault();
+    pick("segment|" + hit.getAttribute("data-tl-segment"));
+  }, true);
+  function hookStrip(s) {
+    var reg = (window.__viserTestpoints || {}).uplots || {};
+    var tp = reg[s.dataset.strip || ""];
+    if (!tp || !tp.chart || tp.chart.__tlStrip) return;
+    var u = tp.chart;
+    u.__tlStrip = true;
+    u.over.style.cursor = "pointer";
+    u.over.addEventListener("click", function (e) {
+      var x = e.clientX - u.over.getBoundingClientRect().left;
+      var t = u.posToVal(x, "x");
+      var tol = Math.abs(u.posToVal(x + STRIP_TOLERANCE_PX, "x") - t);
+      pick("strip|" + t + "|" + tol);
+    });
+  }
+  function colourBands(s) {
+    var colour = s.dataset.suggest || "";
+    charts(s).forEach(function (u) {
+      if (u.__tlSuggest === colour) return;
+      var fill = colour || "rgba(0,0,0,0)";
+      for (var i = 1; i < u.series.length; i++) {
+        if (u.series[i].label !== "model") continue;
+        u.series[i].fill = function () { return fill; };
+        u.series[i].stroke = function () { return fill; };
+      }
+      u.__tlSuggest = colour;
+      u.redraw(false);
+    });
+  }
   function hookPlots(s) {
     charts(s).forEach(function (u) {
       if (u.__tl) return;
@@ -149,11 +208,15 @@ _SCRIPT = r"""
     var row = rowOf("tlsync");
     var input = row ? row.querySelector("input") : null;
     if (row && row.style.display !== "none") row.style.display = "none";
-    var brushRow = rowOf("tlbrush");
-    if (brushRow && brushRow.style.display !== "none") brushRow.style.display = "none";
+    ["tlbrush", "tlpick"].forEach(function (label) {
+      var hidden = rowOf(label);
+      if (hidden && hidden.style.display !== "none") hidden.style.display = "none";
+    });
     keepAuthor();
     if (s) {
       hookPlots(s);
+      hookStrip(s);
+      colourBands(s);
       var gen = s.dataset.gen || "";
       if (gen !== tl.gen) {
         tl.gen = gen; tl.pending = false; tl.seen += 1; frames = 0; tl.genAt = performance.now();
@@ -176,6 +239,13 @@ _SCRIPT = r"""
 """
 
 
+def script_html() -> str:
+    """The element that runs the page script once (sent once per page, never again)."""
+    code = _SCRIPT.replace("STRIP_TOLERANCE_PX", str(STRIP_TOLERANCE_PX)).replace("\n", " ")
+    script = html.escape(code, quote=True)
+    return f'<img src="data:," alt="" style="display:none" onerror="{script}">'
+
+
 def sync_html(
     gen: str,
     x0: float,
@@ -185,20 +255,34 @@ def sync_html(
     *,
     refused: int = 0,
     brush: bool = False,
+    strip: str = "",
+    suggest: str = "",
 ) -> str:
-    """The sync element: what the page must have drawn before keys act, and the script;
-    `refused` counts the keys the server ignored (they slipped past the script); with
-    `brush`, a drag across a plot sets the boundaries (else it zooms every plot)."""
-    script = html.escape(_SCRIPT.replace("\n", " "), quote=True)
+    """The sync element: what the page must have drawn before keys act; `refused` counts
+    the keys the server ignored (they slipped past the script); with `brush`, a drag across
+    a plot sets the boundaries (else it zooms every plot); `strip` is the whole-log strip's
+    plot id, `suggest` the colour of the model band (empty: no suggestion)."""
     return (
         f'<div id="tl-sync" data-gen="{html.escape(gen)}" data-x0="{json.dumps(float(x0))}" '
         f'data-plots="{html.escape(",".join(plots))}" data-keys="{html.escape(keys)}" '
         f'data-segment="{html.escape(segment)}" data-refused="{int(refused)}" '
-        f'data-brush="{int(brush)}" '
+        f'data-brush="{int(brush)}" data-strip="{html.escape(strip)}" '
+        f'data-suggest="{html.escape(suggest)}" '
         'style="font-size:0.85em;padding:2px 0">'
-        '<span class="tl-state">…</span>'
-        f'<img src="data:," alt="" style="display:none" onerror="{script}"></div>'
+        '<span class="tl-state">…</span></div>'
     )
+
+
+def parse_pick(value: str) -> tuple[str, list[str]]:
+    """(what, its fields) from the pick input: ("segment", [ID]) for a search hit,
+    ("strip", [TIME_S, TOLERANCE_S]) for a click on the whole-log strip; the page's
+    trailing click counter is dropped. ("", []) for anything else."""
+    parts = value.split("|")
+    if len(parts) == 3 and parts[0] == "segment":
+        return "segment", [parts[1]]
+    if len(parts) == 4 and parts[0] == "strip":
+        return "strip", parts[1:3]
+    return "", []
 
 
 def parse_ack(value: str) -> tuple[str, str, str]:

@@ -3,14 +3,20 @@
 A `SegmentQueue` holds one row per segment (log, kind, member, bounds, source label) and the
 labels the UI shows beside it: the current label under the `latest` rule (human and source
 events, what training uses) and the latest model suggestion with its confidence. It orders
-and filters the rows for the UI and counts progress. `refresh_labels` re-reads the labels
-table; nothing here writes.
+and filters the rows for the UI, finds segments by id prefix, label or log (`search`), and
+counts progress. `refresh_labels` re-reads the labels table; nothing here writes.
+
+A segment that took far longer than its kind usually takes in its log (`STANDING_FACTOR`
+times the median: a distance patch of a robot standing still, 43 s for 0.3 m) is "standing
+still" and comes after the other unlabelled segments in the default order: it is rarely
+worth a labeller's first look.
 """
 
 from __future__ import annotations
 
 import json
 from collections import Counter
+from collections.abc import Sequence
 from dataclasses import dataclass, field
 from typing import Any
 
@@ -24,6 +30,7 @@ from terrainlog.store import Store
 
 __all__ = [
     "ORDERS",
+    "STANDING_FACTOR",
     "STATES",
     "QueueError",
     "QueueFilter",
@@ -42,6 +49,7 @@ ORDERS = {
 }
 STATES = ("all", "unlabelled", "labelled")
 ALL = "all"
+STANDING_FACTOR = 5.0  # a segment this many times its kind's median duration stands still
 
 
 class QueueError(TerrainlogError):
@@ -132,6 +140,7 @@ class SegmentQueue:
 
     def __post_init__(self) -> None:
         self._position = {row.segment_id: i for i, row in enumerate(self.rows)}
+        self.standing = _standing_still(self.rows)
 
     def add(self, row: SegmentRow, after: str | None = None) -> None:
         """A new segment (a corrected contact), placed after `after` in the base order; one
@@ -141,6 +150,7 @@ class SegmentQueue:
         at = self._position[after] + 1 if after in self._position else len(self.rows)
         self.rows.insert(at, row)
         self._position = {r.segment_id: i for i, r in enumerate(self.rows)}
+        self.standing = _standing_still(self.rows)
 
     def __len__(self) -> int:
         return len(self.rows)
@@ -186,6 +196,27 @@ class SegmentQueue:
         if where.state == "unlabelled":  # work left: a cleared (reviewed) segment is done
             return row.segment_id not in self.labels and row.segment_id not in self.cleared
         return where.state == ALL or row.segment_id in self.labels
+
+    def search(self, query: str, first: Sequence[str] = (), limit: int | None = None) -> list[str]:
+        """Segments matching `query`: an id prefix, a label (current, source or the model's),
+        or part of a log name (case ignored); those in `first` (a view's order) lead, in
+        its order, then the rest in the base order; at most `limit` (None: all)."""
+        wanted = query.strip().lower()
+        if not wanted:
+            return []
+        rank = {s: i for i, s in enumerate(first)}
+        hits = [r for r in self.rows if self._matches(r, wanted)]
+        hits.sort(key=lambda r: rank.get(r.segment_id, len(rank) + self._position[r.segment_id]))
+        return [r.segment_id for r in hits[:limit]]
+
+    def _matches(self, row: SegmentRow, wanted: str) -> bool:
+        suggestion = self.suggestions.get(row.segment_id)
+        labels = {self.labels.get(row.segment_id), row.source_label, suggestion and suggestion[0]}
+        return (
+            row.segment_id.startswith(wanted)
+            or wanted in {str(label).lower() for label in labels if label}
+            or wanted in row.log_name.lower()
+        )
 
     def following(self, segment_id: str, count: int) -> list[str]:
         """`segment_id` and the next `count - 1` segments of its log, kind and member, in
@@ -248,7 +279,7 @@ def _time_key(queue: SegmentQueue, row: SegmentRow) -> tuple[Any, ...]:
 
 def _unlabelled_key(queue: SegmentQueue, row: SegmentRow) -> tuple[Any, ...]:
     done = row.segment_id in queue.labels or row.segment_id in queue.cleared
-    return (done, *_time_key(queue, row))
+    return (done, row.segment_id in queue.standing, *_time_key(queue, row))
 
 
 def _source_key(queue: SegmentQueue, row: SegmentRow) -> tuple[Any, ...]:
@@ -280,6 +311,20 @@ _ORDER_KEYS = {
     "least confident": _confidence_key,
     "disagreements": _conflict_key,
 }
+
+
+def _standing_still(rows: Sequence[SegmentRow]) -> set[str]:
+    """Segments lasting over STANDING_FACTOR times the median of their log, kind and detector:
+    the robot stood still through a distance patch (a window, fixed in time, never does)."""
+    groups: dict[tuple[str, str, str], list[SegmentRow]] = {}
+    for row in rows:
+        groups.setdefault((row.log_id, row.kind, row.detector), []).append(row)
+    standing: set[str] = set()
+    for group in groups.values():
+        durations = np.array([r.end_ns - r.start_ns for r in group], dtype=np.float64)
+        limit = STANDING_FACTOR * float(np.median(durations))
+        standing.update(r.segment_id for r, d in zip(group, durations, strict=True) if d > limit)
+    return standing
 
 
 def _rows(segments: pa.Table, names: dict[str, str]) -> list[SegmentRow]:

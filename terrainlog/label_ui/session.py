@@ -32,7 +32,7 @@ from typing import Any
 from terrainlog.errors import TerrainlogError
 from terrainlog.label_ui.queue import SegmentQueue, SegmentRow
 from terrainlog.labels.events import LabelEvent, commit_events, event_problems, event_rows
-from terrainlog.labels.taxonomy import Taxonomy, ensure_taxonomy
+from terrainlog.labels.taxonomy import Taxonomy, add_terrains, ensure_taxonomy
 from terrainlog.segment.run import SegmentRow as StoredRow
 from terrainlog.segment.run import segment_id_of
 from terrainlog.store import Store
@@ -88,6 +88,9 @@ class LabelSession:
     ) -> Action:
         """Label every segment of `segment_ids` with terrain `label`."""
         problem = self.taxonomy.check_label(label)
+        if problem:  # another writer may have added it since: look again once
+            self.taxonomy = ensure_taxonomy(self.store)
+            problem = self.taxonomy.check_label(label)
         if problem:
             raise SessionError(problem)
         events = [
@@ -95,6 +98,18 @@ class LabelSession:
             for s in segment_ids
         ]
         return self._commit("label", events)
+
+    def add_terrain(self, name: str) -> bool:
+        """Add terrain `name` to the store's taxonomy (unclassified, or the builtin's class
+        for a name the builtin knows) unless it has it; True when it was added. A name that
+        cannot be a terrain is a `TaxonomyError` naming the taxonomy file."""
+        with self._lock:
+            self.taxonomy = ensure_taxonomy(self.store)
+            if name in self.taxonomy.terrains:
+                return False
+            add_terrains(self.store, [name])
+            self.taxonomy = ensure_taxonomy(self.store)
+            return True
 
     def undo(self, action: Action, author: str) -> Action:
         """Put back the labels `action` replaced, as new events (history stays)."""

@@ -34,6 +34,7 @@ __all__ = [
     "RobotPath",
     "SegmentWindow",
     "reduce_minmax",
+    "strip_mark",
 ]
 
 F64 = npt.NDArray[np.float64]
@@ -102,6 +103,17 @@ def reduce_minmax(times: F64, values: F64, points: int) -> tuple[F64, F64]:
     out_v = np.empty((values.shape[0], 2 * points))
     out_v[:, 0::2], out_v[:, 1::2] = low, high
     return out_t, out_v
+
+
+def strip_mark(times: F64, low: float, high: float, min_width: float) -> F64:
+    """1.0 where `times` fall in [low, high] widened about its centre to at least
+    `min_width` (so a short segment stays visible on a long strip), else 0.0; at least the
+    one point nearest the centre is marked."""
+    centre, half = (low + high) / 2, max(high - low, min_width) / 2
+    marked = ((times >= centre - half) & (times <= centre + half)).astype(np.float64)
+    if len(times) and not marked.any():
+        marked[int(np.argmin(np.abs(times - centre)))] = 1.0
+    return marked
 
 
 class LogViews:
