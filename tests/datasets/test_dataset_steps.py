@@ -17,7 +17,15 @@ from dataset_helpers import append_labels, label_event, sample_store
 
 from terrainlog.datasets import DatasetError, DatasetSpec, create_dataset, load_dataset
 from terrainlog.datasets.describe import describe
-from terrainlog.datasets.steps import NO_LABEL, SOURCE_CHANNEL, run_sequences
+from terrainlog.datasets.steps import (
+    NO_LABEL,
+    SOURCE_CHANNEL,
+    StepTruth,
+    run_sequences,
+    truth_label_events,
+    truth_step_labels,
+)
+from terrainlog.labels.events import append_events
 from terrainlog.segment.spec import WindowSpec
 from terrainlog.segment.stored import segment_stored
 from terrainlog.store import Store
@@ -200,3 +208,94 @@ def test_runs_need_step_targets(root: Path) -> None:
     data = load_dataset(store, create_dataset(store, "plain", spec).version.ref)
     with pytest.raises(DatasetError, match="need step targets"):
         run_sequences(data)
+
+
+# --- the simulator's per-sample truth as the label source -----------------------------------
+
+
+@pytest.fixture(scope="module")
+def two_terrain_run(tmp_path_factory: pytest.TempPathFactory) -> tuple[Path, StepTruth, str]:
+    """A SYNTHETIC quadruped walking over asphalt then sand patches (3 m each, 0.5 m/s) in
+    one 30 s run at 50 Hz, ingested; its 2.56 s windows labelled by the truth's majority."""
+    from terrainlog.cli import main
+    from terrainlog.simulate import load_truth, simulate
+
+    work = tmp_path_factory.mktemp("sim-steps")
+    log = simulate(
+        work / "sim",
+        robot="quadruped",
+        duration_s=30.0,
+        rate_hz=50.0,
+        terrains=["asphalt", "sand"],
+        seed=3,
+        name="two-terrains",
+    )
+    root = work / "store"
+    args = ["ingest", str(log.bag), "--profile", log.profile, "--store", str(root)]
+    assert main([*args, "--no-progress", "--jobs", "1"]) == 0
+    truth = load_truth(log)
+    step_truth = StepTruth(truth.time_ns, truth.terrain)
+    store = Store.open(root)
+    (name,) = [r["name"] for r in store.logs_table().to_pylist()]
+    windows = [r for r in store.segments_table().to_pylist() if r["kind"] == "window"]
+    events = truth_label_events(store, windows, {name: step_truth})
+    assert len(events) == len(windows) and {e.label for e in events} == {"asphalt", "sand"}
+    append_events(store, events)
+    return root, step_truth, name
+
+
+def test_simulator_truth_labels_switch_where_the_simulator_switched(
+    two_terrain_run: tuple[Path, StepTruth, str],
+) -> None:
+    root, truth, name = two_terrain_run
+    store = Store.open(root)
+    spec = DatasetSpec(
+        kind="window",
+        filters=("param.length_s == 2.56",),
+        channels=("taxels",),
+        folds=1,
+        targets="step",
+    )
+    data = load_dataset(store, create_dataset(store, "sim", spec).version.ref)
+    labelled = truth_step_labels(store, data, {name: truth})
+    assert labelled.step_y is not None and data.step_y is not None
+    switches = np.flatnonzero(truth.labels[1:] != truth.labels[:-1]) + 1
+    assert len(switches) >= 3  # asphalt, sand, asphalt, sand ...
+    truth_codes = np.asarray([data.classes.index(t) for t in truth.labels])
+    starts = data.segments.column("start_index").to_numpy()
+    width = data.X.shape[2]
+    straddling = 0
+    for i, start in enumerate(starts.tolist()):
+        assert np.array_equal(labelled.step_y[i], truth_codes[start : start + width])
+        inside = switches[(switches > start) & (switches < start + width)]
+        if len(inside):  # the segment's own label names one terrain for every step
+            straddling += 1
+            assert len(set(data.step_y[i].tolist())) == 1
+            changes = np.flatnonzero(np.diff(labelled.step_y[i])) + 1
+            assert np.array_equal(changes + start, inside)
+    assert straddling >= len(switches)
+    run = run_sequences(labelled)
+    assert len(run) == 1 and run.step_y is not None  # one run, the overlapping windows joined
+    first = int(run.segments.column("start_index")[0].as_py())
+    n = int(run.segments.column("samples")[0].as_py())
+    changes = np.flatnonzero(np.diff(run.step_y[0, :n])) + 1 + first
+    assert np.array_equal(changes, switches[(switches > first) & (switches < first + n)])
+
+
+def test_a_truth_must_name_logs_of_the_version(
+    two_terrain_run: tuple[Path, StepTruth, str],
+) -> None:
+    root, truth, _name = two_terrain_run
+    store = Store.open(root)
+    spec = DatasetSpec(
+        kind="window",
+        channels=("taxels",),
+        folds=1,
+        targets="step",
+        filters=("param.length_s == 2.56",),
+    )
+    data = load_dataset(store, create_dataset(store, "sim", spec).version.ref)
+    with pytest.raises(DatasetError, match="no log named 'elsewhere'"):
+        truth_step_labels(store, data, {"elsewhere": truth})
+    with pytest.raises(DatasetError, match="stamps must increase"):
+        StepTruth(truth.time_ns[::-1].copy(), truth.labels)
