@@ -2,7 +2,8 @@
 
 The index is rebuilt from the logs, segments and labels tables read at the Delta versions the
 dataset recorded, and its sha256 must equal the recorded one; label events appended since do
-not change a version.
+not change a version. A load keeps what it needs of the checked index in the version's index
+cache (index_cache.py), so later loads skip the rebuild.
 """
 
 from __future__ import annotations
@@ -16,10 +17,12 @@ import numpy as np
 import numpy.typing as npt
 import pandas as pd
 import pyarrow as pa
+import pyarrow.compute as pc
 
 from terrainlog.datasets.arrays import DEFAULT_CACHE_BYTES, Layout, read_segments
 from terrainlog.datasets.catalog import Catalog
 from terrainlog.datasets.index import DatasetIndex, TableVersions, build_index, read_tables
+from terrainlog.datasets.index_cache import LOAD_COLUMNS, load_cached, store_cached
 from terrainlog.datasets.model import DatasetError, DatasetVersion
 from terrainlog.store import Store
 
@@ -120,8 +123,12 @@ def load_index(store: Store | str | Path, ref: str) -> tuple[DatasetVersion, Dat
     checked against the recorded sha256."""
     opened = _store(store)
     info = Catalog(opened).resolve(ref)
+    return info, _rebuilt_index(opened, info)
+
+
+def _rebuilt_index(store: Store, info: DatasetVersion) -> DatasetIndex:
     versions = TableVersions(info.logs_version, info.segments_version, info.labels_version)
-    index = build_index(read_tables(opened, versions), info.spec)
+    index = build_index(read_tables(store, versions), info.spec)
     if index.sha256 != info.index_sha256:
         raise DatasetError(
             f"{info.ref}: the index rebuilt from logs v{info.logs_version}, segments "
@@ -129,7 +136,7 @@ def load_index(store: Store | str | Path, ref: str) -> tuple[DatasetVersion, Dat
             f"{index.sha256}, but the version recorded {info.index_sha256}; the tables' "
             "history or the selection code changed, so this version cannot be reproduced"
         )
-    return info, index
+    return index
 
 
 def load_dataset(
@@ -137,10 +144,40 @@ def load_dataset(
 ) -> Dataset:
     """Dataset version `ref` (NAME@N, NAME@TAG or NAME) with its arrays.
 
-    Logs are read one at a time; `cache_bytes` bounds the decoded channels held at once.
+    The index comes from the version's index cache (index_cache.py) when it holds a checked
+    one, and is rebuilt (and cached) otherwise. Logs are read one at a time; `cache_bytes`
+    bounds the decoded channels held at once.
     """
     opened = _store(store)
-    info, index = load_index(opened, ref)
+    info = Catalog(opened).resolve(ref)
+    if info.spec.targets == "step":  # step labels read the whole frame
+        return _load_rebuilt(opened, info, _rebuilt_index(opened, info), cache_bytes)
+    cached = load_cached(opened, info)
+    if cached is None or cached.table.column_names[: len(SIDE_COLUMNS)] != SIDE_COLUMNS:
+        cached = store_cached(opened, info, _rebuilt_index(opened, info), side_table)
+    layout = Layout(info.channel_names, info.length, info.spec.dtype)
+    values, valid = read_segments(opened, cached.frame(list(_ARRAY_COLUMNS)), layout, cache_bytes)
+    table = cached.table
+    codes = pc.index_in(table.column("label"), value_set=pa.array(cached.classes, pa.string()))
+    return Dataset(
+        info=info,
+        X=values,
+        valid=valid,
+        y=codes.to_numpy().astype(np.int64),
+        classes=cached.classes,
+        groups=np.asarray(table.column("group").to_pylist(), dtype=str),
+        folds=table.column("fold").to_numpy().astype(np.int64),
+        segments=table.drop_columns(list(LOAD_COLUMNS)),
+        channel_names=info.channel_names,
+    )
+
+
+_ARRAY_COLUMNS = ("log_id", "log_name", "object_sha256", "start_index", "end_index")
+
+
+def _load_rebuilt(
+    opened: Store, info: DatasetVersion, index: DatasetIndex, cache_bytes: int
+) -> Dataset:
     layout = Layout(info.channel_names, info.length, info.spec.dtype)
     values, valid = read_segments(opened, index.frame, layout, cache_bytes)
     frame = index.frame
