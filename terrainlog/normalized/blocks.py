@@ -11,6 +11,7 @@ from __future__ import annotations
 import struct
 from dataclasses import dataclass
 from functools import lru_cache
+from typing import Any
 
 import numpy as np
 import numpy.typing as npt
@@ -109,6 +110,20 @@ def _names_bytes(fields: tuple[str, ...], units: tuple[str, ...]) -> bytes:
     return bytes(buffer[_BASE + _HEAD.size :])
 
 
+@lru_cache(maxsize=256)
+def _names_prefix(fields: tuple[str, ...], units: tuple[str, ...]) -> tuple[bytes, int]:
+    """The two string lists and the padding before the values' length, and the position
+    (after the encapsulation header) that length ends at."""
+    names = _names_bytes(fields, units)
+    at = _HEAD.size + len(names)
+    pad = -at % 4
+    return names + _ZEROS[pad], at + pad + 4
+
+
+_CDR_LE = b"\x00\x01\x00\x00"
+_ZEROS = tuple(b"\0" * n for n in range(8))
+
+
 def encode_block(
     values: npt.NDArray[np.float64],
     valid: npt.NDArray[np.uint8],
@@ -119,31 +134,35 @@ def encode_block(
     fields: tuple[str, ...],
     units: tuple[str, ...],
 ) -> bytes:
-    """A SampleBlock as little-endian CDR, byte for byte what rosbags would write."""
+    """A SampleBlock as little-endian CDR, byte for byte what rosbags would write; the
+    arrays' bytes are joined in without an intermediate copy."""
     count = int(valid.shape[0])
-    buffer = bytearray(b"\x00\x01\x00\x00")
-    buffer.extend(_HEAD.pack(clock_start_ns, rate_hz, first_index, count))
-    buffer.extend(_names_bytes(fields, units))
+    prefix, at = _names_prefix(fields, units)
     flat = np.ascontiguousarray(values, dtype="<f8").reshape(-1)
-    _pad(buffer, 4)
-    buffer.extend(_U32.pack(flat.size))
+    parts: list[Any] = [
+        _CDR_LE,
+        _HEAD.pack(clock_start_ns, rate_hz, first_index, count),
+        prefix,
+        _U32.pack(flat.size),
+    ]
     if flat.size:
-        _pad(buffer, 8)
-        buffer.extend(flat.tobytes())
-    _pad(buffer, 4)
-    buffer.extend(_U32.pack(count))
-    buffer.extend(np.ascontiguousarray(valid, dtype=np.uint8).tobytes())
-    return bytes(buffer)
+        pad = -at % 8
+        parts += [_ZEROS[pad], flat.data]
+        at += pad + 8 * flat.size
+    parts += [_ZEROS[-at % 4], _U32.pack(count), np.ascontiguousarray(valid, dtype=np.uint8).data]
+    return b"".join(parts)
 
 
 _SEG_INTS = struct.Struct("<QQqqdd")
+_F64 = struct.Struct("<d")
 
 
-def _encode_string(buffer: bytearray, text: str) -> None:
+def _string_parts(parts: list[Any], at: int, text: str) -> int:
+    """Append a CDR string at position `at` (after the encapsulation header); its end."""
     raw = text.encode()
-    _pad(buffer, 4)
-    buffer.extend(_U32.pack(len(raw) + 1))
-    buffer.extend(raw + b"\0")
+    pad = -at % 4
+    parts += [_ZEROS[pad], _U32.pack(len(raw) + 1), raw, b"\0"]
+    return at + pad + 5 + len(raw)
 
 
 def encode_segment(
@@ -163,13 +182,14 @@ def encode_segment(
 ) -> bytes:
     """A Segment as little-endian CDR, byte for byte what rosbags would write (a tenth of
     its time: an ingest writes thousands of them)."""
-    buffer = bytearray(b"\x00\x01\x00\x00")
+    parts: list[Any] = [_CDR_LE]
+    at = 0
     for text in (segment_id, kind, member):
-        _encode_string(buffer, text)
-    _pad(buffer, 8)
-    buffer.extend(_SEG_INTS.pack(start_index, end_index, start_ns, end_ns, start_m, end_m))
-    _encode_string(buffer, label)
-    _pad(buffer, 8)
-    buffer.extend(struct.pack("<d", purity))
-    _encode_string(buffer, params)
-    return bytes(buffer)
+        at = _string_parts(parts, at, text)
+    pad = -at % 8
+    parts += [_ZEROS[pad], _SEG_INTS.pack(start_index, end_index, start_ns, end_ns, start_m, end_m)]
+    at = _string_parts(parts, at + pad + _SEG_INTS.size, label)
+    pad = -at % 8
+    parts += [_ZEROS[pad], _F64.pack(purity)]
+    _string_parts(parts, at + pad + 8, params)
+    return b"".join(parts)
