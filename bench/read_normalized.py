@@ -15,15 +15,26 @@ the reader could reach, not something terrainlog does).
 
 The goal is at least 5 M samples/s. The figures are printed, never asserted.
 
+A second table reads windows of a long log, as the labelling UI's cold switch does (open the
+file, read every channel over one segment and its context): a 3 h log of 10 one-field
+signals at 200 Hz (21.6 M samples), made once by bench/label_ui.py's maker and kept under
+bench/out/label_ui_cache/. Each window (2.56 s and 1.28 s either side) is read on a freshly
+opened file by terrainlog (chunk and message indexes) and, as the baseline in the same run,
+through the `mcap` reader's `iter_messages` with the same time bounds (what NormalizedLog did
+before). Goal: the UI's cold switch under 200 ms, of which this read is the part that grew
+with the log.
+
     python bench/read_normalized.py                          # store from BorealTC
     python bench/read_normalized.py --source bag --bag-gb 0.2
     python bench/read_normalized.py --store PATH             # an existing store
+    python bench/read_normalized.py --long-only [--long-hours 3] [--windows 20]
 """
 
 from __future__ import annotations
 
 import argparse
 import json
+import os
 import struct
 import tempfile
 import time
@@ -284,6 +295,94 @@ def read_json_mcap(path: Path) -> tuple[int, int]:
 # --------------------------------------------------------------------------- main
 
 
+# --------------------------------------------------------------------------- long log
+
+
+def _window_mcap_reader(log: Any, channels: list[str], lo: int, hi: int) -> int:
+    """The window through mcap's iter_messages (time bounds, file order), decoded with
+    terrainlog's block decoder into arrays: the read path before the chunk-index reader."""
+    from terrainlog.normalized.blocks import BlockDecoder
+
+    decoder, lookback = BlockDecoder(), int(log.resample_info().get("block_samples", 0))
+    out = {c: np.full((len(log.channels[c].fields), hi - lo), np.nan) for c in channels}
+    topics = {f"/terrainlog/{c}": c for c in channels}
+    log._open_file()
+    for _s, channel, message in log._reader.iter_messages(
+        topics=list(topics),
+        starting_at=log._time_of(max(lo - lookback, 0)),
+        ending_before=log._time_of(hi),
+        log_time_order=False,
+    ):
+        block = decoder.decode(message.data)
+        first, count = int(block.first_index), int(block.sample_count)
+        a, b = max(first, lo), min(first + count, hi)
+        if a < b:
+            out[topics[channel.topic]][:, a - lo : b - lo] = block.values[:, a - first : b - first]
+    return sum(v.shape[1] for v in out.values())
+
+
+def long_window_rows(hours: float, windows: int, repeat: int) -> dict[str, Any]:
+    """Cold window reads of the label UI bench's long log: terrainlog against the mcap
+    reader, each window on a freshly opened file; milliseconds per window."""
+    import label_ui
+    from _common import OUT
+
+    from terrainlog.store import Store
+
+    root, made_s = label_ui.make_store(OUT / "label_ui_cache", hours)
+    store = Store.open(root)
+    row = store.logs_table().to_pylist()[0]
+    rate = float(row["rate_hz"])
+    span, context = int(2.56 * rate), int(1.28 * rate)
+    times: dict[str, list[float]] = {"terrainlog": [], "mcap": []}
+    with store.open_log(row) as log:
+        count = log.sample_count
+        channels = [c for c in log.channels if c != "source_label"]
+    starts = np.linspace(context, count - span - context, windows).astype(int).tolist()
+    for _round in range(repeat):
+        for start in starts:
+            lo, hi = start - context, start + span + context
+            for name, taken in times.items():
+                t0 = time.perf_counter()
+                with store.open_log(row) as log:
+                    if name == "terrainlog":
+                        log.read_many(dict.fromkeys(channels), lo, hi)
+                    else:
+                        _window_mcap_reader(log, channels, lo, hi)
+                taken.append(time.perf_counter() - t0)
+    return {
+        "hours": hours,
+        "samples": count * len(channels),
+        "channels": len(channels),
+        "window_samples": hi - lo,
+        "windows": windows,
+        "rounds": repeat,
+        "made_s": made_s,
+        "ms": {k: sorted(1e3 * t for t in v) for k, v in times.items()},
+    }
+
+
+def print_long(long: dict[str, Any]) -> None:
+    def p(values: list[float], q: float) -> float:
+        return values[min(int(q * len(values)), len(values) - 1)]
+
+    base = long["ms"]["mcap"]
+    rows = [
+        (name, p(v, 0.5), p(v, 0.95), max(v), p(base, 0.5) / p(v, 0.5))
+        for name, v in (
+            ("window of a long log: terrainlog (chunk + message index)", long["ms"]["terrainlog"]),
+            ("baseline: the same window via mcap iter_messages", base),
+        )
+    ]
+    print_table(
+        f"window of a long log ({long['hours']:g} h, {long['channels']} channels, "
+        f"{long['samples'] / 1e6:.1f} M samples): open + read {long['window_samples']} samples "
+        f"of every channel, {long['windows']} windows x {long['rounds']} rounds, ms",
+        ["", "median ms", "p95 ms", "max ms", "x faster than mcap"],
+        rows,
+    )
+
+
 def build_store(args: argparse.Namespace, tmp: Path) -> tuple[Path, dict[str, Any]]:
     if args.store is not None:
         return args.store, {"store": str(args.store)}
@@ -314,9 +413,23 @@ def main() -> None:
         "--json-limit", type=int, default=1_000_000, help="samples in the JSON baseline"
     )
     parser.add_argument("--tmp", type=Path, default=Path(tempfile.gettempdir()), help="scratch")
+    parser.add_argument("--long-hours", type=float, default=3.0, help="the long log, hours")
+    parser.add_argument("--windows", type=int, default=20, help="windows of the long log")
+    parser.add_argument("--skip-long", action="store_true", help="no long-log window rows")
+    parser.add_argument("--long-only", action="store_true", help="only the long-log rows")
     args = parser.parse_args()
 
     result: dict[str, Any] = {"machine": machine(), "args": vars(args)}
+    if not args.skip_long:
+        result["long_log_window"] = long = long_window_rows(
+            args.long_hours, args.windows, args.repeat
+        )
+        print_long(long)
+        load = result["machine"]["load_average"][0]
+        print(f"  load average (1 min): {load:.2f} at the start, {os.getloadavg()[0]:.2f} now")
+        if args.long_only:
+            write_json(NAME, result)
+            return
     with tempfile.TemporaryDirectory(prefix="terrainlog-bench-", dir=args.tmp) as scratch:
         tmp = Path(scratch)
         store, result["store"] = build_store(args, tmp)
@@ -376,6 +489,8 @@ def main() -> None:
     )
     for compression, (_t, size) in variants.items():
         print(f"  the files rewritten with {compression} chunks: {size / 1e6:.1f} MB")
+    load = result["machine"]["load_average"][0]
+    print(f"  load average (1 min): {load:.2f} at the start, {os.getloadavg()[0]:.2f} at the end")
     result.update(
         {
             "files": len(paths),
