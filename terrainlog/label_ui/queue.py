@@ -219,19 +219,16 @@ class SegmentQueue:
         )
 
     def following(self, segment_id: str, count: int) -> list[str]:
-        """`segment_id` and the next `count - 1` segments of its log, kind and member, in
-        time order (a run of consecutive patches)."""
+        """`segment_id` and the next `count - 1` segments of its log, kind, member and
+        detector, in time order (a run of consecutive patches)."""
         row = self.row(segment_id)
+        group = (row.log_id, row.kind, row.member, row.detector)
         same = sorted(
-            (
-                r
-                for r in self.rows
-                if (r.log_id, r.kind, r.member) == (row.log_id, row.kind, row.member)
-                and r.start_index >= row.start_index
-            ),
-            key=lambda r: (r.start_index, r.end_index),
+            (r for r in self.rows if (r.log_id, r.kind, r.member, r.detector) == group),
+            key=lambda r: (r.start_index, r.end_index, r.segment_id),
         )
-        return [r.segment_id for r in same[: max(count, 1)]]
+        at = same.index(row)  # the segment itself first, whatever shares its start
+        return [r.segment_id for r in same[at : at + max(count, 1)]]
 
     def of_log(self, log_id: str) -> list[SegmentRow]:
         return [r for r in self.rows if r.log_id == log_id]
