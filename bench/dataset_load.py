@@ -7,7 +7,9 @@ terrainlog.datasets.load_dataset, which rebuilds the index from the tables at th
 Delta versions, checks its sha256 and reads every log once, slicing all its segments.
 
 The first load of the windows runs with no columnar cache (cache/columnar/, built by that
-load: the cold row); the timed loads after it read the caches.
+load: the cold row) and no index cache (cache/datasets/, datasets/index_cache.py); the timed
+loads after it read the caches. A baseline row loads the windows with the version's index
+cache removed before each load (the index rebuilt from the tables, as before the cache).
 
 A sample here is one time step of one segment (segments x samples per segment); its values
 are samples x rows (channel fields). The baselines read the same normalised files with
@@ -111,6 +113,29 @@ def load(root: Path, ref: str, cache_bytes: int) -> tuple[int, int, int]:
     return samples, data.X.size, data.X.nbytes + data.valid.nbytes
 
 
+def without_index_cache(root: Path, ref: str, cache_bytes: int) -> tuple[int, int, int]:
+    """A load with the version's index cache removed first: it rebuilds the index from the
+    tables (and caches it again), as every load did before the index cache."""
+    from terrainlog.datasets.catalog import Catalog
+    from terrainlog.datasets.index_cache import cache_path
+    from terrainlog.store import Store
+
+    store = Store.open(root)
+    cache_path(store, Catalog(store).resolve(ref)).unlink(missing_ok=True)
+    return load(root, ref, cache_bytes)
+
+
+def index_from_cache(root: Path, ref: str) -> int:
+    from terrainlog.datasets.catalog import Catalog
+    from terrainlog.datasets.index_cache import load_cached
+    from terrainlog.store import Store
+
+    store = Store.open(root)
+    cached = load_cached(store, Catalog(store).resolve(ref))
+    assert cached is not None, "the loads before this one cache the index"
+    return cached.table.num_rows
+
+
 def index_only(root: Path, ref: str) -> int:
     from terrainlog.datasets import load_index
 
@@ -190,11 +215,31 @@ def main() -> None:
                     "peak_traced_bytes": peak,
                     "result_bytes": result_bytes,
                 }
+        t_rebuild, (rb_samples, rb_values, _b) = best_of(
+            r, lambda: without_index_cache(root, refs["windows"], 256 << 20)
+        )
+        rows.append(
+            (
+                "baseline: windows, index rebuilt (no index cache)",
+                rb_samples,
+                rb_values,
+                t_rebuild,
+                None,
+            )
+        )
+        runs["windows, index rebuilt"] = {
+            "seconds": t_rebuild,
+            "samples_per_s": rb_samples / t_rebuild,
+        }
         windows = runs["load_dataset windows, cache 256 MiB"]
         w_samples, w_values = windows["samples"], windows["values"]
         t_index, _ = best_of(r, lambda: index_only(root, refs["windows"]))
         t_arrays, _ = best_of(r, arrays_only(root, refs["windows"]))
+        t_cached_index, _ = best_of(r, lambda: index_from_cache(root, refs["windows"]))
         rows.append(("  diag: windows, index rebuilt + hash", w_samples, w_values, t_index, None))
+        rows.append(
+            ("  diag: windows, index from its cache", w_samples, w_values, t_cached_index, None)
+        )
         rows.append(("  diag: windows, arrays only", w_samples, w_values, t_arrays, None))
         rows.append(("baseline: read_all, same files", all_samples, all_values, t_all, None))
         rows.append(("baseline: read_many imu+wheels", many_samples, many_values, t_many, None))
@@ -223,6 +268,8 @@ def main() -> None:
             "files": len(paths),
             "loads": runs,
             "diag_index_s": t_index,
+            "diag_cached_index_s": t_cached_index,
+            "index_rebuilt_s": t_rebuild,
             "diag_arrays_s": t_arrays,
             "read_all": {"seconds": t_all, "samples": all_samples, "values": all_values},
             "read_many_imu_wheels": {

@@ -12,8 +12,8 @@ It is never trusted unchecked, and the checks are cheap: the file starts with th
 the rest of it (a damaged or torn file fails), and the index sha256 is computed again from
 the cached segment ids, labels, groups and folds and must equal the version's (a file of
 another selection fails). A file that fails is removed and the index rebuilt the full way.
-Written under a temporary name and renamed into place. `cache_problems` lists what is wrong
-with every cached file (for `store verify`).
+Written under a temporary name and renamed into place. `cache_problems` and
+`store_cache_problems` list what is wrong with every cached file (for `store verify`).
 """
 
 from __future__ import annotations
@@ -32,13 +32,22 @@ from terrainlog.datasets.index import HASH_HEADER, DatasetIndex, index_sha256
 from terrainlog.datasets.model import DatasetVersion
 from terrainlog.store import Store
 
-__all__ = ["CachedIndex", "cache_path", "cache_problems", "load_cached", "store_cached"]
+__all__ = [
+    "CachedIndex",
+    "cache_path",
+    "cache_problems",
+    "datasets_cache_root",
+    "load_cached",
+    "store_cache_problems",
+    "store_cached",
+]
 
 CACHE_FORMAT = 1
 SUFFIX = ".arrow"
 _DIGEST = 64  # hex sha256 of the payload, then a newline, then the Arrow IPC file
 LOAD_COLUMNS = ("object_sha256",)  # besides the side table's: what the arrays read needs
 _SPLIT = ("segment_id", "label", "group", "fold")
+ORPHAN = "the index cache of no dataset version in the store"
 
 
 @dataclass(frozen=True)
@@ -147,6 +156,15 @@ def store_cached(
     return cached
 
 
+def store_cache_problems(store: Store, *, orphans: bool = True) -> list[tuple[Path, str]]:
+    """`cache_problems` against the store's dataset versions (for `store verify`); `orphans`
+    False leaves out files of no version (the caches of S3 stores share one folder)."""
+    from terrainlog.datasets.catalog import Catalog
+
+    problems = cache_problems(store, Catalog(store).all_versions())
+    return [(p, why) for p, why in problems if orphans or why != ORPHAN]
+
+
 def cache_problems(store: Store, versions: list[DatasetVersion]) -> list[tuple[Path, str]]:
     """(file, problem) of every index cache file that is damaged, or of no version among
     `versions` (the store's), or whose index is not that version's."""
@@ -160,7 +178,7 @@ def cache_problems(store: Store, versions: list[DatasetVersion]) -> list[tuple[P
         payload = _payload(path)
         read = None if payload is None else _read(payload)
         if info is None:
-            problems.append((path, "the index cache of no dataset version in the store"))
+            problems.append((path, ORPHAN))
         elif payload is None:
             problems.append((path, "does not hash to the sha256 it starts with"))
         elif read is None:

@@ -12,7 +12,12 @@ from dataset_helpers import append_labels, label_event, sample_store
 
 from terrainlog.datasets import Dataset, DatasetSpec, create_dataset, load_dataset
 from terrainlog.datasets.catalog import Catalog
-from terrainlog.datasets.index_cache import cache_path, cache_problems, datasets_cache_root
+from terrainlog.datasets.index_cache import (
+    cache_path,
+    cache_problems,
+    datasets_cache_root,
+    store_cache_problems,
+)
 from terrainlog.store import Store
 
 
@@ -87,3 +92,5 @@ def test_a_cache_of_another_selection_is_not_served(root: Path) -> None:
     stray.write_bytes(path_a.read_bytes())
     [(where, problem)] = cache_problems(store, catalog.all_versions())
     assert where == stray and "no dataset version" in problem
+    assert store_cache_problems(store) == [(where, problem)]
+    assert store_cache_problems(store, orphans=False) == []
