@@ -2,6 +2,13 @@
 
 from __future__ import annotations
 
+import os
+import socket
+import subprocess
+import sys
+import time
+import uuid
+from collections.abc import Iterator
 from pathlib import Path
 
 import numpy as np
@@ -15,6 +22,85 @@ pytest_plugins = ["model_fixtures"]  # tests/models' session fixtures (one conft
 REPO = Path(__file__).resolve().parents[1]
 SAMPLE = REPO / "data" / "sample" / "borealtc"
 SHARED_BOREALTC = REPO.parent / "shared" / "data" / "borealtc"
+
+
+S3_ENV = {
+    "AWS_ACCESS_KEY_ID": "testing",
+    "AWS_SECRET_ACCESS_KEY": "testing",
+    "AWS_REGION": "us-east-1",
+    "TERRAINLOG_S3_LEASE_S": "5",  # a killed writer's lease lapses in seconds, not 30
+}
+
+
+@pytest.fixture(scope="session")
+def moto_endpoint(tmp_path_factory: pytest.TempPathFactory) -> Iterator[str]:
+    """A real S3 API on loopback: moto's standalone server on a free port, the environment
+    pointed at it (endpoint, region, credentials, a local cache of its own); stopped at the
+    end of the session and the environment restored."""
+    pytest.importorskip("boto3")
+    pytest.importorskip("moto.server")
+    with socket.socket() as probe:
+        probe.bind(("127.0.0.1", 0))
+        port = probe.getsockname()[1]
+    server = subprocess.Popen(
+        [sys.executable, "-m", "moto.server", "-H", "127.0.0.1", "-p", str(port)],
+        stdout=subprocess.DEVNULL,
+        stderr=subprocess.DEVNULL,
+    )
+    endpoint = f"http://127.0.0.1:{port}"
+    deadline = time.monotonic() + 60
+    while True:
+        try:
+            socket.create_connection(("127.0.0.1", port), timeout=1).close()
+            break
+        except OSError:
+            if server.poll() is not None or time.monotonic() > deadline:
+                server.kill()
+                pytest.fail(f"moto's server did not start on {endpoint}")
+            time.sleep(0.1)
+    env = {
+        **S3_ENV,
+        "AWS_ENDPOINT_URL": endpoint,
+        "TERRAINLOG_S3_CACHE": str(tmp_path_factory.mktemp("s3-cache")),
+    }
+    saved = {k: os.environ.get(k) for k in [*env, "AWS_PROFILE", "AWS_DEFAULT_REGION"]}
+    os.environ.pop("AWS_PROFILE", None)
+    os.environ.update(env)
+    try:
+        yield endpoint
+    finally:
+        for key, value in saved.items():
+            if value is None:
+                os.environ.pop(key, None)
+            else:
+                os.environ[key] = value
+        server.terminate()
+        server.wait(timeout=10)
+
+
+def new_bucket(endpoint: str) -> str:
+    """A fresh, empty bucket on the S3 server at `endpoint`; its name."""
+    import boto3
+
+    name = f"t-{uuid.uuid4().hex[:16]}"
+    boto3.client("s3", endpoint_url=endpoint, region_name="us-east-1").create_bucket(Bucket=name)
+    return name
+
+
+@pytest.fixture
+def s3_bucket(moto_endpoint: str) -> str:
+    """A fresh bucket on the loopback S3 server."""
+    return new_bucket(moto_endpoint)
+
+
+@pytest.fixture(params=["folder", "s3"])
+def store_uri(request: pytest.FixtureRequest, tmp_path: Path) -> str:
+    """Where a new store goes, once for each kind: a folder, and a prefix of a fresh bucket
+    on the loopback S3 server."""
+    if request.param == "folder":
+        return str(tmp_path / "store")
+    endpoint = request.getfixturevalue("moto_endpoint")
+    return f"s3://{new_bucket(endpoint)}/stores/one"
 
 
 @pytest.fixture

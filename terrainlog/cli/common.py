@@ -37,6 +37,7 @@ __all__ = [
     "print_rows",
     "segment_text",
     "store_arg",
+    "store_location_arg",
 ]
 
 Handler = Callable[[argparse.Namespace], int]
@@ -86,13 +87,29 @@ def add_group(commands: Subcommands, name: str, doc: str) -> Subcommands:
 
 
 def store_arg(parser: argparse.ArgumentParser) -> None:
-    """`--store DIR`, defaulting to $TERRAINLOG_STORE or ./terrainlog-store."""
+    """`--store DIR|s3://BUCKET/PREFIX`, defaulting to $TERRAINLOG_STORE or ./terrainlog-store."""
     parser.add_argument(
         "--store",
-        type=Path,
-        default=Path(os.environ.get("TERRAINLOG_STORE", "terrainlog-store")),
-        help="store folder (default: $TERRAINLOG_STORE or ./terrainlog-store)",
+        type=store_location_arg,
+        default=store_location_arg(os.environ.get("TERRAINLOG_STORE", "terrainlog-store")),
+        metavar="STORE",
+        help="store folder or s3://bucket/prefix (S3 or S3-compatible: endpoint, region and "
+        "credentials from the AWS_* variables; default: $TERRAINLOG_STORE or ./terrainlog-store)",
     )
+
+
+def store_location_arg(text: str) -> Any:
+    """A `--store` value: a folder's Path, or an S3 location for an URI (the store package
+    is imported for URIs only, so that `--help` stays fast). A malformed URI stays a string:
+    opening it raises the error that names it (exit 1)."""
+    if "://" not in text:
+        return Path(text)
+    from terrainlog.store.files import store_location
+
+    try:
+        return store_location(text)
+    except TerrainlogError:
+        return text
 
 
 def param_arg(parser: argparse.ArgumentParser, help: str) -> None:

@@ -14,6 +14,10 @@ file, `<store>/ui/claims/<segment_id>.json`:
   more, so that every other server has polled the labels table (and seen a label just
   saved on it) before its pages may be sent there; a killed server's claims lapse by
   themselves;
+- on an S3 store the claims are objects under `<store>/ui/claims/` in the bucket, shared by
+  servers on any machine; instead of the lock, each change is one conditional PUT (or
+  DELETE) on the ETag the change was decided on (If-Match; If-None-Match for a new claim),
+  so that of two servers taking one segment at once exactly one wins;
 - advisory: claims steer the queue (each page is sent to segments nobody holds); they
   never stop a label from being saved, and the labels table stays the only record of work.
 """
@@ -30,14 +34,16 @@ from collections.abc import Iterable, Iterator
 from dataclasses import dataclass
 from pathlib import Path
 
+from terrainlog.store.files import BucketPath, StorePath, store_location
+
 __all__ = ["LEASE_S", "SETTLE_S", "Claim", "ClaimBook", "claims_folder"]
 
 LEASE_S = 30.0
 SETTLE_S = 5.0  # many label-table polls (every 0.25 s), even on a loaded machine
 
 
-def claims_folder(store_root: Path) -> Path:
-    return Path(store_root) / "ui" / "claims"
+def claims_folder(store_root: str | StorePath) -> StorePath:
+    return store_location(store_root) / "ui" / "claims"
 
 
 @dataclass(frozen=True)
@@ -54,7 +60,7 @@ class Claim:
 class ClaimBook:
     """The claims of one store, as one server takes, renews and releases them."""
 
-    def __init__(self, store_root: Path, lease_s: float = LEASE_S) -> None:
+    def __init__(self, store_root: str | StorePath, lease_s: float = LEASE_S) -> None:
         self.folder = claims_folder(store_root)
         self.folder.mkdir(parents=True, exist_ok=True)
         self.lease_s = lease_s
@@ -62,6 +68,7 @@ class ClaimBook:
 
     @contextlib.contextmanager
     def _locked(self) -> Iterator[None]:
+        assert isinstance(self.folder, Path)
         with self._mutex, (self.folder / ".lock").open("a") as handle:
             fcntl.flock(handle, fcntl.LOCK_EX)
             try:
@@ -69,23 +76,18 @@ class ClaimBook:
             finally:
                 fcntl.flock(handle, fcntl.LOCK_UN)
 
-    def _path(self, segment_id: str) -> Path:
+    def _path(self, segment_id: str) -> StorePath:
         return self.folder / f"{segment_id}.json"
 
-    def _read(self, path: Path) -> Claim | None:
+    def _read(self, path: StorePath) -> Claim | None:
         try:
-            data = json.loads(path.read_text())
-            return Claim(
-                str(data["segment_id"]),
-                str(data["holder"]),
-                str(data.get("author", "")),
-                float(data["expires"]),
-            )
-        except (OSError, ValueError, KeyError, TypeError):
-            return None  # gone meanwhile, or not a claim: nobody holds it
+            return _parse(path.read_text())
+        except (OSError, UnicodeDecodeError):
+            return None  # gone meanwhile: nobody holds it
 
     def _write(self, claim: Claim) -> None:
         path = self._path(claim.segment_id)
+        assert isinstance(path, Path)
         temporary = path.with_name(f".{path.name}.{os.getpid()}.{threading.get_ident()}")
         with temporary.open("w") as handle:  # no fsync: a claim lost in a crash just lapses
             json.dump(claim.__dict__, handle)
@@ -94,6 +96,8 @@ class ClaimBook:
     def take(self, segment_id: str, holder: str, author: str) -> Claim | None:
         """Claim `segment_id` for `holder`; None when another holder's claim is live (that
         claim is left as it is)."""
+        if isinstance(self.folder, BucketPath):
+            return self._take_remote(segment_id, holder, author)
         with self._locked():
             now = time.time()
             current = self._read(self._path(segment_id))
@@ -110,6 +114,9 @@ class ClaimBook:
     def release(self, segment_id: str, holder: str, settle_s: float = SETTLE_S) -> None:
         """Let `holder`'s claim on `segment_id` lapse `settle_s` seconds from now (another
         holder's claim stays as it is); with 0, drop it at once."""
+        if isinstance(self.folder, BucketPath):
+            self._release_remote(segment_id, holder, settle_s)
+            return
         with self._locked():
             current = self._read(self._path(segment_id))
             if current is None or current.holder != holder:
@@ -137,6 +144,8 @@ class ClaimBook:
 
     def sweep(self) -> int:
         """Remove lapsed claims; how many."""
+        if isinstance(self.folder, BucketPath):
+            return self._sweep_remote(self.folder)
         removed = 0
         with self._locked():
             now = time.time()
@@ -147,3 +156,65 @@ class ClaimBook:
                         path.unlink()
                         removed += 1
         return removed
+
+    # -- an S3 store's claims: conditional requests instead of the lock
+
+    def _take_remote(self, segment_id: str, holder: str, author: str) -> Claim | None:
+        path = self._path(segment_id)
+        assert isinstance(path, BucketPath)
+        current, etag = _read_tagged(path)
+        now = time.time()
+        if current is not None and current.live(now) and current.holder != holder:
+            return None
+        claim = Claim(segment_id, holder, author, now + self.lease_s)
+        body = json.dumps(claim.__dict__).encode()
+        written = path.put(body, if_match=etag) if etag else path.put(body, if_absent=True)
+        return claim if written is not None else None  # None: another server came first
+
+    def _release_remote(self, segment_id: str, holder: str, settle_s: float) -> None:
+        path = self._path(segment_id)
+        assert isinstance(path, BucketPath)
+        current, etag = _read_tagged(path)
+        if current is None or etag is None or current.holder != holder:
+            return
+        if settle_s > 0:
+            lapse = Claim(segment_id, holder, current.author, time.time() + settle_s)
+            path.put(json.dumps(lapse.__dict__).encode(), if_match=etag)
+        else:
+            path.unlink(missing_ok=True, if_match=etag)
+
+    def _sweep_remote(self, folder: BucketPath) -> int:
+        removed = 0
+        now = time.time()
+        for path in list(folder.glob("*.json")):
+            claim, etag = _read_tagged(path)
+            if etag is not None and (claim is None or not claim.live(now)):
+                path.unlink(missing_ok=True, if_match=etag)
+                removed += 1
+        return removed
+
+
+def _parse(text: str) -> Claim | None:
+    """The claim a claim file holds, or None when it is not one (nobody holds it)."""
+    try:
+        data = json.loads(text)
+        return Claim(
+            str(data["segment_id"]),
+            str(data["holder"]),
+            str(data.get("author", "")),
+            float(data["expires"]),
+        )
+    except (ValueError, KeyError, TypeError):
+        return None
+
+
+def _read_tagged(path: BucketPath) -> tuple[Claim | None, str | None]:
+    """An S3 claim and the ETag of the object it was read from (None, None: no object)."""
+    try:
+        body, etag = path.read_tagged()
+    except FileNotFoundError:
+        return None, None
+    try:
+        return _parse(body.decode()), etag
+    except UnicodeDecodeError:
+        return None, etag

@@ -250,6 +250,7 @@ def _write(store: Store, data: pa.Table, description: str) -> None:
         _target(store),
         data,
         mode="append",
+        storage_options=store.labels.storage_options,
         commit_properties=CommitProperties(
             custom_metadata={"terrainlog.operation": description},
             max_commit_retries=DELTA_RETRIES,
@@ -262,7 +263,7 @@ def _target(store: Store) -> str | DeltaTable:
     """The labels table to append to: loaded once per process and brought up to date before
     each commit (a full load per commit costs twice as much), or its path while it does not
     exist yet."""
-    path = str(store.labels.path)
+    path = store.labels.uri
     table = _TABLES.get(path)
     if not store.labels.exists():
         _TABLES.pop(path, None)
@@ -273,7 +274,7 @@ def _target(store: Store) -> str | DeltaTable:
             return table
         except DeltaError:
             pass
-    table = _TABLES[path] = DeltaTable(path)
+    table = _TABLES[path] = store.labels.delta()
     return table
 
 

@@ -25,6 +25,7 @@ from typing import TYPE_CHECKING, Any
 import yaml
 
 from terrainlog.errors import TerrainlogError
+from terrainlog.store.files import BucketPath, ObjectStat, StorePath, store_location
 
 if TYPE_CHECKING:
     from terrainlog.store import Store
@@ -137,7 +138,7 @@ class Taxonomy:
             return f"{problem}; {_name_problem([label])}"
         return f"{problem}; add it with: {self.add_command([label])}"
 
-    def add_command(self, names: Iterable[str], store_root: Path | None = None) -> str:
+    def add_command(self, names: Iterable[str], store_root: StorePath | None = None) -> str:
         """The command that adds terrains `names` to the store this taxonomy belongs to."""
         root = store_root or self.store_root()
         store = "STORE" if root is None else shlex.quote(str(root))
@@ -147,9 +148,9 @@ class Taxonomy:
             f"(classes: {classes})"
         )
 
-    def store_root(self) -> Path | None:
+    def store_root(self) -> StorePath | None:
         """The store whose `taxonomy.yaml` this is, or None (the builtin, another file)."""
-        path = Path(self.path)
+        path = store_location(self.path)
         if self.is_builtin or path.name != TAXONOMY_FILE:
             return None
         return path.parent
@@ -177,27 +178,29 @@ class Taxonomy:
         )
 
 
-def taxonomy_path(store: Store) -> Path:
-    return Path(store.root) / TAXONOMY_FILE
+def taxonomy_path(store: Store) -> StorePath:
+    return store.root / TAXONOMY_FILE
 
 
 def builtin_taxonomy() -> Taxonomy:
     return load_taxonomy(BUILTIN_TAXONOMY)
 
 
-def load_taxonomy(path: str | Path) -> Taxonomy:
-    path = Path(path)
+def load_taxonomy(path: str | StorePath) -> Taxonomy:
+    path = store_location(path) if isinstance(path, str) and path.startswith("s3://") else path
+    path = path if isinstance(path, BucketPath) else Path(path)
     try:
         stat = path.stat()
     except FileNotFoundError:
-        raise TaxonomyError(path, "(file)", "no such taxonomy file") from None
-    return _load(path, stat.st_ino, stat.st_mtime_ns, stat.st_size)
+        raise TaxonomyError(str(path), "(file)", "no such taxonomy file") from None
+    version = stat.etag if isinstance(stat, ObjectStat) else stat.st_ino
+    return _load(path, version, stat.st_mtime_ns, stat.st_size)
 
 
 @functools.lru_cache(maxsize=16)
-def _load(path: Path, _inode: int, _mtime_ns: int, _size: int) -> Taxonomy:
-    """The taxonomy in `path`, parsed once per version of the file."""
-    return parse_taxonomy(path.read_text(), path)
+def _load(path: StorePath, _inode: int | str, _mtime_ns: int, _size: int) -> Taxonomy:
+    """The taxonomy in `path`, parsed once per version of the file (on S3: per ETag)."""
+    return parse_taxonomy(path.read_text(), str(path))
 
 
 def store_taxonomy(store: Store) -> Taxonomy:
@@ -222,8 +225,12 @@ def install_taxonomy(store: Store, source: str | Path) -> Taxonomy:
     return load_taxonomy(taxonomy_path(store))
 
 
-def _place(path: Path, text: str, *, replace: bool) -> None:
-    """Write `text` to `path` atomically; without `replace`, a file already there wins."""
+def _place(path: StorePath, text: str, *, replace: bool) -> None:
+    """Write `text` to `path` atomically; without `replace`, a file already there wins (on
+    S3 one PUT, conditional on no object being there without `replace`)."""
+    if isinstance(path, BucketPath):
+        path.put(text.encode(), if_absent=not replace)
+        return
     tmp = path.with_name(f".{path.name}.{uuid.uuid4().hex}.tmp")
     with tmp.open("w") as handle:
         handle.write(text)
@@ -279,7 +286,7 @@ def _name_problem(labels: Iterable[str]) -> str:
 class TaxonomyEdit:
     """What `add_terrains` did to a store's taxonomy file."""
 
-    path: Path
+    path: StorePath
     added: Mapping[str, str] = field(default_factory=dict)  # new terrain -> its class
     moved: Mapping[str, str] = field(default_factory=dict)  # left `unclassified` -> class
     present: tuple[str, ...] = ()  # already there, in the class asked for
@@ -309,7 +316,7 @@ def add_terrains(
     """
     wanted = list(dict.fromkeys(names))
     if not wanted:
-        raise TaxonomyError(taxonomy_path(store), "terrains", "no terrain names to add")
+        raise TaxonomyError(str(taxonomy_path(store)), "terrains", "no terrain names to add")
     with store.lock():
         current = store_taxonomy(store)
         _check_new_names(current, wanted, terrain_class)
@@ -331,7 +338,11 @@ def _check_new_names(current: Taxonomy, names: list[str], terrain_class: str | N
 
 
 def _plan(
-    current: Taxonomy, path: Path, names: list[str], terrain_class: str | None, description: str
+    current: Taxonomy,
+    path: StorePath,
+    names: list[str],
+    terrain_class: str | None,
+    description: str,
 ) -> TaxonomyEdit:
     builtin = builtin_taxonomy()
     added: dict[str, str] = {}
@@ -378,7 +389,7 @@ def _edited_text(current: Taxonomy, edit: TaxonomyEdit, description: str) -> str
     text = _header(current.text) + yaml.safe_dump(
         raw, sort_keys=False, allow_unicode=True, width=96
     )
-    parse_taxonomy(text, edit.path)
+    parse_taxonomy(text, str(edit.path))
     return text
 
 
@@ -428,7 +439,7 @@ def admit_labels(
             taxonomy.where,
             "terrains",
             f"lacks the labels of {source}: {', '.join(unknown)}; add them with: "
-            f"{taxonomy.add_command(unknown, Path(store.root))}",
+            f"{taxonomy.add_command(unknown, store.root)}",
         )
     edit = add_terrains(store, unknown, description=f"added at ingest from {source}")
     return sorted(edit.added)

@@ -143,6 +143,8 @@ class RetrainConfig:
         return hashlib.sha256(text.encode()).hexdigest()
 
     def report_root(self, store_root: Path) -> Path:
+        """Where reports go: the config's `reports`, else reports/retrain in the store's
+        local folder (for an S3 store, its folder of the local cache: `Store.local_root`)."""
         return self.reports if self.reports is not None else store_root / "reports" / "retrain"
 
 

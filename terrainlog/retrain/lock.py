@@ -5,6 +5,10 @@ leaves the lock stuck. The holder writes its pid, host, start time and what it r
 file; a second retrain waits up to `wait` seconds (0: not at all) and then gives up with a
 `RetrainBusyError` naming the holder. `models promote` and `models rollback` take the same lock, so
 a manual change never interleaves with a retrain's decision.
+
+On an S3 store the lock is the lease object `retrain.lock` in the bucket (files.Lease: its
+holder renews it; a killed holder's lease lapses after $TERRAINLOG_S3_LEASE_S, 30 s), shared
+by every machine on the store.
 """
 
 from __future__ import annotations
@@ -21,6 +25,7 @@ from pathlib import Path
 from typing import Any
 
 from terrainlog.errors import TerrainlogError
+from terrainlog.store.files import BucketPath, Lease, StorePath
 
 __all__ = ["LOCK_NAME", "RetrainBusyError", "holder_of", "retrain_lock"]
 
@@ -32,8 +37,11 @@ class RetrainBusyError(TerrainlogError):
     """Another process holds the store's retrain lock."""
 
 
-def holder_of(root: Path) -> dict[str, Any]:
+def holder_of(root: StorePath) -> dict[str, Any]:
     """What the lock file says about its holder (empty when it says nothing readable)."""
+    if isinstance(root, BucketPath):
+        found = Lease(root / LOCK_NAME, "").holder()
+        return found[0] if found is not None else {}
     try:
         text = (Path(root) / LOCK_NAME).read_text()
         holder = json.loads(text) if text.strip() else {}
@@ -42,7 +50,7 @@ def holder_of(root: Path) -> dict[str, Any]:
     return holder if isinstance(holder, dict) else {}
 
 
-def _busy(root: Path, what: str, wait: float) -> RetrainBusyError:
+def _busy(root: StorePath, what: str, wait: float) -> RetrainBusyError:
     holder = holder_of(root)
     who = (
         f"pid {holder.get('pid')} on {holder.get('host')} ({holder.get('what')}, since "
@@ -52,14 +60,18 @@ def _busy(root: Path, what: str, wait: float) -> RetrainBusyError:
     )
     waited = f" after waiting {wait:g} s" if wait > 0 else ""
     return RetrainBusyError(
-        f"{root}: cannot {what}: {who} holds {Path(root) / LOCK_NAME}{waited}; "
+        f"{root}: cannot {what}: {who} holds {root / LOCK_NAME}{waited}; "
         "one retrain runs at a time per store (give --wait SECONDS to wait for it)"
     )
 
 
 @contextmanager
-def retrain_lock(root: Path, what: str, *, wait: float = 0.0) -> Iterator[None]:
+def retrain_lock(root: StorePath, what: str, *, wait: float = 0.0) -> Iterator[None]:
     """Hold the store's retrain lock for the block, waiting up to `wait` seconds for it."""
+    if isinstance(root, BucketPath):
+        with _lease(root, what, wait):
+            yield
+        return
     path = Path(root) / LOCK_NAME
     handle = path.open("a+")
     try:
@@ -81,6 +93,17 @@ def retrain_lock(root: Path, what: str, *, wait: float = 0.0) -> Iterator[None]:
             fcntl.flock(handle, fcntl.LOCK_UN)
     finally:
         handle.close()
+
+
+@contextmanager
+def _lease(root: BucketPath, what: str, wait: float) -> Iterator[None]:
+    lease = Lease(root / LOCK_NAME, what)
+    if not lease.acquire(wait=max(wait, 0.0)):
+        raise _busy(root, what, wait)
+    try:
+        yield
+    finally:
+        lease.release()
 
 
 def _write_holder(handle: Any, what: str) -> None:

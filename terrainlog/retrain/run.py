@@ -440,7 +440,7 @@ class _Retrain:
         }
 
     def _report_folder(self, retrain_id: str) -> Path:
-        root = self.config.report_root(self.store.root).absolute()
+        root = self.config.report_root(self.store.local_root).absolute()
         return root / self.config.name / retrain_id
 
     def _commit(

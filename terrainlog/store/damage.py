@@ -29,6 +29,7 @@ from typing import Any
 from urllib.parse import unquote
 
 from terrainlog.errors import StoreError
+from terrainlog.store.files import BucketPath, StorePath, write_atomic
 
 __all__ = [
     "HEAD_MARK",
@@ -68,14 +69,18 @@ class Fault(str):
     path: str
     message: str
 
-    def __new__(cls, code: str, path: str | Path, message: str) -> Fault:
+    def __new__(cls, code: str, path: str | StorePath, message: str) -> Fault:
         self = super().__new__(cls, f"{code}: {message}")
         self.code = code
         self.path = str(path)
         self.message = message
         return self
 
-    def line(self, root: Path | None = None) -> str:
+    def line(self, root: str | StorePath | None = None) -> str:
+        if isinstance(root, BucketPath) or str(root or "").startswith("s3://"):
+            prefix = str(root).rstrip("/") + "/"
+            shown = self.path[len(prefix) :] if self.path.startswith(prefix) else self.path
+            return f"{self.code}: {shown}: {self.message}"
         path = Path(self.path)
         if root is not None and path.is_relative_to(root):
             path = path.relative_to(root)
@@ -85,7 +90,7 @@ class Fault(str):
 class StoreDamageError(StoreError):
     """The store's files are damaged: names the file, the fault and how to see them all."""
 
-    def __init__(self, code: str, path: str | Path, problem: str) -> None:
+    def __init__(self, code: str, path: str | StorePath, problem: str) -> None:
         self.code = code
         self.path = str(path)
         self.problem = problem
@@ -119,10 +124,10 @@ class _Commit:
     problem: str | None
 
 
-_COMMITS: dict[tuple[str, int, int], _Commit] = {}
+_COMMITS: dict[tuple[str, int, int | str], _Commit] = {}
 
 
-def read_head(table: Path) -> int | None:
+def read_head(table: StorePath) -> int | None:
     """The newest version terrainlog committed to `table`, or None when it never noted one."""
     try:
         return int((table / HEAD_MARK).read_text().strip())
@@ -130,10 +135,13 @@ def read_head(table: Path) -> int | None:
         return None
 
 
-def note_head(table: Path, version: int) -> None:
+def note_head(table: StorePath, version: int) -> None:
     """Record that `table` reached `version` (never moves the mark back)."""
     current = read_head(table)
     if current is not None and current >= version:
+        return
+    if isinstance(table, BucketPath):
+        write_atomic(table / HEAD_MARK, f"{version}\n".encode())
         return
     tmp = table / f"{HEAD_MARK}.{os.getpid()}.tmp"
     try:
@@ -143,7 +151,7 @@ def note_head(table: Path, version: int) -> None:
         tmp.unlink(missing_ok=True)
 
 
-def scan_newest(table: Path) -> int | None:
+def scan_newest(table: StorePath) -> int | None:
     """The newest version the table's log lists (None without commits)."""
     try:
         names = [p.name for p in (table / "_delta_log").iterdir()]
@@ -153,14 +161,16 @@ def scan_newest(table: Path) -> int | None:
     return max(versions, default=None)
 
 
-def scan_table(table: Path, *, deep: bool = False, upto: int | None = None) -> TableScan:
+def scan_table(table: StorePath, *, deep: bool = False, upto: int | None = None) -> TableScan:
     """Check the log of the Delta table at `table` against its data files (see the module)."""
     scan = TableScan()
     head = read_head(table)  # before the listing: a mark is only moved after its commit lands
     log = table / "_delta_log"
     try:
-        names = [p.name for p in log.iterdir()]
+        entries: dict[str, StorePath] = {p.name: p for p in log.iterdir()}
+        names = list(entries)
     except FileNotFoundError:
+        entries = {}
         names = []
     except OSError as exc:
         scan.faults.append(Fault("table-commit-missing", log, f"cannot list the log: {exc}"))
@@ -209,7 +219,7 @@ def scan_table(table: Path, *, deep: bool = False, upto: int | None = None) -> T
                 )
             )
             continue
-        commit = _read_commit(log / name)
+        commit = _read_commit(entries.get(name) or log / name)
         if commit.problem is not None:
             scan.faults.append(Fault("table-commit-corrupt", log / name, commit.problem))
             continue
@@ -223,19 +233,19 @@ def scan_table(table: Path, *, deep: bool = False, upto: int | None = None) -> T
     return scan
 
 
-def _read_commit(path: Path) -> _Commit:
+def _read_commit(path: StorePath) -> _Commit:
     try:
         stat = path.stat()
     except OSError as exc:
         return _Commit([], [], f"cannot read: {exc}")
-    key = (str(path), stat.st_size, stat.st_mtime_ns)
+    key = (str(path), stat.st_size, getattr(stat, "etag", stat.st_mtime_ns))
     hit = _COMMITS.get(key)
     if hit is None:
         hit = _COMMITS[key] = _parse_commit(path)
     return hit
 
 
-def _parse_commit(path: Path) -> _Commit:
+def _parse_commit(path: StorePath) -> _Commit:
     try:
         text = path.read_text()
     except (OSError, UnicodeDecodeError) as exc:
@@ -273,7 +283,7 @@ def _int(value: Any) -> int | None:
     return value if isinstance(value, int) else None
 
 
-def _load_checkpoint(path: Path, scan: TableScan) -> None:
+def _load_checkpoint(path: StorePath, scan: TableScan) -> None:
     try:
         adds = _checkpoint_adds(path)
     except Exception as exc:  # any failure to read it is the fault
@@ -285,30 +295,32 @@ def _load_checkpoint(path: Path, scan: TableScan) -> None:
         scan.history.add(name)
 
 
-_CHECKPOINTS: dict[tuple[str, int, int], list[tuple[str, int | None]]] = {}
+_CHECKPOINTS: dict[tuple[str, int, int | str], list[tuple[str, int | None]]] = {}
 
 
-def _checkpoint_adds(path: Path) -> list[tuple[str, int | None]]:
+def _checkpoint_adds(path: StorePath) -> list[tuple[str, int | None]]:
     """(data file, size) of every add action of a checkpoint, cached per process."""
     import pyarrow.parquet as pq
 
     stat = path.stat()
-    key = (str(path), stat.st_size, stat.st_mtime_ns)
+    key = (str(path), stat.st_size, getattr(stat, "etag", stat.st_mtime_ns))
     if key not in _CHECKPOINTS:
         # ParquetFile, not read_table: the latter imports pyarrow.dataset (0.3 s).
-        adds = pq.ParquetFile(path).read(columns=["add"]).column("add").to_pylist()
+        parquet = pq.ParquetFile(_parquet_input(path))
+        adds = parquet.read(columns=["add"]).column("add").to_pylist()
         _CHECKPOINTS[key] = [
             (unquote(a["path"]), _int(a.get("size"))) for a in adds if a and a.get("path")
         ]
     return _CHECKPOINTS[key]
 
 
-def _check_files(table: Path, scan: TableScan, deep: bool) -> None:
+def _check_files(table: StorePath, scan: TableScan, deep: bool) -> None:
+    listed = _listed_sizes(table)
     for name, size in sorted(scan.live.items()):
         path = table / name
         try:
-            actual = path.stat().st_size
-        except FileNotFoundError:
+            actual = path.stat().st_size if listed is None else listed[name]
+        except (FileNotFoundError, KeyError):
             scan.faults.append(
                 Fault("table-file-missing", path, "a data file the table names is gone")
             )
@@ -324,7 +336,7 @@ def _check_files(table: Path, scan: TableScan, deep: bool) -> None:
             _check_parquet(path, scan.records.get(name), scan)
     if deep:
         for name in sorted(scan.history - set(scan.live)):
-            if not (table / name).is_file():
+            if not (name in listed if listed is not None else (table / name).is_file()):
                 scan.faults.append(
                     Fault(
                         "table-file-missing",
@@ -334,11 +346,28 @@ def _check_files(table: Path, scan: TableScan, deep: bool) -> None:
                 )
 
 
-def _check_parquet(path: Path, records: int | None, scan: TableScan) -> None:
+def _listed_sizes(table: StorePath) -> dict[str, int] | None:
+    """Every file of an S3 table with its size, from one listing (None for a folder, whose
+    files are stat'ed one by one)."""
+    if not isinstance(table, BucketPath):
+        return None
+    return {str(p.relative_to(table)): p.stat().st_size for p in table.rglob("*")}
+
+
+def _parquet_input(path: StorePath) -> Any:
+    """What pyarrow opens a parquet file from: the path, or an S3 object's bytes."""
+    if isinstance(path, BucketPath):
+        import pyarrow as pa
+
+        return pa.BufferReader(path.read_bytes())
+    return path
+
+
+def _check_parquet(path: StorePath, records: int | None, scan: TableScan) -> None:
     import pyarrow.parquet as pq
 
     try:
-        rows = pq.ParquetFile(path).read().num_rows
+        rows = pq.ParquetFile(_parquet_input(path)).read().num_rows
     except Exception as exc:  # any failure to read it is the fault
         scan.faults.append(Fault("table-file-corrupt", path, f"does not read as parquet: {exc}"))
         return

@@ -27,12 +27,15 @@ transaction or as after it, never with an orphan object or a partial set of rows
 An exception in the body, or in a step before the commit point, rolls back in-process the
 same way. The keys of an append must be new to its table (checked before anything is
 written), so a roll-back deletes nothing that was there before.
+
+On an S3 store the same steps run with S3's own atomic operations: the journal is one PUT
+(an object appears whole or not at all), an object is one PUT that refuses to overwrite,
+nothing needs syncing, and the lock is a lease object (files.Lease).
 """
 
 from __future__ import annotations
 
 import json
-import os
 import uuid
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -43,13 +46,21 @@ import pyarrow as pa
 
 from terrainlog.errors import StoreError
 from terrainlog.store.damage import Fault, StoreDamageError
-from terrainlog.store.objects import hash_file, sync_filesystem
+from terrainlog.store.files import StorePath, relative, write_atomic
+from terrainlog.store.objects import hash_file
 from terrainlog.store.tables import Table
 
 if TYPE_CHECKING:
     from terrainlog.store.store import Store
 
-__all__ = ["JOURNAL_FORMAT", "Append", "Transaction", "read_journal", "recover_journal"]
+__all__ = [
+    "JOURNAL_FORMAT",
+    "Append",
+    "Transaction",
+    "journal_entries",
+    "read_journal",
+    "recover_journal",
+]
 
 JOURNAL_FORMAT = 2
 
@@ -111,13 +122,13 @@ class Transaction:
             journal = self.store.root / "journal" / f"{self.txn}.json"
             journal.parent.mkdir(exist_ok=True)
             if placed:
-                sync_filesystem(self.store.root)  # the batch's staged files, in one call
+                self.store.sync()  # the batch's staged files, in one call
             write_synced(journal, self._entry(placed))
             try:
                 for sha in placed:
                     self.store.objects.place(self.objects[sha], sha)
                 if placed:
-                    sync_filesystem(self.store.root)  # the folders they were renamed into
+                    self.store.sync()  # the folders they were renamed into
                 for step in self.appends:
                     step.table.append(step.rows, self.description, txn=self.txn)
             except BaseException:
@@ -147,7 +158,7 @@ class Transaction:
             "placed": placed,
             "appends": [
                 {
-                    "table": str(step.table.path.relative_to(root)),
+                    "table": relative(step.table.path, root),
                     "key": step.key,
                     "values": step.keys(),
                 }
@@ -156,7 +167,7 @@ class Transaction:
         }
 
 
-def key_values(table: Path, key: str) -> set[str]:
+def key_values(table: StorePath, key: str) -> set[str]:
     """Every value of column `key` in the table at `table` (empty when it has no commit)."""
     probe = Table(table, pa.schema([pa.field(key, pa.string())]))
     if not probe.exists():
@@ -164,7 +175,13 @@ def key_values(table: Path, key: str) -> set[str]:
     return {str(v) for v in probe.read(columns=[key]).column(key).to_pylist()}
 
 
-def read_journal(path: Path) -> dict[str, Any]:
+def journal_entries(root: StorePath) -> list[StorePath]:
+    """The journal files of the store at `root`, in name order."""
+    found: list[StorePath] = list((root / "journal").glob("*.json"))
+    return sorted(found, key=str)
+
+
+def read_journal(path: StorePath) -> dict[str, Any]:
     """A journal entry in the current form (older ingest journals are translated)."""
     try:
         entry = json.loads(path.read_text())
@@ -193,7 +210,7 @@ def read_journal(path: Path) -> dict[str, Any]:
     return entry
 
 
-def recover_journal(store: Store, path: Path) -> str:
+def recover_journal(store: Store, path: StorePath) -> str:
     """Finish or undo the transaction of the journal at `path` (the caller holds the lock);
     returns "forward" or "back"."""
     entry = read_journal(path)
@@ -225,11 +242,6 @@ def _undo(store: Store, step: dict[str, Any], entry: dict[str, Any]) -> None:
         store.drop_segments_of([str(v) for v in step["values"]], note)
 
 
-def write_synced(path: Path, data: dict[str, Any]) -> None:
+def write_synced(path: StorePath, data: dict[str, Any]) -> None:
     """Write JSON so that `path` holds all of it or does not exist."""
-    tmp = path.with_suffix(".tmp")
-    with tmp.open("w") as f:
-        json.dump(data, f)
-        f.flush()
-        os.fsync(f.fileno())
-    tmp.replace(path)
+    write_atomic(path, json.dumps(data).encode())

@@ -9,8 +9,12 @@ import fcntl
 import hashlib
 import os
 import shutil
+import uuid
 from pathlib import Path
 from typing import Any, Literal
+
+from terrainlog.store.damage import Fault, StoreDamageError
+from terrainlog.store.files import BucketPath, StorePath, local_cache
 
 __all__ = ["ObjectStore", "copy_and_hash", "hash_file", "stage_copy", "sync_filesystem"]
 
@@ -97,18 +101,27 @@ def sync_filesystem(folder: Path) -> None:
 
 
 class ObjectStore:
-    def __init__(self, root: Path) -> None:
+    """The objects of a store: objects/sha256/ab/cdef… in its folder or under its S3 prefix.
+
+    On S3 an object is placed with one PUT that refuses to overwrite (If-None-Match: *), and
+    read through a local content-addressed cache (`files.local_cache()`/objects/<sha256>):
+    an object never changes, so a copy checked against its hash once is right forever."""
+
+    def __init__(self, root: StorePath) -> None:
         self.root = root / "objects" / "sha256"
 
-    def path_of(self, sha256: str) -> Path:
+    def path_of(self, sha256: str) -> StorePath:
         return self.root / sha256[:2] / sha256[2:]
 
     def has(self, sha256: str) -> bool:
         return self.path_of(sha256).is_file()
 
     def place(self, staged: Path, sha256: str) -> bool:
-        """Move a staged file into place (atomic rename); False if the object already exists."""
+        """Move a staged file into place (atomic rename, or one PUT that refuses to
+        overwrite on S3); False if the object already exists."""
         target = self.path_of(sha256)
+        if isinstance(target, BucketPath):
+            return self._upload(staged, target, sha256)
         if target.is_file():
             staged.unlink(missing_ok=True)
             return False
@@ -125,3 +138,54 @@ class ObjectStore:
 
     def remove(self, sha256: str) -> None:
         self.path_of(sha256).unlink(missing_ok=True)
+
+    def cached(self, sha256: str) -> Path | None:
+        """The local copy of an S3 store's object, if one was made (None in a folder)."""
+        if not isinstance(self.root, BucketPath):
+            return None
+        path = local_cache() / "objects" / sha256
+        return path if path.is_file() else None
+
+    def fetch(self, sha256: str, *, fresh: bool = False) -> Path:
+        """A local file with the object's bytes: the object itself in a folder; on S3 the
+        cached copy, downloaded (again, when `fresh`) and checked against its sha256 (a
+        mismatch is an `object-corrupt` StoreDamageError)."""
+        remote = self.path_of(sha256)
+        if not isinstance(remote, BucketPath):
+            return remote
+        local = local_cache() / "objects" / sha256
+        if local.is_file() and not fresh:
+            return local
+        local.parent.mkdir(parents=True, exist_ok=True)
+        part = local.with_name(f".{sha256}.{uuid.uuid4().hex}.part")
+        try:
+            try:
+                remote.download(part)
+            except FileNotFoundError:
+                raise StoreDamageError.of(
+                    Fault("object-missing", remote, f"object {sha256[:16]}… is missing")
+                ) from None
+            if hash_file(part)[0] != sha256:
+                raise StoreDamageError.of(
+                    Fault(
+                        "object-corrupt",
+                        remote,
+                        f"object {sha256[:16]}…: its bytes do not hash to its name",
+                    )
+                )
+            part.chmod(0o444)
+            part.replace(local)
+        finally:
+            part.unlink(missing_ok=True)
+        return local
+
+    def _upload(self, staged: Path, target: BucketPath, sha256: str) -> bool:
+        placed = target.upload(staged, if_absent=True)
+        local = local_cache() / "objects" / sha256
+        local.parent.mkdir(parents=True, exist_ok=True)
+        try:  # the staged file is the object: keep it as the cached copy
+            staged.chmod(0o444)
+            staged.replace(local)
+        except OSError:
+            staged.unlink(missing_ok=True)
+        return placed

@@ -1,4 +1,4 @@
-"""The store: a folder of content-addressed objects and Delta tables.
+"""The store: content-addressed objects and Delta tables, in a folder or an S3 prefix.
 
 Writes go through staging and a journal so that a failed or killed writer leaves nothing
 behind: workers write into tmp/<txn>/; a commit is a `Store.transaction` (journal.py: under
@@ -7,6 +7,11 @@ store checks that its files are whole (damage.py: a damaged marker, journal or t
 `StoreDamageError` naming the file), rolls forward or back every journal a dead writer left,
 and removes staging folders whose owner is gone. Creating a store happens under the same
 lock, so processes that create one at once all get the same store.
+
+The root is a folder (`pathlib.Path`) or an S3 prefix (`files.BucketPath`, from an
+`s3://bucket/prefix` URI): the same code walks both (files.py). On S3 the lock is a lease
+object, staging folders are local (under `files.local_cache()`), and `object_path` returns
+a local copy of the object, downloaded once and checked against its sha256.
 """
 
 from __future__ import annotations
@@ -30,8 +35,22 @@ import pyarrow.compute as pc
 
 from terrainlog.errors import StoreError
 from terrainlog.store.damage import Fault, StoreDamageError, raise_first, scan_table
-from terrainlog.store.journal import Transaction, read_journal, recover_journal, write_synced
-from terrainlog.store.objects import ObjectStore, hash_file
+from terrainlog.store.files import (
+    BucketPath,
+    Lease,
+    StorePath,
+    check_bucket,
+    local_cache,
+    store_location,
+)
+from terrainlog.store.journal import (
+    Transaction,
+    journal_entries,
+    read_journal,
+    recover_journal,
+    write_synced,
+)
+from terrainlog.store.objects import ObjectStore, hash_file, sync_filesystem
 from terrainlog.store.tables import (
     LABELS_SCHEMA,
     LOGS_SCHEMA,
@@ -62,7 +81,9 @@ class StagedLog:
 
 
 class Store:
-    def __init__(self, root: Path) -> None:
+    """A store at a folder or an S3 prefix (`root`); open one with `Store.open`."""
+
+    def __init__(self, root: StorePath) -> None:
         self.root = root
         self.objects = ObjectStore(root)
         self.logs = Table(root / "tables" / "logs", LOGS_SCHEMA)
@@ -73,16 +94,36 @@ class Store:
         self._handle: Any = None
         self._mutex = threading.RLock()
 
+    @property
+    def remote(self) -> bool:
+        """Whether the store lies in a bucket (not in a local folder)."""
+        return isinstance(self.root, BucketPath)
+
+    @property
+    def local_root(self) -> Path:
+        """Where this store's local files live: the folder itself, or for an S3 store a
+        folder of the local cache named after the bucket and prefix."""
+        if isinstance(self.root, BucketPath):
+            tag = hashlib.sha256(str(self.root).encode()).hexdigest()[:16]
+            return local_cache() / "stores" / f"{self.root.bucket.name}-{tag}"
+        return self.root
+
     @staticmethod
-    def exists(root: Path) -> bool:
-        return (Path(root) / MARKER).is_file()
+    def exists(root: str | StorePath) -> bool:
+        location = store_location(root)
+        if isinstance(location, BucketPath):
+            check_bucket(location)
+        return (location / MARKER).is_file()
 
     @classmethod
-    def open(cls, root: Path, *, create: bool = False, check: bool = True) -> Store:
-        """Open (or, with `create`, make) the store at `root`, recovering what dead writers
-        left. `check` (the default) refuses a damaged store with one `StoreDamageError`;
-        `store verify` opens with check=False to list every fault instead."""
-        root = Path(root)
+    def open(cls, root: str | StorePath, *, create: bool = False, check: bool = True) -> Store:
+        """Open (or, with `create`, make) the store at `root` (a folder or an s3:// URI),
+        recovering what dead writers left. `check` (the default) refuses a damaged store
+        with one `StoreDamageError`; `store verify` opens with check=False to list every
+        fault instead."""
+        root = store_location(root)
+        if isinstance(root, BucketPath):
+            check_bucket(root)
         if create and not (root / MARKER).is_file():
             _create(root)
         read_marker(root)
@@ -96,20 +137,23 @@ class Store:
         """Raise `StoreDamageError` for the first fault the cheap checks see: a corrupt
         journal entry, a table whose log lost or garbled a commit or whose data files are
         gone or resized."""
-        for journal in sorted((self.root / "journal").glob("*.json")):
+        for journal in journal_entries(self.root):
             read_journal(journal)
         for table in self.table_paths():
             raise_first(scan_table(table).faults)
 
-    def table_paths(self) -> list[Path]:
+    def table_paths(self) -> list[StorePath]:
         """Every table folder of the store (the store's own and those other modules add)."""
         tables = self.root / "tables"
+        if isinstance(tables, BucketPath):
+            return sorted((p for p in tables.iterdir() if not p.is_file()), key=str)
         return sorted(p for p in tables.iterdir() if p.is_dir()) if tables.is_dir() else []
 
     @contextmanager
     def lock(self) -> Iterator[None]:
-        """The store-wide writer lock (an flock, released if the process dies); re-entrant
-        within one Store, and exclusive between threads as between processes."""
+        """The store-wide writer lock (an flock, released if the process dies; on S3 a
+        lease that lapses when its holder dies); re-entrant within one Store, and
+        exclusive between threads as between processes."""
         with self._mutex:
             if self._held == 0:
                 self._handle = _take_lock(self.root)
@@ -120,8 +164,13 @@ class Store:
                 self._held -= 1
                 if self._held == 0:
                     handle, self._handle = self._handle, None
-                    fcntl.flock(handle, fcntl.LOCK_UN)
-                    handle.close()
+                    _drop_lock(handle)
+
+    def sync(self) -> None:
+        """Make the store's writes so far durable (one syncfs; nothing to do on S3, where a
+        PUT is durable once it returns)."""
+        if isinstance(self.root, Path):
+            sync_filesystem(self.root)
 
     def transaction(self, description: str) -> Transaction:
         """A multi-step write that a kill leaves as before or as after (see journal.py):
@@ -134,8 +183,9 @@ class Store:
 
     @contextmanager
     def staging(self) -> Iterator[Path]:
-        """A private staging folder, removed on exit; its flock marks it as in use."""
-        folder = self.root / "tmp" / uuid.uuid4().hex
+        """A private staging folder, removed on exit; its flock marks it as in use. Always a
+        local folder (for an S3 store, in the local cache)."""
+        folder = self.local_root / "tmp" / uuid.uuid4().hex
         folder.mkdir(parents=True)
         with (folder / ".owner").open("w") as owner:
             fcntl.flock(owner, fcntl.LOCK_EX)
@@ -149,16 +199,16 @@ class Store:
         journal entry that does not read is an error, or, unless `strict`, left for
         `store verify` to report."""
         with self.lock():
-            staging = self.root / "tmp"
+            staging = self.local_root / "tmp"
             for folder in staging.iterdir() if staging.is_dir() else []:
                 if _abandoned(folder):
                     shutil.rmtree(folder, ignore_errors=True)
-            for torn in (self.root / "cache" / "columnar").glob(".*.tmp"):
+            for torn in self.columnar_root.glob(".*.tmp"):
                 if time.time() - torn.stat().st_mtime > CACHE_TMP_AGE_S:  # a dead builder's
                     shutil.rmtree(torn, ignore_errors=True)
             for partial in (self.root / "journal").glob("*.tmp"):
                 partial.unlink(missing_ok=True)  # never renamed into place: nothing happened
-            for journal in sorted((self.root / "journal").glob("*.json")):
+            for journal in journal_entries(self.root):
                 try:
                     recover_journal(self, journal)
                 except StoreDamageError:
@@ -166,18 +216,20 @@ class Store:
                         raise
 
     def object_path(self, sha256: str, what: str, size: int | None = None) -> Path:
-        """The path of object `sha256` (`what` names it in errors: "the model of run 3f2a"),
-        checked to be there (and to have `size` bytes when given)."""
+        """The local path of object `sha256` (`what` names it in errors: "the model of run
+        3f2a"), checked to be there (and to have `size` bytes when given). For an S3 store,
+        a copy in the local cache, downloaded on first use and checked against its hash."""
         path = self.objects.path_of(sha256)
+        cached = self.objects.cached(sha256)
         try:
-            actual = path.stat().st_size
+            actual = (cached or path).stat().st_size
         except FileNotFoundError:
             raise StoreDamageError.of(Fault("object-missing", path, f"{what} is missing")) from None
         if size is not None and actual != size:
             raise StoreDamageError.of(
                 Fault("object-mismatch", path, f"{what} has {actual} bytes, its row says {size}")
             )
-        return path
+        return cached or self.objects.fetch(sha256)
 
     def log_object(self, row: dict[str, Any]) -> Path:
         """The normalised file of a logs-table row (or of a row with its log id and object
@@ -187,7 +239,15 @@ class Store:
 
     def cache_folder(self, sha256: str) -> Path:
         """Where the columnar cache of object `sha256` lies (normalized/cache.py)."""
-        return self.root / "cache" / "columnar" / sha256
+        return self.columnar_root / sha256
+
+    @property
+    def columnar_root(self) -> Path:
+        """The folder of the columnar caches (derived, local: for an S3 store, shared by
+        every S3 store, since a cache belongs to an object's sha256)."""
+        if self.remote:
+            return local_cache() / "columnar"
+        return self.local_root / "cache" / "columnar"
 
     def open_log(self, row: dict[str, Any], *, columnar: bool = False) -> NormalizedLog:
         """The normalised log of a logs-table row, opened, after checking that it is that
@@ -330,9 +390,10 @@ def source_event_id(segment_id: str, label: str) -> str:
     return hashlib.sha256(f"terrainlog-source-label|{segment_id}|{label}".encode()).hexdigest()[:16]
 
 
-def read_marker(root: Path) -> dict[str, Any]:
+def read_marker(root: str | StorePath) -> dict[str, Any]:
     """The store's format marker, checked: a missing, garbled or foreign one is an error."""
-    marker = Path(root) / MARKER
+    root = store_location(root)
+    marker = root / MARKER
     if not marker.is_file():
         raise StoreError(
             f"{root}: not a terrainlog store (no {MARKER}); ingest something to create one"
@@ -353,10 +414,10 @@ def read_marker(root: Path) -> dict[str, Any]:
     return dict(meta)
 
 
-def _create(root: Path) -> None:
+def _create(root: StorePath) -> None:
     """Make the store at `root` under its lock: of several processes creating it at once, one
     makes it and the others find it made."""
-    if root.exists() and not root.is_dir():
+    if isinstance(root, Path) and root.exists() and not root.is_dir():
         raise StoreError(f"{root}: exists and is not a folder")
     if root.exists() and not (root / ".lock").exists() and not _fresh(root):
         # A folder no store creation touched: refuse before making a lock file in it.
@@ -372,11 +433,10 @@ def _create(root: Path) -> None:
             (root / sub).mkdir(parents=True, exist_ok=True)
         write_synced(root / MARKER, {"format": STORE_FORMAT})  # last: the store now exists
     finally:
-        fcntl.flock(handle, fcntl.LOCK_UN)
-        handle.close()
+        _drop_lock(handle)
 
 
-def _fresh(root: Path) -> bool:
+def _fresh(root: StorePath) -> bool:
     """Empty but for the lock and what an interrupted creation made (empty skeleton folders)."""
     for entry in root.iterdir():
         if entry.name == ".lock":
@@ -388,10 +448,23 @@ def _fresh(root: Path) -> bool:
     return True
 
 
-def _take_lock(root: Path) -> Any:
+def _take_lock(root: StorePath) -> Any:
+    """Take the store's lock: an flock on `.lock`, or on S3 the lease object `.lock`."""
+    if isinstance(root, BucketPath):
+        lease = Lease(root / ".lock", "the store's writer lock")
+        lease.acquire()
+        return lease
     handle = (root / ".lock").open("a")
     fcntl.flock(handle, fcntl.LOCK_EX)
     return handle
+
+
+def _drop_lock(handle: Any) -> None:
+    if isinstance(handle, Lease):
+        handle.release()
+        return
+    fcntl.flock(handle, fcntl.LOCK_UN)
+    handle.close()
 
 
 def _abandoned(folder: Path) -> bool:

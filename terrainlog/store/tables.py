@@ -6,7 +6,6 @@ import random
 import time
 from collections.abc import Iterator
 from contextlib import contextmanager
-from pathlib import Path
 from typing import Any
 
 import pyarrow as pa
@@ -20,6 +19,7 @@ from terrainlog.store.damage import (
     scan_newest,
     scan_table,
 )
+from terrainlog.store.files import StorePath, delta_location
 
 __all__ = ["LABELS_SCHEMA", "LOGS_SCHEMA", "RUNS_SCHEMA", "SEGMENTS_SCHEMA", "Table"]
 
@@ -138,9 +138,15 @@ class Table:
     noticed instead of read as an older table.
     """
 
-    def __init__(self, path: Path, schema: pa.Schema) -> None:
+    def __init__(self, path: StorePath, schema: pa.Schema) -> None:
         self.path = path
         self.schema = schema
+        self.uri, self.storage_options = delta_location(path)
+
+    def delta(self, version: int | None = None) -> DeltaTable:
+        """The deltalake table (at `version`, default the newest), opened with the store's
+        storage options."""
+        return DeltaTable(self.uri, version=version, storage_options=self.storage_options)
 
     def exists(self) -> bool:
         """Whether the table has a commit (a table whose log is damaged exists too)."""
@@ -176,8 +182,9 @@ class Table:
         for attempt in range(APPEND_ATTEMPTS):
             try:
                 write_deltalake(
-                    str(self.path),
+                    self.uri,
                     data,
+                    storage_options=self.storage_options,
                     mode="append",
                     schema_mode="merge" if merge else None,
                     commit_properties=_commit_properties(description, txn),
@@ -188,7 +195,7 @@ class Table:
                     raise
                 time.sleep(min(1.0, 0.02 * 2**attempt) * (0.5 + random.random()))
         with self._guard("read"):
-            version = int(DeltaTable(str(self.path)).version())
+            version = int(self.delta().version())
         note_head(self.path, version)
         return version
 
@@ -200,7 +207,7 @@ class Table:
             return schema.empty_table()
         self.check(version)
         with self._guard("read"):
-            table = DeltaTable(str(self.path), version=version)
+            table = self.delta(version)
             stored = set(table.schema().to_arrow().names)
             # The datafusion engine: the pyarrow one is deprecated and its dataset scan left
             # native threads behind that aborted the interpreter at exit now and then.
@@ -214,7 +221,7 @@ class Table:
         """Whether the stored table predates a nullable column of the schema."""
         if not self.exists():
             return False
-        stored = set(DeltaTable(str(self.path)).schema().to_arrow().names)
+        stored = set(self.delta().schema().to_arrow().names)
         return not set(self.schema.names) <= stored
 
     def delete(self, column: str, values: list[str], description: str, *, txn: str = "") -> None:
@@ -223,7 +230,7 @@ class Table:
             return
         quoted = ", ".join("'" + v.replace("'", "''") + "'" for v in values)
         with self._guard("delete from"):
-            table = DeltaTable(str(self.path))
+            table = self.delta()
             table.delete(
                 f"{column} IN ({quoted})", commit_properties=_commit_properties(description, txn)
             )
@@ -234,7 +241,7 @@ class Table:
         if not self.exists():
             return None
         with self._guard("read"):
-            return int(DeltaTable(str(self.path)).version())
+            return int(self.delta().version())
 
     @contextmanager
     def _guard(self, doing: str) -> Iterator[None]:

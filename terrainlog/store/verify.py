@@ -37,16 +37,19 @@ from deltalake import DeltaTable
 from terrainlog.errors import TerrainlogError
 from terrainlog.normalized.cache import cache_problems, load_cache
 from terrainlog.store.damage import Fault, StoreDamageError, scan_table
-from terrainlog.store.journal import read_journal
+from terrainlog.store.files import BucketPath, StorePath, delta_location, store_location
+from terrainlog.store.journal import journal_entries, read_journal
 from terrainlog.store.objects import hash_file
 from terrainlog.store.store import Store, read_marker
 
 __all__ = ["Fault", "TableChange", "history", "verify", "verify_root"]
 
 
-def verify_root(root: Path, *, deep: bool = True) -> tuple[Store | None, list[Fault]]:
-    """Open the store at `root` without refusing damage, and list every fault; the store is
-    None when its marker does not read (nothing else can be trusted then)."""
+def verify_root(root: str | StorePath, *, deep: bool = True) -> tuple[Store | None, list[Fault]]:
+    """Open the store at `root` (a folder or an s3:// URI) without refusing damage, and list
+    every fault; the store is None when its marker does not read (nothing else can be
+    trusted then)."""
+    root = store_location(root)
     try:
         read_marker(root)
     except StoreDamageError as exc:
@@ -54,7 +57,7 @@ def verify_root(root: Path, *, deep: bool = True) -> tuple[Store | None, list[Fa
     try:
         store = Store.open(root, check=False)
     except StoreDamageError:
-        store = Store(Path(root))  # recovery met the damage: report the store as it lies
+        store = Store(root)  # recovery met the damage: report the store as it lies
     return store, verify(store, deep=deep)
 
 
@@ -70,7 +73,7 @@ def verify(store: Store, *, deep: bool = True) -> list[Fault]:
     """
     faults = _check_marker(store)
     faults += _check_journals(store)
-    damaged: set[Path] = set()
+    damaged: set[StorePath] = set()
     for table in store.table_paths():
         found = scan_table(table, deep=True).faults if deep else scan_table(table).faults
         faults += found
@@ -103,13 +106,15 @@ def verify(store: Store, *, deep: bool = True) -> list[Fault]:
 def _check_caches(store: Store, deep: bool) -> list[Fault]:
     """Columnar caches: each must belong to an object and match its manifest (hashes when
     `deep`, else only that the manifest reads)."""
-    root = store.root / "cache" / "columnar"
+    root = store.columnar_root
     faults: list[Fault] = []
     for folder in sorted(root.iterdir()) if root.is_dir() else []:
         if folder.name.startswith("."):
             continue  # a cache being written (recovery removes an abandoned one)
         sha = folder.name
-        source = store.objects.path_of(sha) if store.objects.has(sha) else None
+        if store.remote and store.objects.cached(sha) is None:
+            continue  # the caches of S3 stores are shared: this one may be of another store
+        source = _local_object(store, sha)
         if deep:
             problems = cache_problems(folder, source, sha)
         elif source is None:
@@ -137,7 +142,7 @@ def _check_marker(store: Store) -> list[Fault]:
 
 def _check_journals(store: Store) -> list[Fault]:
     faults = []
-    for journal in sorted((store.root / "journal").glob("*.json")):
+    for journal in journal_entries(store.root):
         try:
             read_journal(journal)
         except StoreDamageError as exc:
@@ -146,7 +151,7 @@ def _check_journals(store: Store) -> list[Fault]:
 
 
 def _rows(
-    store: Store, name: str, damaged: set[Path], faults: list[Fault]
+    store: Store, name: str, damaged: set[StorePath], faults: list[Fault]
 ) -> list[dict[str, Any]] | None:
     """The rows of table `name`, or None when it is damaged (its faults are listed already,
     or, when deltalake still fails, one `table-unreadable`)."""
@@ -161,7 +166,7 @@ def _rows(
 
 
 def _wanted_objects(
-    store: Store, logs: list[dict[str, Any]], damaged: set[Path]
+    store: Store, logs: list[dict[str, Any]], damaged: set[StorePath]
 ) -> tuple[dict[str, tuple[str, int | None]], bool]:
     """sha256 -> (owner, size) of every object a row names; and whether every table that
     names objects could be read (orphans are only reported then)."""
@@ -186,27 +191,57 @@ def _wanted_objects(
     return wanted, True
 
 
+def _local_object(store: Store, sha: str) -> Path | None:
+    """The object as a local file (a folder store's own, an S3 store's cached copy)."""
+    if store.remote:
+        return store.objects.cached(sha)
+    path = store.objects.path_of(sha)
+    return path if isinstance(path, Path) and path.is_file() else None
+
+
+def _stored_objects(store: Store) -> dict[str, tuple[StorePath, int]]:
+    """sha256 -> (path, size) of every file under objects/ (one listing on S3)."""
+    found: dict[str, tuple[StorePath, int]] = {}
+    for path in store.objects.root.rglob("*"):
+        if isinstance(path, BucketPath) or path.is_file():
+            found[path.parent.name + path.name] = (path, path.stat().st_size)
+    return found
+
+
+def _corrupt(store: Store, sha: str, path: StorePath) -> bool:
+    """Whether the object's bytes hash to another name (on S3 the bytes downloaded afresh,
+    kept as the cached copy when they are right)."""
+    if isinstance(path, Path):
+        return hash_file(path)[0] != sha
+    try:
+        store.objects.fetch(sha, fresh=True)
+    except StoreDamageError as exc:
+        return exc.code == "object-corrupt"
+    return False
+
+
 def _check_objects(
-    store: Store, logs: list[dict[str, Any]], deep: bool, damaged: set[Path]
+    store: Store, logs: list[dict[str, Any]], deep: bool, damaged: set[StorePath]
 ) -> list[Fault]:
     faults = []
     wanted, complete = _wanted_objects(store, logs, damaged)
+    stored = _stored_objects(store)
     for sha, (owner, size) in sorted(wanted.items()):
         path = store.objects.path_of(sha)
-        if not path.is_file():
+        if sha not in stored:
             faults.append(
                 Fault("object-missing", path, f"object {sha[:16]}… of {owner} is missing")
             )
-        elif size is not None and path.stat().st_size != size:
+        elif size is not None and stored[sha][1] != size:
             faults.append(
                 Fault(
                     "object-mismatch",
                     path,
-                    f"object {sha[:16]}… of {owner} has {path.stat().st_size} bytes, "
+                    f"object {sha[:16]}… of {owner} has {stored[sha][1]} bytes, "
                     f"the table says {size}",
                 )
             )
-        elif deep and hash_file(path)[0] != sha:
+        elif deep and _corrupt(store, sha, path):
             faults.append(
                 Fault(
                     "object-corrupt",
@@ -215,8 +250,8 @@ def _check_objects(
                 )
             )
     if complete:
-        for path in sorted(store.objects.root.rglob("*")):
-            if path.is_file() and path.parent.name + path.name not in wanted:
+        for sha, (path, _size) in sorted(stored.items()):
+            if sha not in wanted:
                 faults.append(
                     Fault(
                         "object-orphan",
@@ -225,16 +260,21 @@ def _check_objects(
                     )
                 )
     if deep:
-        faults += _check_readable(store, logs)
+        faults += _check_readable(store, logs, stored)
     return faults
 
 
-def _check_readable(store: Store, logs: list[dict[str, Any]]) -> list[Fault]:
+def _check_readable(
+    store: Store, logs: list[dict[str, Any]], stored: dict[str, tuple[StorePath, int]]
+) -> list[Fault]:
     faults = []
     for row in logs:
-        path = store.objects.path_of(row["object_sha256"])
-        if not path.is_file() or path.stat().st_size != row["object_bytes"]:
+        sha = row["object_sha256"]
+        path = store.objects.path_of(sha)
+        if sha not in stored or stored[sha][1] != row["object_bytes"]:
             continue  # reported already
+        if store.remote and store.objects.cached(sha) is None:
+            continue  # its bytes did not hash to its name: reported already
         try:
             with store.open_log(row) as log:
                 log.read_all()
@@ -323,7 +363,8 @@ def history(store: Store) -> list[TableChange]:
     changes = []
     for path in store.table_paths():
         name = path.name
-        if not DeltaTable.is_deltatable(str(path)):
+        uri, options = delta_location(path)
+        if not DeltaTable.is_deltatable(uri, storage_options=options):
             continue
         for entry in _table_history(path):
             metrics = entry.get("operationMetrics") or {}
@@ -340,11 +381,12 @@ def history(store: Store) -> list[TableChange]:
     return sorted(changes, key=lambda c: (c.time, c.table, c.version))
 
 
-def _table_history(path: Path) -> list[dict[str, Any]]:
+def _table_history(path: StorePath) -> list[dict[str, Any]]:
     from deltalake.exceptions import DeltaError
 
+    uri, options = delta_location(path)
     try:
-        return list(DeltaTable(str(path)).history())
+        return list(DeltaTable(uri, storage_options=options).history())
     except DeltaError as exc:
         first = str(exc).strip().splitlines()[0]
         raise StoreDamageError(

@@ -10,16 +10,16 @@ lost commit race reaches terrainlog's own retry loop instead of delta-rs's.
 from __future__ import annotations
 
 import sys
-from pathlib import Path
 
 from terrainlog.labels import events
 from terrainlog.store import Store
+from terrainlog.store.files import store_location
 
 LABELS = ["asphalt", "ice", "snow", "gravel", "sand", "mud", "grass", "flooring"]
 
 
 def main(argv: list[str]) -> int:
-    root, name, count = Path(argv[0]), argv[1], int(argv[2])
+    root, name, count = store_location(argv[0]), argv[1], int(argv[2])
     if len(argv) > 3:
         events.DELTA_RETRIES = int(argv[3])
         events.MAX_ATTEMPTS = int(argv[4])

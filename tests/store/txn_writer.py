@@ -19,6 +19,7 @@ from typing import Any
 import pyarrow as pa
 
 from terrainlog.store import Store, Table, journal, objects, tables
+from terrainlog.store.files import StorePath, store_location
 
 NOTES = pa.schema([pa.field("note_id", pa.string(), nullable=False), pa.field("text", pa.string())])
 STEPS = [0]  # steps taken so far
@@ -75,7 +76,7 @@ def run_row(run_id: str, model: str, predictions: str) -> dict[str, Any]:
     }
 
 
-def train(root: Path, wanted: int) -> None:
+def train(root: StorePath, wanted: int) -> None:
     store = Store.open(root)
     segment = store.segments_table().column("segment_id")[0].as_py()
     kill_at(wanted)
@@ -105,7 +106,7 @@ def model_event(segment: str) -> dict[str, Any]:
     }
 
 
-def create(root: Path, name: str, go: Path) -> None:
+def create(root: StorePath, name: str, go: Path) -> None:
     while not go.exists():
         time.sleep(0.001)
     store = Store.open(root, create=True)
@@ -114,7 +115,7 @@ def create(root: Path, name: str, go: Path) -> None:
 
 
 if __name__ == "__main__":
-    what, where = sys.argv[1], Path(sys.argv[2])
+    what, where = sys.argv[1], store_location(sys.argv[2])
     if what == "train":
         train(where, int(sys.argv[3]))
     else:
