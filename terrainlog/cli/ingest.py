@@ -9,6 +9,7 @@ from pathlib import Path
 from typing import Any
 
 from terrainlog.cli.common import Subcommands, add_command, print_rows
+from terrainlog.engine.cli import add_engine_args, engine_from_args
 from terrainlog.errors import SourceError
 
 __all__ = ["register"]
@@ -26,9 +27,10 @@ def register(commands: Subcommands) -> None:
         "--jobs",
         type=int,
         default=None,
-        help="processes reading logs (default: chosen from the logs' size and the cores; "
-        "in-process for one log or on two cores)",
+        help="processes reading logs with the local engine (default: chosen from the logs' "
+        "size and the cores; in-process for one log or on two cores)",
     )
+    add_engine_args(parser, "logs are read (one task per log)")
     parser.add_argument(
         "--viewer-topics",
         action="store_true",
@@ -51,11 +53,13 @@ def _ingest(args: argparse.Namespace) -> int:
     clock and write one normalised MCAP file per log into the store. Folders are searched for
     logs. Logs already in the store are left as they are. Source labels outside the store's
     taxonomy are added to it (a warning says so) unless --strict-labels. Exits 1 if any log
-    failed; the others are still ingested.
+    failed; the others are still ingested. With --engine ray every log is a Ray task (on the
+    cluster at --address, else a local Ray instance) and this process commits.
     """
     from tqdm import tqdm
 
     from terrainlog.ingest import LogOutcome, discover, ingest, unmatched_files
+    from terrainlog.ingest.run import choose_jobs
     from terrainlog.profiles import load_profile
     from terrainlog.store import Store
 
@@ -80,6 +84,7 @@ def _ingest(args: argparse.Namespace) -> int:
         return 1
     # A store this run creates stays even if no log lands: removing it could delete a store
     # that another ingest, started at the same moment, is writing into.
+    engine = engine_from_args(args, jobs=choose_jobs(found, args.jobs))
     store = Store.open(args.store, create=True)
     bar = tqdm(total=len(found), unit="log", disable=args.no_progress or args.json, file=sys.stderr)
     try:
@@ -87,13 +92,14 @@ def _ingest(args: argparse.Namespace) -> int:
             store,
             found,
             profile,
-            jobs=args.jobs,
+            engine=engine,
             viewer_topics=args.viewer_topics,
             strict_labels=args.strict_labels,
             on_done=lambda _o: bar.update(1),
         )
     finally:
         bar.close()
+        engine.close()
     return _report(args, outcomes)
 
 

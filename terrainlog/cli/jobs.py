@@ -17,6 +17,7 @@ from terrainlog.cli.common import (
     print_json_lines,
     print_rows,
 )
+from terrainlog.engine.cli import add_engine_args, engine_from_args
 
 __all__ = ["register"]
 
@@ -67,6 +68,7 @@ def _train_parser(commands: Subcommands) -> None:
         "in fewer groups than folds): that class's segments in that fold are predicted but "
         "not scored, and the run and its report name them",
     )
+    add_engine_args(train, "the folds, the final fit and CMA-ES candidates")
 
 
 def _print_pipelines(names: list[str], *, as_json: bool) -> None:
@@ -145,18 +147,26 @@ def _train(args: argparse.Namespace) -> int:
     was made otherwise), score the out-of-fold predictions, fit a final model on everything,
     and record the run, its model and its predictions in the store. Segments with invalid
     samples are left out; a pipeline's rate_hz is the version's sample rate unless given.
+    With --engine ray the folds and the final fit are Ray tasks (the same metrics: each fold
+    is seeded from --seed and its number).
     """
     from terrainlog.jobs.train import train
 
-    result = train(
-        open_store(args),
-        args.dataset,
-        args.pipeline,
-        key_values(args.param),
-        seed=args.seed,
-        allow_untestable=args.allow_untestable,
-        progress=_say,
-    )
+    store = open_store(args)
+    engine = engine_from_args(args)
+    try:
+        result = train(
+            store,
+            args.dataset,
+            args.pipeline,
+            key_values(args.param),
+            seed=args.seed,
+            allow_untestable=args.allow_untestable,
+            progress=_say,
+            engine=engine if args.engine != "local" else None,
+        )
+    finally:
+        engine.close()
     summary = {
         "run_id": result.run_id,
         "dataset": result.dataset,
@@ -166,6 +176,7 @@ def _train(args: argparse.Namespace) -> int:
         "fit_seconds": result.fit_seconds,
         "untestable": [u.as_json() for u in result.untestable],
         "left_out_invalid": result.left_out_invalid,
+        "engine": args.engine,
     }
     print(
         json.dumps(summary)

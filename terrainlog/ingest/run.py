@@ -5,20 +5,18 @@ from __future__ import annotations
 import csv
 import hashlib
 import json
-import multiprocessing
 import os
-import select
-import threading
+import tempfile
 import time
 import uuid
 from collections.abc import Callable
-from concurrent.futures import ProcessPoolExecutor, as_completed
 from dataclasses import asdict, dataclass, field
 from datetime import UTC, datetime
 from pathlib import Path
 from typing import Any, Literal
 
 import terrainlog
+from terrainlog.engine import Engine, LocalEngine
 from terrainlog.errors import SourceError, TerrainlogError
 from terrainlog.ingest.normalise import normalise
 from terrainlog.ingest.readers import ReadResult, read_log
@@ -27,12 +25,17 @@ from terrainlog.profiles import Profile
 from terrainlog.store import StagedLog, Store, hash_file, stage_copy
 
 __all__ = [
+    "IngestStats",
     "LogOutcome",
+    "PackedLog",
     "choose_jobs",
     "ingest",
     "log_id_of",
+    "prepare",
+    "prepare_packed",
     "source_labels",
     "terrain_without_reading",
+    "unpack",
 ]
 
 COMMIT_EVERY = 32  # logs per Delta commit: a killed run keeps what it committed so far
@@ -245,34 +248,6 @@ def _admit(store: Store, outcome: LogOutcome, staged: StagedLog, strict: bool) -
     return True
 
 
-def die_with(pid: int) -> None:
-    """Worker initializer: exit as soon as process `pid` (the ingest) is gone, so a SIGKILLed
-    ingest leaves no workers (nor, once they are gone, its fork server and resource tracker)
-    behind. The workers' parent is the fork server, so a parent-death signal would not do."""
-
-    def watch() -> None:
-        try:
-            handle = os.pidfd_open(pid)
-        except (AttributeError, OSError):  # not Linux >= 5.3: poll instead
-            while _alive(pid):
-                time.sleep(0.5)
-        else:
-            select.select([handle], [], [])  # readable once the process has exited
-        os._exit(1)
-
-    threading.Thread(target=watch, name="die-with-ingest", daemon=True).start()
-
-
-def _alive(pid: int) -> bool:
-    try:
-        os.kill(pid, 0)
-    except ProcessLookupError:
-        return False
-    except PermissionError:
-        return True
-    return True
-
-
 def usable_cores() -> int:
     """The cores this process may run on (its affinity, not the machine's count)."""
     try:
@@ -308,26 +283,91 @@ def choose_jobs(
     return int(min(cores, len(logs), by_work, MAX_AUTO_JOBS))
 
 
+@dataclass
+class PackedLog:
+    """A staged log as bytes: what a task on another machine sends the driver, which stages
+    the files itself (a worker cannot write into the driver's staging folder)."""
+
+    row: dict[str, Any]
+    files: list[tuple[str, bytes, str]]  # (staged name, bytes, sha256)
+    segments: list[dict[str, Any]]
+
+    @property
+    def size(self) -> int:
+        return sum(len(data) for _, data, _ in self.files)
+
+
+def prepare_packed(
+    log: SourceLog, profile: Profile, known: dict[str, str | None], viewer_topics: bool
+) -> tuple[LogOutcome, PackedLog | None]:
+    """Task side of an engine without shared files: `prepare` into a private temporary
+    folder, the staged files returned as bytes. A task killed midway leaves only that folder,
+    outside the store, and nothing the driver will commit."""
+    with tempfile.TemporaryDirectory(prefix="terrainlog-task-") as scratch:
+        outcome, staged = prepare(log, profile, Path(scratch), known, viewer_topics)
+        if staged is None:
+            return outcome, None
+        files = [(path.name, path.read_bytes(), sha) for path, sha in staged.objects]
+        return outcome, PackedLog(row=staged.row, files=files, segments=staged.segments)
+
+
+def unpack(
+    outcome: LogOutcome, packed: PackedLog | None, staging: Path
+) -> tuple[LogOutcome, StagedLog | None]:
+    """Driver side: write a packed log's files into `staging`, each checked against the
+    sha256 the task computed (a log whose bytes arrived changed fails)."""
+    if packed is None:
+        return outcome, None
+    folder = staging / f"{run_key(outcome.name)}-{uuid.uuid4().hex[:8]}"
+    folder.mkdir(parents=True)
+    objects: list[tuple[Path, str]] = []
+    for name, data, sha in packed.files:
+        if hashlib.sha256(data).hexdigest() != sha:
+            outcome.status = "failed"
+            outcome.error = f"{outcome.path}: {name} arrived from its task with other bytes"
+            return outcome, None
+        (folder / name).write_bytes(data)
+        objects.append((folder / name, sha))
+    return outcome, StagedLog(row=packed.row, objects=objects, segments=packed.segments)
+
+
+@dataclass
+class IngestStats:
+    """Where an ingest's time went on the driver: each batch commit's seconds and logs, and
+    the bytes tasks sent back (engines without shared files)."""
+
+    commit_seconds: list[float] = field(default_factory=list)
+    commit_logs: list[int] = field(default_factory=list)
+    bytes_received: int = 0
+    unpack_seconds: float = 0.0
+
+
 def ingest(
     store: Store,
     logs: list[SourceLog],
     profile: Profile,
     *,
     jobs: int | None = 1,
+    engine: Engine | None = None,
     viewer_topics: bool = False,
     strict_labels: bool = False,
     on_done: Callable[[LogOutcome], None] | None = None,
+    stats: IngestStats | None = None,
 ) -> list[LogOutcome]:
     """Ingest `logs`; failures are reported in the outcomes, good logs still land.
 
     Source labels (terrains) outside the store's taxonomy are added to it, with a warning on
     the log; with `strict_labels` such a log fails naming the labels and the taxonomy file.
-    `jobs` None chooses from the work and the cores (`choose_jobs`; the CLI's default); the
-    library's default stays 1, so that a script never starts processes it did not ask for.
-    With more than one job the logs are read in worker processes started by a fork server, so a
-    script calling this must guard its entry point with `if __name__ == "__main__":`.
+    Each log is one task of `engine` (default: a local pool of `jobs` processes). `jobs` None
+    chooses from the work and the cores (`choose_jobs`; the CLI's default); the library's
+    default stays 1, so that a script never starts processes it did not ask for. With more
+    than one local job the logs are read in worker processes started by a fork server, so a
+    script calling this must guard its entry point with `if __name__ == "__main__":`. Tasks
+    of an engine whose workers do not share this machine's files (Ray) send the staged files
+    back as bytes; this process alone stages and commits them.
     """
-    jobs = choose_jobs(logs, jobs)
+    engine = engine or LocalEngine(choose_jobs(logs, jobs))
+    stats = stats or IngestStats()
     logs_table = store.logs_table()
     known = dict(
         zip(
@@ -340,7 +380,10 @@ def ingest(
     pending: list[StagedLog] = []
 
     def flush() -> None:
+        started = time.perf_counter()
         committed = set(store.commit_logs(pending, f"ingest {len(pending)} logs"))
+        stats.commit_seconds.append(time.perf_counter() - started)
+        stats.commit_logs.append(len(pending))
         for staged in pending:
             if staged.row["log_id"] not in committed:  # a concurrent run committed it first
                 for o in outcomes:
@@ -360,24 +403,19 @@ def ingest(
             on_done(outcome)
 
     with store.staging() as staging:
-        if jobs <= 1:
-            for log in logs:
-                collect(*prepare(log, profile, staging, known, viewer_topics))
+        if engine.shares_files:
+            for _, (outcome, staged) in engine.map(
+                prepare, logs, (profile, staging, known, viewer_topics)
+            ):
+                collect(outcome, staged)
         else:
-            # Not fork: the parent holds Delta Lake's native runtime, which must not be forked.
-            context = multiprocessing.get_context("forkserver")
-            with ProcessPoolExecutor(
-                max_workers=jobs,
-                mp_context=context,
-                initializer=die_with,
-                initargs=(os.getpid(),),
-            ) as pool:
-                futures = [
-                    pool.submit(prepare, log, profile, staging, known, viewer_topics)
-                    for log in logs
-                ]
-                for future in as_completed(futures):
-                    collect(*future.result())
+            for _, (outcome, packed) in engine.map(
+                prepare_packed, logs, (profile, known, viewer_topics)
+            ):
+                started = time.perf_counter()
+                stats.bytes_received += packed.size if packed else 0
+                collect(*unpack(outcome, packed, staging))
+                stats.unpack_seconds += time.perf_counter() - started
         if pending:
             flush()
     order = {str(log.path) + log.name: i for i, log in enumerate(logs)}

@@ -17,6 +17,8 @@ say which segments were left out.
 
 from __future__ import annotations
 
+import contextlib
+import hashlib
 import inspect
 import json
 import time
@@ -34,15 +36,19 @@ import pyarrow.parquet as pq
 
 import terrainlog
 from terrainlog.datasets.index import SEGMENT
+from terrainlog.engine import Engine, LocalEngine, using
 from terrainlog.errors import TerrainlogError
 from terrainlog.evaluation import Metrics, score
 from terrainlog.store import Store
 
 __all__ = [
+    "FoldJob",
+    "FoldResult",
     "RunResult",
     "TrainError",
     "Untestable",
     "check_trainable",
+    "fit_fold",
     "predict_steps",
     "score_steps",
     "train",
@@ -239,16 +245,86 @@ class _OutOfFold:
     step_fold_metrics: list[Metrics] = field(default_factory=list)
 
 
+@dataclass(frozen=True)
+class FoldJob:
+    """What every fold task shares: the pipeline, its settings and the kept segments' arrays.
+    A task fits one outer fold (or, fold None, the final model on everything)."""
+
+    pipeline: str
+    channel_names: tuple[str, ...]
+    settings: dict[str, Any]
+    seed: int
+    X: Any
+    y: npt.NDArray[np.int64]
+    groups: npt.NDArray[Any]
+    folds: npt.NDArray[np.int64]
+    steps: npt.NDArray[np.int64] | None
+
+    def build(self) -> Any:
+        from terrainlog.models.registry import make_pipeline
+
+        return make_pipeline(self.pipeline, self.channel_names, **self.settings)
+
+
+@dataclass
+class FoldResult:
+    """A fold task's output: the test positions' predictions, or the final model."""
+
+    fold: int | None
+    test_idx: npt.NDArray[np.int64]
+    labels: npt.NDArray[np.int64]
+    confidence: npt.NDArray[np.float64]
+    steps_predicted: npt.NDArray[np.int64] | None
+    fit_seconds: float
+    model: Any = None  # the final fit's only
+
+
+def fit_fold(fold: int | None, job: FoldJob) -> FoldResult:
+    """One task of a train: fit outer fold `fold` and predict its test part, or fit the final
+    model (fold None). The global random generators are seeded from the run's seed and the
+    fold, so a fold gives the same model in any process, in any order."""
+    _seed_globals(job.seed, -1 if fold is None else fold)
+    train_idx = np.arange(len(job.y)) if fold is None else np.flatnonzero(job.folds != fold)
+    test_idx = np.zeros(0, np.int64) if fold is None else np.flatnonzero(job.folds == fold)
+    steps = None if job.steps is None else job.steps[train_idx]
+    started = time.perf_counter()
+    model = _fit(job.build(), job.X[train_idx], job.y[train_idx], job.groups[train_idx], steps)
+    seconds = time.perf_counter() - started
+    if fold is None:
+        empty = np.zeros(0, np.int64)
+        return FoldResult(None, empty, empty, np.zeros(0), None, seconds, model)
+    labels, confidence = model.predict_confidence(job.X[test_idx])
+    steps_predicted = None
+    if job.steps is not None:
+        steps_predicted = predict_steps(model, job.X[test_idx], labels)
+    labels = np.asarray(labels, dtype=np.int64)
+    confidence = np.asarray(confidence, dtype=np.float64)
+    return FoldResult(fold, test_idx, labels, confidence, steps_predicted, seconds)
+
+
+def _seed_globals(seed: int, fold: int) -> None:
+    """Seed Python's, numpy's and (where loaded) torch's global generators for one fold."""
+    import random
+    import sys
+
+    value = int.from_bytes(hashlib.sha256(f"{seed}/{fold}".encode()).digest()[:4], "little")
+    random.seed(value)
+    np.random.seed(value)
+    torch = sys.modules.get("torch")
+    if torch is not None:
+        torch.manual_seed(value)
+
+
 def _cross_validate(
-    build: Callable[[], Any],
-    dataset: Any,
-    keep: npt.NDArray[np.int64],
+    job: FoldJob,
+    classes: tuple[str, ...],
     untestable: list[Untestable],
+    engine: Engine,
     say: Callable[[str], None],
-) -> _OutOfFold:
-    X, y = dataset.X[keep], dataset.y[keep]
-    groups, folds = dataset.groups[keep], dataset.folds[keep]
-    steps = _steps_of(dataset, keep)
+) -> tuple[_OutOfFold, Any]:
+    """The outer folds and the final fit as tasks of `engine`; the out-of-fold predictions
+    put together in fold order, and the final model."""
+    y, steps = job.y, job.steps
     out = _OutOfFold(
         np.full(len(y), -1, dtype=np.int64),
         np.full(len(y), np.nan),
@@ -258,26 +334,37 @@ def _cross_validate(
     )
     if steps is not None:
         out.steps_predicted = np.full(steps.shape, -1, dtype=np.int64)
-    for fold in sorted(set(folds.tolist())):
-        say(f"fold {fold}")
-        train_idx, test_idx = np.flatnonzero(folds != fold), np.flatnonzero(folds == fold)
-        started = time.perf_counter()
-        train_steps = None if steps is None else steps[train_idx]
-        model = _fit(build(), X[train_idx], y[train_idx], groups[train_idx], train_steps)
-        out.fit_seconds += time.perf_counter() - started
-        labels, confidence = model.predict_confidence(X[test_idx])
-        out.predicted[test_idx], out.confidence[test_idx] = labels, confidence
-        lacking = [dataset.classes.index(u.label) for u in untestable if u.fold == fold]
-        out.scored[test_idx] = ~np.isin(y[test_idx], lacking)
-        scored = test_idx[out.scored[test_idx]]
-        if len(scored):
-            out.fold_metrics.append(score(y[scored], out.predicted[scored], dataset.classes))
-        if steps is not None and out.steps_predicted is not None:
-            out.steps_predicted[test_idx] = predict_steps(model, X[test_idx], labels)
-            fold_steps = score_steps(steps[scored], out.steps_predicted[scored], dataset.classes)
-            if fold_steps is not None:
-                out.step_fold_metrics.append(fold_steps)
-    return out
+    tasks: list[int | None] = [*sorted(set(job.folds.tolist())), None]
+    results: dict[int | None, FoldResult] = {}
+    for _, result in engine.map(fit_fold, tasks, (job,)):
+        say("final model on every fold" if result.fold is None else f"fold {result.fold}")
+        results[result.fold] = result
+    for fold in tasks[:-1]:
+        _score_fold(out, results[fold], job, classes, untestable)
+    return out, results[None].model
+
+
+def _score_fold(
+    out: _OutOfFold,
+    result: FoldResult,
+    job: FoldJob,
+    classes: tuple[str, ...],
+    untestable: list[Untestable],
+) -> None:
+    """Put one fold's predictions into `out` and score the fold."""
+    y, steps, test_idx = job.y, job.steps, result.test_idx
+    out.fit_seconds += result.fit_seconds
+    out.predicted[test_idx], out.confidence[test_idx] = result.labels, result.confidence
+    lacking = [classes.index(u.label) for u in untestable if u.fold == result.fold]
+    out.scored[test_idx] = ~np.isin(y[test_idx], lacking)
+    scored = test_idx[out.scored[test_idx]]
+    if len(scored):
+        out.fold_metrics.append(score(y[scored], out.predicted[scored], classes))
+    if steps is not None and out.steps_predicted is not None and result.steps_predicted is not None:
+        out.steps_predicted[test_idx] = result.steps_predicted
+        fold_steps = score_steps(steps[scored], out.steps_predicted[scored], classes)
+        if fold_steps is not None:
+            out.step_fold_metrics.append(fold_steps)
 
 
 def _steps_of(dataset: Any, keep: npt.NDArray[np.int64]) -> npt.NDArray[np.int64] | None:
@@ -294,12 +381,16 @@ def train(
     seed: int = 0,
     allow_untestable: bool = False,
     progress: Callable[[str], None] | None = None,
+    engine: Engine | None = None,
 ) -> RunResult:
     """Cross-validate on the dataset's folds, then fit on everything and record the run.
 
     Segments with invalid samples are left out. A fold that tests a class its training part
     lacks is refused, unless `allow_untestable`: then that class's segments in that fold are
-    predicted but not scored, and the run records them as untestable.
+    predicted but not scored, and the run records them as untestable. The folds and the
+    final fit are tasks of `engine` (default: one after the other in this process); an
+    engine given is also the one searches inside a fit use (CMA-ES candidates). Each fold is
+    seeded from `seed` and its number, so every engine gives the same metrics.
     """
     from terrainlog.datasets import load_dataset
     from terrainlog.models.registry import make_pipeline
@@ -315,24 +406,32 @@ def train(
         say(f"untestable, not scored: {part.describe()}")
     settings = _settings(pipeline, params, seed, dataset, say)
 
-    def build() -> Any:
-        return make_pipeline(pipeline, dataset.channel_names, **settings)
-
     try:
-        build()  # bad parameters fail here, before any fitting
+        make_pipeline(pipeline, dataset.channel_names, **settings)  # bad parameters fail here
     except ValueError as exc:
         raise TrainError(str(exc)) from exc
-    oof = _cross_validate(build, dataset, keep, untestable, say)
-    y = dataset.y[keep]
+    job = FoldJob(
+        pipeline,
+        tuple(dataset.channel_names),
+        settings,
+        seed,
+        dataset.X[keep],
+        dataset.y[keep],
+        dataset.groups[keep],
+        dataset.folds[keep],
+        _steps_of(dataset, keep),
+    )
+    with using(engine) if engine is not None else contextlib.nullcontext():
+        oof, final = _cross_validate(
+            job, dataset.classes, untestable, engine or LocalEngine(1), say
+        )
+    y, steps = job.y, job.steps
     pooled = score(y[oof.scored], oof.predicted[oof.scored], dataset.classes)
-    steps = _steps_of(dataset, keep)
     step_pooled = None
     if steps is not None and oof.steps_predicted is not None:
         step_pooled = score_steps(
             steps[oof.scored], oof.steps_predicted[oof.scored], dataset.classes
         )
-    say("final model on every fold")
-    final = _fit(build(), dataset.X[keep], y, dataset.groups[keep], steps)
     recorded = {k: v for k, v in settings.items() if k != "random_state" or k in params}
     run_id, model_sha = _record(
         store,

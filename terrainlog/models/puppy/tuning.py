@@ -6,7 +6,10 @@ parameter's range (integers rounded). It starts at the estimator's current value
 size 2.5, draws lambda = floor(4 + 3 ln M) candidates per generation (the seed's rule), and
 scores each by the share of labelled steps classified wrongly, averaged over inner folds of
 the training segments grouped by run: no test segment of an outer fold is ever seen.
-Candidates of a generation are evaluated in parallel on `n_jobs` local processes.
+A generation's candidates are independent trials of the engine the search is given or runs
+under (`terrainlog.engine.current_engine`: Ray tasks inside `train --engine ray`; Ray Tune
+trials from a `RayEngine(search="tune")` on the driver), else of `n_jobs` local processes;
+the losses come back in the candidates' order, so every engine gives the same search.
 
 Reproducible and resumable: the strategy's seed comes from the estimator's `random_state`,
 and with `search_log` set (a directory) every finished generation is written to a JSON file
@@ -24,7 +27,6 @@ import json
 import math
 import os
 from collections.abc import Callable
-from concurrent.futures import ProcessPoolExecutor
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -32,6 +34,7 @@ from typing import Any
 import numpy as np
 import numpy.typing as npt
 
+from terrainlog.engine import Engine, LocalEngine, current_engine
 from terrainlog.errors import TerrainlogError
 
 __all__ = [
@@ -111,8 +114,11 @@ def cma_search(
     log_path: Path | None = None,
     n_jobs: int = 1,
     data_key: str = "",
+    engine: Engine | None = None,
 ) -> tuple[dict[str, Any], list[dict[str, Any]]]:
-    """(best parameters, the generations: candidates and losses) of a CMA-ES search."""
+    """(best parameters, the generations: candidates and losses) of a CMA-ES search; each
+    generation's candidates are trials of `engine` (default: the current engine, else
+    `n_jobs` local processes)."""
     import warnings
 
     with warnings.catch_warnings():  # cma says matplotlib is missing: plots are not needed
@@ -141,7 +147,7 @@ def cma_search(
     history = _replay(es, log_path, header) if log_path else []
     while len(history) < generations:
         candidates = [np.asarray(c, dtype=np.float64) for c in es.ask()]
-        losses = _evaluate(objective, [space.decode(c) for c in candidates], n_jobs)
+        losses = _evaluate(objective, [space.decode(c) for c in candidates], n_jobs, engine)
         es.tell([c.tolist() for c in candidates], losses)
         history.append({"candidates": [c.tolist() for c in candidates], "losses": losses})
         if log_path:
@@ -158,12 +164,14 @@ def cma_search(
 
 
 def _evaluate(
-    objective: Callable[[dict[str, Any]], float], candidates: list[dict[str, Any]], n_jobs: int
+    objective: Callable[[dict[str, Any]], float],
+    candidates: list[dict[str, Any]],
+    n_jobs: int,
+    engine: Engine | None,
 ) -> list[float]:
-    if n_jobs <= 1 or len(candidates) <= 1:
-        return [float(objective(c)) for c in candidates]
-    with ProcessPoolExecutor(max_workers=min(n_jobs, len(candidates))) as pool:
-        return [float(x) for x in pool.map(objective, candidates)]
+    """The candidates' losses in their order, from the engine that runs them."""
+    engine = engine or current_engine() or LocalEngine(n_jobs, start_method=None)
+    return [float(x) for x in engine.trials(objective, candidates)]
 
 
 def _replay(es: Any, path: Path, header: dict[str, Any]) -> list[dict[str, Any]]:

@@ -1,0 +1,165 @@
+"""The Ray engine: tasks on a Ray cluster, or on a Ray instance this process starts.
+
+Every task runs with `max_retries`: a worker process that dies (killed, out of memory, its
+machine gone) has its task run again elsewhere, so a task must leave nothing behind that a
+second run could trip on; terrainlog's tasks write only into their own temporary folders and
+return what they made to the driver, which alone writes to the store. Arguments shared by
+every task of a map (the function too, where it carries data) go into Ray's object store
+once. A search's independent candidates run as Ray Tune trials when the search runs on the
+driver and the engine is made with `search="tune"`; as plain tasks otherwise (inside a task,
+Tune would want a driver of its own).
+"""
+
+from __future__ import annotations
+
+import os
+import tempfile
+from collections.abc import Callable, Iterator, Sequence
+from typing import Any, TypeVar
+
+from terrainlog.engine.base import Engine, EngineError, using
+
+__all__ = ["INSTALL_HINT", "RayEngine", "import_ray"]
+
+T = TypeVar("T")
+R = TypeVar("R")
+
+INSTALL_HINT = "pip install 'terrainlog[ray]'"
+MAX_RETRIES = 3
+
+
+def import_ray() -> Any:
+    """The `ray` module, or an EngineError that says how to install it."""
+    try:
+        import ray
+    except ImportError as exc:
+        message = f"--engine ray needs Ray, which is not installed: {INSTALL_HINT}"
+        raise EngineError(message) from exc
+    return ray
+
+
+class RayEngine(Engine):
+    """Tasks on Ray. `address` None starts a local instance (no dashboard; `num_cpus`, default
+    every core) unless this process is already connected; "auto" or "HOST:PORT" joins a
+    running cluster (`ray start --head`). Only what this engine started is shut down.
+
+    `search` says how `trials` runs a search's candidates: "tasks" (the default: about a
+    tenth of a second each) or "tune", one Ray Tune trial each (Tune's trial bookkeeping,
+    retries and results folder, for seconds per trial: worth it for long trials only)."""
+
+    name = "ray"
+    shares_files = False  # a worker may be on another machine
+
+    def __init__(
+        self,
+        address: str | None = None,
+        *,
+        num_cpus: int | None = None,
+        max_retries: int = MAX_RETRIES,
+        search: str = "tasks",
+        _in_task: bool = False,
+    ) -> None:
+        if search not in ("tasks", "tune"):
+            raise EngineError(f"search {search!r}: expected tasks or tune")
+        self.ray = import_ray()
+        self.address = address
+        self.max_retries = max_retries
+        self.search = search
+        self.in_task = _in_task
+        self.started = False
+        if not self.ray.is_initialized():
+            self._connect(address, num_cpus)
+        self._task = self.ray.remote(max_retries=max_retries)(_call)
+
+    def _connect(self, address: str | None, num_cpus: int | None) -> None:
+        options: dict[str, Any] = {"address": address, "log_to_driver": False}
+        if address is None:
+            options |= {"num_cpus": num_cpus, "include_dashboard": False}
+        try:
+            self.ray.init(**options)
+        except (ConnectionError, RuntimeError, ValueError) as exc:
+            where = f"at {address}" if address else "on this machine"
+            raise EngineError(f"cannot start or reach a Ray cluster {where}: {exc}") from exc
+        self.started = True
+
+    def map(
+        self, fn: Callable[..., R], items: Sequence[T], shared: tuple[Any, ...] = ()
+    ) -> Iterator[tuple[int, R]]:
+        ray = self.ray
+        fn_ref = ray.put(fn)
+        shared_refs = [ray.put(value) for value in shared]
+        pending = {
+            self._task.remote(fn_ref, item, self.max_retries, *shared_refs): i
+            for i, item in enumerate(items)
+        }
+        try:
+            while pending:
+                done, _ = ray.wait(list(pending), num_returns=1)
+                position = pending.pop(done[0])
+                yield position, self._result(done[0], position)
+        finally:
+            for ref in pending:  # the caller stopped early (an error): stop what is left
+                ray.cancel(ref)
+
+    def _result(self, ref: Any, position: int) -> Any:
+        from ray import exceptions
+
+        try:
+            return self.ray.get(ref)
+        except exceptions.RayTaskError as exc:
+            cause = getattr(exc, "cause", None)  # the task's own exception
+            raise (cause if isinstance(cause, BaseException) else exc) from None
+        except exceptions.RayError as exc:  # the worker died more often than retries allow
+            raise EngineError(
+                f"Ray task {position} failed after {self.max_retries} retries: {exc}"
+            ) from exc
+
+    def trials(self, objective: Callable[[T], float], candidates: Sequence[T]) -> list[float]:
+        if self.search == "tasks" or self.in_task or len(candidates) <= 1:
+            return super().trials(objective, candidates)
+        return _tune_trials(objective, candidates, self.max_retries)
+
+    def close(self) -> None:
+        if self.started and self.ray.is_initialized():
+            self.ray.shutdown()
+        self.started = False
+
+
+def _call(fn: Callable[..., Any], item: Any, max_retries: int, *shared: Any) -> Any:
+    """What a Ray task runs: `fn(item, *shared)`, with work nested in it (a search inside a
+    fit) sent to the same cluster as tasks of their own."""
+    with using(RayEngine(max_retries=max_retries, _in_task=True)):
+        return fn(item, *shared)
+
+
+def _tune_trials(
+    objective: Callable[[Any], float], candidates: Sequence[Any], max_retries: int
+) -> list[float]:
+    """Every candidate as one Ray Tune trial (a grid over their positions); the losses in
+    the candidates' order. A trial whose worker dies is retried `max_retries` times."""
+    os.environ.setdefault("RAY_AIR_NEW_OUTPUT", "0")  # no experiment tables on the console
+    from ray import tune
+
+    def trial(config: dict[str, Any], objective: Any, candidates: Any) -> dict[str, float]:
+        return {"loss": float(objective(candidates[config["candidate"]]))}
+
+    trainable = tune.with_parameters(trial, objective=objective, candidates=list(candidates))
+    with tempfile.TemporaryDirectory(prefix="terrainlog-tune-") as storage:
+        tuner = tune.Tuner(
+            trainable,
+            param_space={"candidate": tune.grid_search(list(range(len(candidates))))},
+            tune_config=tune.TuneConfig(metric="loss", mode="min"),
+            run_config=tune.RunConfig(
+                storage_path=storage,
+                verbose=0,
+                failure_config=tune.FailureConfig(max_failures=max_retries),
+            ),
+        )
+        grid = tuner.fit()
+        losses: dict[int, float] = {}
+        for number in range(len(grid)):
+            result = grid[number]
+            if result.error is not None or result.config is None or result.metrics is None:
+                raise EngineError(f"a Ray Tune trial failed: {result.error or 'no result'}")
+            losses[int(result.config["candidate"])] = float(result.metrics["loss"])
+    return [losses[i] for i in range(len(candidates))]

@@ -1,0 +1,243 @@
+"""`--engine ray` against the local engine on one local Ray instance (two CPUs, no dashboard)
+started once for the module: ingest of the bundled BorealTC sample (rows, objects, hashes,
+segments), a train's metrics and predictions, a CMA-ES search, a worker killed mid-ingest and
+retried, the CLI flags and the message when Ray is missing."""
+
+from __future__ import annotations
+
+import hashlib
+import json
+import os
+import subprocess
+import sys
+from collections.abc import Callable, Iterator, Sequence
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import pyarrow.parquet as pq
+import pytest
+from conftest import SAMPLE
+
+from terrainlog.cli import main
+from terrainlog.datasets import DatasetSpec, create_dataset, load_dataset
+from terrainlog.engine import Engine, LocalEngine
+from terrainlog.ingest import discover, ingest
+from terrainlog.jobs.train import train
+from terrainlog.models.persist import load_model
+from terrainlog.profiles import load_profile
+from terrainlog.store import Store
+from terrainlog.store.verify import verify
+
+ray = pytest.importorskip("ray")
+
+from terrainlog.engine.ray_engine import RayEngine  # noqa: E402
+
+PROFILE = "husky-borealtc"
+KILLED_LOG = "SNOW/00"
+
+
+@pytest.fixture(scope="module")
+def ray_engine() -> Iterator[RayEngine]:
+    """The module's Ray instance; every RayEngine made while it runs joins it."""
+    ray.cloudpickle.register_pickle_by_value(sys.modules[__name__])  # workers lack tests/
+    engine = RayEngine(num_cpus=2)
+    yield engine
+    engine.close()
+
+
+def _ingest(root: Path, engine: Engine | None) -> Store:
+    store = Store.open(root, create=True)
+    profile = load_profile(PROFILE)
+    outcomes = ingest(store, discover([SAMPLE], profile), profile, engine=engine)
+    assert [o.status for o in outcomes] == ["ingested"] * len(outcomes), outcomes
+    return store
+
+
+def _contents(store: Store) -> dict[str, Any]:
+    """What must be equal between engines: the rows (but ingested_at), the source objects by
+    hash, the normalised files' contents, the segments.
+
+    A normalised file's attachments carry the wall-clock time it was written at (the
+    writer's `time.time_ns()`), so its bytes, and the row's `object_sha256`, differ between
+    any two ingests, two local ones too; everything else in it must be the same."""
+    rows = sorted(store.logs_table().to_pylist(), key=lambda r: r["log_id"])
+    normalised = {r["object_sha256"] for r in rows}
+    objects = {
+        p.parent.name + p.name: hashlib.sha256(p.read_bytes()).hexdigest()
+        for p in (store.root / "objects").rglob("*")
+        if p.is_file()
+    }
+    assert all(name == sha for name, sha in objects.items())  # content addressed
+    return {
+        "rows": [{**r, "ingested_at": None, "object_sha256": None} for r in rows],
+        "sources": sorted(set(objects) - normalised),
+        "normalised": [_mcap_content(store.objects.fetch(r["object_sha256"])) for r in rows],
+        "segments": sorted(store.segments_table().to_pylist(), key=lambda r: r["segment_id"]),
+    }
+
+
+def _mcap_content(path: Path) -> tuple[list[Any], ...]:
+    """An MCAP file's messages, metadata and attachments (but their times)."""
+    from mcap.reader import make_reader
+
+    with path.open("rb") as f:
+        reader = make_reader(f)
+        messages = [
+            (c.topic, s.name, m.log_time, m.publish_time, m.data)
+            for s, c, m in reader.iter_messages(log_time_order=False)
+        ]
+        metadata = [(m.name, m.metadata) for m in reader.iter_metadata()]
+        attachments = [(a.name, a.media_type, a.data) for a in reader.iter_attachments()]
+    return messages, metadata, attachments
+
+
+@pytest.fixture(scope="module")
+def local_store(tmp_path_factory: pytest.TempPathFactory) -> Store:
+    return _ingest(tmp_path_factory.mktemp("local") / "store", None)
+
+
+def test_ray_ingest_equals_local(ray_engine: RayEngine, local_store: Store, tmp_path: Path) -> None:
+    on_ray = _ingest(tmp_path / "store", ray_engine)
+    local, remote = _contents(local_store), _contents(on_ray)
+    assert len(local["rows"]) == 6 and len(local["sources"]) == 11 and local["segments"]
+    assert remote == local
+    assert verify(on_ray) == []
+
+
+class DieOnce:
+    """A task that makes its result, then kills its worker process before returning it, the
+    first time it runs for log `victim` (the marker file says it already died once)."""
+
+    def __init__(self, fn: Callable[..., Any], victim: str, marker: Path) -> None:
+        self.fn, self.victim, self.marker = fn, victim, marker
+
+    def __call__(self, log: Any, *shared: Any) -> Any:
+        result = self.fn(log, *shared)
+        if log.name == self.victim and not self.marker.exists():
+            self.marker.write_text(str(os.getpid()))
+            os._exit(1)
+        return result
+
+
+class KillingEngine(Engine):
+    """The Ray engine with one log's task killed on its first attempt."""
+
+    name, shares_files = "ray", False
+
+    def __init__(self, inner: RayEngine, marker: Path) -> None:
+        self.inner, self.marker = inner, marker
+
+    def map(
+        self, fn: Callable[..., Any], items: Sequence[Any], shared: tuple[Any, ...] = ()
+    ) -> Iterator[tuple[int, Any]]:
+        return self.inner.map(DieOnce(fn, KILLED_LOG, self.marker), items, shared)
+
+
+def test_killed_worker_is_retried(
+    ray_engine: RayEngine, local_store: Store, tmp_path: Path
+) -> None:
+    marker = tmp_path / "died"
+    store = _ingest(tmp_path / "store", KillingEngine(ray_engine, marker))
+    assert marker.exists(), "the victim's first attempt never ran"
+    assert int(marker.read_text()) != os.getpid()  # a worker died, not this process
+    assert _contents(store) == _contents(local_store)  # the same rows, no orphan object
+    assert verify(store) == []
+
+
+def test_train_on_ray_equals_local(
+    ray_engine: RayEngine, local_store: Store, capsys: pytest.CaptureFixture[str]
+) -> None:
+    spec = DatasetSpec(kind="window", split_by="segment", folds=2, channels=("wheels",))
+    create_dataset(local_store, "wheels", spec)
+    ref, pipeline = "wheels@1", "alof-adaboost"
+    local = train(local_store, ref, pipeline, {"n_estimators": "5"}, seed=3)
+    capsys.readouterr()
+    args = ["--store", str(local_store.root), "--dataset", ref, "--pipeline", pipeline]
+    args += ["--param", "n_estimators=5", "--seed", "3", "--json"]
+    assert main(["train", *args, "--engine", "ray"]) == 0
+    summary = json.loads(capsys.readouterr().out.splitlines()[-1])
+    assert summary["engine"] == "ray" and summary["macro_f1"] == local.metrics.macro_f1
+    runs = {r["run_id"]: r for r in local_store.runs.read().to_pylist()}
+    remote = runs[summary["run_id"]]
+    assert len(local.fold_metrics) == 2
+    assert json.loads(remote["metrics"]) == json.loads(runs[local.run_id]["metrics"])
+    assert json.loads(remote["fold_metrics"]) == json.loads(runs[local.run_id]["fold_metrics"])
+    predictions = [
+        pq.read_table(local_store.objects.fetch(r["predictions_sha256"])).to_pylist()
+        for r in (runs[local.run_id], remote)
+    ]
+    assert predictions[0] == predictions[1]
+    # the final models (their files carry a write time) predict the same, confidences too
+    dataset = load_dataset(local_store, ref)
+    finals = [
+        load_model(local_store.objects.fetch(sha), sha).predict_confidence(dataset.X)
+        for sha in (local.model_sha256, remote["model_sha256"])
+    ]
+    assert all(np.array_equal(a, b) for a, b in zip(finals[0], finals[1], strict=True))
+
+
+def test_cma_search_equals_local(ray_engine: RayEngine) -> None:
+    from puppy_search_worker import SPACE, START, Sphere
+
+    from terrainlog.models.puppy.tuning import cma_search
+
+    ray.cloudpickle.register_pickle_by_value(sys.modules["puppy_search_worker"])
+
+    def search(engine: Engine) -> Any:
+        return cma_search(Sphere(), SPACE, START, generations=3, seed=7, engine=engine)
+
+    assert search(ray_engine) == search(LocalEngine(2, start_method=None))
+
+
+@pytest.mark.slow
+def test_cma_search_on_tune_trials_equals_local(ray_engine: RayEngine) -> None:
+    from puppy_search_worker import SPACE, START, Sphere
+
+    from terrainlog.models.puppy.tuning import cma_search
+
+    ray.cloudpickle.register_pickle_by_value(sys.modules["puppy_search_worker"])
+    tune = RayEngine(search="tune")
+    found = cma_search(Sphere(), SPACE, START, generations=2, seed=7, engine=tune)
+    assert found == cma_search(Sphere(), SPACE, START, generations=2, seed=7)
+
+
+def test_cli_ingest_on_ray(
+    ray_engine: RayEngine, local_store: Store, tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    root = tmp_path / "store"
+    args = [str(SAMPLE / "ASPHALT"), "--profile", PROFILE, "--store", str(root), "--no-progress"]
+    assert main(["ingest", *args, "--engine", "ray"]) == 0
+    assert ray.is_initialized()  # the CLI joined the module's instance and left it running
+    (row,) = Store.open(root).logs_table().to_pylist()
+    (same,) = [r for r in local_store.logs_table().to_pylist() if r["log_id"] == row["log_id"]]
+    ignore = {"ingested_at": None, "object_sha256": None}  # see _contents
+    assert {**row, **ignore} == {**same, **ignore}
+    capsys.readouterr()
+    assert main(["ingest", *args, "--address", "127.0.0.1:1"]) == 1
+    assert "--address is for --engine ray" in capsys.readouterr().err
+
+
+def test_missing_ray_is_named(tmp_path: Path, monkeypatch: pytest.MonkeyPatch, capsys: Any) -> None:
+    monkeypatch.setitem(sys.modules, "ray", None)  # `import ray` raises ImportError
+    root = tmp_path / "store"
+    args = [str(SAMPLE / "ASPHALT"), "--profile", PROFILE, "--store", str(root), "--engine", "ray"]
+    assert main(["ingest", *args]) == 1
+    assert "pip install 'terrainlog[ray]'" in capsys.readouterr().err
+    assert not root.exists()  # refused before the store was made
+
+
+def test_local_runs_never_import_ray(tmp_path: Path) -> None:
+    script = (
+        "import sys; from terrainlog.cli import main; "
+        f"code = main(['ingest', {str(SAMPLE / 'ASPHALT')!r}, '--profile', {PROFILE!r}, "
+        f"'--store', {str(tmp_path / 'store')!r}, '--no-progress', '--json']); "
+        "print(json.dumps([code, 'ray' in sys.modules]))"
+    )
+    out = subprocess.run(
+        [sys.executable, "-c", "import json; " + script],
+        capture_output=True,
+        text=True,
+        check=True,
+    ).stdout
+    assert json.loads(out.splitlines()[-1]) == [0, False]
