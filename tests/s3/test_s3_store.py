@@ -11,10 +11,10 @@ import subprocess
 import sys
 import time
 
-import boto3
 import pyarrow as pa
 import pytest
 from conftest import SAMPLE, new_bucket
+from s3_support import copy_prefix
 from store_helpers import REPO, ingest_into
 
 from terrainlog.cli import main
@@ -29,22 +29,6 @@ NOTES = pa.schema([pa.field("note_id", pa.string(), nullable=False), pa.field("t
 
 def object_names(root: StorePath) -> set[str]:
     return {p.parent.name + p.name for p in (root / "objects").rglob("*") if p.is_file()}
-
-
-def s3() -> object:
-    return boto3.client("s3", endpoint_url=os.environ["AWS_ENDPOINT_URL"])
-
-
-def copy_prefix(source: str, target: str) -> None:
-    """Copy every object of s3://bucket/prefix `source` to `target` (server side)."""
-    src, dst = store_location(source), store_location(target)
-    assert isinstance(src, BucketPath) and isinstance(dst, BucketPath)
-    client = src.bucket.client()
-    for item in src.rglob("*"):
-        key = f"{dst.key}/{item.relative_to(src)}"
-        client.copy_object(
-            Bucket=dst.bucket.name, Key=key, CopySource={"Bucket": src.bucket.name, "Key": item.key}
-        )
 
 
 @pytest.fixture(scope="module")
@@ -100,7 +84,7 @@ def test_an_object_is_read_through_a_checked_local_copy(s3_store: str) -> None:
 
 
 @pytest.mark.parametrize(
-    "kill_at", [3, 6, *(pytest.param(k, marks=pytest.mark.slow) for k in (1, 2, 4, 5, 0))]
+    "kill_at", [3, *(pytest.param(k, marks=pytest.mark.slow) for k in (1, 2, 4, 5, 6, 0))]
 )
 def test_a_kill_mid_commit_on_s3_leaves_the_store_as_before_or_after(
     s3_store: str, kill_at: int
@@ -129,27 +113,38 @@ def test_a_kill_mid_commit_on_s3_leaves_the_store_as_before_or_after(
 def test_a_dead_holders_lease_lapses_and_one_waiter_takes_it(s3_bucket: str) -> None:
     lock = store_location(f"s3://{s3_bucket}/x/.lock")
     assert isinstance(lock, BucketPath)
-    dead = Lease(lock, "a writer that dies", ttl_s=1.0)
-    assert dead.try_acquire()
-    dead._stop.set()  # its heartbeat stops, as if its process were killed
+
+    def dead_holder(expires_in: float) -> None:  # the lease a killed process left
+        body = {"owner": "dead", "what": "a writer", "expires": time.time() + expires_in}
+        lock.write_bytes(json.dumps(body).encode())
+
+    dead_holder(60.0)
     waiters = [Lease(lock, f"waiter {i}", ttl_s=30.0) for i in range(4)]
     assert not any(w.try_acquire() for w in waiters)  # held, not yet lapsed
-    time.sleep(1.2)
+    assert not waiters[0].acquire(wait=0.2)
+    dead_holder(-1.0)
     won = [w for w in waiters if w.try_acquire()]
     assert len(won) == 1
     holder = won[0].holder()
     assert holder is not None and holder[0]["owner"] == won[0].owner
+    assert not Lease(lock, "late").try_acquire()
     won[0].release()
     assert not lock.is_file()
 
 
-def test_a_held_lease_is_renewed_past_its_ttl(s3_bucket: str) -> None:
+def test_a_held_lease_is_renewed(s3_bucket: str) -> None:
     lock = store_location(f"s3://{s3_bucket}/.lock")
     assert isinstance(lock, BucketPath)
     holder = Lease(lock, "a long commit", ttl_s=0.6)
     assert holder.try_acquire()
-    time.sleep(1.5)  # several ttls: the heartbeat keeps it
-    assert not Lease(lock, "another writer").try_acquire()
+    first = holder.holder()
+    assert first is not None
+    deadline = time.monotonic() + 60
+    while (now := holder.holder()) is not None and now[1] == first[1]:
+        assert time.monotonic() < deadline, "the heartbeat never renewed the lease"
+        time.sleep(0.1)
+    assert now is not None and now[0]["expires"] > first[0]["expires"]
+    assert now[0]["owner"] == holder.owner and holder.etag == now[1]
     holder.release()
     assert Lease(lock, "another writer").acquire(wait=1.0)
 
@@ -183,12 +178,17 @@ def _damage(root: BucketPath, what: str) -> str:
     "what",
     [
         "object-missing",
-        "object-corrupt",
-        "object-orphan",
         "table-commit-corrupt",
-        "table-commit-missing",
         "store-meta-corrupt",
-        "journal-corrupt",
+        *(
+            pytest.param(what, marks=pytest.mark.slow)
+            for what in (
+                "object-corrupt",
+                "object-orphan",
+                "table-commit-missing",
+                "journal-corrupt",
+            )
+        ),
     ],
 )
 def test_verify_names_damage_done_through_the_s3_api(s3_store: str, what: str) -> None:
