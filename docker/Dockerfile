@@ -2,7 +2,7 @@
 # terrainlog on CPU: the labelling UI, the retrain scheduler and every other command.
 #
 #   docker build -f docker/Dockerfile -t terrainlog .              (from the repository root)
-#   docker build -f docker/Dockerfile --target ray -t terrainlog-ray .
+#   docker build -f docker/Dockerfile --target ray -t terrainlog-ray .   (adds Ray)
 #
 # The build context is the repository; docker/Dockerfile.dockerignore (BuildKit reads the
 # ignore file named after the Dockerfile) lets in only what the install needs. No secret is
@@ -25,12 +25,17 @@ WORKDIR /src
 COPY pyproject.toml README.md ./
 COPY schemas ./schemas
 COPY terrainlog ./terrainlog
-# The extras a deployment uses: torch (the same pin) and query (duckdb, polars). `dev` (test
-# tools, Playwright) stays out of the image.
-RUN /opt/terrainlog/bin/pip install --no-cache-dir ".[torch,query]" \
+# The extras a deployment uses: torch (the same pin), query (duckdb, polars) and s3 (boto3,
+# for s3:// stores on S3 or MinIO). `dev` (test tools, Playwright) stays out of the image.
+RUN /opt/terrainlog/bin/pip install --no-cache-dir ".[torch,query,s3]" \
     && /opt/terrainlog/bin/pip check
 
-# ---- base: the runtime, as a non-root user with the store as a volume ---------------------
+# ---- build-ray: the same environment with the ray extra (`--engine ray`, Ray Tune) --------
+FROM build AS build-ray
+RUN /opt/terrainlog/bin/pip install --no-cache-dir ".[torch,query,s3,ray]" \
+    && /opt/terrainlog/bin/pip check
+
+# ---- base: a non-root user with the store as a volume (each target adds its environment) --
 FROM ${PYTHON_IMAGE} AS base
 # uid and gid 10001: numeric in USER below, so the host can tell who owns the store's files.
 RUN groupadd --system --gid 10001 terrainlog \
@@ -38,22 +43,21 @@ RUN groupadd --system --gid 10001 terrainlog \
         --home-dir /home/terrainlog --shell /usr/sbin/nologin terrainlog \
     && mkdir /store /config \
     && chown terrainlog:terrainlog /store
-COPY --from=build /opt/terrainlog /opt/terrainlog
 COPY --chmod=0755 docker/healthcheck.py /usr/local/bin/terrainlog-healthcheck
+# An s3:// store keeps its downloaded objects and columnar caches under XDG_CACHE_HOME.
 ENV PATH=/opt/terrainlog/bin:$PATH \
     PYTHONUNBUFFERED=1 \
     PYTHONDONTWRITEBYTECODE=1 \
     TERRAINLOG_STORE=/store \
+    XDG_CACHE_HOME=/home/terrainlog/.cache \
     NUMBA_CACHE_DIR=/home/terrainlog/.cache/numba
 WORKDIR /home/terrainlog
 
-# ---- ray: PLACEHOLDER for issue 17's Ray engine -------------------------------------------
-# terrainlog does not use Ray yet (no `--engine ray`, no `terrainlog[ray]` extra): this stage
-# only gives compose's optional ray-head and ray-worker the project's code beside Ray, so the
-# engine work finds a cluster whose workers can import terrainlog. When the extra lands,
-# install ".[torch,query,ray]" in the build stage instead of this pin.
+# ---- ray: a Ray head or worker whose tasks import terrainlog ------------------------------
+# `ray start` as the entrypoint (compose's ray-head and ray-worker); drivers run in it too:
+# `docker compose exec ray-head terrainlog ingest --engine ray --address auto ...`.
 FROM base AS ray
-RUN /opt/terrainlog/bin/pip install --no-cache-dir "ray[default]==2.60.0"
+COPY --from=build-ray /opt/terrainlog /opt/terrainlog
 USER 10001:10001
 VOLUME ["/store"]
 ENTRYPOINT ["ray"]
@@ -61,6 +65,7 @@ CMD ["--help"]
 
 # ---- runtime (the default target) --------------------------------------------------------
 FROM base AS runtime
+COPY --from=build /opt/terrainlog /opt/terrainlog
 USER 10001:10001
 VOLUME ["/store"]
 EXPOSE 8080

@@ -8,8 +8,14 @@
 #
 # Profiles (off unless named with --profile):
 #   tools  `cli`: one-off terrainlog commands on the store (ingest, segment, store verify, ...)
-#   ray    `ray-head`, `ray-worker`: PLACEHOLDERS, see below
-#   s3     `minio`: PLACEHOLDER, see below
+#   ray    `ray-head`, `ray-worker`: a Ray cluster for `--engine ray` (ingest, training
+#          folds, parameter searches); drivers run in the head:
+#            docker compose -f docker/compose.yaml --profile ray up -d --scale ray-worker=4
+#            docker compose -f docker/compose.yaml exec ray-head terrainlog ingest \
+#                --engine ray --address auto --profile husky-borealtc /logs
+#
+# The store is the `store` volume unless TERRAINLOG_STORE_URI names an s3:// one:
+# docker/compose.s3.yaml adds MinIO and points every service at s3://terrainlog/store.
 #
 # The labelling UI listens on the compose network (other services reach it as label:8080) and
 # is published on the host's loopback only. To let a team label, put an authenticating proxy
@@ -19,7 +25,8 @@
 # What was run where: no container engine runs on the machine this was written on. The
 # Dockerfile is linted (hadolint) and this file validated (the compose binary's own parser and
 # the compose-spec schema) by tests/docker; the label and retrain commands and their
-# healthchecks were run outside a container. Nothing here has been built or started.
+# healthchecks were run outside a container, `--engine ray` on a local Ray instance and
+# s3:// stores against moto's S3 server. Nothing here has been built or started.
 
 name: terrainlog
 
@@ -32,6 +39,12 @@ x-terrainlog: &terrainlog
   init: true                    # an init as pid 1 reaps the retrain hooks' children
   volumes:
     - store:/store
+  environment: &s3-environment
+    # Read only by an s3:// store (docker/compose.s3.yaml sets them); empty otherwise.
+    AWS_ENDPOINT_URL: ${AWS_ENDPOINT_URL:-}
+    AWS_REGION: ${AWS_REGION:-us-east-1}
+    AWS_ACCESS_KEY_ID: ${AWS_ACCESS_KEY_ID:-}
+    AWS_SECRET_ACCESS_KEY: ${AWS_SECRET_ACCESS_KEY:-}
   security_opt:
     - no-new-privileges:true
   cap_drop:
@@ -47,7 +60,7 @@ services:
     command:
       - label
       - --store
-      - /store
+      - ${TERRAINLOG_STORE_URI:-/store}
       - --segments
       - ${TERRAINLOG_LABEL_SEGMENTS:-window}
       - --host
@@ -59,6 +72,7 @@ services:
       - --allow-host
       - ${TERRAINLOG_LABEL_HOST:-localhost}
     environment:
+      <<: *s3-environment
       # The token browsers must send (`terrainlog label` reads it from here, so it is not on
       # the command line); the healthcheck sends it too. A fixed token lets open pages
       # reconnect after a restart.
@@ -87,7 +101,7 @@ services:
     command:
       - retrain
       - --store
-      - /store
+      - ${TERRAINLOG_STORE_URI:-/store}
       - --config
       - /config/retrain.yaml
       - --every
@@ -100,7 +114,7 @@ services:
     healthcheck:
       # The loop runs, its config loads and /store is a store. (Without a store the service
       # stops at start, as `label` does: ingest first, with `cli`.)
-      test: ["CMD", "terrainlog-healthcheck", "retrain", "--config", "/config/retrain.yaml", "--store", "/store"]
+      test: ["CMD", "terrainlog-healthcheck", "retrain", "--config", "/config/retrain.yaml", "--store", "${TERRAINLOG_STORE_URI:-/store}"]
       interval: 1m
       timeout: 30s
       retries: 3
@@ -114,7 +128,7 @@ services:
     profiles: [tools]
     # One-off commands: `docker compose -f docker/compose.yaml --profile tools run --rm cli
     # ARGS...`. Logs to ingest are mounted read-only at /logs.
-    command: ["store", "verify", "--store", "/store"]
+    command: ["store", "verify", "--store", "${TERRAINLOG_STORE_URI:-/store}"]
     volumes:
       - store:/store
       - ./config:/config:ro
@@ -123,9 +137,9 @@ services:
       disable: true             # a command that runs and exits: nothing to probe
     restart: "no"
 
-  # ---- PLACEHOLDERS for issue 17's engine work: terrainlog does not use Ray or S3 yet ----
-  # No terrainlog command has `--engine ray` or takes an s3:// store. These services exist so
-  # that work has a cluster and a bucket to point at; starting them changes nothing today.
+  # ---- Ray: `--engine ray` runs a command's tasks on these (profile ray) -------------------
+  # Tasks read the robot logs (mounted at /logs on every node, as in cli) and return what they
+  # made to the driver, which alone writes to the store (docs/scaling.md).
 
   ray-head:
     image: ${TERRAINLOG_RAY_IMAGE:-terrainlog-ray:0.1.0}
@@ -139,6 +153,9 @@ services:
     shm_size: 2gb               # Ray's object store lives in /dev/shm
     volumes:
       - store:/store
+      - ./config:/config:ro
+      - ${TERRAINLOG_LOGS:-./logs}:/logs:ro
+    environment: *s3-environment
     expose:
       - "6379"
       - "8265"
@@ -158,6 +175,8 @@ services:
     shm_size: 2gb
     volumes:
       - store:/store
+      - ${TERRAINLOG_LOGS:-./logs}:/logs:ro
+    environment: *s3-environment
     depends_on:
       ray-head:
         condition: service_healthy
@@ -169,28 +188,5 @@ services:
       start_period: 1m
     restart: unless-stopped
 
-  minio:
-    image: ${MINIO_IMAGE:-minio/minio:RELEASE.2025-04-22T22-12-26Z}
-    profiles: [s3]
-    command: ["server", "/data", "--console-address", ":9001"]
-    # MINIO_ROOT_USER and MINIO_ROOT_PASSWORD: copy docker/minio.env.example to
-    # docker/minio.env and set them (read only when this profile runs).
-    env_file:
-      - path: ./minio.env
-        required: true
-    volumes:
-      - minio:/data
-    expose:
-      - "9000"
-      - "9001"
-    healthcheck:
-      test: ["CMD", "mc", "ready", "local"]
-      interval: 30s
-      timeout: 15s
-      retries: 3
-      start_period: 30s
-    restart: unless-stopped
-
 volumes:
   store:                        # the one store every terrainlog service reads and writes
-  minio:

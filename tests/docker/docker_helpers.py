@@ -18,6 +18,7 @@ REPO = Path(__file__).resolve().parents[2]
 DOCKER = REPO / "docker"
 COMPOSE_FILE = DOCKER / "compose.yaml"
 PROXY_FILE = DOCKER / "compose.proxy.yaml"
+S3_FILE = DOCKER / "compose.s3.yaml"
 DOCKERFILE = DOCKER / "Dockerfile"
 IGNORE_FILE = DOCKER / "Dockerfile.dockerignore"
 HEALTHCHECK_SCRIPT = DOCKER / "healthcheck.py"

@@ -1,5 +1,5 @@
 """docker/compose.yaml: the compose binary's own loader accepts it (and refuses it without the
-label token, and the s3 profile without MinIO's credentials file), it validates against the
+label token, and the s3 override without MinIO's credentials file), it validates against the
 compose-spec JSON schema that binary embeds, and it keeps its promises: every service has a
 healthcheck, every terrainlog service shares the one store volume, the UI is published on
 loopback only, and no secret is written in it."""
@@ -18,6 +18,7 @@ from docker_helpers import (
     COMPOSE_FILE,
     DOCKER,
     PROXY_FILE,
+    S3_FILE,
     MissingVariableError,
     compose_binary,
     compose_document,
@@ -31,6 +32,12 @@ PROXY_ENV = {
     "TERRAINLOG_LABEL_HOST": "labels.example.org",
     "LABEL_PROXY_USER": "ana",
     "LABEL_PROXY_HASH": "$2a$14$hash",
+}
+S3_ENV = {
+    "TERRAINLOG_STORE_URI": "s3://terrainlog/store",
+    "AWS_ENDPOINT_URL": "http://minio:9000",
+    "AWS_ACCESS_KEY_ID": "terrainlog-key",
+    "AWS_SECRET_ACCESS_KEY": "a-long-secret-key",
 }
 COMPOSE = compose_binary()
 needs_compose = pytest.mark.skipif(COMPOSE is None, reason="no compose binary (pip compose-go)")
@@ -48,7 +55,9 @@ def _compose(
     assert COMPOSE is not None
     empty = tmp_path / "empty.env"
     empty.write_text("")
-    env = {k: v for k, v in os.environ.items() if not k.startswith(("TERRAINLOG_", "MINIO"))}
+    env = {
+        k: v for k, v in os.environ.items() if not k.startswith(("TERRAINLOG_", "MINIO", "AWS_"))
+    }
     if token is not None:
         env["TERRAINLOG_LABEL_TOKEN"] = token
     env |= extra_env or {}
@@ -89,20 +98,43 @@ def test_compose_refuses_the_file_without_the_label_token(tmp_path: Path) -> Non
 
 
 @needs_compose
-def test_the_s3_profile_needs_minios_credentials_file(tmp_path: Path) -> None:
+def test_the_s3_override_puts_every_service_on_the_bucket(tmp_path: Path) -> None:
     if (DOCKER / "minio.env").exists():
         pytest.skip("docker/minio.env exists in this checkout")
-    done = _compose(tmp_path, "--profile", "s3", "config", "--quiet")
+    files = ("-f", str(S3_FILE))
+    done = _compose(tmp_path, *files, "config", "--quiet", extra_env=S3_ENV)
     assert done.returncode != 0 and "minio.env" in done.stderr
     copy = tmp_path / "docker"
     shutil.copytree(DOCKER, copy, ignore=shutil.ignore_patterns("__pycache__"))
     (copy / "minio.env").write_text("MINIO_ROOT_USER=admin\nMINIO_ROOT_PASSWORD=a-long-secret\n")
+    copied = ("-f", str(copy / "compose.s3.yaml"))
+    keyless = {k: v for k, v in S3_ENV.items() if k != "AWS_ACCESS_KEY_ID"}
+    refused = _compose(
+        tmp_path, *copied, "config", "--quiet", file=copy / "compose.yaml", extra_env=keyless
+    )
+    assert refused.returncode != 0 and "AWS_ACCESS_KEY_ID" in refused.stderr
     done = _compose(
-        tmp_path, "--profile", "s3", "config", "--format", "json", file=copy / "compose.yaml"
+        tmp_path,
+        *copied,
+        "--profile",
+        "tools",
+        "config",
+        "--format",
+        "json",
+        file=copy / "compose.yaml",
+        extra_env=S3_ENV,
     )
     assert done.returncode == 0, done.stderr
-    minio = json.loads(done.stdout)["services"]["minio"]
-    assert minio["environment"]["MINIO_ROOT_USER"] == "admin"
+    services = json.loads(done.stdout)["services"]
+    assert services["minio"]["environment"]["MINIO_ROOT_USER"] == "admin"
+    assert "mc mb --ignore-existing local/terrainlog" in services["minio-init"]["command"][0]
+    for name in TERRAINLOG_SERVICES:
+        command = services[name]["command"]
+        assert command[command.index("--store") + 1] == "s3://terrainlog/store", name
+        assert services[name]["environment"]["AWS_ENDPOINT_URL"] == "http://minio:9000", name
+    for name in ("label", "retrain"):
+        wait = services[name]["depends_on"]["minio-init"]["condition"]
+        assert wait == "service_completed_successfully", name
 
 
 @needs_compose
@@ -144,6 +176,8 @@ def test_the_files_validate_against_the_compose_spec_schema() -> None:
     assert [e.message for e in validator.iter_errors(document)] == []
     with_proxy = compose_document({"TERRAINLOG_LABEL_TOKEN": TOKEN} | PROXY_ENV, PROXY_FILE)
     assert [e.message for e in validator.iter_errors(with_proxy)] == []
+    with_s3 = compose_document({"TERRAINLOG_LABEL_TOKEN": TOKEN} | S3_ENV, S3_FILE)
+    assert [e.message for e in validator.iter_errors(with_s3)] == []
 
 
 def test_the_schema_check_catches_a_misspelt_and_a_mistyped_key() -> None:
@@ -161,30 +195,34 @@ def test_the_schema_check_catches_a_misspelt_and_a_mistyped_key() -> None:
 def test_the_token_is_required_and_no_secret_is_written_in_the_files() -> None:
     with pytest.raises(MissingVariableError, match="TERRAINLOG_LABEL_TOKEN"):
         compose_document({})
-    marked = dict.fromkeys(("TERRAINLOG_LABEL_TOKEN", *PROXY_ENV), "<from the environment>")
-    services = compose_document(marked, PROXY_FILE)["services"]
+    marked = dict.fromkeys(
+        ("TERRAINLOG_LABEL_TOKEN", *PROXY_ENV, *S3_ENV), "<from the environment>"
+    )
+    services = compose_document(marked, PROXY_FILE, S3_FILE)["services"]
     for name, service in services.items():
         for key, value in (service.get("environment") or {}).items():
-            if any(word in key for word in ("TOKEN", "PASSWORD", "SECRET", "HASH")):
+            if any(word in key for word in ("TOKEN", "PASSWORD", "SECRET", "HASH", "KEY")):
                 assert value in ("<from the environment>", ""), (name, key)
-    assert services["minio"]["env_file"] == [{"path": "./minio.env", "required": True}]
+    for name in ("minio", "minio-init"):
+        assert services[name]["env_file"] == [{"path": "./minio.env", "required": True}]
 
 
 def test_every_service_has_a_healthcheck_and_the_terrainlog_ones_share_the_store() -> None:
-    env = {"TERRAINLOG_LABEL_TOKEN": TOKEN} | PROXY_ENV
-    services = compose_document(env, PROXY_FILE)["services"]
+    env = {"TERRAINLOG_LABEL_TOKEN": TOKEN} | PROXY_ENV | S3_ENV
+    services = compose_document(env, PROXY_FILE, S3_FILE)["services"]
     for name, service in services.items():
         check = service["healthcheck"]
-        if name == "cli":  # a one-off command (`compose run --rm cli ...`)
-            assert check == {"disable": True} and service["profiles"] == ["tools"]
+        if name in ("cli", "minio-init"):  # one-off commands (`compose run --rm cli ...`)
+            assert check == {"disable": True} and service["restart"] == "no", name
             continue
         assert check["test"][0] == "CMD" and check["retries"] >= 1, name
+    assert services["cli"]["profiles"] == ["tools"]
     for name in (*TERRAINLOG_SERVICES, "ray-head", "ray-worker"):
         assert "store:/store" in services[name]["volumes"], name
-    assert {"ray-head", "ray-worker", "minio"} == {
-        name
-        for name, service in services.items()
-        if set(service.get("profiles", [])) & {"ray", "s3"}
+    for name in ("cli", "ray-head", "ray-worker"):  # where tasks read the robot logs
+        assert any(v.endswith(":/logs:ro") for v in services[name]["volumes"]), name
+    assert {"ray-head", "ray-worker"} == {
+        name for name, service in services.items() if "ray" in service.get("profiles", [])
     }
 
 

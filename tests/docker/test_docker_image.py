@@ -55,7 +55,7 @@ def test_hadolint_finds_the_faults_of_a_bad_dockerfile(tmp_path: Path) -> None:
 
 def test_the_default_target_is_the_runtime_and_runs_as_non_root() -> None:
     by_stage = stages()
-    assert list(by_stage) == ["build", "base", "ray", "runtime"]
+    assert list(by_stage) == ["build", "build-ray", "base", "ray", "runtime"]
     for name in ("runtime", "ray"):
         users = [rest for word, rest in by_stage[name] if word == "USER"]
         assert users and re.fullmatch(r"[1-9]\d{3,}:[1-9]\d{3,}", users[-1]), (name, users)
@@ -63,6 +63,11 @@ def test_the_default_target_is_the_runtime_and_runs_as_non_root() -> None:
     base = " ".join(rest for word, rest in by_stage["base"] if word == "RUN")
     assert "useradd --system --uid 10001" in base and "chown terrainlog:terrainlog /store" in base
     assert ("ENTRYPOINT", '["terrainlog"]') in by_stage["runtime"]
+    # Each target copies one environment: the runtime's without Ray, the ray target's with it.
+    assert ("COPY", "--from=build /opt/terrainlog /opt/terrainlog") in by_stage["runtime"]
+    assert ("COPY", "--from=build-ray /opt/terrainlog /opt/terrainlog") in by_stage["ray"]
+    [ray_install] = [rest for word, rest in by_stage["build-ray"] if word == "RUN"]
+    assert '".[torch,query,s3,ray]"' in ray_install
 
 
 def test_torch_is_the_projects_pin_from_the_cpu_index_and_the_extras_exist() -> None:
