@@ -69,7 +69,7 @@ __all__ = [
 F64 = npt.NDArray[np.float64]
 I64 = npt.NDArray[np.int64]
 Bools = npt.NDArray[np.bool_]
-_BATCH_BYTES = 32 << 20
+_BATCH_BYTES = 128 << 20  # states of a batch: long runs go several at a time
 _ICA_STEPS = 20_000
 
 
