@@ -17,14 +17,16 @@ to test on, so no log is on both sides), ingests them with the builtin profile
   mapped to their class).
 
 Labels are the terrain the simulator put under the foot at the middle of the stance.
-Nothing is asserted. `--fast` makes shorter logs and fewer encoder iterations.
+Nothing is asserted. `--fast` makes shorter logs and fewer encoder iterations; `--part`
+makes one of the two tables (two processes make both at once on two cores).
 
-    python bench/hexapod_learned.py [--duration 240] [--fast]
+    python bench/hexapod_learned.py [--duration 240] [--fast] [--part contrastive|sailr|both]
 """
 
 from __future__ import annotations
 
 import argparse
+import os
 import tempfile
 import time
 from pathlib import Path
@@ -110,7 +112,9 @@ def _contrastive(train: Any, test: Any, fast: bool) -> list[tuple[Any, ...]]:
         model = make_pipeline(variant, names, **params).fit(*train)
         m = attribute_metrics(model, test[0], test[1], softness)
         seconds = time.perf_counter() - started
-        print(f"{variant}: KNN {m.knn_accuracy:.3f} in {seconds:.0f} s", flush=True)
+        print(f"{variant}: KNN {m.knn_accuracy:.3f}, silhouette {m.silhouette:.3f}, RMSE "
+              f"{m.hungarian_rmse:.3f}, Pearson r {m.pearson_r:.3f} ({m.dimension}) in "
+              f"{seconds:.0f} s; load {os.getloadavg()[0]:.1f}", flush=True)  # fmt: skip
         rows.append((variant, m.knn_accuracy, m.silhouette, m.hungarian_rmse, m.pearson_r,
                      m.dimension, seconds))  # fmt: skip
     return rows
@@ -138,7 +142,8 @@ def _sailr(train: Any, test: Any) -> list[tuple[Any, ...]]:
         seconds = time.perf_counter() - started
         terrain_acc = float((predicted == test[1]).mean())
         class_acc = float((classes == truth_class).mean())
-        print(f"{pipeline}: terrain {terrain_acc:.3f} class {class_acc:.3f}", flush=True)
+        print(f"{pipeline}: terrain {terrain_acc:.3f} class {class_acc:.3f} in {seconds:.0f} s; "
+              f"load {os.getloadavg()[0]:.1f}", flush=True)  # fmt: skip
         rows.append((pipeline, terrain_acc, class_acc, how, seconds))
     return rows
 
@@ -147,6 +152,12 @@ def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     parser.add_argument("--duration", type=float, default=240.0, help="seconds per log")
     parser.add_argument("--fast", action="store_true", help="120 s logs, short encoders")
+    parser.add_argument(
+        "--part",
+        choices=["contrastive", "sailr", "both"],
+        default="both",
+        help="which table to make (two processes make both at once)",
+    )
     args = parser.parse_args()
     duration = 120.0 if args.fast else args.duration
     result: dict[str, Any] = {"machine": machine(), "duration_s": duration}
@@ -157,21 +168,25 @@ def main() -> None:
         steps = [_stances(*log, "force_threshold", _step_fields) for log in (fit_log, test_log)]
     print(f"accel-sign stances: fit {len(accel[0][1])}, test {len(accel[1][1])}; "
           f"force-threshold stances: fit {len(steps[0][1])}, test {len(steps[1][1])}")  # fmt: skip
-    contrastive = _contrastive(accel[0], accel[1], args.fast)
-    print_table(
-        "Contrastive attribute extractor and ablations, SYNTHETIC hexapod (fit log 1, test log 2)",
-        ["variant", "KNN acc", "silhouette", "RMSE", "Pearson r", "estimate", "s"],
-        contrastive,
-    )
-    sailr = _sailr(steps[0], steps[1])
-    print_table(
-        "SAIL-R on SYNTHETIC hexapod taxels (fit log 1, test log 2)",
-        ["pipeline", "terrain acc", "class acc", "class from", "s"],
-        sailr,
-    )
-    result["contrastive"] = [list(r) for r in contrastive]
-    result["sailr"] = [list(r) for r in sailr]
-    write_json("hexapod_learned", result)
+    if args.part in {"contrastive", "both"}:
+        contrastive = _contrastive(accel[0], accel[1], args.fast)
+        print_table(
+            "Contrastive attribute extractor and ablations, SYNTHETIC hexapod (fit log 1, "
+            "test log 2)",
+            ["variant", "KNN acc", "silhouette", "RMSE", "Pearson r", "estimate", "s"],
+            contrastive,
+        )
+        result["contrastive"] = [list(r) for r in contrastive]
+    if args.part in {"sailr", "both"}:
+        sailr = _sailr(steps[0], steps[1])
+        print_table(
+            "SAIL-R on SYNTHETIC hexapod taxels (fit log 1, test log 2)",
+            ["pipeline", "terrain acc", "class acc", "class from", "s"],
+            sailr,
+        )
+        result["sailr"] = [list(r) for r in sailr]
+    suffix = "" if args.part == "both" else f"_{args.part}"
+    write_json(f"hexapod_learned{suffix}", result)
 
 
 if __name__ == "__main__":

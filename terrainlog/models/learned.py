@@ -38,6 +38,7 @@ LEARNED_ESTIMATORS: dict[str, tuple[str, str]] = {
     "sailr-cnn": ("terrainlog.models.sailr_cnn", "SailRCNNClassifier"),
     "resnet1d": ("terrainlog.models.resnet", "ResNetClassifier"),
     "spectral-cnn": ("terrainlog.models.spectral", "SpectralCNNClassifier"),
+    "rocket-spectral": ("terrainlog.models.hybrid", "RocketSpectralClassifier"),
     "contrastive-attributes": (
         "terrainlog.models.contrastive",
         "ContrastiveAttributesClassifier",

@@ -495,3 +495,129 @@ class SpectralModel(NetworkModel):
                 curves.append(trained.as_json())
             self.nets.append(net.cpu())
         self.extra_json["curves"] = curves
+
+
+ROCKET_PARTS = ("channels_per_combination", "channel_indices", "dilations",
+                "features_per_dilation", "biases")  # fmt: skip
+FUSION_WEIGHTS = tuple(np.round(np.linspace(0.0, 1.0, 11), 2).tolist())
+FUSION_TEMPERATURES = (1.0, 3.0, 10.0, 30.0)
+
+
+def rocket_features(segments: F64, parameters: tuple[npt.NDArray[Any], ...]) -> F64:
+    """MiniRocket's features of `segments` with fitted `parameters` (aeon's transform on one
+    numba thread)."""
+    from aeon.transformations.collection.convolution_based import _minirocket  # type: ignore[import-untyped,unused-ignore]
+    from numba import get_num_threads, set_num_threads  # type: ignore[import-untyped,unused-ignore]
+
+    x = np.ascontiguousarray(segments, dtype=np.float32)
+    indices = _minirocket.MiniRocket._indices
+    before = get_num_threads()
+    set_num_threads(1)
+    try:
+        if x.shape[1] == 1:
+            out = _minirocket._static_transform_uni(x[:, 0], parameters, indices)
+        else:
+            out = _minirocket._static_transform_multi(x, parameters, indices)
+    finally:
+        set_num_threads(before)
+    features: F64 = np.asarray(out, dtype=np.float64)
+    return features
+
+
+def fused(network: F64, decision: F64, weight: float, temperature: float) -> F64:
+    """w * network probabilities + (1 - w) * softmax(T * ridge decision)."""
+    from terrainlog.models.base import softmax_scores
+
+    ridge = softmax_scores(temperature * decision, network.shape[1])
+    out: F64 = weight * network + (1.0 - weight) * ridge
+    return out
+
+
+def choose_fusion(network: F64, decision: F64, codes: npt.NDArray[np.intp]) -> tuple[float, ...]:
+    """(accuracy, w, T) of the most accurate fusion on held-out segments; ties go to the w
+    nearest 0.5, then the higher w, then the higher T."""
+    best: tuple[float, float, float, float] | None = None
+    for weight in FUSION_WEIGHTS:
+        for temperature in FUSION_TEMPERATURES:
+            right = float((fused(network, decision, weight, temperature).argmax(1) == codes).mean())
+            key = (right, -abs(weight - 0.5), weight, temperature)
+            if best is None or key > best:
+                best = key
+    assert best is not None
+    return best[0], best[2], best[3]
+
+
+class RocketSpectralModel(NetworkModel):
+    """MiniRocket + ridge and one spectral network, fitted on the inner training runs and
+    fused with a weight chosen on the held-out runs."""
+
+    def build_net(self, config: dict[str, Any]) -> torch.nn.Module:
+        return build_network(config)
+
+    def _spectral(self) -> SpectralModel:
+        """The network part as a SpectralModel sharing this model's net and arrays."""
+        part = SpectralModel({**self.settings, "n_models": 1})
+        part.arrays = {k[9:]: v for k, v in self.arrays.items() if k.startswith("spectral.")}
+        part.net_config, part.nets = self.net_config, self.nets
+        return part
+
+    def _parameters(self) -> tuple[npt.NDArray[Any], ...]:
+        return tuple(self.arrays[f"rocket.{name}"] for name in ROCKET_PARTS)
+
+    def _decision(self, segments: F64) -> F64:
+        a = self.arrays
+        scaled = rocket_features(segments, self._parameters()) / a["ridge_scale"]
+        decision: F64 = scaled @ a["ridge_coef"].T + a["ridge_intercept"]
+        return decision[:, 0] if decision.shape[1] == 1 else decision
+
+    def inputs(self, segments: F64) -> tuple[F32, F32]:
+        return self._spectral().inputs(segments)
+
+    def predict_proba(self, segments: F64) -> F64:
+        network = self._spectral().predict_proba(segments)
+        weight, temperature = self.extra_json["fusion_weight"], self.extra_json["temperature"]
+        return fused(network, self._decision(segments), float(weight), float(temperature))
+
+    def _fit_rocket(self, segments: F64, codes: npt.NDArray[np.intp], seed: int) -> None:
+        from aeon.transformations.collection.convolution_based import MiniRocket  # type: ignore[import-untyped,unused-ignore]
+        from sklearn.linear_model import RidgeClassifierCV  # type: ignore[import-untyped,unused-ignore]
+
+        s = self.settings
+        rocket = MiniRocket(
+            n_kernels=int(s["n_kernels"]),
+            max_dilations_per_kernel=int(s["max_dilations_per_kernel"]),
+            n_jobs=1,
+            random_state=seed,
+        )
+        rocket.fit(segments.astype(np.float32))
+        parameters = tuple(np.asarray(p) for p in rocket.parameters)
+        features = rocket_features(segments, parameters)
+        scale = features.std(axis=0)
+        scale = np.where(scale > 0, scale, 1.0)
+        ridge = RidgeClassifierCV(alphas=np.logspace(-3, 3, 10)).fit(features / scale, codes)
+        self.arrays.update(
+            {f"rocket.{n}": p for n, p in zip(ROCKET_PARTS, parameters, strict=True)}
+        )
+        self.arrays.update(ridge_scale=scale, ridge_coef=np.atleast_2d(ridge.coef_),
+                           ridge_intercept=np.atleast_1d(ridge.intercept_))  # fmt: skip
+
+    def fit(self, segments: F64, targets: Targets, groups: Any) -> None:
+        s = self.settings
+        codes, seed = targets["terrain"], int(s["random_state"])
+        train_rows, val_rows = inner_split(codes, groups, float(s["val_fraction"]), seed)
+        inner_groups = None if groups is None else np.asarray(groups)[train_rows]
+        part = SpectralModel({**s, "n_models": 1})
+        part.fit(segments[train_rows], {"terrain": codes[train_rows]}, inner_groups)
+        self.arrays = {f"spectral.{k}": v for k, v in part.arrays.items()}
+        self.net_config, self.nets = part.net_config, part.nets
+        self._fit_rocket(segments[train_rows], codes[train_rows], seed)
+        self.extra_json = {"curves": part.extra_json["curves"]}
+        held_out = segments[val_rows]
+        network, decision = part.predict_proba(held_out), self._decision(held_out)
+        accuracy, weight, temperature = choose_fusion(network, decision, codes[val_rows])
+        held = codes[val_rows]
+        alone = {"network": fused(network, decision, 1.0, 1.0),
+                 "ridge": fused(network, decision, 0.0, 1.0)}  # fmt: skip
+        inner = {k: float((v.argmax(1) == held).mean()) for k, v in alone.items()}
+        self.extra_json.update(fusion_weight=weight, temperature=temperature,
+                               inner_accuracy={"fused": accuracy, **inner})  # fmt: skip

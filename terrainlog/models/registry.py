@@ -371,6 +371,39 @@ class SpectralCNNConfig:
             raise ParamError("weight_decay, gain and jitter must not be negative")
 
 
+@dataclass(frozen=True)
+class RocketSpectralConfig:
+    """rocket-spectral: MiniRocket + ridge and one spectral-cnn network (torch), fitted on
+    the inner training runs and fused by a weight chosen on held-out runs."""
+
+    n_kernels: int = param(10_000, "MiniRocket features")
+    max_dilations_per_kernel: int = param(32, "MiniRocket's dilations per kernel at most")
+    bin_pool: int = param(2, "spectrum bins averaged into one")
+    width: int = param(24, "channels of the four conv layers")
+    hidden: int = param(64, "units of the first fully connected layer")
+    dropout: float = param(0.5, "dropout on the learned features")
+    lr: float = param(1e-3, "AdamW's learning rate")
+    weight_decay: float = param(1e-4, "AdamW's weight decay")
+    batch_size: int = param(64, "segments per mini-batch")
+    max_epochs: int = param(60, "epochs at most")
+    patience: int = param(10, "epochs without a lower validation loss before stopping")
+    val_fraction: float = param(0.2, "share of the segments (whole runs) held out for the fusion")
+    gain: float = param(0.2, "random gain per channel on the log spectra, within +- this")
+    jitter: float = param(0.1, "Gaussian jitter on the standardised log spectra")
+    device: str = param("auto", _DEVICE_DOC)
+    random_state: int = param(0, _SEED_DOC)
+
+    def __post_init__(self) -> None:
+        if self.device not in {"auto", "cpu", "cuda"}:
+            raise ParamError(f"device must be auto, cpu or cuda, got {self.device!r}")
+        _positive(self, "n_kernels", "max_dilations_per_kernel", "bin_pool", "width", "hidden")
+        _positive(self, "lr", "batch_size", "max_epochs", "patience", "val_fraction")
+        if not 0 <= self.dropout < 1 or not self.val_fraction < 1:
+            raise ParamError("dropout must be in [0, 1) and val_fraction in (0, 1)")
+        if self.weight_decay < 0 or self.gain < 0 or self.jitter < 0:
+            raise ParamError("weight_decay, gain and jitter must not be negative")
+
+
 _ENCODERS = ("ts2vec-ssim", "ts2vec", "lstm-ae", "rocket")
 _REDUCERS = ("nca", "pca", "lda")
 _ENCODER_DOC = "ts2vec-ssim (the seed), ts2vec (no SSIM term), lstm-ae or rocket"
@@ -547,6 +580,12 @@ PIPELINES["spectral-cnn"] = PipelineSpec(
     _lazy("terrainlog.models.spectral", "SpectralCNNClassifier"),
     _ANY,
     SpectralCNNConfig.__doc__ or "",
+)
+PIPELINES["rocket-spectral"] = PipelineSpec(
+    RocketSpectralConfig,
+    _lazy("terrainlog.models.hybrid", "RocketSpectralClassifier"),
+    _ANY,
+    RocketSpectralConfig.__doc__ or "",
 )
 for _name, _config in CONTRASTIVE_VARIANTS.items():
     PIPELINES[_name] = PipelineSpec(

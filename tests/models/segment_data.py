@@ -96,6 +96,7 @@ FAST: dict[str, dict[str, Any]] = {
     "sailr-cnn-control": {"max_epochs": 60},
     "resnet1d": {"max_epochs": 15, "width": 8},
     "spectral-cnn": {"n_models": 1, "max_epochs": 20},
+    "rocket-spectral": {"n_kernels": 500, "max_epochs": 20},
     "contrastive-attributes": CONTRASTIVE_FAST,
     "contrastive-ts2vec": CONTRASTIVE_FAST,
     "contrastive-lstm-ae": CONTRASTIVE_FAST,

@@ -2,7 +2,7 @@
 
 As in test_models_estimator_checks, a check's 2D data (samples, features) is read as one
 channel of n samples; sailr-cnn and contrastive-attributes resample it to their 69 samples,
-resnet1d pads it to 8 samples and spectral-cnn to 32.
+resnet1d pads it to 8 samples and spectral-cnn and rocket-spectral to 32.
 
 Slow: about 40 s on a quiet 2-core machine (each check fits small networks), so they stay
 out of the default suite; `pytest -m slow tests/models/test_models_learned_checks.py`.
@@ -14,6 +14,7 @@ import pytest
 from sklearn.utils.estimator_checks import parametrize_with_checks
 
 from terrainlog.models.contrastive import ContrastiveAttributesClassifier
+from terrainlog.models.hybrid import RocketSpectralClassifier
 from terrainlog.models.resnet import ResNetClassifier
 from terrainlog.models.sailr_cnn import SailRCNNClassifier
 from terrainlog.models.spectral import SpectralCNNClassifier
@@ -29,6 +30,9 @@ TINY = {"max_epochs": 15, "patience": 5, "lr": 1e-2, "device": "cpu"}
         ResNetClassifier(channel_names=("imu/linear_acceleration.z",), width=4, **TINY),
         SpectralCNNClassifier(
             channel_names=("imu/linear_acceleration.z",), width=4, hidden=8, n_models=1, **TINY
+        ),
+        RocketSpectralClassifier(
+            channel_names=("imu/linear_acceleration.z",), n_kernels=84, width=4, hidden=8, **TINY
         ),
         ContrastiveAttributesClassifier(
             channel_names=("imu/linear_acceleration.z",),

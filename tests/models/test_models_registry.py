@@ -34,6 +34,7 @@ LEARNED = {
     "sailr-cnn-control",
     "resnet1d",
     "spectral-cnn",
+    "rocket-spectral",
     "contrastive-attributes",
     "contrastive-ts2vec",
     "contrastive-lstm-ae",
