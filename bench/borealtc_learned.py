@@ -11,7 +11,8 @@ Presets (on 2 shared cores):
 - `fast`: spectral-cnn (one network, spectrum bins averaged in pairs) beside MiniRocket.
   Leaves out MultiRocket-Hydra (about 6 minutes on a quiet machine, and a minute of numba
   compiling), the spectral-cnn ensemble, resnet1d and sailr-cnn.
-- `standard` (default): `fast` plus MultiRocket-Hydra.
+- `standard` (default): `fast` plus rocket-spectral (MiniRocket + ridge and one spectral
+  network, fused by a weight chosen on held-out training runs) and MultiRocket-Hydra.
 - `full`: `standard` plus a three-network spectral-cnn ensemble, resnet1d (time domain)
   and sailr-cnn (raw, windows resampled to 69 samples).
 
@@ -39,7 +40,11 @@ FAST: list[tuple[str, str, dict[str, str]]] = [
     ("minirocket", "minirocket", {"n_jobs": "2"}),
     ("spectral-cnn x1", "spectral-cnn", SPECTRAL),
 ]
-STANDARD = [*FAST, ("multirocket-hydra", "multirocket-hydra", {"n_jobs": "2"})]
+STANDARD = [
+    *FAST,
+    ("rocket-spectral", "rocket-spectral", {}),
+    ("multirocket-hydra", "multirocket-hydra", {"n_jobs": "2"}),
+]
 FULL = [
     *STANDARD,
     ("spectral-cnn x3", "spectral-cnn", {**SPECTRAL, "n_models": "3"}),
