@@ -81,7 +81,7 @@ def read_segments(
                 whole if log.sample_count <= budget else _spans(starts, ends, first, stop, budget)
             )
             for span in spans:
-                read = log.read_many(dict(channels), span.begin, span.end)
+                read = log.read_many(dict(channels), span.begin, span.end, copy=False)
                 ok = np.logical_and.reduce([read[c].valid for c in channels])
                 valid[span.first : span.stop] = _cut_valid(ok, starts, ends, span, layout.length)
                 row = 0

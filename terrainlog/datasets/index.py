@@ -310,6 +310,6 @@ def index_sha256(frame: pd.DataFrame) -> str:
     the frame's (canonical) order."""
     columns = [frame[c].tolist() for c in ("segment_id", "label", "group")]
     folds = [int(f) for f in frame["fold"]]
-    rows = [list(row) for row in zip(*columns, folds, strict=True)]
+    rows = list(zip(*columns, folds, strict=True))  # tuples dump as JSON lists
     text = HASH_HEADER + "\n" + json.dumps(rows, separators=(",", ":"), ensure_ascii=True)
     return hashlib.sha256(text.encode()).hexdigest()

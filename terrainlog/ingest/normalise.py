@@ -260,12 +260,7 @@ def normalise(
                 values = np.concatenate([p[0] for p in pieces], axis=0)
                 valid = np.logical_and.reduce([p[1].astype(bool) for p in pieces])
                 valid_counts[name] += int(valid.sum())
-                flags = valid.astype(np.uint8)
-                for i0 in range(c0, c1, block):
-                    i1 = min(i0 + block, c1)
-                    writer.add_block(
-                        name, i0, values[:, i0 - c0 : i1 - c0], flags[i0 - c0 : i1 - c0]
-                    )
+                writer.add_blocks(name, c0, values, valid.astype(np.uint8), block)
                 if name in captured:
                     captured[name][0][:, c0:c1] = values[kept[name]]
                     captured[name][1][c0:c1] = valid
@@ -295,7 +290,9 @@ def normalise(
         # The source series are written out: free them before segmentation needs memory.
         del parts, cleaned, series, raw
         read.series.clear()
-        _return_freed_memory()
+        big = clock.count * sum(len(lay.fields) for lay in layouts) * 8 >= TRIM_AFTER_BYTES
+        if big:
+            _return_freed_memory()
         segments = _segment(
             writer,
             signals=signals,
@@ -312,7 +309,8 @@ def normalise(
         # Segmentation is done: free the captured rows and the travel channel (written out)
         # before the segments are encoded and the file is finished.
         signals.channels.clear()
-        _return_freed_memory()
+        if big:
+            _return_freed_memory()
         writer.add_segments(segments)
         writer.metadata[META_LOG] = {
             **log_meta,
@@ -347,6 +345,11 @@ def _malloc_trim() -> Callable[[int], int] | None:
     except (AttributeError, OSError):
         return None
     return trim
+
+
+# Logs whose resampled values are smaller than this free too little for a heap trim (which
+# walks the whole heap: on BorealTC's 72 short runs, 1-2% of the ingest) to be worth it.
+TRIM_AFTER_BYTES = 16 << 20
 
 
 def _return_freed_memory() -> None:
@@ -432,9 +435,7 @@ def _segment(
         else:
             writer.add_channel(ChannelLayout("travel", fields, units, "derived"))
             step = max(1, round(signals.rate_hz))
-            for i0 in range(0, signals.sample_count, step):
-                i1 = min(i0 + step, signals.sample_count)
-                writer.add_block("travel", i0, values[:, i0:i1], valid[i0:i1].astype(np.uint8))
+            writer.add_blocks("travel", 0, values, valid.astype(np.uint8), step)
             signals.channels["travel"] = (fields, values, valid)
             distance = values[0]
     codes = None

@@ -91,22 +91,24 @@ class Resampler:
         """Values (fields, samples) and validity of clock samples i0..i1."""
         width = len(self.series.raw.fields)
         tk = self.clock.offsets_ns(i0, i1)
-        n = len(self._t)
-        out = np.full((width, len(tk)), np.nan)
+        t, n = self._t, len(self._t)
         if n == 0:
-            return out, np.zeros(len(tk), np.uint8)
-        left = np.searchsorted(self._t, tk, side="right") - 1
-        inside = (left >= 0) & (tk <= self._t[-1])
+            return np.full((width, len(tk)), np.nan), np.zeros(len(tk), np.uint8)
+        left = np.searchsorted(t, tk, side="right") - 1
+        inside = (left >= 0) & (tk <= t[-1])
         left_c = np.clip(left, 0, max(n - 2, 0))
-        on_sample = inside & (tk == self._t[np.clip(left, 0, n - 1)])
-        if n > 1:
-            in_gap = self._gap_after[left_c] & ~on_sample
-            valid = inside & ~in_gap
+        on_sample = inside & (tk == t[np.clip(left, 0, n - 1)])
+        gap = self._gap_after[left_c] & ~on_sample if n > 1 else ~on_sample
+        valid = inside & ~gap
+        count = int(np.count_nonzero(valid))
+        # Where every sample is valid (most blocks), slices instead of index arrays.
+        idx: slice | npt.NDArray[np.intp] = slice(None)
+        if count == len(tk):
+            out, j, tq = np.empty((width, len(tk))), left, tk
         else:
-            valid = on_sample
-        idx = np.flatnonzero(valid)
-        if idx.size:
-            j = left[idx]
+            idx = np.flatnonzero(valid)
+            out, j, tq = np.full((width, len(tk)), np.nan), left[idx], tk[idx]
+        if count:
             lo, hi = int(j.min()), min(int(j.max()) + 2, n)
             vals = self.series.values(lo, hi)  # (samples, fields)
             jl = j - lo
@@ -114,10 +116,14 @@ class Resampler:
                 out[:, idx] = vals[jl].T
             else:
                 jr = np.minimum(jl + 1, hi - lo - 1)
-                t0 = self._t[j]
-                t1 = self._t[np.minimum(j + 1, n - 1)]
-                span = np.where(t1 > t0, t1 - t0, 1.0)
-                w = ((tk[idx] - t0) / span)[:, None]
-                out[:, idx] = (vals[jl] + (vals[jr] - vals[jl]) * w).T  # exact between equal values
-        self.valid_count += int(idx.size)
+                t0 = t[j]
+                span = t[np.minimum(j + 1, n - 1)] - t0
+                np.copyto(span, 1.0, where=span <= 0)
+                before = vals[jl]
+                mixed = vals[jr]
+                mixed -= before
+                mixed *= ((tq - t0) / span)[:, None]
+                mixed += before  # a + (b - a) w: exact between equal values
+                out[:, idx] = mixed.T
+        self.valid_count += count
         return out, valid.astype(np.uint8)

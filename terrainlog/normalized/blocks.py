@@ -16,7 +16,14 @@ from typing import Any
 import numpy as np
 import numpy.typing as npt
 
-__all__ = ["BlockDecoder", "DecodedBlock", "decode_block", "encode_block", "encode_segment"]
+__all__ = [
+    "BlockDecoder",
+    "DecodedBlock",
+    "decode_block",
+    "encode_block",
+    "encode_blocks",
+    "encode_segment",
+]
 
 _HEAD = struct.Struct("<qdQI")  # clock_start_ns, rate_hz, first_index, sample_count
 _U32 = struct.Struct("<I")
@@ -151,6 +158,86 @@ def encode_block(
         at += pad + 8 * flat.size
     parts += [_ZEROS[-at % 4], _U32.pack(count), np.ascontiguousarray(valid, dtype=np.uint8).data]
     return b"".join(parts)
+
+
+_HEAD_ROW = np.dtype([("start", "<i8"), ("rate", "<f8"), ("first", "<u8"), ("count", "<u4")])
+
+
+_GROUP_BYTES = 1 << 16  # messages laid out at once: small enough for the C heap to reuse
+
+
+def encode_blocks(
+    values: npt.NDArray[np.float64],
+    valid: npt.NDArray[np.uint8],
+    *,
+    clock_start_ns: int,
+    rate_hz: float,
+    first_index: int,
+    block: int,
+    fields: tuple[str, ...],
+    units: tuple[str, ...],
+) -> list[bytes]:
+    """The SampleBlocks of clock samples first_index.. of values (fields, samples), `block`
+    samples each (the last may be shorter): what `encode_block` gives for each, byte for
+    byte, the whole blocks laid out by numpy a group at a time."""
+    n = values.shape[1]
+    whole = n // block
+    head = (clock_start_ns, rate_hz, block, fields, units)
+    group = max(1, _GROUP_BYTES // (8 * block * max(values.shape[0], 1) + block + 64))
+    out: list[bytes] = []
+    for k in range(0, whole, group):
+        part = slice(k * block, min(k + group, whole) * block)
+        out += _whole_blocks(values[:, part], valid[part], first_index + part.start, *head)
+    rest = whole * block
+    if rest < n:
+        out.append(
+            encode_block(
+                values[:, rest:],
+                valid[rest:],
+                clock_start_ns=clock_start_ns,
+                rate_hz=rate_hz,
+                first_index=first_index + rest,
+                fields=fields,
+                units=units,
+            )
+        )
+    return out
+
+
+def _whole_blocks(  # noqa: PLR0917 - encode_blocks' own helper, called in one place
+    values: npt.NDArray[np.float64],
+    valid: npt.NDArray[np.uint8],
+    first_index: int,
+    clock_start_ns: int,
+    rate_hz: float,
+    block: int,
+    fields: tuple[str, ...],
+    units: tuple[str, ...],
+) -> list[bytes]:
+    """Blocks of exactly `block` samples, one row of a byte array each."""
+    width, whole = values.shape[0], values.shape[1] // block
+    prefix, at = _names_prefix(fields, units)
+    size = width * block
+    pad_values = -at % 8 if size else 0
+    fixed = _CDR_LE + bytes(_HEAD.size) + prefix + _U32.pack(size) + _ZEROS[pad_values]
+    tail = _ZEROS[-(at + pad_values + 8 * size) % 4] + _U32.pack(block)
+    length = len(fixed) + 8 * size + len(tail) + block
+    # Rows start 4 bytes into 8-byte aligned lines: the values, 8-aligned after the 4-byte
+    # encapsulation header, are then aligned for the copy.
+    lines = np.empty((whole, 4 + length + (-(4 + length) % 8)), np.uint8)
+    rows = lines[:, 4 : 4 + length]
+    rows[:, : len(fixed)] = np.frombuffer(fixed, np.uint8)
+    head = np.zeros(whole, _HEAD_ROW)
+    head["start"], head["rate"], head["count"] = clock_start_ns, rate_hz, block
+    head["first"] = first_index + block * np.arange(whole, dtype=np.uint64)
+    rows[:, 4 : 4 + _HEAD.size] = head.view(np.uint8).reshape(whole, _HEAD.size)
+    at = len(fixed)
+    target = rows[:, at : at + 8 * size].view("<f8").reshape(whole, width, block)
+    target[...] = values.reshape(width, whole, block).transpose(1, 0, 2)
+    at += 8 * size
+    rows[:, at : at + len(tail)] = np.frombuffer(tail, np.uint8)
+    rows[:, at + len(tail) :] = np.asarray(valid, np.uint8).reshape(whole, block)
+    return [row.tobytes() for row in rows]
 
 
 _SEG_INTS = struct.Struct("<QQqqdd")

@@ -262,11 +262,14 @@ class NormalizedLog:
         channels: dict[str, list[str] | None],
         start: int = 0,
         stop: int | None = None,
+        *,
+        copy: bool = True,
     ) -> dict[str, Samples]:
-        """Samples start..stop of several channels ({channel: fields or None}), in one pass."""
+        """Samples start..stop of several channels ({channel: fields or None}), in one pass.
+        `copy` False: reads served by the columnar cache may be read-only views of it."""
         cached = self._columns()
         if cached is not None and all(c in cached.channels for c in channels):
-            return self._from_cache(cached.channels, channels, start, stop)
+            return self._from_cache(cached.channels, channels, start, stop, copy)
         return self._read_file(channels, start, stop)
 
     def _columns(self) -> CachedLog | None:
@@ -292,9 +295,11 @@ class NormalizedLog:
         channels: dict[str, list[str] | None],
         start: int,
         stop: int | None,
+        copy: bool = True,
     ) -> dict[str, Samples]:
         stop = self.sample_count if stop is None else min(stop, self.sample_count)
         start = min(max(start, 0), stop)
+        keep = np.array if copy else np.asarray
         out: dict[str, Samples] = {}
         for channel, fields in channels.items():
             wanted, _index = self._check(channel, fields)
@@ -303,7 +308,7 @@ class NormalizedLog:
             whole = rows == list(range(len(column.fields)))
             values = column.values[:, start:stop] if whole else column.values[rows, start:stop]
             out[channel] = Samples(
-                channel, wanted, start, np.array(values), np.array(column.valid[start:stop])
+                channel, wanted, start, keep(values), keep(column.valid[start:stop])
             )
         return out
 

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import json
 import time
+from functools import cache
 from pathlib import Path
 from types import TracebackType
 from typing import IO, Any
@@ -13,7 +14,7 @@ import numpy.typing as npt
 from mcap.writer import CompressionType, Writer
 
 from terrainlog.channels import schema_dir, schema_text
-from terrainlog.normalized.blocks import encode_block, encode_segment
+from terrainlog.normalized.blocks import encode_block, encode_blocks, encode_segment
 from terrainlog.normalized.format import (
     FORMAT_VERSION,
     META_CHANNELS,
@@ -27,6 +28,18 @@ from terrainlog.normalized.format import (
 )
 
 __all__ = ["ChannelLayout", "NormalizedWriter"]
+
+
+@cache
+def _schema(msgtype: str) -> bytes:
+    """The embedded ros2msg text of one of terrainlog's types (read once per process)."""
+    return schema_text(msgtype).encode()
+
+
+@cache
+def _channels_yaml() -> bytes:
+    """The channel vocabulary attached to every file (read once per process)."""
+    return (schema_dir() / "channels.yaml").read_bytes()
 
 
 class ChannelLayout:
@@ -66,7 +79,6 @@ class NormalizedWriter:
         self.layouts = {layout.name: layout for layout in layouts}
         self.profile_text = profile_text
         self.viewer_topics = viewer_topics
-        self._store = block_typestore()
         self._file: IO[bytes] | None = None
         self._writer: Writer | None = None
         self._channel_ids: dict[str, int] = {}
@@ -79,7 +91,7 @@ class NormalizedWriter:
         self._writer = Writer(self._file, compression=CompressionType.LZ4, chunk_size=1 << 20)
         self._writer.start(profile="ros2", library=f"terrainlog format {FORMAT_VERSION}")
         schema_id = self._writer.register_schema(
-            name=SAMPLE_BLOCK_TYPE, encoding="ros2msg", data=schema_text(SAMPLE_BLOCK_TYPE).encode()
+            name=SAMPLE_BLOCK_TYPE, encoding="ros2msg", data=_schema(SAMPLE_BLOCK_TYPE)
         )
         self._block_schema = schema_id
         for layout in self.layouts.values():
@@ -88,7 +100,7 @@ class NormalizedWriter:
             imu_schema = self._writer.register_schema(
                 name="sensor_msgs/msg/Imu",
                 encoding="ros2msg",
-                data=self._store.generate_msgdef("sensor_msgs/msg/Imu")[0].encode(),
+                data=block_typestore().generate_msgdef("sensor_msgs/msg/Imu")[0].encode(),
             )
             self._viewer_id = self._writer.register_channel(
                 topic=f"{VIEWER_PREFIX}imu", message_encoding="cdr", schema_id=imu_schema
@@ -118,7 +130,7 @@ class NormalizedWriter:
         if not rows:
             return
         schema = self._writer.register_schema(
-            name=SEGMENT_TYPE, encoding="ros2msg", data=schema_text(SEGMENT_TYPE).encode()
+            name=SEGMENT_TYPE, encoding="ros2msg", data=_schema(SEGMENT_TYPE)
         )
         channel = self._writer.register_channel(
             topic=SEGMENTS_TOPIC, message_encoding="cdr", schema_id=schema
@@ -172,6 +184,38 @@ class NormalizedWriter:
         if self._viewer_id is not None and channel == "imu":
             self._add_viewer_imu(layout, first_index, values, valid)
 
+    def add_blocks(
+        self,
+        channel: str,
+        first_index: int,
+        values: npt.NDArray[np.float64],
+        valid: npt.NDArray[np.uint8],
+        block: int,
+    ) -> None:
+        """Clock samples first..first+n of one channel as blocks of `block` samples (the
+        last may be shorter): the messages `add_block` would write for each, encoded at once."""
+        if self._viewer_id is not None and channel == "imu":
+            for i in range(0, valid.shape[0], block):
+                part = slice(i, i + block)
+                self.add_block(channel, first_index + i, values[:, part], valid[part])
+            return
+        assert self._writer is not None
+        layout = self.layouts[channel]
+        encoded = encode_blocks(
+            values,
+            valid,
+            clock_start_ns=self.clock_start_ns,
+            rate_hz=self.rate_hz,
+            first_index=first_index,
+            block=block,
+            fields=tuple(layout.fields),
+            units=tuple(layout.units),
+        )
+        channel_id, add = self._channel_ids[channel], self._writer.add_message
+        for k, data in enumerate(encoded):
+            stamp = self.time_of(first_index + k * block)
+            add(channel_id=channel_id, log_time=stamp, publish_time=stamp, data=data)
+
     def _add_viewer_imu(
         self,
         layout: ChannelLayout,
@@ -180,7 +224,7 @@ class NormalizedWriter:
         valid: npt.NDArray[np.uint8],
     ) -> None:
         assert self._writer is not None and self._viewer_id is not None
-        types = self._store.types
+        types = block_typestore().types
         col = {name: i for i, name in enumerate(layout.fields)}
 
         def vec(prefix: str, k: int) -> Any:
@@ -211,7 +255,7 @@ class NormalizedWriter:
                 channel_id=self._viewer_id,
                 log_time=stamp,
                 publish_time=stamp,
-                data=bytes(self._store.serialize_cdr(msg, "sensor_msgs/msg/Imu")),
+                data=bytes(block_typestore().serialize_cdr(msg, "sensor_msgs/msg/Imu")),
             )
 
     def __exit__(
@@ -248,6 +292,6 @@ class NormalizedWriter:
             log_time=now,
             name="channels.yaml",
             media_type="application/yaml",
-            data=(schema_dir() / "channels.yaml").read_bytes(),
+            data=_channels_yaml(),
         )
         self._writer.finish()  # type: ignore[no-untyped-call]

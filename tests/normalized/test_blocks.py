@@ -1,13 +1,15 @@
-"""terrainlog's own SampleBlock decoder agrees with rosbags on any block."""
+"""terrainlog's own SampleBlock decoder agrees with rosbags on any block; blocks encoded at
+once are the blocks encoded one by one."""
 
 from __future__ import annotations
 
 import numpy as np
+import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from terrainlog.channels import SAMPLE_BLOCK_TYPE
-from terrainlog.normalized.blocks import BlockDecoder, encode_block
+from terrainlog.normalized.blocks import BlockDecoder, decode_block, encode_block, encode_blocks
 from terrainlog.normalized.format import block_typestore
 
 NAME = st.text(alphabet="abcdefghijklmnopqrstuvwxyz._0123456789", min_size=1, max_size=30)
@@ -85,3 +87,32 @@ def test_encoder_writes_what_rosbags_writes(
         )
         == expected
     )
+
+
+@pytest.mark.parametrize(
+    ("width", "block", "n"), [(0, 100, 250), (1, 7, 70), (3, 100, 999), (10, 200, 1000), (2, 1, 5)]
+)
+def test_blocks_encoded_at_once_equal_blocks_encoded_one_by_one(
+    width: int, block: int, n: int
+) -> None:
+    rng = np.random.default_rng(width * 1000 + n)
+    fields = tuple(f"field_{i}.{'x' * i}" for i in range(width))
+    units = tuple("m/s" if i % 2 else "" for i in range(width))
+    values = rng.standard_normal((width, n + 4))[:, 2 : 2 + n]  # a strided view, as ingest has
+    valid = (rng.random(n) > 0.3).astype(np.uint8)
+    head = {"clock_start_ns": 1_700_000_000_123_456_789, "rate_hz": 199.5, "fields": fields}
+    got = encode_blocks(values, valid, first_index=40_000, block=block, units=units, **head)
+    want = [
+        encode_block(
+            values[:, i : i + block],
+            valid[i : i + block],
+            first_index=40_000 + i,
+            units=units,
+            **head,
+        )
+        for i in range(0, n, block)
+    ]
+    assert got == want
+    decoded = decode_block(got[-1])
+    assert decoded.first_index == 40_000 + block * (len(want) - 1)
+    np.testing.assert_array_equal(decoded.values, values[:, block * (len(want) - 1) :])
