@@ -89,8 +89,9 @@ class Bucket:
         return cls(name, endpoint or None, region or "us-east-1")
 
     def client(self) -> Any:
-        """A boto3 S3 client (one per process and thread: clients do not survive a fork)."""
-        key = (os.getpid(), threading.get_ident(), self)
+        """A boto3 S3 client, one per process (clients are thread-safe but do not survive
+        a fork)."""
+        key = (os.getpid(), self)
         client = _CLIENTS.get(key)
         if client is None:
             import boto3  # type: ignore[import-untyped]
@@ -111,6 +112,14 @@ class Bucket:
     def storage_options(self) -> dict[str, str]:
         """deltalake's options for this bucket: the endpoint, region and credentials boto3
         resolved (AWS_PROFILE included), and conditional puts for safe concurrent commits."""
+        cached = _OPTIONS.get(self)
+        if cached is not None and time.monotonic() - cached[0] < OPTIONS_TTL_S:
+            return dict(cached[1])
+        options = self._resolve_options()
+        _OPTIONS[self] = (time.monotonic(), options)
+        return dict(options)
+
+    def _resolve_options(self) -> dict[str, str]:
         import boto3
 
         options = {"AWS_REGION": self.region, "conditional_put": "etag"}
@@ -128,7 +137,9 @@ class Bucket:
         return options
 
 
-_CLIENTS: dict[tuple[int, int, Bucket], Any] = {}
+_CLIENTS: dict[tuple[int, Bucket], Any] = {}
+_OPTIONS: dict[Bucket, tuple[float, dict[str, str]]] = {}
+OPTIONS_TTL_S = 300.0  # resolved credentials are reused this long (temporary ones expire)
 
 
 def _profile_region() -> str | None:
@@ -143,12 +154,15 @@ def _profile_region() -> str | None:
 class BucketPath:
     """A key (or key prefix, a "folder") in an S3 bucket, walked like a `pathlib.Path`."""
 
-    __slots__ = ("_stat", "bucket", "key")
+    __slots__ = ("_folder", "_stat", "bucket", "key")
 
-    def __init__(self, bucket: Bucket, key: str, stat: ObjectStat | None = None) -> None:
+    def __init__(
+        self, bucket: Bucket, key: str, stat: ObjectStat | None = None, *, folder: bool = False
+    ) -> None:
         self.bucket = bucket
         self.key = "/".join(part for part in key.split("/") if part)
-        self._stat = stat
+        self._stat = stat  # from the listing that found it
+        self._folder = folder  # a common prefix of a listing
 
     # -- the pure path operations
 
@@ -227,7 +241,7 @@ class BucketPath:
         return self.is_file() or self.is_dir()
 
     def is_file(self) -> bool:
-        if not self.key:
+        if not self.key or self._folder:
             return False
         try:
             self.stat()
@@ -236,7 +250,7 @@ class BucketPath:
         return True
 
     def is_dir(self) -> bool:
-        if not self.key:
+        if not self.key or self._folder:
             return True
         listing = self._call("list_objects_v2", Prefix=self.key + "/", MaxKeys=1)
         return bool(listing.get("KeyCount"))
@@ -246,7 +260,7 @@ class BucketPath:
         prefix = self.key + "/" if self.key else ""
         for page in self._pages(Prefix=prefix, Delimiter="/"):
             for common in page.get("CommonPrefixes", []):
-                yield BucketPath(self.bucket, common["Prefix"])
+                yield BucketPath(self.bucket, common["Prefix"], folder=True)
             for item in page.get("Contents", []):
                 if item["Key"] != prefix:
                     yield self._listed(item)

@@ -146,7 +146,7 @@ class Store:
         """Every table folder of the store (the store's own and those other modules add)."""
         tables = self.root / "tables"
         if isinstance(tables, BucketPath):
-            return sorted((p for p in tables.iterdir() if not p.is_file()), key=str)
+            return sorted((p for p in tables.iterdir() if p.is_dir()), key=str)
         return sorted(p for p in tables.iterdir() if p.is_dir()) if tables.is_dir() else []
 
     @contextmanager
