@@ -13,6 +13,7 @@ Tune would want a driver of its own).
 from __future__ import annotations
 
 import os
+import socket
 import tempfile
 from collections.abc import Callable, Iterator, Sequence
 from typing import Any, TypeVar
@@ -72,6 +73,8 @@ class RayEngine(Engine):
         self._task = self.ray.remote(max_retries=max_retries)(_call)
 
     def _connect(self, address: str | None, num_cpus: int | None) -> None:
+        if address is not None:
+            _check_reachable(address)
         options: dict[str, Any] = {"address": address, "log_to_driver": False}
         if address is None:
             options |= {"num_cpus": num_cpus, "include_dashboard": False}
@@ -123,6 +126,20 @@ class RayEngine(Engine):
         if self.started and self.ray.is_initialized():
             self.ray.shutdown()
         self.started = False
+
+
+def _check_reachable(address: str, timeout_s: float = 5.0) -> None:
+    """Refuse a HOST:PORT where nothing listens (Ray itself would wait minutes for it)."""
+    host, sep, port = address.removeprefix("ray://").rpartition(":")
+    if not sep or not port.isdigit():
+        return  # "auto", "local": Ray finds the cluster or says there is none
+    try:
+        socket.create_connection((host, int(port)), timeout=timeout_s).close()
+    except OSError as exc:
+        raise EngineError(
+            f"--address {address}: no Ray cluster answers there ({exc}); start one with "
+            f"`ray start --head --port {port}` or give its head's HOST:PORT"
+        ) from exc
 
 
 def _call(fn: Callable[..., Any], item: Any, max_retries: int, *shared: Any) -> Any:

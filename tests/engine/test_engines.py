@@ -8,6 +8,7 @@ from __future__ import annotations
 import hashlib
 import json
 import os
+import shutil
 import subprocess
 import sys
 from collections.abc import Callable, Iterator, Sequence
@@ -241,3 +242,46 @@ def test_local_runs_never_import_ray(tmp_path: Path) -> None:
         check=True,
     ).stdout
     assert json.loads(out.splitlines()[-1]) == [0, False]
+
+
+@pytest.mark.slow
+def test_tuned_puppy_train_on_ray_equals_local(
+    ray_engine: RayEngine, local_store: Store, tmp_path: Path
+) -> None:
+    """CMA-ES inside every fold task: its candidates are Ray tasks nested in the fold's."""
+    from terrainlog.segment.spec import WindowSpec
+    from terrainlog.segment.stored import segment_stored
+
+    shutil.copytree(local_store.root, tmp_path / "store")
+    store = Store.open(tmp_path / "store")
+    segment_stored(store, WindowSpec(length_s=5.0, stride_s=5.0))
+    spec = DatasetSpec(
+        kind="window",
+        filters=("param.length_s == 5",),
+        channels=("wheels",),
+        folds=2,
+        targets="step",
+    )
+    create_dataset(store, "steps", spec)
+    params = {"n_nodes": "20", "cma_generations": "1", "inner_folds": "2"}
+    runs = [
+        train(store, "steps@1", "puppy-rc", params, seed=3, allow_untestable=True, engine=engine)
+        for engine in (None, ray_engine)
+    ]
+    local, remote = runs
+    assert local.step_metrics is not None and remote.step_metrics is not None
+    assert remote.metrics.as_json() == local.metrics.as_json()
+    assert remote.step_metrics.as_json() == local.step_metrics.as_json()
+
+
+def test_an_address_where_no_cluster_listens_is_named() -> None:
+    import socket
+
+    from terrainlog.engine import EngineError
+    from terrainlog.engine.ray_engine import _check_reachable
+
+    with socket.socket() as probe:
+        probe.bind(("127.0.0.1", 0))
+        port = probe.getsockname()[1]  # free once closed
+    with pytest.raises(EngineError, match=f"--address 127.0.0.1:{port}: no Ray cluster"):
+        _check_reachable(f"127.0.0.1:{port}")
