@@ -95,16 +95,18 @@ def run_engine(name: str, engine: Any, sources: Path, root: Path) -> dict[str, A
     }
 
 
-def make_engines(names: list[str], cpus: int, logs: int) -> tuple[dict[str, Any], float]:
+def make_engines(names: list[str], cpus: int, sources: Path) -> tuple[dict[str, Any], float]:
     """The engines by name, and the seconds the Ray instance took to start (0 without)."""
     from terrainlog.engine import LocalEngine
+    from terrainlog.ingest import discover
     from terrainlog.ingest.run import choose_jobs
+    from terrainlog.profiles import load_profile
 
     engines: dict[str, Any] = {}
     ray_start = 0.0
     for name in names:
         if name == "local":
-            engines[name] = LocalEngine(choose_jobs([None] * logs, None))  # type: ignore[list-item]
+            engines[name] = LocalEngine(choose_jobs(discover([sources], load_profile(PROFILE))))
         elif name == "local-pool":
             engines[name] = LocalEngine(cpus)
         else:
@@ -195,7 +197,7 @@ def main() -> None:
     with tempfile.TemporaryDirectory(prefix="terrainlog-bench-engines-") as scratch:
         sources, source_bytes = make_copies(args.borealtc, Path(scratch) / "src", args.copies)
         logs = len(list(sources.glob("*/pro_*.csv")))
-        engines, ray_start = make_engines(args.engines, args.cpus, logs)
+        engines, ray_start = make_engines(args.engines, args.cpus, sources)
         print(f"{logs} logs, {source_bytes / 1e6:.1f} MB of sources, {args.cpus} CPUs")
         overhead = task_overhead(engines["ray"]) if "ray" in engines else float("nan")
         if ray_start:
