@@ -137,8 +137,9 @@ def attributes_svg(model: Any, X: object, y: npt.ArrayLike, title: str = "") -> 
         for px, py in points[labels == terrain][:, :2]:
             parts.append(f'<circle cx="{PAD + px * sx:.1f}" cy="{HEIGHT - PAD - py * sy:.1f}" '
                          f'r="2" fill="{colour}" fill-opacity="0.5"/>')  # fmt: skip
-        parts.append(f'<text x="{WIDTH - PAD + 2}" y="{PAD + 12 * i}" fill="{colour}" '
-                     f'font-size="9">{escape(terrain)}</text>')  # fmt: skip
+        row, column = divmod(i, 4)  # the legend: rows of four under the frame
+        parts.append(f'<text x="{PAD + 90 * column}" y="{HEIGHT - PAD + 14 + 11 * row}" '
+                     f'fill="{colour}" font-size="9">{escape(terrain)}</text>')  # fmt: skip
     to_pixels = np.diag([sx, -sy])  # y grows downwards in SVG
     for mean, cov in zip(model.gmm_means_, model.gmm_covariances_, strict=True):
         a, b, angle = ellipse_axes(to_pixels @ np.asarray(cov)[:2, :2] @ to_pixels)
