@@ -44,9 +44,9 @@ class RayEngine(Engine):
     every core) unless this process is already connected; "auto" or "HOST:PORT" joins a
     running cluster (`ray start --head`). Only what this engine started is shut down.
 
-    `search` says how `trials` runs a search's candidates: "tasks" (the default: about a
-    tenth of a second each) or "tune", one Ray Tune trial each (Tune's trial bookkeeping,
-    retries and results folder, for seconds per trial: worth it for long trials only)."""
+    `search` says how `trials` runs a search's candidates: "tasks" (the default: milliseconds
+    of overhead each) or "tune", one Ray Tune trial each (Tune's trial bookkeeping, retries
+    and results folder, for seconds per trial: worth it for long trials only)."""
 
     name = "ray"
     shares_files = False  # a worker may be on another machine
