@@ -68,7 +68,7 @@ def _train_parser(commands: Subcommands) -> None:
         "in fewer groups than folds): that class's segments in that fold are predicted but "
         "not scored, and the run and its report name them",
     )
-    add_engine_args(train, "the folds, the final fit and CMA-ES candidates")
+    add_engine_args(train, "the folds, the final fit and CMA-ES candidates run")
 
 
 def _print_pipelines(names: list[str], *, as_json: bool) -> None:

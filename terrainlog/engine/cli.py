@@ -27,12 +27,13 @@ def make_engine(name: str, address: str | None = None, *, jobs: int = 1) -> Engi
 
 
 def add_engine_args(parser: argparse.ArgumentParser, what: str) -> None:
-    """`--engine` and `--address`; `what` says what runs as tasks (for the help)."""
+    """`--engine` and `--address`; `what` says what the engine runs, ending the help's
+    "where ..." (e.g. "logs are read")."""
     parser.add_argument(
         "--engine",
         choices=ENGINES,
         default="local",
-        help=f"where {what} run: local (this machine's processes, the default) or ray "
+        help=f"where {what}: local (this machine's processes, the default) or ray "
         "(tasks on a Ray cluster; needs pip install 'terrainlog[ray]')",
     )
     parser.add_argument(

@@ -149,7 +149,13 @@ def test_killed_worker_is_retried(
 def test_train_on_ray_equals_local(
     ray_engine: RayEngine, local_store: Store, capsys: pytest.CaptureFixture[str]
 ) -> None:
-    spec = DatasetSpec(kind="window", split_by="segment", folds=2, channels=("wheels",))
+    spec = DatasetSpec(
+        kind="window",
+        split_by="segment",
+        folds=2,
+        channels=("wheels",),
+        filters=("label != asphalt",),
+    )
     create_dataset(local_store, "wheels", spec)
     ref, pipeline = "wheels@1", "alof-adaboost"
     local = train(local_store, ref, pipeline, {"n_estimators": "5"}, seed=3)
