@@ -173,8 +173,9 @@ class ObjectStore:
                         f"object {sha256[:16]}…: its bytes do not hash to its name",
                     )
                 )
-            part.chmod(0o444)
-            part.replace(local)
+            if not local.is_file():  # a copy already there is right (and caches name its state)
+                part.chmod(0o444)
+                part.replace(local)
         finally:
             part.unlink(missing_ok=True)
         return local

@@ -81,6 +81,9 @@ def test_an_object_is_read_through_a_checked_local_copy(s3_store: str) -> None:
         assert len(log.read_all()) > 0
     remote = store.objects.path_of(row["object_sha256"])
     assert path.read_bytes() == remote.read_bytes()
+    with store.open_log(row, columnar=True) as log:  # builds the (local) columnar cache
+        assert len(log.read_all()) > 0
+    assert verify(store) == [] and verify(store) == []  # a re-hash leaves the cache valid
 
 
 @pytest.mark.parametrize(
