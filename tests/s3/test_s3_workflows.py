@@ -187,3 +187,27 @@ def test_the_retrain_lock_on_s3_names_its_holder(s3_bucket: str) -> None:
                 pass
     with retrain_lock(root, "models promote x"):
         pass
+
+
+@pytest.mark.slow
+def test_a_retrain_on_s3_promotes_and_reports_locally(
+    moto_endpoint: str, tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    monkeypatch.syspath_prepend(str(Path(__file__).parents[1] / "retrain"))
+    from retrain_helpers import GOOD, write_config, write_source
+
+    from terrainlog.retrain import RetrainTables, load_config, retrain
+
+    uri = f"s3://{new_bucket(moto_endpoint)}/store"
+    source = write_source(tmp_path / "src")
+    assert ingest_cli(str(source), "--profile", "husky-borealtc", "--store", uri) == 0
+    config = write_config(tmp_path / "retrain.yaml", [GOOD])
+    out = retrain(Store.open(uri), load_config(config)).as_json()
+    assert out["did_work"] and out["decision"] == "first"
+    event = RetrainTables(Store.open(uri)).current("terrain")
+    assert event is not None and event.run_id == out["current_run"]
+    assert (Path(out["report"]) / "report.md").is_file()  # a local folder of the cache
+    assert str(Store.open(uri).local_root) in out["report"]
+    again = retrain(Store.open(uri), load_config(config)).as_json()
+    assert not again["did_work"]
+    assert verify(Store.open(uri)) == []
