@@ -81,7 +81,7 @@ class Preset:
 
 PRESETS = {
     "quick": Preset(3, 45.0, 3, 100, borealtc_generations=0, borealtc_folds=5),
-    "halfhour": Preset(2, 45.0, 2, 100, borealtc_generations=2, borealtc_folds=3),
+    "halfhour": Preset(2, 45.0, 2, 100, borealtc_generations=1, borealtc_folds=3),
     "full": Preset(5, 90.0, 10, 200, borealtc_generations=10, borealtc_folds=5),
     "smoke": Preset(2, 16.0, 1, 20, borealtc_generations=0, borealtc_folds=3),  # code paths
 }
@@ -238,9 +238,18 @@ def _comparison(
     generations: int,
     *,
     plain_done: Any = None,
+    cma_only: bool = False,
 ) -> list[list[Any]]:
     """Table 1's rows; `plain_done(rows)` gets the rows without CMA-ES as soon as they are
     measured."""
+    if cma_only:  # one pipeline at a time, each row handed on as soon as it is measured
+        rows: list[list[Any]] = []
+        for name in ("puppy-elm", "puppy-rc", "puppy-lr", "puppy-sfa2", "puppy-rc-sfa"):
+            tuned = _table(store, ref, (name,), groups, params=_params(preset, generations))
+            rows += _rows(tuned, tuned, groups, generations, only_tuned=True)
+            if plain_done:
+                plain_done(rows)
+        return rows
     plain = _table(store, ref, (*PUPPY, "minirocket"), groups, params=_params(preset))
     if plain_done and generations:
         plain_done(_rows(plain, plain, groups, generations))
@@ -250,17 +259,26 @@ def _comparison(
     return _rows(plain, tuned, groups, generations)
 
 
-def _rows(plain: Any, tuned: Any, groups: dict[str, str], generations: int) -> list[list[Any]]:
+def _rows(
+    plain: Any, tuned: Any, groups: dict[str, str], generations: int, *, only_tuned: bool = False
+) -> list[list[Any]]:
+    """Table 1's rows: each pipeline without CMA-ES (from `plain`), then with it (from
+    `tuned`, when that is another table or `only_tuned`)."""
+    tag = f" + CMA-ES ({generations} generations)"
+    if only_tuned:
+        tables = [(tag, tuned)]
+    else:
+        tables = [("", plain)] + ([(tag, tuned)] if tuned is not plain else [])
     rows = []
     for group in groups:
         for name in (*PUPPY, "minirocket"):
-            for label, table in (("", plain), (" + CMA-ES", tuned)):
-                if name in table.pipelines and (label == "" or table is not plain):
+            for suffix, table in tables:
+                if name in table.pipelines:
                     c = table.cell(group, name)
                     rows.append(
                         [
                             group,
-                            name + (label and f"{label} ({generations} generations)"),
+                            name + suffix,
                             f"{100 * c.test_step_accuracy:.2f}",
                             f"{100 * c.test_segment_accuracy:.2f}",
                             f"{100 * c.train_step_accuracy:.2f}",
@@ -367,7 +385,9 @@ HEAD = ["group", "pipeline", "test steps %", "test segments %", "train steps %",
 RUNS_HEAD = ["pipeline", "test steps %", "test runs %", "runs", "s"]
 
 
-def _borealtc(work: Path, source: Path, preset: Preset, report: Report) -> dict[str, Any]:
+def _borealtc(
+    work: Path, source: Path, preset: Preset, report: Report, *, cma_only: bool = False
+) -> dict[str, Any]:
     """Tables 1b and 4b: BorealTC's wheels, 10 s windows and whole runs."""
     started = time.perf_counter()
     store, ref = borealtc_store(work, source, preset.borealtc_folds)
@@ -378,11 +398,22 @@ def _borealtc(work: Path, source: Path, preset: Preset, report: Report) -> dict[
     def plain_done(rows: list[list[Any]]) -> None:
         report.table(title + " (CMA-ES rows still running)", HEAD, rows, key="1b")
 
+    if cma_only:  # the whole runs first: they are cheaper than the searches
+        runs = _whole_runs(store, ref, "wheels/*", preset)
+        report.table(f"4b. BorealTC wheels, whole runs of {ref}, defaults", RUNS_HEAD, runs)
     generations = preset.borealtc_generations
     rows = _comparison(
-        store, ref, {"wheels": "wheels/*"}, preset, generations, plain_done=plain_done
+        store,
+        ref,
+        {"wheels": "wheels/*"},
+        preset,
+        generations,
+        plain_done=plain_done,
+        cma_only=cma_only,
     )
-    report.table(title, HEAD, rows, key="1b")
+    report.table(title + (" (CMA-ES rows only)" if cma_only else ""), HEAD, rows, key="1b")
+    if cma_only:
+        return {"borealtc": rows, "borealtc_runs": runs}
     try:  # a failure here must not cost the simulator's tables
         runs = _whole_runs(store, ref, "wheels/*", preset)
     except Exception as exc:
@@ -426,6 +457,10 @@ def main() -> None:
     parser.add_argument("--no-borealtc", action="store_true")
     parser.add_argument("--borealtc", type=Path, default=DEFAULT_BOREALTC)
     parser.add_argument("--results", type=Path, default=RESULTS, help="the markdown file")
+    parser.add_argument("--no-simulated", action="store_true", help="BorealTC only")
+    parser.add_argument(
+        "--cma-only", action="store_true", help="BorealTC's CMA-ES rows only (table 1b)"
+    )
     args = parser.parse_args()
     name = "full" if args.full else args.preset
     preset = PRESETS[name]
@@ -435,8 +470,10 @@ def main() -> None:
     with tempfile.TemporaryDirectory(prefix="puppy-bench-") as tmp:
         work = Path(tmp)
         if not args.no_borealtc and args.borealtc.exists():  # first: the longest searches
-            result["tables"] |= _borealtc(work, args.borealtc, preset, report)
-        result["tables"] |= _simulated(work, preset, report)
+            tables = _borealtc(work, args.borealtc, preset, report, cma_only=args.cma_only)
+            result["tables"] |= tables
+        if not (args.no_simulated or args.cma_only):
+            result["tables"] |= _simulated(work, preset, report)
     print(f"results: {write_json('puppy_pipelines', result)} and {report.path}")
 
 
