@@ -15,6 +15,7 @@ from terrainlog.cli.common import (
     open_store,
     print_json_lines,
     segment_text,
+    store_location_arg,
 )
 from terrainlog.errors import TerrainlogError
 from terrainlog.segment.spec import KINDS
@@ -112,9 +113,10 @@ def _action_store_arg(parser: argparse.ArgumentParser) -> None:
     `labels taxonomy --store S list` keeps S."""
     parser.add_argument(
         "--store",
-        type=Path,
+        type=store_location_arg,
         default=argparse.SUPPRESS,
-        help="store folder (default: $TERRAINLOG_STORE or ./terrainlog-store)",
+        help="store folder or s3://bucket/prefix (default: $TERRAINLOG_STORE or "
+        "./terrainlog-store)",
     )
 
 

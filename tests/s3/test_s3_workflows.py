@@ -211,3 +211,15 @@ def test_a_retrain_on_s3_promotes_and_reports_locally(
     again = retrain(Store.open(uri), load_config(config)).as_json()
     assert not again["did_work"]
     assert verify(Store.open(uri)) == []
+
+
+def test_the_taxonomy_of_an_s3_store_is_extended_and_listed_through_the_cli(
+    s3_sample: str, capsys: pytest.CaptureFixture[str]
+) -> None:
+    capsys.readouterr()
+    add = ["labels", "taxonomy", "--store", s3_sample, "add", "lava", "--class", "granular"]
+    assert main(add) == 0
+    assert main(["labels", "taxonomy", "--store", s3_sample, "list"]) == 0
+    listed = capsys.readouterr().out
+    assert "lava" in listed
+    assert main(["labels", "taxonomy", "--store", s3_sample.rstrip("/") + "-none", "list"]) == 1
