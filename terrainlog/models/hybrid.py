@@ -10,9 +10,10 @@ are fitted. On the held-out runs the fused probabilities
     p = w * p_network + (1 - w) * softmax(T * ridge decision)
 
 are scored for w in 0, 0.1, ..., 1 and T in 1, 3, 10, 30; the most accurate pair is kept
-(ties: the w nearest 0.5, then the higher w and T). Nothing is refitted afterwards, so the
-held-out runs the pair was chosen on trained neither part. The outer test fold is never
-looked at.
+(ties: the w nearest 0.5, then the higher w and T). With `refit` (the default) both parts
+are then fitted again on every training segment (the network with its own early stopping
+split) and fused with that pair; without it the parts fitted on the inner training part
+are kept. The outer test fold is never looked at.
 
 Persisted as safetensors + JSON like the other networks: MiniRocket's parameters (channel
 combinations, dilations, features per dilation, biases), the scaler and ridge weights, the
@@ -27,6 +28,7 @@ from typing import Any
 
 import numpy as np
 
+from terrainlog.features.segments import F64
 from terrainlog.models.learned import LearnedClassifier, seed_of
 
 __all__ = ["RocketSpectralClassifier"]
@@ -38,7 +40,6 @@ class RocketSpectralClassifier(LearnedClassifier):
 
     registry_name = "rocket-spectral"
     _fitted_json = ("curves_", "fusion_weight_", "temperature_", "inner_accuracy_")
-    min_samples = 32
 
     def __init__(
         self,
@@ -56,6 +57,7 @@ class RocketSpectralClassifier(LearnedClassifier):
         max_epochs: int = 60,
         patience: int = 10,
         val_fraction: float = 0.2,
+        refit: bool = True,
         gain: float = 0.2,
         jitter: float = 0.1,
         device: str = "auto",
@@ -74,6 +76,7 @@ class RocketSpectralClassifier(LearnedClassifier):
         self.max_epochs = max_epochs
         self.patience = patience
         self.val_fraction = val_fraction
+        self.refit = refit
         self.gain = gain
         self.jitter = jitter
         self.device = device
@@ -89,8 +92,19 @@ class RocketSpectralClassifier(LearnedClassifier):
                 raise ValueError(f"{name} must be a positive integer, got {value!r}")
         if not 0 <= self.dropout < 1 or not 0 < self.val_fraction < 1:
             raise ValueError("dropout must be in [0, 1) and val_fraction in (0, 1)")
+        if not isinstance(self.refit, (bool, np.bool_)):
+            raise ValueError(f"refit must be true or false, got {self.refit!r}")
         if not self.lr > 0 or self.weight_decay < 0 or self.gain < 0 or self.jitter < 0:
             raise ValueError("lr must be positive; weight_decay, gain, jitter not negative")
+
+    def _prepare(self, segments: F64) -> F64:
+        """Segments padded (their last sample repeated) to 32 * `bin_pool` samples, so the
+        network's four max-pools keep a bin."""
+        short = 32 * int(self.bin_pool) - segments.shape[2]
+        if short <= 0:
+            return segments
+        padded: F64 = np.pad(segments, ((0, 0), (0, 0), (0, short)), mode="edge")
+        return padded
 
     def _model_class(self) -> type:
         from terrainlog.models.network_models import RocketSpectralModel

@@ -601,23 +601,33 @@ class RocketSpectralModel(NetworkModel):
         self.arrays.update(ridge_scale=scale, ridge_coef=np.atleast_2d(ridge.coef_),
                            ridge_intercept=np.atleast_1d(ridge.intercept_))  # fmt: skip
 
+    def _fit_parts(
+        self, segments: F64, codes: npt.NDArray[np.intp], groups: Any, seed: int
+    ) -> SpectralModel:
+        """Fit the network (its own early stopping split) and MiniRocket + ridge on these
+        segments; returns the network part."""
+        part = SpectralModel({**self.settings, "n_models": 1})
+        part.fit(segments, {"terrain": codes}, groups)
+        self.arrays = {f"spectral.{k}": v for k, v in part.arrays.items()}
+        self.net_config, self.nets = part.net_config, part.nets
+        self._fit_rocket(segments, codes, seed)
+        self.extra_json["curves"] = part.extra_json["curves"]
+        return part
+
     def fit(self, segments: F64, targets: Targets, groups: Any) -> None:
         s = self.settings
         codes, seed = targets["terrain"], int(s["random_state"])
         train_rows, val_rows = inner_split(codes, groups, float(s["val_fraction"]), seed)
         inner_groups = None if groups is None else np.asarray(groups)[train_rows]
-        part = SpectralModel({**s, "n_models": 1})
-        part.fit(segments[train_rows], {"terrain": codes[train_rows]}, inner_groups)
-        self.arrays = {f"spectral.{k}": v for k, v in part.arrays.items()}
-        self.net_config, self.nets = part.net_config, part.nets
-        self._fit_rocket(segments[train_rows], codes[train_rows], seed)
-        self.extra_json = {"curves": part.extra_json["curves"]}
-        held_out = segments[val_rows]
+        self.extra_json = {}
+        part = self._fit_parts(segments[train_rows], codes[train_rows], inner_groups, seed)
+        held_out, held = segments[val_rows], codes[val_rows]
         network, decision = part.predict_proba(held_out), self._decision(held_out)
-        accuracy, weight, temperature = choose_fusion(network, decision, codes[val_rows])
-        held = codes[val_rows]
+        accuracy, weight, temperature = choose_fusion(network, decision, held)
         alone = {"network": fused(network, decision, 1.0, 1.0),
                  "ridge": fused(network, decision, 0.0, 1.0)}  # fmt: skip
         inner = {k: float((v.argmax(1) == held).mean()) for k, v in alone.items()}
         self.extra_json.update(fusion_weight=weight, temperature=temperature,
                                inner_accuracy={"fused": accuracy, **inner})  # fmt: skip
+        if s["refit"]:
+            self._fit_parts(segments, codes, groups, seed)

@@ -388,6 +388,7 @@ class RocketSpectralConfig:
     max_epochs: int = param(60, "epochs at most")
     patience: int = param(10, "epochs without a lower validation loss before stopping")
     val_fraction: float = param(0.2, "share of the segments (whole runs) held out for the fusion")
+    refit: bool = param(True, "fit both parts again on every training run after the fusion")
     gain: float = param(0.2, "random gain per channel on the log spectra, within +- this")
     jitter: float = param(0.1, "Gaussian jitter on the standardised log spectra")
     device: str = param("auto", _DEVICE_DOC)

@@ -1,6 +1,7 @@
 """rocket-spectral on the synthetic segments: its probabilities are the fusion of its two
 parts by the weight it chose on held-out runs, the chosen pair is the best on those runs,
-and its two parts are what minirocket and spectral-cnn fit on the same rows."""
+and its two parts are what minirocket and spectral-cnn fit on every training segment
+(refit) or on the inner training runs (refit=False)."""
 
 from __future__ import annotations
 
@@ -34,21 +35,37 @@ def test_probabilities_are_the_chosen_fusion(fitted: Any, train_test: tuple[Any,
     assert accuracy["fused"] >= max(accuracy["network"], accuracy["ridge"]) - 1e-12
 
 
-def test_the_parts_match_minirocket_and_spectral_cnn(
-    fitted: Any, train_test: tuple[Any, ...]
-) -> None:
-    x, y, groups, x_test, _y_test = train_test
-    model = fitted("rocket-spectral")
-    codes = np.searchsorted(model.classes_, y)
-    rows, _held = inner_split(codes, groups, 0.2, 0)
-    rocket = build("minirocket", n_kernels=500).fit(x[rows], y[rows])  # float32 features
+def _parts_match(model: Any, x: Any, y: Any, groups: Any, x_test: Any) -> None:
+    """model's parts are minirocket and spectral-cnn fitted on (x, y, groups)."""
+    rocket = build("minirocket", n_kernels=500).fit(x, y)  # float32 features: atol
     np.testing.assert_allclose(
         model.model_._decision(x_test), rocket.decision_function(x_test), atol=1e-5
     )
-    spectral = build("spectral-cnn", bin_pool=2).fit(x[rows], y[rows], groups=groups[rows])
+    spectral = build("spectral-cnn", bin_pool=2).fit(x, y, groups=groups)
     np.testing.assert_array_equal(
         model.model_._spectral().predict_proba(x_test), spectral.predict_proba(x_test)
     )
+
+
+def test_refit_parts_are_minirocket_and_spectral_cnn_on_every_segment(
+    fitted: Any, train_test: tuple[Any, ...]
+) -> None:
+    x, y, groups, x_test, _y_test = train_test
+    _parts_match(fitted("rocket-spectral"), x, y, groups, x_test)
+
+
+def test_without_refit_the_parts_are_those_of_the_inner_training_runs(
+    fitted: Any, train_test: tuple[Any, ...]
+) -> None:
+    x, y, groups, x_test, _y_test = train_test
+    refitted = fitted("rocket-spectral")
+    model = build("rocket-spectral", refit=False).fit(x, y, groups=groups)
+    assert (model.fusion_weight_, model.temperature_) == (
+        refitted.fusion_weight_,
+        refitted.temperature_,
+    )  # the pair is chosen before the refit
+    rows, _held = inner_split(np.searchsorted(model.classes_, y), groups, 0.2, 0)
+    _parts_match(model, x[rows], y[rows], groups[rows], x_test)
 
 
 def test_choose_fusion_takes_the_best_pair_and_breaks_ties() -> None:

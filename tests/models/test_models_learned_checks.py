@@ -2,7 +2,7 @@
 
 As in test_models_estimator_checks, a check's 2D data (samples, features) is read as one
 channel of n samples; sailr-cnn and contrastive-attributes resample it to their 69 samples,
-resnet1d pads it to 8 samples and spectral-cnn and rocket-spectral to 32.
+resnet1d pads it to 8 samples, spectral-cnn to 32 and rocket-spectral to 32 per bin pooled.
 
 Slow: about 40 s on a quiet 2-core machine (each check fits small networks), so they stay
 out of the default suite; `pytest -m slow tests/models/test_models_learned_checks.py`.
