@@ -46,7 +46,7 @@ from terrainlog.label_ui.page import (
 from terrainlog.label_ui.queue import ORDERS, STATES, QueueFilter, SegmentQueue, SegmentRow
 from terrainlog.label_ui.session import Action, LabelSession
 from terrainlog.label_ui.signals import SIGNAL_PALETTE, PlotGroup, plot_groups
-from terrainlog.label_ui.views import LogViews, SegmentWindow, strip_mark
+from terrainlog.label_ui.views import LogViews, SegmentWindow, strip_span
 
 __all__ = ["POLL_S", "ClientView", "LabelApp", "suggestion_colour", "terrain_colours"]
 
@@ -241,10 +241,12 @@ class ClientView:
         self._markers: dict[str, Any] = {}
         self._channel_boxes: dict[str, Any] = {}
         self._overview_plot: Any = None  # the whole-log strip, made with the panels
+        self._strip_key: tuple[str, str] | None = None  # the log and channel it shows
         self._band_colour = ""  # the model band's colour in the plots ("" : no suggestion)
         self._band_height = 0.0  # the model band's height: the suggestion's confidence
         self._marker_looks: dict[str, tuple[tuple[int, int, int], float]] = {}
         self._path_key: tuple[str, bytes] | None = None
+        self._path_state: tuple[str, int | None, int] | None = None  # what coloured the path
         self._nonce = secrets.token_hex(3)  # generations of this view, not of an earlier one
         self._count = 0
         self.gen = ""  # what the page must draw before a key acts (`_publish`)
@@ -389,22 +391,14 @@ class ClientView:
         gui = self.client.gui
         self.signals_panel = gui.add_panel()
         with self.signals_panel.add_tab("Signals"):
-            self.overview_folder = gui.add_folder("Whole log (click: open the segment there)")
+            self.overview_folder = gui.add_folder("Whole log")
             with self.overview_folder:
-                self._overview_plot = gui.add_uplot(
-                    (np.array([0.0, 1.0]), np.full(2, np.nan), np.zeros(2)),
-                    (
-                        {"label": "s"},
-                        {"label": "signal", "stroke": "#1f77b4", "width": 1},
-                        {
-                            "label": "segment",
-                            "stroke": "#d62728",
-                            "fill": "rgba(214,39,40,0.35)",
-                            "scale": "segment",
-                        },
-                    ),
-                    title="Whole log",
-                    scales={"x": {"time": False}, "segment": {"range": [0, 1]}},
+                self.strip_info = gui.add_markdown("")
+                self._overview_plot = gui.add_uplot(  # the page draws the segment's mark
+                    (np.array([0.0, 1.0]), np.full(2, np.nan)),
+                    ({"label": "s"}, {"label": "signal", "stroke": "#1f77b4", "width": 1}),
+                    title="Whole log (click: open the segment there)",  # fixed: a new
+                    scales={"x": {"time": False}},  # title would rebuild the chart
                     cursor={"drag": {"x": False, "y": False}},
                     height=120,
                 )
@@ -476,8 +470,18 @@ class ClientView:
             refused=self.ignored_keys,
             brush=brush,
             strip=self._overview_plot._impl.uuid,
+            mark=self._strip_mark(),
             suggest=self._band_colour,
         )
+
+    def _strip_mark(self) -> tuple[float, float] | None:
+        """The span the strip marks for the segment shown (seconds since the log's start)."""
+        if self.current is None:
+            return None
+        row = self.app.queue.row(self.current)
+        log = self.app.views.log(row.log_id)
+        low, high = row.start_index / log.rate_hz, row.end_index / log.rate_hz
+        return strip_span(low, high, MIN_MARK_FRACTION * log.sample_count / log.rate_hz)
 
     def _publish(self) -> None:
         """A new generation: keys wait until the page has drawn the plots sent before it."""
@@ -664,12 +668,14 @@ class ClientView:
                 self._publish()
                 return True
             row = self.app.queue.row(segment_id)
-            self._update_plots(row)
-            self._update_bounds(row)
-            self._update_scene(row)
-            self._update_progress()
-            self._publish()
-            self._update_info(row)  # last: the text never runs ahead of the plots
+            with self.client.atomic():  # one batch, applied by the page at once
+                self._update_plots(row)
+                self._update_bounds(row)
+                self._update_scene(row)
+                self._update_progress()
+                self._publish()
+                self._update_info(row)  # last: the text never runs ahead of the plots
+            self.client.flush()  # sent now, not at the end of viser's message window
             self.app.background.submit(self._update_overview, row)
             self.app.background.submit(self._read_ahead, segment_id)
             return True
@@ -847,6 +853,9 @@ class ClientView:
             if author is None or self.current is None:
                 return
             row = self.app.queue.row(self.current)
+            if row.kind != "contact":
+                self._say("Boundaries apply to contact segments.", error=True)
+                return
             log = self.app.views.log(row.log_id)
             low, high = self.bounds.value
             start = round(float(low) * log.rate_hz)
@@ -1098,22 +1107,22 @@ class ClientView:
         self._plots[group.key] = _Plot(group.labels, handle)
 
     def _update_overview(self, row: SegmentRow) -> None:
-        """The whole-log strip: the log's first plotted channel, the segment marked (never
-        narrower than MIN_MARK_FRACTION of the log); its data updated in place."""
+        """The whole-log strip: the log's first plotted channel, sent once per log and
+        channel (the page draws the segment's mark from the sync element)."""
         channels = self._channels_for(row) or self.app.views.channels(row.log_id)
         if not channels:
             return
         overview = self.app.views.overview(row.log_id, channels[0])
-        log = self.app.views.log(row.log_id)
-        lo, hi = row.start_index / log.rate_hz, row.end_index / log.rate_hz
-        marked = strip_mark(overview.times_s, lo, hi, MIN_MARK_FRACTION * overview.duration_s)
         with self.lock:
             if self.current != row.segment_id:
                 return
-            self._overview_plot.data = (overview.times_s, overview.values, marked)
-            self._overview_plot.title = (
-                f"{row.log_name}: {overview.channel}/{overview.field}, "
-                f"{overview.duration_s:.1f} s (click: open the segment there)"
+            key = (row.log_id, overview.channel)
+            if key == self._strip_key:
+                return
+            self._strip_key = key
+            self._overview_plot.data = (overview.times_s, overview.values)
+            self.strip_info.content = (
+                f"{row.log_name}: {overview.channel}/{overview.field}, {overview.duration_s:.1f} s"
             )
 
     def _update_bounds(self, row: SegmentRow) -> None:
@@ -1124,6 +1133,8 @@ class ClientView:
         hi = min(row.end_index + context, log.sample_count) / rate
         self.contact_folder.visible = row.kind == "contact"
         self.bounds_folder.visible = row.kind == "contact"
+        if row.kind != "contact":
+            return  # hidden: no slider messages on a switch between patches or windows
         self._setting_bounds = True
         try:
             self.bounds.min, self.bounds.max = lo, hi
@@ -1131,14 +1142,13 @@ class ClientView:
             self.bounds.value = (row.start_index / rate, row.end_index / rate)  # type: ignore[misc]
         finally:
             self._setting_bounds = False
-        if row.kind == "contact":
-            self._show_bounds()
-            proposed, origin = self.proposal(row.segment_id)
-            self.proposal_info.content = (
-                f"Accept [A] confirms **{proposed}** ({origin})"
-                if proposed
-                else "No label to accept yet: press a terrain key first"
-            )
+        self._show_bounds()
+        proposed, origin = self.proposal(row.segment_id)
+        self.proposal_info.content = (
+            f"Accept [A] confirms **{proposed}** ({origin})"
+            if proposed
+            else "No label to accept yet: press a terrain key first"
+        )
 
     def _scene_later(self, row: SegmentRow) -> None:
         """The path of a log seen the first time: computed off the switch, drawn after."""
@@ -1222,6 +1232,10 @@ class ClientView:
         path = self.app.views.cached_path(row.log_id)
         if path is None or len(path.xy) < 2:
             return
+        state = (row.log_id, self.app.queue.labels_version, len(self.app.queue))
+        if state == self._path_state:
+            return  # neither the log nor its labels changed: the path's colours stand
+        self._path_state = state
         rows = sorted(self.app.queue.of_log(row.log_id), key=lambda r: r.start_index)
         starts = np.array([r.start_index for r in rows])
         ends = np.array([r.end_index for r in rows])

@@ -21,6 +21,8 @@ script is a constant of this module and carries no user text; the sync element i
   server in each plot's options);
 - colours the "model" band of every plot in the suggested terrain's colour (`data-suggest`;
   the band's height is the model's confidence);
+- draws the shown segment's mark on the whole-log strip (`data-mark`, so the strip's data
+  is sent once per log, not with every segment);
 - reports a click on the whole-log strip (`data-strip`, the strip's plot id) as the time
   clicked and a tolerance of a few pixels, and a click on a queue search hit
   (`data-tl-segment`) as that segment, through the hidden pick input (`PICK_LABEL`);
@@ -53,6 +55,7 @@ PICK_LABEL = "tlpick"  # the hidden text input strip clicks and search hits come
 CURSOR_SYNC = "tl-signals"  # uPlot's cursor sync key shared by the segment's plots
 STRIP_TOLERANCE_PX = 8  # a click on the strip this close to a segment opens it
 
+# One line once sent (newlines become spaces): no `//` comments in it.
 _SCRIPT = r"""
 (function () {
   if (window.__tl) return;
@@ -173,12 +176,37 @@ _SCRIPT = r"""
     var u = tp.chart;
     u.__tlStrip = true;
     u.over.style.cursor = "pointer";
+    u.hooks.draw = (u.hooks.draw || []).concat([drawMark]);
+    tl.markDrawn = null;
     u.over.addEventListener("click", function (e) {
       var x = e.clientX - u.over.getBoundingClientRect().left;
       var t = u.posToVal(x, "x");
       var tol = Math.abs(u.posToVal(x + STRIP_TOLERANCE_PX, "x") - t);
       pick("strip|" + t + "|" + tol);
     });
+  }
+  function drawMark(u) {
+    var span = ((sync() || {dataset: {}}).dataset.mark || "").split("|");
+    if (span.length !== 2) return;
+    var lo = u.valToPos(parseFloat(span[0]), "x", true);
+    var hi = u.valToPos(parseFloat(span[1]), "x", true);
+    var least = 2 * (window.devicePixelRatio || 1);
+    if (hi - lo < least) { lo = (lo + hi - least) / 2; hi = lo + least; }
+    var ctx = u.ctx;
+    ctx.save();
+    ctx.fillStyle = "rgba(214,39,40,0.4)";
+    ctx.fillRect(lo, u.bbox.top, hi - lo, u.bbox.height);
+    ctx.restore();
+    tl.markPx = (hi - lo) / (window.devicePixelRatio || 1);
+    tl.markDrawn = span.join("|");
+  }
+  function redrawStrip(s) {
+    var reg = (window.__viserTestpoints || {}).uplots || {};
+    var tp = reg[s.dataset.strip || ""];
+    if (tp && tp.chart && tl.markDrawn !== (s.dataset.mark || "")) {
+      tl.markDrawn = s.dataset.mark || "";
+      tp.chart.redraw(false);
+    }
   }
   function colourBands(s) {
     var colour = s.dataset.suggest || "";
@@ -216,6 +244,7 @@ _SCRIPT = r"""
     if (s) {
       hookPlots(s);
       hookStrip(s);
+      redrawStrip(s);
       colourBands(s);
       var gen = s.dataset.gen || "";
       if (gen !== tl.gen) {
@@ -256,18 +285,21 @@ def sync_html(
     refused: int = 0,
     brush: bool = False,
     strip: str = "",
+    mark: tuple[float, float] | None = None,
     suggest: str = "",
 ) -> str:
     """The sync element: what the page must have drawn before keys act; `refused` counts
     the keys the server ignored (they slipped past the script); with `brush`, a drag across
     a plot sets the boundaries (else it zooms every plot); `strip` is the whole-log strip's
-    plot id, `suggest` the colour of the model band (empty: no suggestion)."""
+    plot id and `mark` the span it marks (s), `suggest` the colour of the model band
+    (empty: no suggestion)."""
+    marked = "" if mark is None else f"{float(mark[0])!r}|{float(mark[1])!r}"
     return (
         f'<div id="tl-sync" data-gen="{html.escape(gen)}" data-x0="{json.dumps(float(x0))}" '
         f'data-plots="{html.escape(",".join(plots))}" data-keys="{html.escape(keys)}" '
         f'data-segment="{html.escape(segment)}" data-refused="{int(refused)}" '
         f'data-brush="{int(brush)}" data-strip="{html.escape(strip)}" '
-        f'data-suggest="{html.escape(suggest)}" '
+        f'data-suggest="{html.escape(suggest)}" data-mark="{marked}" '
         'style="font-size:0.85em;padding:2px 0">'
         '<span class="tl-state">…</span></div>'
     )

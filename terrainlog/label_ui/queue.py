@@ -141,6 +141,7 @@ class SegmentQueue:
     def __post_init__(self) -> None:
         self._position = {row.segment_id: i for i, row in enumerate(self.rows)}
         self.standing = _standing_still(self.rows)
+        self._labels_read = False
 
     def add(self, row: SegmentRow, after: str | None = None) -> None:
         """A new segment (a corrected contact), placed after `after` in the base order; one
@@ -164,8 +165,8 @@ class SegmentQueue:
     def refresh_labels(self, store: Store) -> bool:
         """Re-read the labels table if it changed; True when it did."""
         version = store.labels.version()
-        if version == self.labels_version and version is not None:
-            return False
+        if version == self.labels_version and self._labels_read:
+            return False  # the same version; or still no labels table (None) after a read
         events = store.labels.read(version)
         current = resolve(events, "latest")
         self.labels = _mapping(current, "label")
@@ -176,6 +177,7 @@ class SegmentQueue:
         self.conflicts = _conflicts(events)
         self.cleared = _cleared(events)
         self.labels_version = version
+        self._labels_read = True
         return True
 
     def ordered(self, where: QueueFilter) -> list[str]:

@@ -34,11 +34,11 @@ __all__ = [
     "RobotPath",
     "SegmentWindow",
     "reduce_minmax",
-    "strip_mark",
+    "strip_span",
 ]
 
 F64 = npt.NDArray[np.float64]
-MAX_PLOT_POINTS = 4000  # per series; longer windows are reduced to min/max pairs
+MAX_PLOT_POINTS = 2000  # per series: a min/max pair per pixel of a ~1000 px plot
 OVERVIEW_POINTS = 1500
 PATH_POINTS = 2000
 OPEN_LOGS = 8
@@ -105,15 +105,12 @@ def reduce_minmax(times: F64, values: F64, points: int) -> tuple[F64, F64]:
     return out_t, out_v
 
 
-def strip_mark(times: F64, low: float, high: float, min_width: float) -> F64:
-    """1.0 where `times` fall in [low, high] widened about its centre to at least
-    `min_width` (so a short segment stays visible on a long strip), else 0.0; at least the
-    one point nearest the centre is marked."""
+def strip_span(low: float, high: float, min_width: float) -> tuple[float, float]:
+    """The span the whole-log strip marks for a segment from `low` to `high`: the segment,
+    widened about its centre to at least `min_width` (so a short segment stays visible and
+    clickable on a long strip)."""
     centre, half = (low + high) / 2, max(high - low, min_width) / 2
-    marked = ((times >= centre - half) & (times <= centre + half)).astype(np.float64)
-    if len(times) and not marked.any():
-        marked[int(np.argmin(np.abs(times - centre)))] = 1.0
-    return marked
+    return centre - half, centre + half
 
 
 class LogViews:

@@ -10,8 +10,9 @@ import pytest
 from conftest import ingest_cli
 
 from terrainlog.label_ui.app import suggestion_colour
+from terrainlog.label_ui.page import script_html
 from terrainlog.label_ui.queue import QueueFilter, SegmentQueue
-from terrainlog.label_ui.views import strip_mark
+from terrainlog.label_ui.views import strip_span
 from terrainlog.labels.events import LabelEvent, commit_events
 from terrainlog.store import Store
 
@@ -74,15 +75,10 @@ def test_search_finds_the_models_suggestion(store: Store) -> None:
 
 
 def test_a_short_segment_keeps_a_visible_mark_on_a_long_strip() -> None:
-    times = np.linspace(0, 180, 3000)  # a 3 min log's strip, 3000 points
-    marked = strip_mark(times, 90.0, 90.6, min_width=0.008 * 180)  # a 0.6 s contact
-    span = times[marked > 0]
-    assert span.max() - span.min() >= 0.008 * 180 - 2 * (times[1] - times[0])
-    assert span.min() <= 90.0 and span.max() >= 90.6
-    long = strip_mark(times, 10.0, 40.0, min_width=1.44)  # wider than the minimum: as it is
-    assert times[long > 0].min() >= 10.0 and times[long > 0].max() <= 40.0
-    tiny = strip_mark(np.array([0.0, 100.0]), 49.0, 49.1, min_width=0.1)
-    assert tiny.tolist() == [1.0, 0.0]  # at least the nearest point
+    low, high = strip_span(90.0, 90.6, min_width=0.008 * 180)  # a 0.6 s contact, 3 min log
+    assert high - low == pytest.approx(0.008 * 180)  # 8 px of a 1000 px strip
+    assert low < 90.0 and high > 90.6 and (low + high) / 2 == pytest.approx(90.3)
+    assert strip_span(10.0, 40.0, min_width=1.44) == (10.0, 40.0)  # wide enough: as it is
 
 
 def test_a_suggestion_is_paler_the_less_sure_the_model_is() -> None:
@@ -90,3 +86,9 @@ def test_a_suggestion_is_paler_the_less_sure_the_model_is() -> None:
     sure, unsure = suggestion_colour(ice, 0.95), suggestion_colour(ice, 0.1)
     assert sum(unsure) > sum(sure) > sum(ice)  # towards white as confidence falls
     assert suggestion_colour(ice, float("nan")) == suggestion_colour(ice, 0.5)
+
+
+def test_the_page_script_survives_being_sent_as_one_line() -> None:
+    sent = script_html()
+    assert "\n" not in sent
+    assert "//" not in sent.replace("data:,", "")  # a line comment would end the script there

@@ -50,13 +50,13 @@ CAMERA = {
 
 def make_store(out: Path) -> Path:
     """A store with one simulated 20 s hexapod log, ingested through the CLI."""
-    from ui_support import ingest
+    from conftest import ingest_cli
 
     from terrainlog.simulate import simulate
 
     log = simulate(out, robot="hexapod", duration_s=20.0, seed=3)
     store = out / "store"
-    assert ingest(str(log.bag), "--profile", log.profile, "--store", str(store)) == 0
+    assert ingest_cli(str(log.bag), "--profile", log.profile, "--store", str(store)) == 0
     return store
 
 

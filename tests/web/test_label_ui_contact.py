@@ -26,6 +26,7 @@ from ui_support import BROWSER_TEST, events_by, segment_info, shown_segment, wai
 
 from terrainlog.store import Store
 
+pytest_plugins = ["ui_fixtures"]  # chromium, store, server
 pytestmark = BROWSER_TEST
 SEGMENTS = "contact"  # the conftest `server` serves these
 

@@ -18,6 +18,7 @@ from terrainlog.labels.current import resolve
 from terrainlog.labels.events import read_events
 from terrainlog.store import Store
 
+pytest_plugins = ["ui_fixtures"]  # chromium, store, server
 pytestmark = BROWSER_TEST
 SEGMENTS = "patch"  # the conftest `server` serves these
 

@@ -27,6 +27,7 @@ from terrainlog.label_ui.claims import SETTLE_S, ClaimBook
 from terrainlog.labels.events import read_events
 from terrainlog.store import Store
 
+pytest_plugins = ["ui_fixtures"]  # chromium, store, server
 pytestmark = BROWSER_TEST
 TOKEN = "a-fixed-token-for-the-restart-test"
 

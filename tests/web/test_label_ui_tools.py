@@ -33,6 +33,7 @@ from terrainlog.labels.events import LabelEvent, commit_events
 from terrainlog.labels.taxonomy import store_taxonomy
 from terrainlog.store import Store
 
+pytest_plugins = ["ui_fixtures"]  # chromium, store, server
 pytestmark = BROWSER_TEST
 SUGGESTED = ("ice", "mud", "gravel")
 
@@ -155,11 +156,9 @@ STRIP_AT = """(t) => {
   const c = window.__viserTestpoints.uplots[s.dataset.strip].chart;
   c.over.scrollIntoView({block: 'center'});
   const r = c.over.getBoundingClientRect();
-  const marked = c.data[2], xs = c.data[0];
-  let lo = null, hi = null;
-  for (let i = 0; i < xs.length; i++)
-    if (marked[i] > 0) { if (lo === null) lo = xs[i]; hi = xs[i]; }
-  return [r.left + c.valToPos(t, 'x'), r.top + r.height / 2, lo, hi, r.width];
+  const [lo, hi] = s.dataset.mark.split('|').map(Number);
+  const drawn = window.__tl.markDrawn === s.dataset.mark ? window.__tl.markPx : null;
+  return [r.left + c.valToPos(t, 'x'), r.top + r.height / 2, lo, hi, drawn, c.data[0].length];
 }"""
 
 
@@ -175,23 +174,19 @@ def test_clicking_the_whole_log_strip_opens_the_segment_there(
     ]
     target = max(same, key=lambda r: abs(r.start_index - shown.start_index))
     middle = (target.start_index + target.end_index) / 2 / rate
-    x, y, lo, hi, width = wait_for(
-        lambda: (at := page.evaluate(STRIP_AT, middle))[2] is not None and at,
-        what="the strip's mark",
+    x, y, lo, hi, drawn, _points = wait_for(
+        lambda: (at := page.evaluate(STRIP_AT, middle))[4] is not None and at[5] > 2 and at,
+        what="the strip and its mark drawn",
     )
-    assert lo <= shown.end_index / rate and hi >= shown.start_index / rate  # marks the shown
+    assert lo <= shown.start_index / rate and hi >= shown.end_index / rate  # marks the shown
+    assert drawn >= 2
     page.mouse.click(x, y)
     wait_for(lambda: shown_segment(page) == target.segment_id, what="the clicked segment open")
     assert view.current == target.segment_id
-    _x, _y, lo, hi, width = wait_for(
-        lambda: (
-            (at := page.evaluate(STRIP_AT, middle))[2] is not None
-            and at[2] <= middle <= at[3]
-            and at
-        ),
-        what="the mark on the new segment",
+    wait_for(
+        lambda: (at := page.evaluate(STRIP_AT, middle))[4] is not None and at[2] <= middle <= at[3],
+        what="the mark on the opened segment",
     )
-    assert (hi - lo) / app.views.log(shown.log_id).sample_count * rate * width >= 0.008 * width - 2
 
 
 def search(page: Any, text: str) -> None:

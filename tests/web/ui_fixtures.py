@@ -1,4 +1,7 @@
-"""Fixtures the browser tests of the labelling UI share, one of each per module.
+"""Fixtures the browser tests of the labelling UI share, one of each per module: a pytest
+plugin that a module takes with `pytest_plugins = ["ui_fixtures"]` (not a conftest.py: a
+second conftest module would shadow tests/conftest.py for every `from conftest import`).
+
 
 - `chromium`: Debian's chromium, launched once per module;
 - `store`: a store made from a simulated hexapod log (`ui_support.simulated_store`);

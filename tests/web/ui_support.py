@@ -1,6 +1,6 @@
 """What the browser tests of the labelling UI share: their marks, a simulated store, the
 segment a page shows, a person's label events, and waiting for a condition (the fixtures
-are in conftest.py)."""
+are in ui_fixtures.py)."""
 
 from __future__ import annotations
 
@@ -11,6 +11,7 @@ from typing import Any
 
 import pyarrow.compute as pc
 import pytest
+from conftest import ingest_cli
 from harness import chromium_path
 
 from terrainlog.labels.events import read_events
@@ -20,7 +21,6 @@ from terrainlog.store import Store
 __all__ = [
     "BROWSER_TEST",
     "events_by",
-    "ingest",
     "segment_info",
     "shown_segment",
     "simulated_store",
@@ -35,21 +35,12 @@ BROWSER_TEST = [  # a browser test module's `pytestmark`
 ]
 
 
-def ingest(*args: str) -> int:
-    """`terrainlog ingest ARGS` in-process, one job, no progress bar; the exit code. (Here
-    rather than in tests/conftest.py: a module of tests/web importing `conftest` gets this
-    folder's.)"""
-    from terrainlog.cli import main
-
-    return main(["ingest", *args, "--no-progress", "--jobs", "1"])
-
-
 def simulated_store(factory: pytest.TempPathFactory, name: str) -> Path:
     """A store holding a 20 s SYNTHETIC hexapod log (patches, windows and contacts)."""
     out = factory.mktemp(name)
     log = simulate(out, robot="hexapod", duration_s=20.0, seed=3)
     root = out / "store"
-    assert ingest(str(log.bag), "--profile", log.profile, "--store", str(root)) == 0
+    assert ingest_cli(str(log.bag), "--profile", log.profile, "--store", str(root)) == 0
     return root
 
 
