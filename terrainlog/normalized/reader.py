@@ -25,7 +25,7 @@ from terrainlog.channels import schema_text as schema_text_of
 from terrainlog.errors import SourceError
 from terrainlog.normalized.blocks import BlockDecoder
 from terrainlog.normalized.cache import CachedChannel, CachedLog, build_cache, load_cache
-from terrainlog.normalized.chunks import indexed_messages
+from terrainlog.normalized.chunks import indexed_messages, read_summary
 from terrainlog.normalized.format import (
     META_CHANNELS,
     META_RESAMPLE,
@@ -133,7 +133,13 @@ class NormalizedLog:
 
     def _load(self, handle: IO[bytes]) -> None:
         self._reader = make_reader(handle, validate_crcs=True)
-        summary = self._reader.get_summary()
+        # The summary parsed fast (chunks.py) becomes the seeking reader's cached one, so its
+        # metadata and attachment reads do not parse it again; the reader parses it otherwise.
+        summary = read_summary(handle)
+        if summary is not None and hasattr(self._reader, "_summary"):
+            vars(self._reader)["_summary"] = summary
+        else:
+            summary = self._reader.get_summary()
         if summary is None:
             raise SourceError(self.path, "normalised MCAP has no summary section")
         self._metadata = {m.name: dict(m.metadata) for m in self._reader.iter_metadata()}

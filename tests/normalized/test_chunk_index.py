@@ -15,7 +15,7 @@ from mcap.writer import CompressionType, IndexType, Writer
 
 from terrainlog.errors import SourceError
 from terrainlog.normalized import NormalizedLog
-from terrainlog.normalized.chunks import indexed_messages
+from terrainlog.normalized.chunks import indexed_messages, read_summary
 from terrainlog.normalized.writer import ChannelLayout, NormalizedWriter
 
 RATE = 200.0
@@ -145,7 +145,7 @@ class _CountingFile:
         return data
 
 
-def test_a_window_reads_only_the_chunks_that_overlap_it(
+def test_a_window_reads_only_the_chunk_that_holds_it(
     written: tuple[Path, dict[str, np.ndarray]],
 ) -> None:
     path, _truth = written
@@ -153,15 +153,43 @@ def test_a_window_reads_only_the_chunks_that_overlap_it(
         summary = make_reader(f).get_summary()
         assert summary is not None
         assert len(summary.chunk_indexes) >= 4
+        last = max(summary.chunk_indexes, key=lambda c: c.chunk_start_offset)
+        # the segment messages at the end make the last chunk span the whole log
+        assert last.message_end_time - last.message_start_time > 0.9 * SECONDS * 1e9
         imu = next(k for k, c in summary.channels.items() if c.topic == "/terrainlog/imu")
         counting = _CountingFile(f)
         begin = 5_000_000_000 + 200 * 1_000_000_000
-        messages = indexed_messages(counting, summary, {imu}, begin, begin + 3_000_000_000)  # type: ignore[arg-type]
+        messages = indexed_messages(counting, summary, {imu}, begin, begin + 500_000_000)  # type: ignore[arg-type]
         assert messages is not None
-        assert len(list(messages)) == 3  # three one-second blocks
-        largest = max(c.chunk_length + c.message_index_length for c in summary.chunk_indexes)
-        # the chunk of second 200 (and at most its neighbour), not the whole file
-        assert counting.read_bytes <= 2 * largest < path.stat().st_size / 2
+        assert len(list(messages)) == 1  # the block of second 200
+        largest = max(c.chunk_length for c in summary.chunk_indexes)
+        indexes = sum(c.message_index_length for c in summary.chunk_indexes)
+        # that block's chunk and some message indexes: not the last chunk as well
+        assert counting.read_bytes <= largest + indexes < path.stat().st_size / 2
+
+
+def test_the_summary_parsed_here_is_the_mcap_readers(
+    written: tuple[Path, dict[str, np.ndarray]], tmp_path: Path
+) -> None:
+    path, _truth = written
+    old = Path(__file__).parents[1] / "data" / "normalized" / "format-1-sandy-loam-00.mcap"
+    for source in (path, old):
+        with source.open("rb") as f:
+            ours = read_summary(f)
+            f.seek(0)
+            theirs = make_reader(f).get_summary()
+        assert ours is not None and theirs is not None
+        for part in ("schemas", "channels", "chunk_indexes", "metadata_indexes", "statistics"):
+            assert getattr(ours, part) == getattr(theirs, part)
+        assert ours.attachment_indexes == theirs.attachment_indexes
+    bad = tmp_path / "bad-summary.mcap"
+    chunk = max(_first_chunk(path).message_index_offsets.values())  # any byte past the data
+    raw = path.read_bytes()
+    at = raw.rindex(b"/terrainlog/imu")  # the imu channel record in the summary section
+    assert at > chunk
+    _damaged(path, bad, at + 12, b"X")
+    with bad.open("rb") as f:
+        assert read_summary(f) is None  # the summary CRC fails: the mcap reader reads it
 
 
 def _damaged(source: Path, target: Path, at: int, data: bytes) -> None:
