@@ -98,7 +98,9 @@ def _stances(log: Any, store: Any, rule: str, fields: Any) -> tuple[npt.NDArray[
     return x[keep], np.asarray(ys)[keep]
 
 
-def _contrastive(train: Any, test: Any, fast: bool) -> list[tuple[Any, ...]]:
+def _contrastive(
+    train: Any, test: Any, fast: bool, variants: list[str] | None = None
+) -> list[tuple[Any, ...]]:
     from terrainlog.models.contrastive import attribute_metrics
     from terrainlog.models.registry import CONTRASTIVE_VARIANTS, make_pipeline
     from terrainlog.simulate.terrains import TERRAINS
@@ -107,7 +109,7 @@ def _contrastive(train: Any, test: Any, fast: bool) -> list[tuple[Any, ...]]:
     names = _names(_accel_fields("lf"))
     params = {"n_iters": "60", "depth": "6"} if fast else {}
     rows = []
-    for variant in CONTRASTIVE_VARIANTS:
+    for variant in variants or list(CONTRASTIVE_VARIANTS):
         started = time.perf_counter()
         model = make_pipeline(variant, names, **params).fit(*train)
         m = attribute_metrics(model, test[0], test[1], softness)
@@ -158,6 +160,7 @@ def main() -> None:
         default="both",
         help="which table to make (two processes make both at once)",
     )
+    parser.add_argument("--variants", help="comma-separated contrastive variants (default: all)")
     args = parser.parse_args()
     duration = 120.0 if args.fast else args.duration
     result: dict[str, Any] = {"machine": machine(), "duration_s": duration}
@@ -169,7 +172,8 @@ def main() -> None:
     print(f"accel-sign stances: fit {len(accel[0][1])}, test {len(accel[1][1])}; "
           f"force-threshold stances: fit {len(steps[0][1])}, test {len(steps[1][1])}")  # fmt: skip
     if args.part in {"contrastive", "both"}:
-        contrastive = _contrastive(accel[0], accel[1], args.fast)
+        chosen = args.variants.split(",") if args.variants else None
+        contrastive = _contrastive(accel[0], accel[1], args.fast, chosen)
         print_table(
             "Contrastive attribute extractor and ablations, SYNTHETIC hexapod (fit log 1, "
             "test log 2)",
