@@ -115,7 +115,7 @@ class Dataset:
 
 
 def _store(store: Store | str | Path) -> Store:
-    return store if isinstance(store, Store) else Store.open(Path(store))
+    return store if isinstance(store, Store) else Store.open(store)
 
 
 def load_index(store: Store | str | Path, ref: str) -> tuple[DatasetVersion, DatasetIndex]:

@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 import json
-import time
 from functools import cache
 from pathlib import Path
 from types import TracebackType
@@ -279,17 +278,19 @@ class NormalizedWriter:
         }
         for name, data in self.metadata.items():
             self._writer.add_metadata(name=name, data=data)
-        now = time.time_ns()
+        # Stamped with the log's own clock, not the wall clock: the same log always gives
+        # the same bytes, so the same object (and sha256) from any ingest, on any engine.
+        stamp = self.clock_start_ns
         self._writer.add_attachment(
-            create_time=now,
-            log_time=now,
+            create_time=stamp,
+            log_time=stamp,
             name=PROFILE_ATTACHMENT,
             media_type="application/yaml",
             data=self.profile_text.encode(),
         )
         self._writer.add_attachment(
-            create_time=now,
-            log_time=now,
+            create_time=stamp,
+            log_time=stamp,
             name="channels.yaml",
             media_type="application/yaml",
             data=_channels_yaml(),

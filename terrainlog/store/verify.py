@@ -22,7 +22,7 @@ The codes:
 | `segment-orphan`, `segment-outside` | a segment pointing at no log, or outside its log |
 | `label-duplicate` | label event ids repeated |
 | `label-orphan` | label events pointing at no segment |
-| `cache-corrupt` | a columnar cache (cache/columnar/, derived) is torn, stale or of no object |
+| `cache-corrupt` | a derived cache (cache/columnar/, cache/datasets/): torn, stale, or of nothing |
 """
 
 from __future__ import annotations
@@ -89,6 +89,7 @@ def verify(store: Store, *, deep: bool = True) -> list[Fault]:
     if segments is not None and labels is not None:
         faults += _check_labels(labels, segments)
     faults += _check_caches(store, deep)
+    faults += _check_index_caches(store)
     for folder in ("tmp", "journal"):
         where = store.root / folder
         leftovers = sorted(p.name for p in where.iterdir()) if where.is_dir() else []
@@ -101,6 +102,22 @@ def verify(store: Store, *, deep: bool = True) -> list[Fault]:
                 )
             )
     return faults
+
+
+def _check_index_caches(store: Store) -> list[Fault]:
+    """Dataset index caches (cache/datasets/, derived): each whole and the index of one of the
+    store's dataset versions (the caches of S3 stores share one local folder: no orphans)."""
+    from terrainlog.datasets.index_cache import store_cache_problems  # datasets sit above
+
+    return [
+        Fault(
+            "cache-corrupt",
+            path,
+            f"dataset index cache {path.name[:16]}…: {problem}; remove the file (it is "
+            "rebuilt on demand)",
+        )
+        for path, problem in store_cache_problems(store, orphans=not store.remote)
+    ]
 
 
 def _check_caches(store: Store, deep: bool) -> list[Fault]:

@@ -19,6 +19,7 @@ from terrainlog.datasets.index_cache import (
     store_cache_problems,
 )
 from terrainlog.store import Store
+from terrainlog.store.verify import verify
 
 
 @pytest.fixture
@@ -71,9 +72,12 @@ def test_a_damaged_cache_is_reported_and_rebuilt(root: Path) -> None:
     path.write_bytes(bytes(raw))
     [(where, problem)] = cache_problems(store, Catalog(store).all_versions())
     assert where == path and "sha256" in problem
+    [fault] = verify(Store.open(root), deep=False)  # `store verify` names it too
+    assert fault.code == "cache-corrupt" and fault.path == str(path)
     _same(expected, load_dataset(store, ref))
     assert path.read_bytes() != bytes(raw)  # written again, whole
     assert cache_problems(store, Catalog(store).all_versions()) == []
+    assert verify(Store.open(root), deep=False) == []
 
 
 def test_a_cache_of_another_selection_is_not_served(root: Path) -> None:

@@ -56,12 +56,9 @@ def _ingest(root: Path, engine: Engine | None) -> Store:
 
 
 def _contents(store: Store) -> dict[str, Any]:
-    """What must be equal between engines: the rows (but ingested_at), the source objects by
-    hash, the normalised files' contents, the segments.
-
-    A normalised file's attachments carry the wall-clock time it was written at (the
-    writer's `time.time_ns()`), so its bytes, and the row's `object_sha256`, differ between
-    any two ingests, two local ones too; everything else in it must be the same."""
+    """What must be equal between engines: the rows (but ingested_at), every object by hash
+    (the normalised files too: the writer stamps them with the log's own clock, so the same
+    log gives the same bytes), the normalised files' contents, the segments."""
     rows = sorted(store.logs_table().to_pylist(), key=lambda r: r["log_id"])
     normalised = {r["object_sha256"] for r in rows}
     objects = {
@@ -71,8 +68,9 @@ def _contents(store: Store) -> dict[str, Any]:
     }
     assert all(name == sha for name, sha in objects.items())  # content addressed
     return {
-        "rows": [{**r, "ingested_at": None, "object_sha256": None} for r in rows],
+        "rows": [{**r, "ingested_at": None} for r in rows],
         "sources": sorted(set(objects) - normalised),
+        "objects": sorted(objects),
         "normalised": [_mcap_content(store.objects.fetch(r["object_sha256"])) for r in rows],
         "segments": sorted(store.segments_table().to_pylist(), key=lambda r: r["segment_id"]),
     }
@@ -218,7 +216,7 @@ def test_cli_ingest_on_ray(
     assert ray.is_initialized()  # the CLI joined the module's instance and left it running
     (row,) = Store.open(root).logs_table().to_pylist()
     (same,) = [r for r in local_store.logs_table().to_pylist() if r["log_id"] == row["log_id"]]
-    ignore = {"ingested_at": None, "object_sha256": None}  # see _contents
+    ignore = {"ingested_at": None}  # see _contents
     assert {**row, **ignore} == {**same, **ignore}
     capsys.readouterr()
     assert main(["ingest", *args, "--address", "127.0.0.1:1"]) == 1

@@ -27,7 +27,7 @@ from terrainlog.store.files import BucketPath, store_location
 from terrainlog.store.verify import verify
 
 LABEL_WRITER = Path(__file__).parents[1] / "labels" / "label_writer.py"
-VOLATILE = {"object_sha256", "ingested_at"}  # the normalised file records when it was written
+VOLATILE = {"ingested_at"}  # when the row was made
 
 
 @pytest.fixture(scope="module")
