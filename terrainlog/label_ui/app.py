@@ -56,7 +56,8 @@ DEFAULT_CHANNELS = 2  # channels plotted when a log opens
 CONTROLS_PX = 400  # the control panel, docked left
 SIGNALS_PX = 1000  # the plots panel, docked right: 62% of a 1600 px wide window
 PLOT_HEIGHT = 165  # px: five plots and the whole-log strip fit a 1000 px high window
-MAX_MARKERS = 300  # clickable markers around the current segment
+MAX_MARKERS = 120  # clickable markers around the current segment
+MARKER_SUBDIVISIONS = 1  # 80 faces a marker (viser's default, 3, is 1280): a light 3D view
 CAMERA_KEEP_M = 0.8  # the camera moves only when the segment is farther than this
 UNLABELLED = (150, 150, 150)
 PALETTE = (
@@ -247,6 +248,7 @@ class ClientView:
         self._marker_looks: dict[str, tuple[tuple[int, int, int], float]] = {}
         self._path_key: tuple[str, bytes] | None = None
         self._path_state: tuple[str, int | None, int] | None = None  # what coloured the path
+        self._scene_pending: SegmentRow | None = None  # the path's update, after the plots
         self._nonce = secrets.token_hex(3)  # generations of this view, not of an earlier one
         self._count = 0
         self.gen = ""  # what the page must draw before a key acts (`_publish`)
@@ -502,6 +504,9 @@ class ClientView:
                 self.show(segment)  # a reconnected page goes on where it was
                 return
             self.acked = gen
+            row, self._scene_pending = self._scene_pending, None
+            if row is not None and row.segment_id == self.current:
+                self._update_scene(row)  # the path after the plots: they are drawn now
 
     # ---------------------------------------------------------------- queue and navigation
     def where(self) -> QueueFilter:
@@ -671,7 +676,7 @@ class ClientView:
             with self.client.atomic():  # one batch, applied by the page at once
                 self._update_plots(row)
                 self._update_bounds(row)
-                self._update_scene(row)
+                self._scene_pending = row  # moved once the page says the plots are drawn
                 self._update_progress()
                 self._publish()
                 self._update_info(row)  # last: the text never runs ahead of the plots
@@ -1050,7 +1055,7 @@ class ClientView:
             return
         label, confidence = suggestion
         rgb = self.app.colours.get(label, UNLABELLED)
-        self._band_colour = "rgba({},{},{},0.45)".format(*rgb)
+        self._band_colour = "rgba({},{},{},0.3)".format(*rgb)
         self._band_height = 0.5 if not math.isfinite(confidence) else max(confidence, 0.02)
         sure = "confidence unknown" if not math.isfinite(confidence) else f"{confidence:.2f}"
         self.band_legend.content = (
@@ -1121,6 +1126,10 @@ class ClientView:
                 return
             self._strip_key = key
             self._overview_plot.data = (overview.times_s, overview.values)
+            # the whole log on x: viser would keep the placeholder's x range otherwise
+            self._overview_plot.scales = {
+                "x": {"time": False, "range": [0.0, float(overview.duration_s)]}
+            }
             self.strip_info.content = (
                 f"{row.log_name}: {overview.channel}/{overview.field}, {overview.duration_s:.1f} s"
             )
@@ -1181,7 +1190,11 @@ class ClientView:
             if r.segment_id not in self._markers:
                 x, y = path.at((r.start_index + r.end_index) / 2)
                 marker = scene.add_icosphere(
-                    f"/markers/{r.segment_id}", radius=0.04, color=UNLABELLED, position=(x, y, 0.0)
+                    f"/markers/{r.segment_id}",
+                    radius=0.04,
+                    subdivisions=MARKER_SUBDIVISIONS,
+                    color=UNLABELLED,
+                    position=(x, y, 0.0),
                 )
                 marker.on_click(self._on_marker(r.segment_id))
                 self._markers[r.segment_id] = marker

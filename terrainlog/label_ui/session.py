@@ -9,6 +9,8 @@ it at their next poll of the labels table.
 
 - `label`: one terrain for one or several segments (a run of consecutive patches);
 - `undo`: an event that puts back each segment's label from before an action;
+- `add_terrain`: a terrain typed in the UI joins the store's taxonomy (unclassified), as
+  `terrainlog labels taxonomy add` does, before it labels anything;
 - `accept` / `reject`: a contact segment's review (accept confirms its label, reject clears
   it, both with a note saying so);
 - `correct`: a contact segment with moved boundaries becomes a new segment of the same

@@ -15,8 +15,24 @@ from typing import Any
 
 import pyarrow.compute as pc
 import pytest
-from harness import blur, free_port, input_in_row, open_ui, status_text, wait_ready, wait_saved
-from ui_support import BROWSER_TEST, events_by, shown_segment, simulated_store, wait_for
+from harness import (
+    LabelServer,
+    blur,
+    free_port,
+    input_in_row,
+    open_ui,
+    status_text,
+    wait_ready,
+    wait_saved,
+)
+from ui_support import (
+    BROWSER_TEST,
+    events_by,
+    segment_info,
+    shown_segment,
+    simulated_store,
+    wait_for,
+)
 
 from terrainlog.label_ui.app import (
     SUGGESTED_SCALE,
@@ -104,7 +120,7 @@ def test_a_models_suggestion_colours_the_plots_and_the_path(
     segment = shown_segment(page)
     label, confidence = app.queue.suggestions[segment]
     red, green, blue = app.colours[label]
-    colour = f"rgba({red},{green},{blue},0.45)"
+    colour = f"rgba({red},{green},{blue},0.3)"
     bands = wait_for(
         lambda: (b := page.evaluate(MODEL_BANDS)) and all(f == colour for f, _h in b) and b,
         what="every plot's model band in the suggested terrain's colour",
@@ -112,6 +128,7 @@ def test_a_models_suggestion_colours_the_plots_and_the_path(
     assert len(bands) >= 2
     assert all(abs(height - confidence) < 1e-9 for _f, height in bands)  # as high as sure
     assert f"model suggests {label} ({confidence:.2f})" in page.inner_text("body")
+    wait_for(lambda: segment in view._marker_looks, what="the path's markers, after the plots")
     others = [s for s in view._marker_looks if s != segment and s not in app.queue.labels]
     assert others
     for other in others:  # unlabelled markers: the suggestion, pale and small
@@ -162,6 +179,13 @@ STRIP_AT = """(t) => {
 }"""
 
 
+STRIP_RANGE = """() => {
+  const s = document.getElementById('tl-sync');
+  const c = window.__viserTestpoints.uplots[s.dataset.strip].chart;
+  return [c.scales.x.min, c.scales.x.max];
+}"""
+
+
 def test_clicking_the_whole_log_strip_opens_the_segment_there(
     app: LabelApp, page: Any, view: ClientView
 ) -> None:
@@ -180,6 +204,8 @@ def test_clicking_the_whole_log_strip_opens_the_segment_there(
     )
     assert lo <= shown.start_index / rate and hi >= shown.end_index / rate  # marks the shown
     assert drawn >= 2
+    span = page.evaluate(STRIP_RANGE)
+    assert span[0] <= 0.01 and span[1] >= app.views.log(shown.log_id).sample_count / rate - 0.1
     page.mouse.click(x, y)
     wait_for(lambda: shown_segment(page) == target.segment_id, what="the clicked segment open")
     assert view.current == target.segment_id
@@ -244,3 +270,32 @@ def test_typing_a_new_terrain_saves_it_and_a_bad_name_is_refused(
     page.get_by_role("option", name="lava", exact=True).wait_for(timeout=5000)
     blur(page)
     page.keyboard.press("Escape")
+
+
+@pytest.mark.slow
+def test_a_patch_the_robot_stood_still_through_is_not_shown_first(
+    chromium: Any, tmp_path: Path
+) -> None:
+    from conftest import ingest_cli
+
+    mixed = Path(__file__).resolve().parents[2] / "data" / "sample" / "borealtc" / "MIXED"
+    root = tmp_path / "store"
+    assert ingest_cli(str(mixed), "--profile", "husky-borealtc", "--store", str(root)) == 0
+    queue = SegmentQueue.open(Store.open(root), kind="patch")
+    standing = min(queue.rows, key=lambda r: r.start_index)  # the run's first patch
+    assert (standing.end_ns - standing.start_ns) / 1e9 > 40  # 0.3 m over 43 s at the start
+    with LabelServer(root, "--segments", "patch") as server:
+        page = open_ui(chromium, server.url, author="vic")
+        first = queue.row(shown_segment(page))
+        assert (first.end_ns - first.start_ns) / 1e9 < 5  # a moving patch first
+        search(page, standing.segment_id[:8])
+        page.locator(f"[data-tl-segment='{standing.segment_id}']").click()
+        wait_for(lambda: shown_segment(page) == standing.segment_id, what="the standing patch")
+        place = int(segment_info(page).split(" of ")[0].rsplit("·", 1)[1])
+        moving = [
+            r
+            for r in queue.rows
+            if r.segment_id not in queue.labels and r.segment_id not in queue.standing
+        ]
+        assert place > len(moving)  # after every unlabelled patch the robot moved through
+        page.close()
