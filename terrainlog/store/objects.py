@@ -183,6 +183,9 @@ class ObjectStore:
     def _upload(self, staged: Path, target: BucketPath, sha256: str) -> bool:
         placed = target.upload(staged, if_absent=True)
         local = local_cache() / "objects" / sha256
+        if local.is_file():  # the same bytes: keep the copy whose state caches recorded
+            staged.unlink(missing_ok=True)
+            return placed
         local.parent.mkdir(parents=True, exist_ok=True)
         try:  # the staged file is the object: keep it as the cached copy
             staged.chmod(0o444)
