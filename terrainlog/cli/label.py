@@ -51,6 +51,12 @@ def register(commands: Subcommands) -> None:
         "token lets open pages reconnect after a restart. Also $TERRAINLOG_LABEL_TOKEN",
     )
     parser.add_argument(
+        "--fixed-taxonomy",
+        action="store_true",
+        help="labellers pick only terrains the store's taxonomy has (by default a terrain "
+        "typed into New terrain joins it, unclassified)",
+    )
+    parser.add_argument(
         "--no-token",
         action="store_true",
         help="serve without the token (for a trusted setup, such as behind an authenticating "
@@ -87,7 +93,7 @@ def _serve(args: argparse.Namespace) -> int:
         segment_ids = set(index.frame["segment_id"].astype(str))
     queue = SegmentQueue.open(store, kind=args.segments, segment_ids=segment_ids)
     app = LabelApp(
-        LabelSession(store, queue),
+        LabelSession(store, queue, fixed_taxonomy=args.fixed_taxonomy),
         LogViews(store),
         host=args.host,
         port=args.port,

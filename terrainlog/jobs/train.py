@@ -227,6 +227,24 @@ def _settings(
     return settings
 
 
+def _taxonomy_settings(
+    store: Store, pipeline: str, params: dict[str, str], dataset: Any
+) -> dict[str, Any]:
+    """`class_head` from the store's taxonomy (the classes its labellers see), where the
+    pipeline has a class head, none was given and the store has a taxonomy of its own."""
+    from terrainlog.labels.taxonomy import load_taxonomy, taxonomy_path
+    from terrainlog.models.registry import pipeline_params
+
+    path = taxonomy_path(store)
+    if "class_head" not in pipeline_params(pipeline) or "class_head" in params:
+        return {}
+    if not path.is_file():
+        return {}
+    from terrainlog.models.sailr_cnn import class_head_of
+
+    return {"class_head": class_head_of(load_taxonomy(path), dataset.classes)}
+
+
 def _whole_segments(dataset: Any, say: Callable[[str], None]) -> npt.NDArray[np.int64]:
     keep = np.flatnonzero(dataset.valid.all(axis=1))  # pipelines take no NaN: whole segments
     if len(keep) < len(dataset.y):
@@ -405,6 +423,7 @@ def train(
     for part in untestable:
         say(f"untestable, not scored: {part.describe()}")
     settings = _settings(pipeline, params, seed, dataset, say)
+    settings.update(_taxonomy_settings(store, pipeline, params, dataset))
 
     try:
         make_pipeline(pipeline, dataset.channel_names, **settings)  # bad parameters fail here

@@ -34,7 +34,7 @@ from typing import Any
 from terrainlog.errors import TerrainlogError
 from terrainlog.label_ui.queue import SegmentQueue, SegmentRow
 from terrainlog.labels.events import LabelEvent, commit_events, event_problems, event_rows
-from terrainlog.labels.taxonomy import Taxonomy, add_terrains, ensure_taxonomy
+from terrainlog.labels.taxonomy import Taxonomy, add_terrains, ensure_taxonomy, taxonomy_path
 from terrainlog.segment.run import SegmentRow as StoredRow
 from terrainlog.segment.run import segment_id_of
 from terrainlog.store import Store
@@ -68,10 +68,18 @@ class Action:
 class LabelSession:
     """Label actions on one store; thread-safe (one server serves many browsers)."""
 
-    def __init__(self, store: Store, queue: SegmentQueue, taxonomy: Taxonomy | None = None) -> None:
+    def __init__(
+        self,
+        store: Store,
+        queue: SegmentQueue,
+        taxonomy: Taxonomy | None = None,
+        *,
+        fixed_taxonomy: bool = False,
+    ) -> None:
         self.store = store
         self.queue = queue
         self.taxonomy = taxonomy or ensure_taxonomy(store)
+        self.fixed_taxonomy = fixed_taxonomy  # typed terrains must be in it already
         self._lock = threading.RLock()
 
     def refresh(self) -> bool:
@@ -109,6 +117,12 @@ class LabelSession:
             self.taxonomy = ensure_taxonomy(self.store)
             if name in self.taxonomy.terrains:
                 return False
+            if self.fixed_taxonomy:
+                raise SessionError(
+                    f"{taxonomy_path(self.store)}: {name!r} is not a terrain of the store's "
+                    "taxonomy, and this server keeps it fixed (--fixed-taxonomy); add it with "
+                    f"`terrainlog labels taxonomy add {name} --class CLASS`"
+                )
             add_terrains(self.store, [name])
             self.taxonomy = ensure_taxonomy(self.store)
             return True

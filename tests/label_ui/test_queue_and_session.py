@@ -188,3 +188,15 @@ def test_serving_beyond_loopback_names_the_addresses_and_warns_without_a_token(
         assert "?token=" not in text
     finally:
         server.kill()
+
+
+def test_typed_terrains_join_the_taxonomy_unless_it_is_kept_fixed(store: Store) -> None:
+    queue = SegmentQueue.open(store, kind="patch")
+    fixed = LabelSession(store, queue, fixed_taxonomy=True)
+    assert fixed.add_terrain("ice") is False  # a terrain it has: fine either way
+    with pytest.raises(SessionError, match=r"'lava'.*--fixed-taxonomy.*labels taxonomy add lava"):
+        fixed.add_terrain("lava")
+    assert "lava" not in fixed.taxonomy.terrains
+    open_ = LabelSession(store, queue)
+    assert open_.add_terrain("lava") is True
+    assert "lava" in LabelSession(store, queue).taxonomy.terrains
