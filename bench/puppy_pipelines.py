@@ -239,12 +239,19 @@ def _comparison(
     *,
     plain_done: Any = None,
     cma_only: bool = False,
+    cma_pipelines: tuple[str, ...] = (
+        "puppy-elm",
+        "puppy-rc",
+        "puppy-lr",
+        "puppy-sfa2",
+        "puppy-rc-sfa",
+    ),
 ) -> list[list[Any]]:
     """Table 1's rows; `plain_done(rows)` gets the rows without CMA-ES as soon as they are
     measured."""
     if cma_only:  # one pipeline at a time, each row handed on as soon as it is measured
         rows: list[list[Any]] = []
-        for name in ("puppy-elm", "puppy-rc", "puppy-lr", "puppy-sfa2", "puppy-rc-sfa"):
+        for name in cma_pipelines:
             tuned = _table(store, ref, (name,), groups, params=_params(preset, generations))
             rows += _rows(tuned, tuned, groups, generations, only_tuned=True)
             if plain_done:
@@ -386,7 +393,13 @@ RUNS_HEAD = ["pipeline", "test steps %", "test runs %", "runs", "s"]
 
 
 def _borealtc(
-    work: Path, source: Path, preset: Preset, report: Report, *, cma_only: bool = False
+    work: Path,
+    source: Path,
+    preset: Preset,
+    report: Report,
+    *,
+    cma_only: bool = False,
+    cma_pipelines: tuple[str, ...] | None = None,
 ) -> dict[str, Any]:
     """Tables 1b and 4b: BorealTC's wheels, 10 s windows and whole runs."""
     started = time.perf_counter()
@@ -398,7 +411,8 @@ def _borealtc(
     def plain_done(rows: list[list[Any]]) -> None:
         report.table(title + " (CMA-ES rows still running)", HEAD, rows, key="1b")
 
-    if cma_only:  # the whole runs first: they are cheaper than the searches
+    runs: list[list[Any]] = []
+    if cma_only and cma_pipelines is None:  # the whole runs first: cheaper than the searches
         runs = _whole_runs(store, ref, "wheels/*", preset)
         report.table(f"4b. BorealTC wheels, whole runs of {ref}, defaults", RUNS_HEAD, runs)
     generations = preset.borealtc_generations
@@ -410,6 +424,7 @@ def _borealtc(
         generations,
         plain_done=plain_done,
         cma_only=cma_only,
+        **({"cma_pipelines": cma_pipelines} if cma_pipelines else {}),
     )
     report.table(title + (" (CMA-ES rows only)" if cma_only else ""), HEAD, rows, key="1b")
     if cma_only:
@@ -461,7 +476,12 @@ def main() -> None:
     parser.add_argument(
         "--cma-only", action="store_true", help="BorealTC's CMA-ES rows only (table 1b)"
     )
+    parser.add_argument(
+        "--cma-pipelines",
+        help="with --cma-only: these pipelines only (comma-separated), no whole-runs table",
+    )
     args = parser.parse_args()
+    cma_pipelines = tuple(args.cma_pipelines.split(",")) if args.cma_pipelines else None
     name = "full" if args.full else args.preset
     preset = PRESETS[name]
     report = Report(args.results, name, preset)
@@ -470,7 +490,14 @@ def main() -> None:
     with tempfile.TemporaryDirectory(prefix="puppy-bench-") as tmp:
         work = Path(tmp)
         if not args.no_borealtc and args.borealtc.exists():  # first: the longest searches
-            tables = _borealtc(work, args.borealtc, preset, report, cma_only=args.cma_only)
+            tables = _borealtc(
+                work,
+                args.borealtc,
+                preset,
+                report,
+                cma_only=args.cma_only,
+                cma_pipelines=cma_pipelines,
+            )
             result["tables"] |= tables
         if not (args.no_simulated or args.cma_only):
             result["tables"] |= _simulated(work, preset, report)
