@@ -78,9 +78,14 @@ def test_wrong_shapes_are_refused(name: str, fitted: Any, train_test: tuple) -> 
         model.fit(x[..., None], y)
     with pytest.raises(ValueError, match="X has 120 segments but y has 119 labels"):
         model.fit(x, y[:-1])
-    with pytest.raises(ValueError, match="is expecting 832 features as input"):
-        fitted(name).predict(x[:, :, :32])
-    with pytest.raises(ValueError, match="Input contains NaN"):
+    if name.startswith("puppy-"):  # per-step models take runs of any length once fitted
+        assert len(fitted(name).predict(x[:, :, :32])) == len(x)
+        with pytest.raises(ValueError, match="832"):  # but a flattened X keeps its length
+            fitted(name).predict(x[:, :, :32].reshape(len(x), -1))
+    else:
+        with pytest.raises(ValueError, match="is expecting 832 features as input"):
+            fitted(name).predict(x[:, :, :32])
+    with pytest.raises(ValueError, match="Input (X )?contains NaN"):
         fitted(name).predict(np.where(x > 70, np.nan, x))
     with pytest.raises(ValueError, match="groups has 3 entries but y has 120"):
         model.fit(x, y, groups=[1, 2, 3])
