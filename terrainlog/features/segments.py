@@ -13,7 +13,7 @@ import numpy as np
 import numpy.typing as npt
 from sklearn.utils import check_array  # type: ignore[import-untyped,unused-ignore]
 
-__all__ = ["F64", "as_segments", "check_n_features"]
+__all__ = ["F64", "as_segments", "check_n_features", "shaped_segments"]
 
 F64 = npt.NDArray[np.float64]
 
@@ -23,6 +23,12 @@ def as_segments(X: object, n_channels: int, who: str) -> F64:
     array: F64 = check_array(
         X, allow_nd=True, dtype=np.float64, ensure_all_finite=True, estimator=who
     )
+    return shaped_segments(array, n_channels, who)
+
+
+def shaped_segments(array: F64, n_channels: int, who: str) -> F64:
+    """A float array as (segments, channels, samples): a 2D X reshaped by its channel count;
+    a ValueError naming the estimator for any other shape."""
     if array.ndim == 2:
         if array.shape[1] % n_channels:
             raise ValueError(

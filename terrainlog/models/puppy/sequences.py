@@ -21,6 +21,8 @@ import numpy as np
 import numpy.typing as npt
 from sklearn.utils.validation import check_array  # type: ignore[import-untyped,unused-ignore]
 
+from terrainlog.features.segments import shaped_segments
+
 __all__ = ["Sequences", "as_sequences", "length_batches", "pad_sequences", "real_steps"]
 
 F64 = npt.NDArray[np.float64]
@@ -59,7 +61,7 @@ def as_sequences(X: object, n_channels: int, who: str) -> Sequences:
     )
     if np.isinf(array).any():
         raise ValueError(f"{who}: Input X contains infinity")
-    segments = _shaped(array, n_channels, who)
+    segments = shaped_segments(array, n_channels, who)
     missing = np.isnan(segments)
     empty_step: Bools = np.asarray(missing.all(axis=1), dtype=bool)  # (segments, samples)
     real_after = np.cumsum(~empty_step[:, ::-1], axis=1)[:, ::-1] > 0
@@ -76,25 +78,6 @@ def as_sequences(X: object, n_channels: int, who: str) -> Sequences:
         )
     filled = np.where(missing, 0.0, segments)
     return Sequences(filled, lengths, array.ndim == 2)
-
-
-def _shaped(array: F64, n_channels: int, who: str) -> F64:
-    if array.ndim == 2:
-        if array.shape[1] % n_channels:
-            raise ValueError(
-                f"{who}: X has {array.shape[1]} features, which is not a multiple of its "
-                f"{n_channels} channel_names; pass X as (segments, channels, samples)"
-            )
-        return array.reshape(array.shape[0], n_channels, -1)
-    if array.ndim != 3:
-        raise ValueError(f"{who}: X must be (segments, channels, samples), got shape {array.shape}")
-    if array.shape[1] != n_channels:
-        raise ValueError(
-            f"{who}: X has {array.shape[1]} channel rows, but channel_names names {n_channels}"
-        )
-    if array.shape[2] == 0:
-        raise ValueError(f"{who}: X has segments of 0 samples")
-    return array
 
 
 def real_steps(lengths: I64, samples: int) -> Bools:
