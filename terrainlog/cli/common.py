@@ -102,7 +102,7 @@ def store_location_arg(text: str) -> Any:
     """A `--store` value: a folder's Path, or an S3 location for an URI (the store package
     is imported for URIs only, so that `--help` stays fast). A malformed URI stays a string:
     opening it raises the error that names it (exit 1)."""
-    if "://" not in text:
+    if "://" not in text and not text.lower().startswith("s3:"):
         return Path(text)
     from terrainlog.store.files import store_location
 

@@ -422,7 +422,7 @@ def store_location(uri: str | Path | BucketPath) -> StorePath:
     if isinstance(uri, BucketPath | Path):
         return uri
     if not uri.startswith(S3_SCHEME):
-        if "://" in uri:
+        if "://" in uri or uri.lower().startswith("s3:"):  # s3:/x, S3://x: typos of a URI
             raise StoreError(f"{uri}: not a store location; give a folder or s3://bucket/prefix")
         return Path(uri)
     bucket, _, prefix = uri[len(S3_SCHEME) :].partition("/")

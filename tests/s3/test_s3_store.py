@@ -10,6 +10,7 @@ import signal
 import subprocess
 import sys
 import time
+from pathlib import Path
 
 import pyarrow as pa
 import pytest
@@ -228,6 +229,7 @@ def test_store_log_on_an_s3_store(s3_store: str, capsys: pytest.CaptureFixture[s
         ("s3://", "not an S3 store location"),
         ("s3://no_such bucket/x", "not an S3 store location"),
         ("gs://bucket/x", "not a store location"),
+        ("s3:/bucket/x", "not a store location"),  # a slash short: not a folder named s3:
         ("s3://terrainlog-no-such-bucket/x", "bucket 'terrainlog-no-such-bucket' does not exist"),
     ],
 )
@@ -237,6 +239,16 @@ def test_a_bad_store_location_is_named(
     assert main(["logs", "--store", uri]) == 1
     err = capsys.readouterr().err
     assert problem in err and uri.split("/", maxsplit=1)[0] in err
+
+
+def test_an_ingest_into_a_mistyped_uri_makes_no_folder(
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch, capsys: pytest.CaptureFixture[str]
+) -> None:
+    monkeypatch.chdir(tmp_path)
+    sample = str(SAMPLE / "ICE")
+    assert main(["ingest", sample, "--profile", "husky-borealtc", "--store", "s3:/lab/x"]) == 1
+    assert "s3:/lab/x: not a store location" in capsys.readouterr().err
+    assert list(tmp_path.iterdir()) == []
 
 
 def test_refused_credentials_are_named(
