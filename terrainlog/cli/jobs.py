@@ -17,6 +17,7 @@ from terrainlog.cli.common import (
     print_json_lines,
     print_rows,
 )
+from terrainlog.engine.base import describe_engine
 from terrainlog.engine.cli import add_engine_args, engine_from_args
 
 __all__ = ["register"]
@@ -104,9 +105,12 @@ def _pipelines(args: argparse.Namespace) -> int:
 def _runs(args: argparse.Namespace) -> int:
     """list the training runs in the store
 
-    Every recorded run, newest last, with its dataset version, pipeline, split and pooled
-    out-of-fold scores; the run ids are what evaluate, report and predict take.
+    Every recorded run, newest last, with its dataset version, pipeline, pooled out-of-fold
+    scores, the engine its folds ran on (local or ray, the Ray cluster's address, workers)
+    and split; the run ids are what evaluate, report and predict take.
     """
+    from terrainlog.jobs.train import run_engine
+
     store = open_store(args)
     rows = store.runs.read().to_pylist() if store.runs.exists() else []
     if args.dataset:
@@ -119,9 +123,12 @@ def _runs(args: argparse.Namespace) -> int:
         rows = [r for r in rows if r["pipeline"] == args.pipeline]
     rows.sort(key=lambda r: r["created_at"])
     if args.json:
-        print_json_lines({k: v for k, v in r.items() if k != "fold_metrics"} for r in rows)
+        print_json_lines(
+            {**{k: v for k, v in r.items() if k != "fold_metrics"}, "engine": run_engine(r)}
+            for r in rows
+        )
         return 0
-    table = [("run", "created", "dataset", "pipeline", "accuracy", "macro-F1", "split")]
+    table = [("run", "created", "dataset", "pipeline", "accuracy", "macro-F1", "engine", "split")]
     for r in rows:
         metrics = json.loads(r["metrics"])
         table.append(
@@ -132,6 +139,7 @@ def _runs(args: argparse.Namespace) -> int:
                 r["pipeline"],
                 f"{metrics.get('accuracy', float('nan')):.3f}",
                 f"{metrics.get('macro_f1', float('nan')):.3f}",
+                describe_engine(run_engine(r)),
                 r["split"].split(";")[0],
             )
         )
@@ -177,13 +185,14 @@ def _train(args: argparse.Namespace) -> int:
         "untestable": [u.as_json() for u in result.untestable],
         "left_out_invalid": result.left_out_invalid,
         "engine": args.engine,
+        "engine_record": result.engine,
     }
     print(
         json.dumps(summary)
         if args.json
         else f"run {result.run_id}: {result.pipeline} on {result.dataset}: accuracy "
         f"{result.metrics.accuracy:.3f}, macro-F1 {result.metrics.macro_f1:.3f} "
-        f"(out-of-fold), fit {result.fit_seconds:.1f} s"
+        f"(out-of-fold), fit {result.fit_seconds:.1f} s on {describe_engine(result.engine)}"
     )
     return 0
 

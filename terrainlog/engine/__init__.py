@@ -5,7 +5,14 @@
 runs without it (`pip install 'terrainlog[ray]'` adds it).
 """
 
-from terrainlog.engine.base import Engine, EngineError, current_engine, map_ordered, using
+from terrainlog.engine.base import (
+    Engine,
+    EngineError,
+    current_engine,
+    describe_engine,
+    map_ordered,
+    using,
+)
 from terrainlog.engine.cli import ENGINES, add_engine_args, engine_from_args, make_engine
 from terrainlog.engine.local import LocalEngine
 
@@ -16,6 +23,7 @@ __all__ = [
     "LocalEngine",
     "add_engine_args",
     "current_engine",
+    "describe_engine",
     "engine_from_args",
     "make_engine",
     "map_ordered",

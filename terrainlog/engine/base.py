@@ -16,7 +16,7 @@ from typing import Any, TypeVar
 
 from terrainlog.errors import TerrainlogError
 
-__all__ = ["Engine", "EngineError", "current_engine", "map_ordered", "using"]
+__all__ = ["Engine", "EngineError", "current_engine", "describe_engine", "map_ordered", "using"]
 
 T = TypeVar("T")
 R = TypeVar("R")
@@ -47,6 +47,11 @@ class Engine(ABC):
         independent trials (a generation of CMA-ES, a grid)."""
         return [float(v) for v in map_ordered(self, objective, candidates)]
 
+    def describe(self) -> dict[str, Any]:
+        """What a run's record says of the engine: its `name`, `address` (the cluster's, or
+        "local" for this machine) and `workers` (the tasks it can run at once)."""
+        return {"name": self.name, "address": "local", "workers": 1}
+
     def close(self) -> None:
         """Give back what the engine started (processes, a local Ray instance)."""
         return None
@@ -56,6 +61,22 @@ class Engine(ABC):
 
     def __exit__(self, *_: object) -> None:
         self.close()
+
+
+def describe_engine(record: dict[str, Any] | None) -> str:
+    """An engine record (`Engine.describe`) in words: "ray at HOST:PORT, 16 workers",
+    "ray (local instance), 2 workers", "local, 1 worker"; "-" for none (runs recorded
+    before engines were)."""
+    if not record:
+        return "-"
+    name = str(record.get("name", "?"))
+    workers = int(record.get("workers") or 0)
+    address = str(record.get("address") or "local")
+    if address != "local":
+        name += f" at {address}"
+    elif name != "local":
+        name += " (local instance)"
+    return f"{name}, {workers} worker{'' if workers == 1 else 's'}"
 
 
 def map_ordered(

@@ -32,6 +32,9 @@ class LocalEngine(Engine):
         self.jobs = max(1, jobs)
         self.start_method = start_method
 
+    def describe(self) -> dict[str, Any]:
+        return {"name": self.name, "address": "local", "workers": self.jobs}
+
     def map(
         self, fn: Callable[..., R], items: Sequence[T], shared: tuple[Any, ...] = ()
     ) -> Iterator[tuple[int, R]]:

@@ -85,6 +85,17 @@ class RayEngine(Engine):
             raise EngineError(f"cannot start or reach a Ray cluster {where}: {exc}") from exc
         self.started = True
 
+    def describe(self) -> dict[str, Any]:
+        """The cluster this engine runs on: its head's address ("local" for an instance on
+        this machine that no `--address` named), its live nodes and its CPUs as workers."""
+        ray = self.ray
+        address = "local"
+        if self.address not in (None, "local"):
+            address = str(ray.get_runtime_context().gcs_address)
+        nodes = sum(1 for node in ray.nodes() if node.get("Alive"))
+        workers = int(ray.cluster_resources().get("CPU", 0))
+        return {"name": self.name, "address": address, "workers": workers, "nodes": nodes}
+
     def map(
         self, fn: Callable[..., R], items: Sequence[T], shared: tuple[Any, ...] = ()
     ) -> Iterator[tuple[int, R]]:

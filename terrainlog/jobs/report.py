@@ -19,6 +19,7 @@ import numpy as np
 import pandas as pd
 import pyarrow.parquet as pq
 
+from terrainlog.engine.base import describe_engine
 from terrainlog.errors import TerrainlogError
 from terrainlog.evaluation import Metrics, score
 from terrainlog.store import Store, hash_file
@@ -48,6 +49,14 @@ class StoredRun:
     @property
     def dataset(self) -> str:
         return str(self.row["dataset"])
+
+    @property
+    def engine(self) -> str:
+        """Where the run's folds ran, in words ("ray at HOST:PORT, 16 workers"; "-" for a
+        run recorded before engines were)."""
+        from terrainlog.jobs.train import run_engine
+
+        return describe_engine(run_engine(self.row))
 
 
 def load_runs(store: Store, run_ids: list[str]) -> list[StoredRun]:
@@ -410,16 +419,16 @@ def write_report(store: Store, runs: list[StoredRun], out: Path) -> tuple[Path, 
         left_out_html = "".join(f"<p><b>Left out:</b> {html.escape(t)}</p>" for t in left_out)
         body.append(
             f"<h2>{html.escape(title)}</h2><p>split: {html.escape(r.row['split'])}; params: "
-            f"{params}; seed {r.row['seed']}; accuracy {r.metrics.accuracy:.3f}, macro-F1 "
-            f"{r.metrics.macro_f1:.3f} (pooled over out-of-fold predictions of "
-            f"{r.scored} segments)</p>{left_out_html}"
+            f"{params}; seed {r.row['seed']}; engine {html.escape(r.engine)}; accuracy "
+            f"{r.metrics.accuracy:.3f}, macro-F1 {r.metrics.macro_f1:.3f} (pooled over "
+            f"out-of-fold predictions of {r.scored} segments)</p>{left_out_html}"
             f"<table border=1 cellpadding=3>{cells}</table>{_confusion_svg(r.metrics)}{plots}"
         )
         md += [
             "",
             f"## {title}",
             "",
-            f"split: {r.row['split']}; params: {r.row['params']}",
+            f"split: {r.row['split']}; params: {r.row['params']}; engine: {r.engine}",
             f"accuracy {r.metrics.accuracy:.3f}, macro-F1 {r.metrics.macro_f1:.3f} "
             f"({r.scored} segments scored)",
             *[f"Left out: {t}" for t in left_out],

@@ -42,6 +42,7 @@ from terrainlog.evaluation import Metrics, score
 from terrainlog.store import Store
 
 __all__ = [
+    "ENGINE_KEY",
     "FoldJob",
     "FoldResult",
     "RunResult",
@@ -50,10 +51,22 @@ __all__ = [
     "check_trainable",
     "fit_fold",
     "predict_steps",
+    "run_engine",
     "score_steps",
     "train",
     "untestable_parts",
 ]
+
+
+# Where a run's record keeps the engine its folds ran on: a key of its metrics JSON.
+ENGINE_KEY = "engine"
+
+
+def run_engine(row: dict[str, Any]) -> dict[str, Any] | None:
+    """The engine record of a runs-table row (`Engine.describe`); None for a run recorded
+    before engines were."""
+    value = json.loads(row["metrics"]).get(ENGINE_KEY)
+    return value if isinstance(value, dict) else None
 
 
 class TrainError(TerrainlogError):
@@ -100,6 +113,7 @@ class RunResult:
     left_out_invalid: int = 0  # segments with invalid samples, neither trained nor scored
     step_metrics: Metrics | None = None  # per time step (datasets with step targets)
     step_fold_metrics: list[Metrics] = field(default_factory=list)
+    engine: dict[str, Any] | None = None  # where the folds ran (`Engine.describe`)
 
 
 def _names(dataset: Any, positions: npt.NDArray[np.int64]) -> tuple[str, ...]:
@@ -440,10 +454,10 @@ def train(
         dataset.folds[keep],
         _steps_of(dataset, keep),
     )
+    runner = engine or LocalEngine(1)
     with using(engine) if engine is not None else contextlib.nullcontext():
-        oof, final = _cross_validate(
-            job, dataset.classes, untestable, engine or LocalEngine(1), say
-        )
+        oof, final = _cross_validate(job, dataset.classes, untestable, runner, say)
+        described = runner.describe()
     y, steps = job.y, job.steps
     pooled = score(y[oof.scored], oof.predicted[oof.scored], dataset.classes)
     step_pooled = None
@@ -464,6 +478,7 @@ def train(
         pooled=pooled,
         untestable=untestable,
         step_pooled=step_pooled,
+        engine=described,
     )
     return RunResult(
         run_id,
@@ -477,6 +492,7 @@ def train(
         len(dataset.y) - len(keep),
         step_pooled,
         oof.step_fold_metrics,
+        described,
     )
 
 
@@ -493,9 +509,11 @@ def _record(
     pooled: Metrics,
     untestable: list[Untestable],
     step_pooled: Metrics | None = None,
+    engine: dict[str, Any] | None = None,
 ) -> tuple[str, str]:
     """Place the model and the predictions and append the run in one store transaction;
-    returns (run id, model sha)."""
+    returns (run id, model sha). The engine the folds ran on (`Engine.describe`) goes into
+    the metrics JSON under ENGINE_KEY: the runs table has no column of its own for it."""
     from terrainlog.models.persist import save_model
 
     run_id = uuid.uuid4().hex[:12]
@@ -503,6 +521,7 @@ def _record(
         **pooled.as_json(),
         "untestable": [u.as_json() for u in untestable],
         "left_out_invalid": int(len(dataset.y) - len(keep)),
+        ENGINE_KEY: engine or LocalEngine(1).describe(),
     }
     if step_pooled is not None:
         metrics["steps"] = step_pooled.as_json()

@@ -79,12 +79,14 @@ def test_runs_lists_the_run_with_its_scores(
     assert out[0].split()[:4] == ["run", "created", "dataset", "pipeline"]
     (line,) = [row for row in out if row.startswith(run_id)]
     assert "nosnow@1" in line and "alof-adaboost" in line
+    assert "local, 1 worker " in line  # the engine the folds ran on
     assert out[-1] == "1 runs"
     assert main(["runs", "--store", str(store.root), "--pipeline", "minirocket"]) == 0
     assert (
         capsys.readouterr().out.strip()
-        == "run  created  dataset  pipeline  accuracy  macro-F1  split\n0 runs"
+        == "run  created  dataset  pipeline  accuracy  macro-F1  engine  split\n0 runs"
     )
     assert main(["runs", "--store", str(store.root), "--json"]) == 0
     (row,) = [json.loads(x) for x in capsys.readouterr().out.splitlines()]
     assert row["run_id"] == run_id and row["dataset"] == "nosnow@1"
+    assert row["engine"] == {"name": "local", "address": "local", "workers": 1}
