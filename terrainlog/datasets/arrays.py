@@ -10,8 +10,9 @@ is valid when both samples it is interpolated from are.
 
 from __future__ import annotations
 
+import functools
 import itertools
-from collections.abc import Iterator
+from collections.abc import Callable, Iterator
 from dataclasses import dataclass
 from typing import Any
 
@@ -21,6 +22,7 @@ import pandas as pd
 
 from terrainlog.datasets.model import DatasetError
 from terrainlog.normalized import NormalizedLog
+from terrainlog.normalized.reader import Samples
 from terrainlog.store import Store
 
 __all__ = ["DEFAULT_CACHE_BYTES", "Layout", "read_segments"]
@@ -82,14 +84,7 @@ def read_segments(
             )
             for span in spans:
                 read = log.read_many(dict(channels), span.begin, span.end, copy=False)
-                ok = np.logical_and.reduce([read[c].valid for c in channels])
-                valid[span.first : span.stop] = _cut_valid(ok, starts, ends, span, layout.length)
-                row = 0
-                for channel in channels:
-                    data = read[channel].values
-                    rows = slice(row, row + data.shape[0])
-                    _cut_into(values[span.first : span.stop, rows], data, starts, ends, span)
-                    row += data.shape[0]
+                _fill_span(values, valid, read, span, starts=starts, ends=ends)
     return values, valid
 
 
@@ -127,48 +122,104 @@ def _spans(starts: I64, ends: I64, first: int, stop: int, budget: int) -> Iterat
         i = j
 
 
-def _positions(starts: I64, ends: I64, span: _Span, length: int) -> tuple[I64, I64, F64]:
-    """For each segment of the span and each output sample: the two clock samples (relative
-    to the span's start) it lies between and the fraction of the way from the first."""
-    lo, hi = starts[span.first : span.stop], ends[span.first : span.stop]
-    last = np.maximum(hi - lo - 1, 0).astype(np.float64)
-    where = np.linspace(0.0, 1.0, length)[None, :] * last[:, None]
-    before = np.floor(where).astype(np.int64)
-    after = np.minimum(before + 1, last.astype(np.int64)[:, None])
-    offset = (lo - span.begin)[:, None]
-    return before + offset, after + offset, where - before
+@dataclass(frozen=True)
+class _Grid:
+    """Where the output samples of a run of segments lie in the span's clock samples: for
+    each segment and output sample, the two samples it lies between (relative to the span's
+    start), the fraction of the way from the first, and where that fraction is 0 (the
+    sample is the first one, taken as it is)."""
+
+    before: I64  # (segments, length)
+    after: I64
+    frac: F64
+    exact: Bools
+
+    @classmethod
+    def of(cls, starts: I64, ends: I64, span: _Span, length: int) -> _Grid:
+        lo, hi = starts[span.first : span.stop], ends[span.first : span.stop]
+        last = np.maximum(hi - lo - 1, 0)
+        where = _unit_grid(length)[None, :] * last.astype(np.float64)[:, None]
+        before = np.floor(where).astype(np.int64)
+        after = np.minimum(before + 1, last[:, None])
+        frac = where - before
+        offset = (lo - span.begin)[:, None]
+        before += offset
+        after += offset
+        return cls(before, after, frac, frac <= 0)
+
+
+@functools.lru_cache(maxsize=8)
+def _unit_grid(length: int) -> F64:
+    grid = np.linspace(0.0, 1.0, length)
+    grid.flags.writeable = False
+    return grid
+
+
+def _fill_span(
+    values: npt.NDArray[np.floating],
+    valid: Bools,
+    read: dict[str, Samples],
+    span: _Span,
+    *,
+    starts: I64,
+    ends: I64,
+) -> None:
+    """Cut the span's segments from its decoded channels into X and valid, in batches whose
+    temporaries stay near _BATCH_BYTES: a batch of segments of the dataset's length is
+    sliced, any other is resampled on one grid shared by its channels and valid."""
+    length = values.shape[2]
+    ok = np.logical_and.reduce([samples.valid for samples in read.values()])
+    sliced = _same_length(starts, ends, span, length)
+    if sliced:
+        offsets = starts[span.first : span.stop] - span.begin
+        windows = np.lib.stride_tricks.sliding_window_view(ok, length)
+        valid[span.first : span.stop] = windows[offsets]
+    step = max(_BATCH_BYTES // max(8 * values.shape[1] * length * 3, 1), 1)
+    for a in range(span.first, span.stop, step):
+        part = _Span(a, min(a + step, span.stop), span.begin, span.end)
+        target = values[part.first : part.stop]
+        grid = None if sliced else _Grid.of(starts, ends, part, length)
+        if grid is not None:
+            valid[part.first : part.stop] = ok[grid.before] & (ok[grid.after] | grid.exact)
+        if grid is not None and not _same_length(starts, ends, part, length):
+            _each_channel(target, read, functools.partial(_resample_into, grid=grid))
+        else:
+            offsets = (starts[part.first : part.stop] - part.begin).tolist()
+            _each_channel(target, read, functools.partial(_slice_into, offsets=offsets))
+
+
+def _each_channel(
+    target: npt.NDArray[np.floating],
+    read: dict[str, Samples],
+    fill: Callable[[npt.NDArray[np.floating], F64], None],
+) -> None:
+    """fill(rows of target, the channel's values) for each channel, in X's row order."""
+    row = 0
+    for samples in read.values():
+        rows = slice(row, row + samples.values.shape[0])
+        fill(target[:, rows], samples.values)
+        row = rows.stop
 
 
 def _same_length(starts: I64, ends: I64, span: _Span, length: int) -> bool:
     return bool(np.all(ends[span.first : span.stop] - starts[span.first : span.stop] == length))
 
 
-def _cut_into(
-    out: npt.NDArray[np.floating], data: F64, starts: I64, ends: I64, span: _Span
-) -> None:
-    """Fill out (segments of the span, rows, length) from data (rows, span samples)."""
+def _slice_into(out: npt.NDArray[np.floating], data: F64, offsets: list[int]) -> None:
+    """out[i] = the `length` samples of data (rows, span samples) from offsets[i]."""
     length = out.shape[2]
-    step = max(_BATCH_BYTES // max(8 * data.shape[0] * length * 3, 1), 1)
-    for a in range(span.first, span.stop, step):
-        part = _Span(a, min(a + step, span.stop), span.begin, span.end)
-        target = out[a - span.first : part.stop - span.first]
-        if _same_length(starts, ends, part, length):
-            # one slice copy per segment beats a gather of all: it reads and writes rows
-            offsets = (starts[part.first : part.stop] - part.begin).tolist()
-            for i, offset in enumerate(offsets):
-                target[i] = data[:, offset : offset + length]
-            continue
-        before, after, frac = _positions(starts, ends, part, length)
-        left, right = data[:, before], data[:, after]
-        mixed = np.where(frac > 0, left + (right - left) * frac, left)
-        target[...] = mixed.transpose(1, 0, 2)
+    # one slice copy per segment beats a gather of all: it reads and writes rows
+    for i, offset in enumerate(offsets):
+        out[i] = data[:, offset : offset + length]
 
 
-def _cut_valid(ok: Bools, starts: I64, ends: I64, span: _Span, length: int) -> Bools:
-    if _same_length(starts, ends, span, length):
-        windows = np.lib.stride_tricks.sliding_window_view(ok, length)
-        picked: Bools = windows[starts[span.first : span.stop] - span.begin]
-        return picked
-    before, after, frac = _positions(starts, ends, span, length)
-    valid: Bools = ok[before] & (ok[after] | (frac == 0))
-    return valid
+def _resample_into(out: npt.NDArray[np.floating], data: F64, grid: _Grid) -> None:
+    """out (segments, rows, length) = data (rows, span samples) interpolated linearly at the
+    grid: left + (right - left) * frac, or left itself where frac is 0."""
+    left = data[:, grid.before]  # (rows, segments, length)
+    mixed = data[:, grid.after]
+    np.subtract(mixed, left, out=mixed)
+    np.multiply(mixed, grid.frac, out=mixed)
+    np.add(mixed, left, out=mixed)
+    np.copyto(mixed, left, where=grid.exact)
+    out[...] = mixed.transpose(1, 0, 2)

@@ -39,6 +39,7 @@ __all__ = [
     "current_versions",
     "index_sha256",
     "read_tables",
+    "split_sha256",
 ]
 
 CANONICAL_ORDER = ["log_id", "start_index", "end_index", "member", "segment_id"]
@@ -308,8 +309,14 @@ def _missing(value: Any) -> bool:
 def index_sha256(frame: pd.DataFrame) -> str:
     """sha256 of a header line and the JSON list of [segment id, label, group, fold] rows, in
     the frame's (canonical) order."""
-    columns = [frame[c].tolist() for c in ("segment_id", "label", "group")]
-    folds = [int(f) for f in frame["fold"]]
-    rows = list(zip(*columns, folds, strict=True))  # tuples dump as JSON lists
+    ids, labels, groups = (frame[c].tolist() for c in ("segment_id", "label", "group"))
+    return split_sha256(ids, labels, groups, frame["fold"].tolist())
+
+
+def split_sha256(
+    segment_ids: list[Any], labels: list[Any], groups: list[Any], folds: list[Any]
+) -> str:
+    """`index_sha256` of the rows these columns make (one entry a row, in order)."""
+    rows = list(zip(segment_ids, labels, groups, map(int, folds), strict=True))
     text = HASH_HEADER + "\n" + json.dumps(rows, separators=(",", ":"), ensure_ascii=True)
     return hashlib.sha256(text.encode()).hexdigest()

@@ -28,7 +28,7 @@ from pathlib import Path
 import pandas as pd
 import pyarrow as pa
 
-from terrainlog.datasets.index import HASH_HEADER, DatasetIndex, index_sha256
+from terrainlog.datasets.index import HASH_HEADER, DatasetIndex, split_sha256
 from terrainlog.datasets.model import DatasetVersion
 from terrainlog.store import Store
 
@@ -112,7 +112,8 @@ def _read(payload: bytes) -> tuple[pa.Table, tuple[str, ...]] | None:
 def _split_sha256(table: pa.Table) -> str | None:
     if any(c not in table.column_names for c in _SPLIT):
         return None
-    return index_sha256(pd.DataFrame({c: table.column(c).to_pylist() for c in _SPLIT}))
+    ids, labels, groups, folds = (table.column(c).to_pylist() for c in _SPLIT)
+    return split_sha256(ids, labels, groups, folds)
 
 
 def load_cached(store: Store, info: DatasetVersion) -> CachedIndex | None:
@@ -167,12 +168,14 @@ def store_cache_problems(store: Store, *, orphans: bool = True) -> list[tuple[Pa
 
 def cache_problems(store: Store, versions: list[DatasetVersion]) -> list[tuple[Path, str]]:
     """(file, problem) of every index cache file that is damaged, or of no version among
-    `versions` (the store's), or whose index is not that version's."""
+    `versions` (the store's), or whose index is not that version's; and of every cached
+    arrays file (arrays_cache.py) that is damaged, stale or of no version."""
     root = datasets_cache_root(store)
     if not root.is_dir():
         return []
     known = {cache_key(v): v for v in versions}
     problems: list[tuple[Path, str]] = []
+    tables: dict[str, pa.Table] = {}
     for path in sorted(root.glob(f"*{SUFFIX}")):
         info = known.get(path.name.removesuffix(SUFFIX))
         payload = _payload(path)
@@ -185,4 +188,25 @@ def cache_problems(store: Store, versions: list[DatasetVersion]) -> list[tuple[P
             problems.append((path, "does not read as an Arrow file with its classes"))
         elif _split_sha256(read[0]) != info.index_sha256:
             problems.append((path, f"holds another index than {info.ref} recorded"))
+        else:
+            tables[info.ref] = read[0]
+    return problems + _arrays_problems(store, root, known, tables)
+
+
+def _arrays_problems(
+    store: Store, root: Path, known: dict[str, DatasetVersion], tables: dict[str, pa.Table]
+) -> list[tuple[Path, str]]:
+    """The cached arrays' problems; their cuts are checked where the version's index cache
+    is whole (`tables`: its table by version ref)."""
+    from terrainlog.datasets.arrays_cache import SUFFIX as ARRAYS
+    from terrainlog.datasets.arrays_cache import arrays_problems
+
+    problems: list[tuple[Path, str]] = []
+    for path in sorted(root.glob(f"*{ARRAYS}")):
+        info = known.get(path.name.removesuffix(ARRAYS))
+        if info is None:
+            problems.append((path, ORPHAN))
+            continue
+        found = arrays_problems(store, path, tables.get(info.ref))
+        problems += [(path, f"arrays of {info.ref}: {problem}") for problem in found]
     return problems

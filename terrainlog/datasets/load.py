@@ -20,9 +20,10 @@ import pyarrow as pa
 import pyarrow.compute as pc
 
 from terrainlog.datasets.arrays import DEFAULT_CACHE_BYTES, Layout, read_segments
+from terrainlog.datasets.arrays_cache import arrays_path, derivation, read_arrays, write_arrays
 from terrainlog.datasets.catalog import Catalog
 from terrainlog.datasets.index import DatasetIndex, TableVersions, build_index, read_tables
-from terrainlog.datasets.index_cache import LOAD_COLUMNS, load_cached, store_cached
+from terrainlog.datasets.index_cache import LOAD_COLUMNS, CachedIndex, load_cached, store_cached
 from terrainlog.datasets.model import DatasetError, DatasetVersion
 from terrainlog.store import Store
 
@@ -140,13 +141,19 @@ def _rebuilt_index(store: Store, info: DatasetVersion) -> DatasetIndex:
 
 
 def load_dataset(
-    store: Store | str | Path, ref: str, *, cache_bytes: int = DEFAULT_CACHE_BYTES
+    store: Store | str | Path,
+    ref: str,
+    *,
+    cache_bytes: int = DEFAULT_CACHE_BYTES,
+    arrays_cache: bool = True,
 ) -> Dataset:
     """Dataset version `ref` (NAME@N, NAME@TAG or NAME) with its arrays.
 
     The index comes from the version's index cache (index_cache.py) when it holds a checked
-    one, and is rebuilt (and cached) otherwise. Logs are read one at a time; `cache_bytes`
-    bounds the decoded channels held at once.
+    one, and is rebuilt (and cached) otherwise. The arrays come from the version's arrays
+    cache (arrays_cache.py) when it holds those of the index's segments and objects; else
+    logs are read one at a time, `cache_bytes` bounding the decoded channels held at once,
+    and the arrays are cached (`arrays_cache` False: neither read nor written).
     """
     opened = _store(store)
     info = Catalog(opened).resolve(ref)
@@ -156,7 +163,10 @@ def load_dataset(
     if cached is None or cached.table.column_names[: len(SIDE_COLUMNS)] != SIDE_COLUMNS:
         cached = store_cached(opened, info, _rebuilt_index(opened, info), side_table)
     layout = Layout(info.channel_names, info.length, info.spec.dtype)
-    values, valid = read_segments(opened, cached.frame(list(_ARRAY_COLUMNS)), layout, cache_bytes)
+    if arrays_cache:
+        values, valid = _cached_arrays(opened, info, cached, layout, cache_bytes)
+    else:
+        values, valid = read_segments(opened, cached.frame(_ARRAY_COLUMNS), layout, cache_bytes)
     table = cached.table
     codes = pc.index_in(table.column("label"), value_set=pa.array(cached.classes, pa.string()))
     return Dataset(
@@ -172,7 +182,23 @@ def load_dataset(
     )
 
 
-_ARRAY_COLUMNS = ("log_id", "log_name", "object_sha256", "start_index", "end_index")
+def _cached_arrays(
+    store: Store, info: DatasetVersion, cached: CachedIndex, layout: Layout, cache_bytes: int
+) -> tuple[npt.NDArray[np.floating], npt.NDArray[np.bool_]]:
+    """X and valid from the version's arrays cache where it holds those of the index's
+    segments and objects; else read from the logs and cached."""
+    derived_from = derivation(store, cached.table, layout)
+    path = arrays_path(store, info)
+    found = None if derived_from is None else read_arrays(path, derived_from)
+    if found is not None:
+        return found
+    values, valid = read_segments(store, cached.frame(_ARRAY_COLUMNS), layout, cache_bytes)
+    if derived_from is not None:
+        write_arrays(path, derived_from, values, valid)
+    return values, valid
+
+
+_ARRAY_COLUMNS = ["log_id", "log_name", "object_sha256", "start_index", "end_index"]
 
 
 def _load_rebuilt(

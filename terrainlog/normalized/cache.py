@@ -24,6 +24,7 @@ from __future__ import annotations
 
 import hashlib
 import json
+import mmap
 import shutil
 import uuid
 from dataclasses import dataclass
@@ -142,7 +143,7 @@ def load_cache(folder: Path, source: Path, sha256: str) -> CachedLog | None:
         data = folder / DATA
         if data.stat().st_size != manifest["data"]["bytes"]:
             return None
-        mapped = np.memmap(data, dtype=np.uint8, mode="r") if manifest["data"]["bytes"] else None
+        mapped = _map(data) if manifest["data"]["bytes"] else None
         channels = {}
         for name, entry in manifest["channels"].items():
             width, n = len(entry["fields"]), int(entry["samples"])
@@ -155,6 +156,13 @@ def load_cache(folder: Path, source: Path, sha256: str) -> CachedLog | None:
         return CachedLog(dict(manifest["metadata"]), channels)
     except (OSError, ValueError, KeyError, TypeError):
         return None
+
+
+def _map(path: Path) -> npt.NDArray[np.uint8]:
+    """The file's bytes, mapped read-only (unmapped once no view of them is left)."""
+    with path.open("rb") as f:
+        mapped = mmap.mmap(f.fileno(), 0, access=mmap.ACCESS_READ)
+    return np.frombuffer(mapped, dtype=np.uint8)
 
 
 def cache_problems(folder: Path, source: Path | None, sha256: str) -> list[str]:
