@@ -41,7 +41,9 @@ allow; every class in fewer groups than folds is named in a warning recorded wit
 version. The version records the logs' clock rate (rate_hz), or warns when they differ.
 Without --channels, X holds every channel the chosen logs share except source_label and
 travel. Segments of varying length (patches, contacts) need --length N: each is resampled
-linearly to N samples.
+linearly to N samples; with --targets step, --resample pad keeps every segment's own samples
+instead, padding the shorter ones with NaN (steps without a label) to the longest, or to
+--length N (a longer segment is an error naming it).
 """
 
 
@@ -86,7 +88,17 @@ def _create_parser(actions: Subcommands) -> None:
     create.add_argument("--folds", type=int, default=5, help="folds (default 5; 1: no split)")
     create.add_argument("--seed", type=int, default=0, help="fold assignment seed (default 0)")
     create.add_argument("--channels", help="comma-separated CHANNEL or CHANNEL/FIELD entries")
-    create.add_argument("--length", type=int, help="samples per segment (resampled linearly)")
+    create.add_argument(
+        "--length", type=int, help="samples per segment (resampled linearly, or padded to)"
+    )
+    create.add_argument(
+        "--resample",
+        default="linear",
+        choices=("linear", "pad"),
+        help="segments of another length: linear (default: each resampled to --length) or "
+        "pad (--targets step: each keeps its own samples, the shorter ones end in a NaN tail "
+        "to the longest or to --length, which none may exceed; steps there have no label)",
+    )
     create.add_argument("--dtype", default="float32", help="float32 (default) or float64")
     create.add_argument(
         "--targets",
@@ -118,7 +130,7 @@ def _create(args: argparse.Namespace) -> int:
         dtype=args.dtype,
         targets=args.targets,
     )
-    outcome = create_dataset(open_store(args), args.name, spec)
+    outcome = create_dataset(open_store(args), args.name, spec, resample=args.resample)
     version = outcome.version
     if args.json:
         print(json.dumps({"created": outcome.created, **version_json(version)}, default=str))

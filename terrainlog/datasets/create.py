@@ -11,6 +11,7 @@ from dataclasses import dataclass, replace
 from datetime import UTC, datetime
 from typing import Any
 
+import numpy as np
 import pandas as pd
 
 from terrainlog import __version__
@@ -26,9 +27,21 @@ from terrainlog.datasets.model import (
     DatasetVersion,
     check_name,
 )
+from terrainlog.datasets.steps import PAD, check_fits
 from terrainlog.store import Store
 
-__all__ = ["DEFAULT_EXCLUDED_CHANNELS", "Created", "create_dataset", "split_channel_name"]
+__all__ = [
+    "DEFAULT_EXCLUDED_CHANNELS",
+    "LINEAR",
+    "RESAMPLE_MODES",
+    "Created",
+    "create_dataset",
+    "split_channel_name",
+]
+
+LINEAR = "linear"
+# What becomes of segments of another length than the version's (see create_dataset).
+RESAMPLE_MODES = (LINEAR, PAD)
 
 # Left out when --channels is not given: the source's own labels would leak the answer, and
 # the travel channel is derived from the wheels.
@@ -46,10 +59,17 @@ class Created:
         return self.version.warnings
 
 
-def create_dataset(store: Store, name: str, spec: DatasetSpec) -> Created:
-    """Record a new version of dataset `name` as `spec` selects it from the store now."""
+def create_dataset(
+    store: Store, name: str, spec: DatasetSpec, *, resample: str = LINEAR
+) -> Created:
+    """Record a new version of dataset `name` as `spec` selects it from the store now.
+
+    `resample` says what becomes of segments of another length than the version's: `linear`
+    resamples each to the length; `pad` (step targets only) keeps each segment's own samples
+    and pads the shorter ones with a NaN tail to the longest (or to `spec.length`, which no
+    segment may exceed), recorded as the version's resample mode `pad`."""
     check_name(name)
-    _check_spec_values(spec)
+    _check_spec_values(spec, resample)
     versions = current_versions(store)
     index = build_index(read_tables(store, versions), spec)
     if index.frame.empty:
@@ -58,18 +78,19 @@ def create_dataset(store: Store, name: str, spec: DatasetSpec) -> Created:
             f"({index.filtered_out} filtered out, {index.unlabelled} unlabelled)"
         )
     channels, channel_names = resolve_channels(store, index.frame, spec.channels)
-    length, resample = resolve_length(index.frame, spec.kind, spec.length)
-    if spec.targets == "step" and resample != "none":
+    length, resample = resolve_length(index.frame, spec.kind, spec.length, resample)
+    if spec.targets == "step" and resample == LINEAR:
         raise DatasetError(
             f"dataset {name}: step targets need segments of one length (each step keeps its "
             f"own label), but the {spec.kind} segments would be resampled to {length} "
-            "samples; choose segments of one length (windows) or leave out --length"
+            "samples; choose segments of one length (windows), leave out --length, or pad "
+            "the shorter segments with --resample pad"
         )
     filters = tuple(str(parse_filter(text)) for text in spec.filters)  # canonical text
     spec = replace(spec, filters=filters, channels=channels, length=length)
     catalog = Catalog(store)
     previous = catalog.versions_of(name)
-    if previous and _same(previous[-1], spec, channel_names, index):
+    if previous and _same(previous[-1], spec, channel_names, index, resample):
         return Created(previous[-1], created=False)
 
     rate_hz, rate_warning = rate_of_logs(index.frame)
@@ -100,7 +121,14 @@ def create_dataset(store: Store, name: str, spec: DatasetSpec) -> Created:
     return Created(catalog.add(name, make), created=True)
 
 
-def _check_spec_values(spec: DatasetSpec) -> None:
+def _check_spec_values(spec: DatasetSpec, resample: str) -> None:
+    if resample not in RESAMPLE_MODES:
+        raise DatasetError(f"--resample {resample!r}: expected one of {', '.join(RESAMPLE_MODES)}")
+    if resample == PAD and spec.targets != "step":
+        raise DatasetError(
+            "--resample pad is for --targets step (the per-step pipelines read the NaN tail "
+            "as a sequence's end; a segment pipeline would take it for missing samples)"
+        )
     if spec.dtype not in DTYPES:
         raise DatasetError(f"dtype {spec.dtype!r}: expected one of {', '.join(DTYPES)}")
     if spec.length is not None and spec.length < 1:
@@ -112,10 +140,15 @@ def _check_spec_values(spec: DatasetSpec) -> None:
 
 
 def _same(
-    newest: DatasetVersion, spec: DatasetSpec, names: tuple[str, ...], index: DatasetIndex
+    newest: DatasetVersion,
+    spec: DatasetSpec,
+    names: tuple[str, ...],
+    index: DatasetIndex,
+    resample: str,
 ) -> bool:
     return (
         newest.spec == spec
+        and newest.resample == resample
         and newest.channel_names == names
         and newest.index_sha256 == index.sha256
         and newest.class_groups is not None  # recorded before groups and rates were: renew
@@ -206,14 +239,22 @@ def _pick(fields: dict[str, list[str]], channel: str, field: str | None) -> list
     return [field]
 
 
-def resolve_length(frame: pd.DataFrame, kind: str, asked: int | None) -> tuple[int, str]:
-    """The samples per segment in X and how segments get there (`none` or `linear`)."""
+def resolve_length(
+    frame: pd.DataFrame, kind: str, asked: int | None, resample: str = LINEAR
+) -> tuple[int, str]:
+    """The samples per segment in X and how segments get there: `none` (all are that
+    long), `linear` or `pad` (as `resample` asks, when they are not)."""
     lengths = frame["samples"].astype("int64")
+    if resample == PAD:
+        length = int(lengths.max()) if asked is None else asked
+        check_fits(frame, np.asarray(lengths, dtype=np.int64), length)
+        return length, "none" if bool((lengths == length).all()) else PAD
     if asked is not None:
-        return asked, "none" if bool((lengths == asked).all()) else "linear"
+        return asked, "none" if bool((lengths == asked).all()) else LINEAR
     if lengths.nunique() == 1:
         return int(lengths.iloc[0]), "none"
     raise DatasetError(
         f"the {kind} segments vary in length ({lengths.min()} to {lengths.max()} samples, "
-        f"median {int(lengths.median())}); give --length N to resample each linearly to N"
+        f"median {int(lengths.median())}); give --length N to resample each linearly to N, "
+        "or (step targets) --resample pad to pad the shorter ones to the longest"
     )

@@ -19,6 +19,13 @@ Two more things turn a loaded version into what the per-step pipelines take:
   sequences keep their own lengths: X is padded at the end with NaN on every row (the mark
   the per-step pipelines read as a sequence's end), `valid` is false and `step_y` NO_LABEL
   there, so nothing past a run's end is trained on or scored, and no run is cut.
+- `read_padded(store, frame, layout)`: the arrays of a version made with `--resample pad`
+  (segments of unequal length, step targets): each segment's own samples from the start of
+  its row, then a NaN tail on every row to the version's length (the longest segment, or
+  `--length N`), `valid` false there, and `read_step_labels` gives the tail NO_LABEL. The
+  NaN tail is the sequences' end mark of `terrainlog.models.puppy.sequences`, so the
+  per-step pipelines take X as it is; `own_steps` is the mask of each segment's real steps
+  (from the side table's `samples`), which training and scoring keep to.
 - `truth_step_labels(store, dataset, truths)`: per-step labels from a per-sample truth kept
   beside the store (`StepTruth`, such as a simulator's terrain under the robot at every
   stamp): each step takes the truth at its clock time (the latest truth sample at or before
@@ -39,7 +46,7 @@ import numpy.typing as npt
 import pandas as pd
 import pyarrow as pa
 
-from terrainlog.datasets.arrays import _logs
+from terrainlog.datasets.arrays import Layout, _logs
 from terrainlog.datasets.model import DatasetError
 from terrainlog.store import Store
 
@@ -49,8 +56,12 @@ if TYPE_CHECKING:
 
 __all__ = [
     "NO_LABEL",
+    "PAD",
     "SOURCE_CHANNEL",
     "StepTruth",
+    "check_fits",
+    "own_steps",
+    "read_padded",
     "read_step_labels",
     "run_sequences",
     "truth_label_events",
@@ -58,6 +69,7 @@ __all__ = [
 ]
 
 NO_LABEL = -1
+PAD = "pad"  # the resample mode of a version whose shorter segments end in a NaN tail
 SOURCE_CHANNEL = "source_label"
 _FIELD = "terrain"
 _SOURCE_ORIGIN = "source"
@@ -69,11 +81,13 @@ Bools = npt.NDArray[np.bool_]
 def read_step_labels(
     store: Store, frame: pd.DataFrame, length: int, classes: tuple[str, ...], y: I64
 ) -> I64:
-    """(segments, length) class codes per step, NO_LABEL where a step has none; `frame` is
-    the index's frame (canonical order) and `y` its segments' codes."""
-    out = np.repeat(y[:, None], length, axis=1).astype(np.int64)
-    origins = frame["label_origin"].to_numpy()
+    """(segments, length) class codes per step, NO_LABEL where a step has none and past the
+    end of a segment shorter than `length` (a padded version); `frame` is the index's frame
+    (canonical order) and `y` its segments' codes."""
     starts = frame["start_index"].to_numpy(np.int64)
+    own = np.minimum(frame["end_index"].to_numpy(np.int64) - starts, length)
+    out = np.where(own_steps(own, length), y[:, None], NO_LABEL).astype(np.int64)
+    origins = frame["label_origin"].to_numpy()
     from_source = np.asarray([o == _SOURCE_ORIGIN for o in origins], dtype=bool)
     for first, stop, log_row, _name in _logs(frame):
         if not from_source[first:stop].any():
@@ -83,8 +97,62 @@ def read_step_labels(
             continue
         for i in range(first, stop):
             if from_source[i]:
-                out[i] = codes[starts[i] : starts[i] + length]
+                out[i, : own[i]] = codes[starts[i] : starts[i] + own[i]]
     return out
+
+
+def own_steps(lengths: npt.ArrayLike, samples: int) -> Bools:
+    """(segments, samples): the steps before each segment's own end (`lengths`), the rest
+    being a padded version's NaN tail."""
+    ends = np.asarray(lengths, dtype=np.int64)
+    inside: Bools = np.arange(samples)[None, :] < ends[:, None]
+    return inside
+
+
+def read_padded(
+    store: Store, frame: pd.DataFrame, layout: Layout
+) -> tuple[npt.NDArray[np.floating], Bools]:
+    """X (segments, rows, layout.length) and valid of a padded version: each segment's own
+    samples, then NaN on every row (valid false) up to the length. A segment longer than the
+    length is a DatasetError naming it. Each log is read whole, once."""
+    starts = frame["start_index"].to_numpy(np.int64)
+    ends = frame["end_index"].to_numpy(np.int64)
+    check_fits(frame, ends - starts, layout.length)
+    rows, length = len(layout.channel_names), layout.length
+    values = np.full((len(frame), rows, length), np.nan, dtype=layout.dtype)
+    valid = np.zeros((len(frame), length), dtype=bool)
+    channels = layout.channels()
+    for first, stop, log_row, name in _logs(frame):
+        with store.open_log(log_row, columnar=True) as log:
+            missing = [
+                f"{c}/{f}"
+                for c, fs in channels.items()
+                for f in fs
+                if c not in log.channels or f not in log.channels[c].fields
+            ]
+            if missing:
+                raise DatasetError(f"log {name} ({log.path}) has no {missing[0]}")
+            read = log.read_many(dict(channels), copy=False)
+        data = np.concatenate([read[c].values for c in channels], axis=0)
+        ok = np.logical_and.reduce([read[c].valid for c in channels])
+        for i in range(first, stop):
+            n = int(ends[i] - starts[i])
+            values[i, :, :n] = data[:, starts[i] : ends[i]]
+            valid[i, :n] = ok[starts[i] : ends[i]]
+    return values, valid
+
+
+def check_fits(frame: pd.DataFrame, lengths: I64, length: int) -> None:
+    """Refuse segments longer than a padded version's length, naming the longest."""
+    longer = np.flatnonzero(lengths > length)
+    if len(longer):
+        worst = int(longer[np.argmax(lengths[longer])])
+        row = frame.iloc[worst]
+        raise DatasetError(
+            f"{len(longer)} segments are longer than --length {length}, the longest segment "
+            f"{row['segment_id']} of log {row['log_name']} with {int(lengths[worst])} samples; "
+            "padding never cuts a segment: give --length of at least that, or leave it out"
+        )
 
 
 def _source_codes(store: Store, log_row: dict[str, Any], classes: tuple[str, ...]) -> I64 | None:

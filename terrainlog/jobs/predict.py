@@ -77,6 +77,7 @@ class Predicted:
     labelled: int
     left_out_invalid: int  # segments with invalid samples, as train leaves them out
     left_out_logs: int = 0  # logs without the model's channels (when no logs were named)
+    left_out_long: int = 0  # longer than the padded version the model was trained on
 
 
 def _run_of(store: Store, run_id: str) -> dict[str, Any]:
@@ -117,12 +118,15 @@ def predict(
     progress: Callable[[str], None] | None = None,
 ) -> int:
     """`predict_segments`, returning the number of segments labelled; the segments left out
-    for invalid samples and the logs left out for lacking channels are told to `progress`."""
+    for invalid samples or their length and the logs left out for lacking channels are told
+    to `progress`."""
     done = predict_segments(store, run_id, log_ids, author)
     if done.left_out_invalid and progress:
         progress(f"{done.left_out_invalid} segments with invalid samples left out")
     if done.left_out_logs and progress:
         progress(f"{done.left_out_logs} logs without the model's channels left out")
+    if done.left_out_long and progress:
+        progress(f"{done.left_out_long} segments longer than the run's padded length left out")
     return done.labelled
 
 
@@ -144,7 +148,7 @@ def predict_segments(
     out, and counted.
     """
     from terrainlog.datasets import load_index
-    from terrainlog.datasets.arrays import Layout, read_segments
+    from terrainlog.datasets.arrays import Layout
     from terrainlog.labels.events import LabelEvent, append_events
     from terrainlog.labels.taxonomy import ensure_taxonomy
 
@@ -158,10 +162,11 @@ def predict_segments(
         return Predicted(0, 0, skipped)
     model = _model_of(store, run)
     layout = Layout(info.channel_names, info.length, info.spec.dtype)
-    X, valid = read_segments(store, frame, layout)
+    frame, too_long = _fitting(frame, info)
+    X, valid = _arrays(store, frame, layout, info.resample)
     whole = np.flatnonzero(valid.all(axis=1))
     if len(whole) == 0:
-        return Predicted(0, len(frame), skipped)
+        return Predicted(0, len(frame), skipped, too_long)
     predicted, confidence = model.predict_confidence(X[whole])
     classes = run["classes"]
     taxonomy = ensure_taxonomy(store)
@@ -185,7 +190,31 @@ def predict_segments(
         )
     ]
     append_events(store, events, taxonomy=taxonomy, description=f"predict with run {run['run_id']}")
-    return Predicted(len(events), len(frame) - len(whole), skipped)
+    return Predicted(len(events), len(frame) - len(whole), skipped, too_long)
+
+
+def _fitting(frame: pd.DataFrame, info: Any) -> tuple[pd.DataFrame, int]:
+    """The segments a run's model can take, and how many are left out: a padded version's
+    model takes none longer than its length (padding never cuts a segment)."""
+    from terrainlog.datasets.steps import PAD
+
+    if info.resample != PAD:
+        return frame, 0
+    fits = (frame["end_index"] - frame["start_index"]) <= info.length
+    return frame[fits].reset_index(drop=True), int((~fits).sum())
+
+
+def _arrays(store: Store, frame: pd.DataFrame, layout: Any, resample: str) -> tuple[Any, Any]:
+    """X and the validity a train would see: a padded version's NaN tails count as valid
+    (the per-step pipelines read them as the segments' ends)."""
+    from terrainlog.datasets.arrays import read_segments
+    from terrainlog.datasets.steps import PAD, own_steps, read_padded
+
+    if resample != PAD:
+        return read_segments(store, frame, layout)
+    X, valid = read_padded(store, frame, layout)
+    lengths = (frame["end_index"] - frame["start_index"]).to_numpy()
+    return X, valid | ~own_steps(lengths, layout.length)
 
 
 def estimated_attributes(

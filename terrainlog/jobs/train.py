@@ -260,10 +260,36 @@ def _taxonomy_settings(
 
 
 def _whole_segments(dataset: Any, say: Callable[[str], None]) -> npt.NDArray[np.int64]:
-    keep = np.flatnonzero(dataset.valid.all(axis=1))  # pipelines take no NaN: whole segments
+    """Positions of the segments whose samples are all valid (pipelines take no NaN); a
+    padded version's tails (`--resample pad`) are the sequences' end marks, not invalid."""
+    keep = np.flatnonzero(_valid_or_padding(dataset).all(axis=1))
     if len(keep) < len(dataset.y):
         say(f"{len(dataset.y) - len(keep)} segments with invalid samples left out")
     return keep
+
+
+def _valid_or_padding(dataset: Any) -> npt.NDArray[np.bool_]:
+    """(segments, samples): valid samples, and the NaN tail of a padded version's segments."""
+    from terrainlog.datasets.steps import PAD, own_steps
+
+    valid: npt.NDArray[np.bool_] = dataset.valid
+    if getattr(dataset.info, "resample", None) != PAD:
+        return valid
+    own = own_steps(dataset.segments.column("samples").to_numpy(), valid.shape[1])
+    return valid | ~own
+
+
+def _check_takes_padding(dataset: Any, pipeline: str, built: Any) -> None:
+    """Refuse a pipeline that would read a padded version's NaN tails as missing samples."""
+    from terrainlog.datasets.steps import PAD
+
+    if getattr(dataset.info, "resample", None) == PAD and not getattr(built, "per_step", False):
+        raise TrainError(
+            f"dataset {dataset.ref} pads its shorter segments with a NaN tail (--resample "
+            f"pad), which only the per-step pipelines read as a sequence's end; {pipeline} "
+            "is not one (see `terrainlog pipelines`), so make a version with --resample "
+            "linear for it"
+        )
 
 
 @dataclass
@@ -440,9 +466,10 @@ def train(
     settings.update(_taxonomy_settings(store, pipeline, params, dataset))
 
     try:
-        make_pipeline(pipeline, dataset.channel_names, **settings)  # bad parameters fail here
+        built = make_pipeline(pipeline, dataset.channel_names, **settings)  # bad params fail
     except ValueError as exc:
         raise TrainError(str(exc)) from exc
+    _check_takes_padding(dataset, pipeline, built)
     job = FoldJob(
         pipeline,
         tuple(dataset.channel_names),

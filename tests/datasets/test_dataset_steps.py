@@ -8,24 +8,35 @@ segment, and a version loads the same step labels again after more labels arrive
 
 from __future__ import annotations
 
+import dataclasses
+import inspect
+import json
 from pathlib import Path
 
 import numpy as np
+import pyarrow as pa
 import pytest
 from conftest import snapshot
-from dataset_helpers import append_labels, label_event, sample_store
+from dataset_helpers import append_labels, dataset_cli, label_event, sample_store
 
-from terrainlog.datasets import DatasetError, DatasetSpec, create_dataset, load_dataset
+from terrainlog.datasets import DatasetError, DatasetSpec, create_dataset, load_dataset, load_index
+from terrainlog.datasets import load as dataset_load
+from terrainlog.datasets.arrays import Layout
 from terrainlog.datasets.describe import describe
+from terrainlog.datasets.model import DatasetVersion
 from terrainlog.datasets.steps import (
     NO_LABEL,
+    PAD,
     SOURCE_CHANNEL,
     StepTruth,
+    own_steps,
+    read_padded,
     run_sequences,
     truth_label_events,
     truth_step_labels,
 )
 from terrainlog.labels.events import append_events
+from terrainlog.models.puppy.sequences import as_sequences
 from terrainlog.segment.spec import WindowSpec
 from terrainlog.segment.stored import segment_stored
 from terrainlog.store import Store
@@ -299,3 +310,148 @@ def test_a_truth_must_name_logs_of_the_version(
         truth_step_labels(store, data, {"elsewhere": truth})
     with pytest.raises(DatasetError, match="stamps must increase"):
         StepTruth(truth.time_ns[::-1].copy(), truth.labels)
+
+
+# --- segments of unequal length padded with a NaN tail (--resample pad) -----------------------
+
+PATCHES = DatasetSpec(
+    kind="patch",
+    filters=("samples <= 200",),
+    channels=("wheels",),
+    folds=2,
+    targets="step",
+)
+
+# The step path of load_dataset reads a padded version through steps.read_padded: the lead
+# adds that call to datasets/load.py (owned by another engineer); until then these skip.
+PADDED_LOADS = "read_padded" in inspect.getsource(dataset_load)
+needs_padded_loads = pytest.mark.skipif(
+    not PADDED_LOADS, reason="datasets/load.py does not read padded versions yet"
+)
+
+
+def _padded(store: Store, name: str = "patches", **changes: object) -> DatasetVersion:
+    spec = dataclasses.replace(PATCHES, **changes)  # type: ignore[arg-type]
+    return create_dataset(store, name, spec, resample=PAD).version
+
+
+def _check_padded(store: Store, X: np.ndarray, valid: np.ndarray, side: pa.Table) -> None:
+    """Every segment's own samples from its row's start, then NaN on every row and invalid."""
+    lengths = side.column("end_index").to_numpy() - side.column("start_index").to_numpy()
+    starts = side.column("start_index").to_numpy()
+    names = side.column("log_name").to_pylist()
+    assert len(set(lengths.tolist())) > 10 and X.shape[2] == lengths.max()
+    logs: dict[str, np.ndarray] = {}
+    for name in set(names):
+        with store.open_log(_log_row(store, name)) as log:
+            fields = list(log.channels["wheels"].fields)
+            logs[name] = log.read_many({"wheels": fields})["wheels"].values
+    for i, (name, n, start) in enumerate(zip(names, lengths, starts, strict=True)):
+        expected = logs[name][:, start : start + n].astype(X.dtype)
+        assert np.array_equal(X[i, :, :n], expected, equal_nan=True)
+        assert np.isnan(X[i, :, n:]).all() and not valid[i, n:].any()
+    # the NaN tail is the end mark the per-step pipelines read: the own length of every
+    # segment train keeps (those whose own samples are all valid)
+    whole = (valid | ~own_steps(lengths, X.shape[2])).all(axis=1)
+    assert whole.sum() > 0.9 * len(whole)
+    kept = as_sequences(X[whole], X.shape[1], "test").lengths
+    assert np.array_equal(kept, lengths[whole])
+
+
+def test_padded_segments_keep_their_own_samples_and_a_nan_tail(root: Path) -> None:
+    store = Store.open(root)
+    version = _padded(store)
+    assert version.resample == PAD and version.spec.length == version.length
+    info, index = load_index(store, version.ref)
+    layout = Layout(info.channel_names, info.length, info.spec.dtype)
+    X, valid = read_padded(store, index.frame, layout)
+    _check_padded(store, X, valid, pa.Table.from_pandas(index.frame, preserve_index=False))
+    longest = int((index.frame["end_index"] - index.frame["start_index"]).max())
+    wider = _padded(store, "wider", length=longest + 40)  # a fixed length: a longer tail
+    assert (wider.resample, wider.length) == (PAD, longest + 40)
+    again = create_dataset(store, "patches", version.spec, resample=PAD)
+    assert not again.created  # the same spec, mode and index: the same version
+
+
+@needs_padded_loads
+def test_a_padded_version_loads_with_no_label_past_each_end(root: Path) -> None:
+    store = Store.open(root)
+    data = load_dataset(store, _padded(store).ref)
+    assert data.step_y is not None
+    _check_padded(store, data.X, data.valid, data.segments)
+    lengths = data.segments.column("samples").to_numpy()
+    assert (data.step_y[~own_steps(lengths, data.X.shape[2])] == NO_LABEL).all()
+    mixed = _source_codes(store, "MIXED/00", data.classes)
+    starts = data.segments.column("start_index").to_numpy()
+    for i, name in enumerate(data.segments.column("log_name").to_pylist()):
+        n = int(lengths[i])
+        if name == "MIXED/00":  # its per-row labels over the patch's own samples
+            assert np.array_equal(data.step_y[i, :n], mixed[starts[i] : starts[i] + n])
+        else:
+            assert set(data.step_y[i, :n].tolist()) == {int(data.y[i])}
+
+
+@needs_padded_loads
+def test_a_per_step_pipeline_trains_on_padded_segments_and_never_sees_the_padding(
+    root: Path,
+) -> None:
+    from terrainlog.jobs.train import TrainError, train
+    from terrainlog.models.persist import load_model
+
+    store = Store.open(root)
+    ref = _padded(store).ref
+    data = load_dataset(store, ref)
+    result = train(store, ref, "puppy-elm", {"n_nodes": "30"}, allow_untestable=True)
+    assert result.left_out_invalid == int((~(data.valid | ~_own(data)).all(axis=1)).sum())
+    assert result.step_metrics is not None
+    labelled = data.step_y[(data.valid | ~_own(data)).all(axis=1)] >= 0  # type: ignore[index]
+    assert sum(sum(row) for row in result.step_metrics.confusion) <= int(labelled.sum())
+    (row,) = store.runs.read().to_pylist()
+    model = load_model(store.objects.fetch(row["model_sha256"]), row["model_sha256"])
+    batch = model.predict_steps(data.X[:40])
+    for i in range(40):  # a segment in the padded batch is classified as it is alone
+        n = int(data.segments.column("samples")[i].as_py())
+        assert np.array_equal(batch[i, :n], model.predict_steps(data.X[i : i + 1, :, :n])[0])
+    with pytest.raises(TrainError, match="only the per-step pipelines"):
+        train(store, ref, "alof-adaboost", {}, allow_untestable=True)
+    _check_predict_pads(store, result.run_id, data.X.shape[2])
+
+
+def _check_predict_pads(store: Store, run_id: str, length: int) -> None:
+    """predict reads the run's segments padded as its version was, leaving out (and
+    counting) those longer than the version's length."""
+    from terrainlog.jobs.predict import predict_segments
+
+    patches = [r for r in store.segments_table().to_pylist() if r["kind"] == "patch"]
+    longer = sum(r["end_index"] - r["start_index"] > length for r in patches)
+    done = predict_segments(store, run_id)
+    assert longer > 0 and done.left_out_long == longer
+    assert done.labelled + done.left_out_invalid == len(patches) - longer
+    assert done.labelled > 0.9 * (len(patches) - longer)
+
+
+def _own(data: object) -> np.ndarray:
+    lengths = data.segments.column("samples").to_numpy()  # type: ignore[attr-defined]
+    return own_steps(lengths, data.X.shape[2])  # type: ignore[attr-defined]
+
+
+def test_padding_refuses_a_longer_segment_and_segment_targets(
+    root: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    store = Store.open(root)
+    before = snapshot(root)
+    with pytest.raises(DatasetError, match=r"longer than --length 100, the longest segment \w+"):
+        _padded(store, length=100)
+    with pytest.raises(DatasetError, match="--resample pad is for --targets step"):
+        _padded(store, targets="segment")
+    with pytest.raises(DatasetError, match="--resample 'zero'"):
+        create_dataset(store, "patches", PATCHES, resample="zero")
+    assert snapshot(root) == before
+    args = ["create", "p", "--segments", "patch", "--filter", "samples <= 200", "--store", root]
+    args += ["--channels", "wheels", "--folds", "2", "--targets", "step"]
+    assert dataset_cli(*args, "--length", "100", "--resample", "pad") == 1
+    assert "longer than --length 100" in capsys.readouterr().err
+    assert snapshot(root) == before
+    assert dataset_cli(*args, "--resample", "pad", "--json") == 0
+    shown = json.loads(capsys.readouterr().out)
+    assert (shown["resample"], shown["length"]) == (PAD, _padded(store).length)
