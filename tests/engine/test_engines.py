@@ -1,7 +1,8 @@
 """`--engine ray` against the local engine on one local Ray instance (two CPUs, no dashboard)
 started once for the module: ingest of the bundled BorealTC sample (rows, objects, hashes,
-segments), a train's metrics and predictions, a CMA-ES search, a worker killed mid-ingest and
-retried, the CLI flags and the message when Ray is missing."""
+segments) into a folder and into a bucket of moto's S3 server, a train's metrics, predictions
+and engine record (on a folder and on the bucket), a CMA-ES search, a worker killed
+mid-ingest and retried, the CLI flags and the message when Ray is missing."""
 
 from __future__ import annotations
 
@@ -104,6 +105,46 @@ def test_ray_ingest_equals_local(ray_engine: RayEngine, local_store: Store, tmp_
     assert verify(on_ray) == []
 
 
+def test_ray_ingest_into_a_bucket_equals_local_into_a_folder(
+    ray_engine: RayEngine, local_store: Store, s3_bucket: str, capsys: pytest.CaptureFixture[str]
+) -> None:
+    """Ray tasks never open the store: only the driver talks to S3, so the workers need no
+    credentials or endpoint (this module's Ray instance may well predate the S3 server's
+    environment), and the bucket gets the same objects, byte for byte, as a folder."""
+    uri = f"s3://{s3_bucket}/fleet"
+    args = [str(SAMPLE), "--profile", PROFILE, "--store", uri, "--no-progress", "--json"]
+    assert main(["ingest", *args, "--engine", "ray"]) == 0
+    assert {o["status"] for o in json.loads(capsys.readouterr().out)} == {"ingested"}
+    in_bucket = Store.open(uri)
+    assert _contents(in_bucket) == _contents(local_store)  # every object by its sha256 too
+    assert verify(in_bucket) == []
+    _check_train_on_a_bucket(in_bucket, capsys)
+
+
+def _check_train_on_a_bucket(in_bucket: Store, capsys: pytest.CaptureFixture[str]) -> None:
+    """Folds on Ray of a dataset read from the bucket score as the local engine's folds of
+    the same version; the run, its model and predictions land in the bucket."""
+    spec = DatasetSpec(kind="window", split_by="segment", folds=2, channels=("wheels",), seed=1)
+    ref = create_dataset(in_bucket, "wheels-s3", spec).version.ref
+    local = train(in_bucket, ref, "alof-adaboost", {"n_estimators": "5"}, seed=1)
+    args = ["--store", str(in_bucket.root), "--dataset", ref, "--pipeline", "alof-adaboost"]
+    args += ["--param", "n_estimators=5", "--seed", "1", "--json", "--engine", "ray"]
+    capsys.readouterr()
+    assert main(["train", *args]) == 0
+    summary = json.loads(capsys.readouterr().out.splitlines()[-1])
+    assert summary["engine_record"]["name"] == "ray"
+    runs = {r["run_id"]: r for r in in_bucket.runs.read().to_pylist()}
+    on_ray, here = runs[summary["run_id"]], runs[local.run_id]
+    assert len(local.fold_metrics) == 2
+    assert json.loads(on_ray["fold_metrics"]) == json.loads(here["fold_metrics"])
+    predictions = [
+        pq.read_table(in_bucket.objects.fetch(r["predictions_sha256"])).to_pylist()
+        for r in (on_ray, here)
+    ]
+    assert predictions[0] == predictions[1]
+    assert verify(in_bucket) == []  # the models and predictions objects are in the bucket
+
+
 class DieOnce:
     """A task that makes its result, then kills its worker process before returning it, the
     first time it runs for log `victim` (the marker file says it already died once)."""
@@ -145,7 +186,10 @@ def test_killed_worker_is_retried(
 
 
 def test_train_on_ray_equals_local(
-    ray_engine: RayEngine, local_store: Store, capsys: pytest.CaptureFixture[str]
+    ray_engine: RayEngine,
+    local_store: Store,
+    tmp_path: Path,
+    capsys: pytest.CaptureFixture[str],
 ) -> None:
     spec = DatasetSpec(
         kind="window",
@@ -166,7 +210,16 @@ def test_train_on_ray_equals_local(
     runs = {r["run_id"]: r for r in local_store.runs.read().to_pylist()}
     remote = runs[summary["run_id"]]
     assert len(local.fold_metrics) == 2
-    assert json.loads(remote["metrics"]) == json.loads(runs[local.run_id]["metrics"])
+    remote_metrics, local_metrics = (json.loads(r["metrics"]) for r in (remote, runs[local.run_id]))
+    # the record says where the folds ran: this module's local instance of two CPUs, or here
+    assert remote_metrics.pop("engine") == {
+        "name": "ray",
+        "address": "local",
+        "workers": 2,
+        "nodes": 1,
+    }
+    assert local_metrics.pop("engine") == {"name": "local", "address": "local", "workers": 1}
+    assert remote_metrics == local_metrics
     assert json.loads(remote["fold_metrics"]) == json.loads(runs[local.run_id]["fold_metrics"])
     predictions = [
         pq.read_table(local_store.objects.fetch(r["predictions_sha256"])).to_pylist()
@@ -180,6 +233,25 @@ def test_train_on_ray_equals_local(
         for sha in (local.model_sha256, remote["model_sha256"])
     ]
     assert all(np.array_equal(a, b) for a, b in zip(finals[0], finals[1], strict=True))
+    _check_engines_shown(local_store, remote["run_id"], local.run_id, tmp_path, capsys)
+
+
+def _check_engines_shown(
+    store: Store, on_ray: str, here: str, out: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    """`terrainlog runs` and `terrainlog report` name each run's engine."""
+    capsys.readouterr()
+    assert main(["runs", "--store", str(store.root)]) == 0
+    lines = {line.split()[0]: line for line in capsys.readouterr().out.splitlines()}
+    assert "ray (local instance), 2 workers" in lines[on_ray]
+    assert "local, 1 worker" in lines[here] and "ray" not in lines[here]
+    assert main(["report", on_ray, here, "--store", str(store.root), "--out", str(out)]) == 0
+    markdown = (out / "report.md").read_text()
+    assert f"## Run {on_ray}" in markdown
+    sections = markdown.split("## Run ")[1:]
+    engines = {s.split(":")[0]: s.split("engine: ")[1].splitlines()[0] for s in sections}
+    assert engines == {on_ray: "ray (local instance), 2 workers", here: "local, 1 worker"}
+    assert "engine ray (local instance), 2 workers" in (out / "report.html").read_text()
 
 
 def test_cma_search_equals_local(ray_engine: RayEngine) -> None:
