@@ -16,7 +16,7 @@ import numpy as np
 import terrainlog
 from terrainlog.errors import SourceError
 from terrainlog.ingest.readers.base import ReadResult
-from terrainlog.ingest.resample import Clock, Resampler, choose_clock, median_rate
+from terrainlog.ingest.resample import Clock, Resampler, choose_clock
 from terrainlog.ingest.timestamps import CleanSeries, clean
 from terrainlog.normalized.format import FORMAT_VERSION, META_LOG, META_RESAMPLE, META_SOURCE
 from terrainlog.normalized.writer import ChannelLayout, NormalizedWriter
@@ -30,7 +30,14 @@ from terrainlog.segment import (
     needed_channels,
     segment_log,
 )
-from terrainlog.segment.travel import derive_travel
+from terrainlog.segment.run import same_travel
+from terrainlog.segment.travel import (
+    TRAVEL_FIELDS,
+    TRAVEL_UNITS,
+    TravelDistance,
+    derive_travel,
+    travel_spans,
+)
 
 __all__ = ["ChannelStats", "NormalisedLog", "normalise"]
 
@@ -61,7 +68,7 @@ def _max_gap_ns(series: CleanSeries, profile: Profile, clock_rate: float) -> flo
         return spec.max_gap_s * 1e9
     if profile.max_gap_s is not None:
         return profile.max_gap_s * 1e9
-    rate = median_rate(series.t_ns) or clock_rate
+    rate = series.median_rate or clock_rate
     return profile.gap_periods * 1e9 / rate
 
 
@@ -122,7 +129,7 @@ def _check_rate(series: CleanSeries, clock_hz: float, profile: Profile, path: Pa
     """A source rate implausible for its channel, or far from the clock, fails the log: most
     often a wrong time unit, which scales the rate by 1000."""
     spec = profile.channels.get(series.raw.channel)
-    rate = median_rate(series.t_ns)
+    rate = series.median_rate
     if spec is None or series.raw.categorical or rate <= 0:
         return
     key = f"channels.{spec.name}"
@@ -232,14 +239,12 @@ def normalise(
     ]
     block = max(1, round(clock.rate_hz))
     valid_counts = dict.fromkeys(order, 0)
-    capture = _captured_channels(profile) & set(order)
+    fields_of = {lay.name: lay.fields for lay in layouts}
+    specs = _resolved_specs(profile.segments, fields_of.get("wheels", []))
+    travel = _streamed_travel(specs, fields_of, clock)
+    capture = _captured_channels(specs, travel) & set(order)
     # Only the rows segmentation reads, filled in place (no list of pieces to concatenate).
-    kept = {
-        c: _captured_rows(profile, c, lay.fields)
-        for c in capture
-        for lay in layouts
-        if lay.name == c
-    }
+    kept = {c: _captured_rows(specs, c, fields_of[c]) for c in capture}
     captured = {
         c: (np.empty((len(rows), clock.count)), np.empty(clock.count, dtype=bool))
         for c, rows in kept.items()
@@ -264,6 +269,8 @@ def normalise(
                 if name in captured:
                     captured[name][0][:, c0:c1] = values[kept[name]]
                     captured[name][1][c0:c1] = valid
+                if travel is not None and name == "wheels":
+                    travel.add(c0, values, valid)
         signals = ArraySignals(
             clock.rate_hz,
             clock.count,
@@ -293,22 +300,24 @@ def normalise(
         big = clock.count * sum(len(lay.fields) for lay in layouts) * 8 >= TRIM_AFTER_BYTES
         if big:
             _return_freed_memory()
-        segments = _segment(
+        segments, travel_valid = _segment(
             writer,
             signals=signals,
-            profile=profile,
+            specs=specs,
+            travel=travel,
             log_meta=log_meta,
             labels=labels,
             warnings=warnings,
         )
-        if "travel" in signals.channels:
-            fields_, _values, travel_valid = signals.channels["travel"]
-            valid_counts["travel"] = int(travel_valid.sum())
+        if travel_valid is not None:
+            valid_counts["travel"] = travel_valid
             methods["travel"] = "derived"
-            stats.append(ChannelStats("travel", len(fields_), 0, valid_counts["travel"], 0))
+            fields_ = writer.layouts["travel"].fields
+            stats.append(ChannelStats("travel", len(fields_), 0, travel_valid, 0))
         # Segmentation is done: free the captured rows and the travel channel (written out)
         # before the segments are encoded and the file is finished.
         signals.channels.clear()
+        del travel
         if big:
             _return_freed_memory()
         writer.add_segments(segments)
@@ -334,6 +343,8 @@ def normalise(
             "valid_samples": json.dumps(valid_counts),
             "timestamp_policy": json.dumps(vars(profile.timestamps)),
         }
+    if big:
+        _return_freed_memory()  # the segments' messages and the writer's chunks
     return NormalisedLog(clock=clock, channels=stats, warnings=warnings, segments=segments)
 
 
@@ -361,17 +372,16 @@ def _return_freed_memory() -> None:
         trim(0)
 
 
-def _resolved_specs(specs: tuple[SegmentSpec, ...], signals: ArraySignals) -> list[SegmentSpec]:
+def _resolved_specs(specs: tuple[SegmentSpec, ...], wheel_fields: list[str]) -> list[SegmentSpec]:
     """Wheel patches whose fields are globs (`*.angular_speed`, as in ros2-generic) name the
     wheels fields of this log; one whose globs match nothing on a log without wheels is left
     out, since a generic profile cannot know whether a robot has wheels."""
     out: list[SegmentSpec] = []
     for spec in specs:
         if isinstance(spec, PatchSpec) and _has_glob(spec.speed_fields + spec.angular_fields):
-            have = signals.fields("wheels")
-            speed = _matching(spec.speed_fields, have)
-            angular = _matching(spec.angular_fields, have)
-            if not have and not speed and not angular:
+            speed = _matching(spec.speed_fields, wheel_fields)
+            angular = _matching(spec.angular_fields, wheel_fields)
+            if not wheel_fields and not speed and not angular:
                 continue
             out.append(replace(spec, speed_fields=speed, angular_fields=angular))
         else:
@@ -387,29 +397,54 @@ def _matching(patterns: tuple[str, ...], fields: list[str]) -> tuple[str, ...]:
     return tuple(f for p in patterns for f in fields if fnmatchcase(f, p))
 
 
-def _captured_rows(profile: Profile, channel: str, fields: list[str]) -> list[int]:
+def _captured_rows(specs: list[SegmentSpec], channel: str, fields: list[str]) -> list[int]:
     """The rows of `channel` that segmentation reads: of wheels, the fields the patch specs
-    name (globs matched here as `_resolved_specs` matches them); all rows of any other
-    channel, or of wheels when the specs name none of its fields."""
+    name; all rows of any other channel, or of wheels when the specs name none of its
+    fields."""
     if channel != "wheels":
         return list(range(len(fields)))
-    patterns = [
-        p
-        for spec in profile.segments
-        if isinstance(spec, PatchSpec)
-        for p in spec.speed_fields + spec.angular_fields
-    ]
-    rows = [i for i, f in enumerate(fields) if any(fnmatchcase(f, p) for p in patterns)]
+    named = {f for spec in specs if isinstance(spec, PatchSpec) for f in _wheel_fields(spec)}
+    rows = [i for i, f in enumerate(fields) if f in named]
     return rows or list(range(len(fields)))
 
 
-def _captured_channels(profile: Profile) -> set[str]:
-    """Channels the profile's default segmentations (and their labels) read."""
+def _wheel_fields(spec: PatchSpec) -> tuple[str, ...]:
+    return spec.speed_fields + spec.angular_fields
+
+
+def _travel_patch(specs: list[SegmentSpec]) -> PatchSpec | None:
+    """The patch spec whose distance makes the travel channel: the first."""
+    return next((s for s in specs if isinstance(s, PatchSpec)), None)
+
+
+def _streamed_travel(
+    specs: list[SegmentSpec], fields_of: dict[str, list[str]], clock: Clock
+) -> TravelDistance | None:
+    """The travel distance summed as the wheel rows are resampled, where the travel channel
+    needs nothing else: a wheel patch whose fields the log has, and no DGPS for slip.
+    None otherwise: segmentation then captures the rows and derives the channel after."""
+    patch = _travel_patch(specs)
+    if patch is None or patch.source != "wheels" or "wheels" not in fields_of:
+        return None
+    if {"east", "north"} <= set(fields_of.get("gnss", [])):
+        return None
+    try:
+        return TravelDistance(patch, fields_of["wheels"], clock.count, clock.rate_hz)
+    except SegmentationError:
+        return None  # the captured path words the warning
+
+
+def _captured_channels(specs: list[SegmentSpec], travel: TravelDistance | None) -> set[str]:
+    """Channels the default segmentations (and their labels) read. Patches cut on the
+    streamed travel distance read none."""
+    patch = _travel_patch(specs)
     needed = {"source_label"}
-    for spec in profile.segments:
-        needed |= needed_channels(spec)
+    for spec in specs:
         if isinstance(spec, PatchSpec):
+            if travel is not None and patch is not None and same_travel(spec, patch):
+                continue
             needed.add("gnss")  # for slip
+        needed |= needed_channels(spec)
     return needed
 
 
@@ -417,17 +452,20 @@ def _segment(
     writer: NormalizedWriter,
     *,
     signals: ArraySignals,
-    profile: Profile,
+    specs: list[SegmentSpec],
+    travel: TravelDistance | None,
     log_meta: dict[str, str],
     labels: dict[str, list[str]],
     warnings: list[str],
-) -> list[dict[str, Any]]:
-    """Derive the travel channel and run the profile's default segmentations; the caller
-    writes the segments (`writer.add_segments`) once it has freed the signals."""
-    distance = None
-    specs = _resolved_specs(profile.segments, signals)
-    patch = next((s for s in specs if isinstance(s, PatchSpec)), None)
-    if patch is not None:
+) -> tuple[list[dict[str, Any]], int | None]:
+    """Write the travel channel and run the default segmentations: the segment rows (the
+    caller writes them, `writer.add_segments`, once it has freed the signals) and the travel
+    channel's valid sample count (None without one)."""
+    patch = _travel_patch(specs)
+    distance, travel_valid = None, None
+    if travel is not None:
+        distance, travel_valid = travel.distance, _write_travel(writer, travel, signals.rate_hz)
+    elif patch is not None:
         try:
             fields, units, values, valid = derive_travel(signals, patch)
         except SegmentationError as exc:
@@ -436,8 +474,7 @@ def _segment(
             writer.add_channel(ChannelLayout("travel", fields, units, "derived"))
             step = max(1, round(signals.rate_hz))
             writer.add_blocks("travel", 0, values, valid.astype(np.uint8), step)
-            signals.channels["travel"] = (fields, values, valid)
-            distance = values[0]
+            distance, travel_valid = values[0], int(valid.sum())
     codes = None
     if "source_label" in signals.channels:
         codes = np.where(
@@ -460,4 +497,16 @@ def _segment(
             warnings.append(f"no {spec.kind} segments: {exc}")
             continue
         rows.extend(r.into_row() for r in found)  # thousands on a long log
-    return rows
+    return rows, travel_valid
+
+
+def _write_travel(writer: NormalizedWriter, travel: TravelDistance, rate_hz: float) -> int:
+    """The travel channel from its streamed distance, a span of blocks at a time (the same
+    messages as one `add_blocks` call of the whole channel); its valid sample count."""
+    writer.add_channel(ChannelLayout("travel", TRAVEL_FIELDS, TRAVEL_UNITS, "derived"))
+    step = max(1, round(rate_hz))
+    count = 0
+    for s0, values, valid in travel_spans(travel.distance, rate_hz, step * RESAMPLE_BLOCKS):
+        writer.add_blocks("travel", s0, values, valid.astype(np.uint8), step)
+        count += int(valid.sum())
+    return count

@@ -15,9 +15,9 @@ from dataclasses import dataclass
 import numpy as np
 import numpy.typing as npt
 
-from terrainlog.ingest.timestamps import CleanSeries
+from terrainlog.ingest.timestamps import CHUNK, CleanSeries, median_rate
 
-__all__ = ["Clock", "Resampler", "choose_clock"]
+__all__ = ["Clock", "Resampler", "choose_clock", "median_rate"]
 
 F64 = npt.NDArray[np.float64]
 I64 = npt.NDArray[np.int64]
@@ -43,21 +43,13 @@ class Clock:
         return (self.count - 1) / self.rate_hz if self.count else 0.0
 
 
-def median_rate(t_ns: I64) -> float:
-    """Rate of a series from its median sampling period, in Hz (0 with fewer than 2 samples)."""
-    if len(t_ns) < 2:
-        return 0.0
-    period = float(np.median(np.diff(t_ns)))
-    return 1e9 / period if period > 0 else 0.0
-
-
 def choose_clock(series: Sequence[CleanSeries], rate_hz: float | None) -> Clock:
     """The common clock spanning every channel, at `rate_hz` or the fastest channel's rate."""
     spans = [(int(s.t_ns[0]), int(s.t_ns[-1])) for s in series if len(s.t_ns)]
     if not spans:
         raise ValueError("no samples in any channel")
     if rate_hz is None:
-        rate_hz = max(median_rate(s.t_ns) for s in series if not s.raw.categorical)
+        rate_hz = max(s.median_rate for s in series if not s.raw.categorical)
         rate_hz = float(f"{rate_hz:.6g}")
     if rate_hz <= 0:
         raise ValueError("cannot find a sampling rate: every channel has fewer than two samples")
@@ -75,9 +67,9 @@ class Resampler:
         self.clock = clock
         self.max_gap_ns = max_gap_ns
         self.method = "previous" if series.raw.categorical else "linear"
-        self._t = (series.t_ns - clock.start_ns).astype(np.float64)
-        step = np.diff(self._t)
-        self._gap_after = step > max_gap_ns  # gap between source sample j and j+1
+        self._t = series.t_ns  # int64 ns; offsets from the clock start made per block
+        self._start = clock.start_ns
+        self._gap_after = _gaps_after(series.t_ns, max_gap_ns)  # between samples j and j+1
         self.valid_count = 0
 
     @property
@@ -94,10 +86,13 @@ class Resampler:
         t, n = self._t, len(self._t)
         if n == 0:
             return np.full((width, len(tk)), np.nan), np.zeros(len(tk), np.uint8)
-        left = np.searchsorted(t, tk, side="right") - 1
-        inside = (left >= 0) & (tk <= t[-1])
+        # Searched in int64 ns: the offsets are whole numbers, so this finds what a search
+        # of float offsets would, without a float copy of the log's times.
+        tq_ns = tk.astype(np.int64) + self._start
+        left = np.searchsorted(t, tq_ns, side="right") - 1
+        inside = (left >= 0) & (tq_ns <= t[-1])
         left_c = np.clip(left, 0, max(n - 2, 0))
-        on_sample = inside & (tk == t[np.clip(left, 0, n - 1)])
+        on_sample = inside & (tq_ns == t[np.clip(left, 0, n - 1)])
         gap = self._gap_after[left_c] & ~on_sample if n > 1 else ~on_sample
         valid = inside & ~gap
         count = int(np.count_nonzero(valid))
@@ -116,8 +111,8 @@ class Resampler:
                 out[:, idx] = vals[jl].T
             else:
                 jr = np.minimum(jl + 1, hi - lo - 1)
-                t0 = t[j]
-                span = t[np.minimum(j + 1, n - 1)] - t0
+                t0 = self._offsets(j)
+                span = self._offsets(np.minimum(j + 1, n - 1)) - t0
                 np.copyto(span, 1.0, where=span <= 0)
                 before = vals[jl]
                 mixed = vals[jr]
@@ -127,3 +122,17 @@ class Resampler:
                 out[:, idx] = mixed.T
         self.valid_count += count
         return out, valid.astype(np.uint8)
+
+    def _offsets(self, j: npt.NDArray[np.intp]) -> F64:
+        """Times of source samples j from the clock start, in ns, as float64."""
+        return (self._t[j] - self._start).astype(np.float64)
+
+
+def _gaps_after(t_ns: I64, max_gap_ns: float) -> npt.NDArray[np.bool_]:
+    """Whether source samples j and j+1 lie further apart than `max_gap_ns`, a chunk at a
+    time (no log-long array of steps)."""
+    out = np.empty(max(len(t_ns) - 1, 0), dtype=bool)
+    for s0 in range(0, len(out), CHUNK):
+        step = np.diff(t_ns[s0 : s0 + CHUNK + 1])
+        np.greater(step, max_gap_ns, out=out[s0 : s0 + len(step)])
+    return out

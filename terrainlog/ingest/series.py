@@ -1,8 +1,9 @@
 """Raw per-channel samples as they come out of a source, before the common clock.
 
-Readers append rows to a `SeriesBuilder`. Timestamps stay in memory (8 bytes per sample);
-values spill to a file in the ingest's staging folder once they pass a size limit, so a bag of
-several GB is read in bounded memory.
+Readers append rows to a `SeriesBuilder`. Values spill to a file in the ingest's staging
+folder once they pass a size limit, so a bag of several GB is read in bounded memory; the
+timestamps (8 bytes per sample) spill beside them and are read back as one array at the end,
+so that the series never holds its times twice (chunks and their concatenation).
 """
 
 from __future__ import annotations
@@ -118,6 +119,7 @@ class SeriesBuilder:
         self._v_chunks: list[F64] = []
         self._held_bytes = 0
         self._spill: BinaryIO | None = None  # open once values spill to disk
+        self._t_spill: BinaryIO | None = None  # the timestamps, from the same moment
         self._count = 0
 
     def append(self, t_ns: int, row: Sequence[float]) -> None:
@@ -142,30 +144,41 @@ class SeriesBuilder:
         self._rows, self._row_t = [], []
         self._add_chunk(t, v)
 
+    @property
+    def _t_spill_path(self) -> Path:
+        return self._spill_path.with_name(self._spill_path.name + ".t")
+
     def _add_chunk(self, t: I64, v: F64) -> None:
-        self._t_chunks.append(t)
         self._count += len(t)
-        if self._spill is None:
+        if self._spill is None or self._t_spill is None:
+            self._t_chunks.append(t)
             self._v_chunks.append(v)
             self._held_bytes += v.nbytes
             if self._held_bytes > self._memory_limit:
                 self._spill = self._spill_path.open("wb")
-                for chunk in self._v_chunks:
+                self._t_spill = self._t_spill_path.open("wb")
+                for t_chunk, chunk in zip(self._t_chunks, self._v_chunks, strict=True):
+                    t_chunk.tofile(self._t_spill)
                     chunk.tofile(self._spill)
-                self._v_chunks = []
+                self._t_chunks, self._v_chunks = [], []
         else:
+            t.tofile(self._t_spill)
             v.tofile(self._spill)
 
     def finish(self) -> RawSeries:
         self._flush_rows()
         n, width = self._count, len(self.fields)
-        t = np.concatenate(self._t_chunks) if self._t_chunks else np.empty(0, np.int64)
-        if self._spill is not None:
+        if self._spill is not None and self._t_spill is not None:
             self._spill.close()
+            self._t_spill.close()
+            t = np.fromfile(self._t_spill_path, dtype=np.int64)  # one array, read once
+            self._t_spill_path.unlink()
             values: F64 = SpilledValues(self._spill_path, n, width)  # type: ignore[assignment]
         elif self._v_chunks:
+            t = np.concatenate(self._t_chunks)
             values = np.concatenate(self._v_chunks)
         else:
+            t = np.empty(0, np.int64)
             values = np.empty((0, width), np.float64)
         return RawSeries(
             channel=self.channel,

@@ -3,6 +3,9 @@
 from __future__ import annotations
 
 import json
+import struct
+from collections.abc import Sequence
+from dataclasses import dataclass
 from functools import cache
 from pathlib import Path
 from types import TracebackType
@@ -26,7 +29,101 @@ from terrainlog.normalized.format import (
     topic_of,
 )
 
-__all__ = ["ChannelLayout", "NormalizedWriter"]
+__all__ = ["BatchWriter", "ChannelLayout", "NormalizedWriter"]
+
+
+_MESSAGE_HEAD = struct.Struct("<BQHIQQ")  # opcode, length, channel, sequence, log, publish
+_MESSAGE_OPCODE = 0x05
+_MESSAGE_FIXED = _MESSAGE_HEAD.size - 9  # the record's length counts from the channel id
+
+
+class BatchWriter(Writer):
+    """mcap's `Writer` with `add_messages`: many messages of one channel at once, giving the
+    records, message indexes, statistics and chunk boundaries that one `add_message` per
+    message gives, byte for byte, at a fraction of its per-message cost (a Message object and
+    six small writes each). Where this mcap version's writer does not have the state it
+    needs, `add_messages` calls `add_message` per message."""
+
+    def __init__(self, output: IO[Any], *, compression: CompressionType, chunk_size: int) -> None:
+        super().__init__(output, compression=compression, chunk_size=chunk_size)
+        self._limit = chunk_size
+        try:
+            self._stats = getattr(self, "_Writer__statistics")  # noqa: B009 - name-mangled
+            self._chunk = getattr(self, "_Writer__chunk_builder")  # noqa: B009
+            self._finalize = getattr(self, "_Writer__finalize_chunk")  # noqa: B009
+            self._fast = hasattr(self._chunk.record_writer, "_buffer") and callable(self._finalize)
+        except AttributeError:
+            self._fast = False
+
+    def add_messages(self, channel_id: int, stamps: Sequence[int], datas: Sequence[bytes]) -> None:
+        """`add_message(channel_id, t, data, publish_time=t)` for each (t, data) in turn."""
+        if not self._fast:
+            for stamp, data in zip(stamps, datas, strict=True):
+                self.add_message(
+                    channel_id=channel_id, log_time=stamp, data=data, publish_time=stamp
+                )
+            return
+        if not stamps:
+            return
+        stats = self._stats
+        first, last = min(stamps), max(stamps)
+        if stats.message_count == 0:
+            stats.message_start_time = first
+        stats.message_start_time = min(stats.message_start_time, first)
+        stats.message_end_time = max(stats.message_end_time, last)
+        stats.message_count += len(stamps)
+        stats.channel_message_counts[channel_id] += len(stamps)
+        pack, fixed = _MESSAGE_HEAD.pack, _MESSAGE_FIXED
+        heads = [
+            pack(_MESSAGE_OPCODE, fixed + len(d), channel_id, 0, t, t)
+            for t, d in zip(stamps, datas, strict=True)
+        ]
+        sizes = np.fromiter((len(d) for d in datas), np.int64, len(datas)) + _MESSAGE_HEAD.size
+        batch = _Messages(channel_id, stamps, heads, datas, sizes)
+        i = 0
+        while i < len(stamps):
+            i = self._add_to_chunk(batch, i)
+
+    def _add_to_chunk(self, batch: _Messages, i: int) -> int:
+        """Messages i.. of `batch` into the open chunk, up to the one after which
+        `add_message` would close it (closed here too); the first message not written."""
+        from mcap.records import MessageIndex
+
+        chunk = self._chunk
+        buffer = chunk.record_writer._buffer
+        at = buffer.tell()
+        ends = np.cumsum(batch.sizes[i:]) + at
+        # add_message closes the chunk after the first message that takes it past the limit
+        stop = i + min(int(np.searchsorted(ends, self._limit, side="right")) + 1, len(ends))
+        group = batch.stamps[i:stop]
+        if chunk.num_messages == 0:
+            chunk.message_start_time = group[0]
+        chunk.message_start_time = min(chunk.message_start_time, *group)
+        chunk.message_end_time = max(chunk.message_end_time, *group)
+        index = chunk.message_indices.get(batch.channel_id)
+        if index is None:
+            index = chunk.message_indices[batch.channel_id] = MessageIndex(
+                channel_id=batch.channel_id, records=[]
+            )
+        starts = [at, *(ends[: stop - i - 1].tolist())]
+        index.records.extend(zip(group, starts, strict=True))
+        chunk.num_messages += stop - i
+        heads, datas = batch.heads, batch.datas
+        buffer.write(b"".join(part for k in range(i, stop) for part in (heads[k], datas[k])))
+        if buffer.tell() > self._limit:
+            self._finalize()
+        return stop
+
+
+@dataclass
+class _Messages:
+    """A batch of one channel's messages: stamps, record heads, payloads, record sizes."""
+
+    channel_id: int
+    stamps: Sequence[int]
+    heads: list[bytes]
+    datas: Sequence[bytes]
+    sizes: npt.NDArray[np.int64]
 
 
 @cache
@@ -39,6 +136,28 @@ def _schema(msgtype: str) -> bytes:
 def _channels_yaml() -> bytes:
     """The channel vocabulary attached to every file (read once per process)."""
     return (schema_dir() / "channels.yaml").read_bytes()
+
+
+SEGMENT_BATCH = 1024  # segment messages encoded before they are written
+
+
+def _segment_message(row: dict[str, Any]) -> bytes:
+    """The Segment message of one segment row."""
+    nan = float("nan")
+    return encode_segment(
+        segment_id=row["segment_id"],
+        kind=row["kind"],
+        member=row["member"],
+        start_index=row["start_index"],
+        end_index=row["end_index"],
+        start_ns=row["start_ns"],
+        end_ns=row["end_ns"],
+        start_m=nan if row["start_m"] is None else row["start_m"],
+        end_m=nan if row["end_m"] is None else row["end_m"],
+        label=row["label"] or "",
+        purity=nan if row["purity"] is None else row["purity"],
+        params=row["params"],
+    )
 
 
 class ChannelLayout:
@@ -79,7 +198,7 @@ class NormalizedWriter:
         self.profile_text = profile_text
         self.viewer_topics = viewer_topics
         self._file: IO[bytes] | None = None
-        self._writer: Writer | None = None
+        self._writer: BatchWriter | None = None
         self._channel_ids: dict[str, int] = {}
         self._viewer_id: int | None = None
         self.metadata: dict[str, dict[str, str]] = {}
@@ -87,7 +206,7 @@ class NormalizedWriter:
     def __enter__(self) -> NormalizedWriter:
         self._file = self.path.open("wb")
         # lz4: 10% larger than zstd on float data, but 30% faster to read back (bench/).
-        self._writer = Writer(self._file, compression=CompressionType.LZ4, chunk_size=1 << 20)
+        self._writer = BatchWriter(self._file, compression=CompressionType.LZ4, chunk_size=1 << 20)
         self._writer.start(profile="ros2", library=f"terrainlog format {FORMAT_VERSION}")
         schema_id = self._writer.register_schema(
             name=SAMPLE_BLOCK_TYPE, encoding="ros2msg", data=_schema(SAMPLE_BLOCK_TYPE)
@@ -134,26 +253,11 @@ class NormalizedWriter:
         channel = self._writer.register_channel(
             topic=SEGMENTS_TOPIC, message_encoding="cdr", schema_id=schema
         )
-        nan = float("nan")
-        for row in sorted(rows, key=lambda r: (r["start_ns"], r["kind"], r["member"])):
-            data = encode_segment(
-                segment_id=row["segment_id"],
-                kind=row["kind"],
-                member=row["member"],
-                start_index=row["start_index"],
-                end_index=row["end_index"],
-                start_ns=row["start_ns"],
-                end_ns=row["end_ns"],
-                start_m=nan if row["start_m"] is None else row["start_m"],
-                end_m=nan if row["end_m"] is None else row["end_m"],
-                label=row["label"] or "",
-                purity=nan if row["purity"] is None else row["purity"],
-                params=row["params"],
-            )
-            stamp = row["start_ns"]
-            self._writer.add_message(
-                channel_id=channel, log_time=stamp, publish_time=stamp, data=data
-            )
+        ordered = sorted(rows, key=lambda r: (r["start_ns"], r["kind"], r["member"]))
+        for k in range(0, len(ordered), SEGMENT_BATCH):
+            part = ordered[k : k + SEGMENT_BATCH]
+            datas = [_segment_message(row) for row in part]
+            self._writer.add_messages(channel, [row["start_ns"] for row in part], datas)
 
     def time_of(self, index: int) -> int:
         return self.clock_start_ns + round(index * 1e9 / self.rate_hz)
@@ -210,10 +314,8 @@ class NormalizedWriter:
             fields=tuple(layout.fields),
             units=tuple(layout.units),
         )
-        channel_id, add = self._channel_ids[channel], self._writer.add_message
-        for k, data in enumerate(encoded):
-            stamp = self.time_of(first_index + k * block)
-            add(channel_id=channel_id, log_time=stamp, publish_time=stamp, data=data)
+        stamps = [self.time_of(first_index + k * block) for k in range(len(encoded))]
+        self._writer.add_messages(self._channel_ids[channel], stamps, encoded)
 
     def _add_viewer_imu(
         self,

@@ -18,6 +18,7 @@ __all__ = [
     "force_threshold_contacts",
     "slip",
     "time_windows",
+    "travel_steps_in_place",
     "travelled_distance",
     "travelled_distance_in_place",
 ]
@@ -73,16 +74,23 @@ def travelled_distance_in_place(
     distance into `out` where given: two floats and a flag per sample at the peak."""
     if len(speed) == 0:
         return speed if out is None else out
+    travel_steps_in_place(speed, valid, rate_hz)
+    distance = np.empty(len(speed)) if out is None else out
+    distance[0] = 0.0
+    np.cumsum(speed[:-1], out=distance[1:])
+    return distance
+
+
+def travel_steps_in_place(speed: F64, valid: npt.NDArray[np.bool_], rate_hz: float) -> F64:
+    """The distance each sample adds, |v| dt (0 where stopped, invalid or not finite),
+    written over `speed`; the distance is their running sum."""
     np.abs(speed, out=speed)
     moving = np.isfinite(speed)
     moving &= valid
     np.logical_not(moving, out=moving)
     speed[moving] = 0.0
     speed /= rate_hz
-    distance = np.empty(len(speed)) if out is None else out
-    distance[0] = 0.0
-    np.cumsum(speed[:-1], out=distance[1:])
-    return distance
+    return speed
 
 
 def distance_patches(distance: F64, length_m: float) -> Intervals:
