@@ -10,6 +10,7 @@ import tempfile
 import time
 import uuid
 from collections.abc import Callable
+from concurrent.futures import Future, ThreadPoolExecutor
 from dataclasses import asdict, dataclass, field
 from datetime import UTC, datetime
 from pathlib import Path
@@ -22,7 +23,7 @@ from terrainlog.ingest.normalise import normalise
 from terrainlog.ingest.readers import ReadResult, read_log
 from terrainlog.ingest.sources import SourceLog, run_key
 from terrainlog.profiles import Profile
-from terrainlog.store import StagedLog, Store, hash_file, stage_copy
+from terrainlog.store import StagedLog, Store, hash_file, stage_copy, start_writeback
 
 __all__ = [
     "IngestStats",
@@ -128,6 +129,7 @@ def prepare(
             viewer_topics=viewer_topics,
         )
         sha, size = hash_file(out)
+        start_writeback(out)  # on disk by the batch's sync, while the next log is read
         staged.append((out, sha))
         row = {
             "log_id": log_id,
@@ -342,6 +344,49 @@ class IngestStats:
     unpack_seconds: float = 0.0
 
 
+class _Committer:
+    """Commits batches of staged logs in a thread of its own while the caller reads the next
+    logs, so that a batch's sync and Delta commits overlap that work. One batch at a time, in
+    the order given: `submit` first waits for the batch before (and raises its error)."""
+
+    def __init__(self, store: Store, stats: IngestStats, outcomes: list[LogOutcome]) -> None:
+        self.store = store
+        self.stats = stats
+        self.outcomes = outcomes
+        self._pool = ThreadPoolExecutor(max_workers=1, thread_name_prefix="terrainlog-commit")
+        self._running: Future[list[str]] | None = None
+        self._batch: list[StagedLog] = []
+
+    def submit(self, batch: list[StagedLog]) -> None:
+        self.wait()
+        self._batch = batch
+        self._running = self._pool.submit(self._commit, batch)
+
+    def wait(self) -> None:
+        """Wait for the batch in flight; mark its logs that a concurrent run committed first."""
+        if self._running is None:
+            return
+        running, self._running = self._running, None
+        committed = set(running.result())
+        mine = {s.row["log_id"] for s in self._batch}
+        for o in self.outcomes:
+            if o.status == "ingested" and o.log_id in mine and o.log_id not in committed:
+                o.status = "unchanged"
+
+    def close(self) -> None:
+        try:
+            self.wait()
+        finally:
+            self._pool.shutdown(wait=True)
+
+    def _commit(self, batch: list[StagedLog]) -> list[str]:
+        started = time.perf_counter()
+        committed = self.store.commit_logs(batch, f"ingest {len(batch)} logs")
+        self.stats.commit_seconds.append(time.perf_counter() - started)
+        self.stats.commit_logs.append(len(batch))
+        return committed
+
+
 def ingest(
     store: Store,
     logs: list[SourceLog],
@@ -368,7 +413,7 @@ def ingest(
     """
     engine = engine or LocalEngine(choose_jobs(logs, jobs))
     stats = stats or IngestStats()
-    logs_table = store.logs_table()
+    logs_table = store.logs.read(columns=["log_id", "terrain"])
     known = dict(
         zip(
             logs_table.column("log_id").to_pylist(),
@@ -378,18 +423,7 @@ def ingest(
     )
     outcomes: list[LogOutcome] = []
     pending: list[StagedLog] = []
-
-    def flush() -> None:
-        started = time.perf_counter()
-        committed = set(store.commit_logs(pending, f"ingest {len(pending)} logs"))
-        stats.commit_seconds.append(time.perf_counter() - started)
-        stats.commit_logs.append(len(pending))
-        for staged in pending:
-            if staged.row["log_id"] not in committed:  # a concurrent run committed it first
-                for o in outcomes:
-                    if o.log_id == staged.row["log_id"] and o.status == "ingested":
-                        o.status = "unchanged"
-        pending.clear()
+    committer = _Committer(store, stats, outcomes)
 
     def collect(outcome: LogOutcome, staged: StagedLog | None) -> None:
         outcomes.append(outcome)
@@ -398,26 +432,30 @@ def ingest(
         if staged is not None:
             pending.append(staged)
             if len(pending) >= COMMIT_EVERY:
-                flush()
+                committer.submit(pending[:])
+                pending.clear()
         if on_done is not None:
             on_done(outcome)
 
     with store.staging() as staging:
-        if engine.shares_files:
-            for _, (outcome, staged) in engine.map(
-                prepare, logs, (profile, staging, known, viewer_topics)
-            ):
-                collect(outcome, staged)
-        else:
-            for _, (outcome, packed) in engine.map(
-                prepare_packed, logs, (profile, known, viewer_topics)
-            ):
-                started = time.perf_counter()
-                stats.bytes_received += packed.size if packed else 0
-                collect(*unpack(outcome, packed, staging))
-                stats.unpack_seconds += time.perf_counter() - started
-        if pending:
-            flush()
+        try:
+            if engine.shares_files:
+                for _, (outcome, staged) in engine.map(
+                    prepare, logs, (profile, staging, known, viewer_topics)
+                ):
+                    collect(outcome, staged)
+            else:
+                for _, (outcome, packed) in engine.map(
+                    prepare_packed, logs, (profile, known, viewer_topics)
+                ):
+                    started = time.perf_counter()
+                    stats.bytes_received += packed.size if packed else 0
+                    collect(*unpack(outcome, packed, staging))
+                    stats.unpack_seconds += time.perf_counter() - started
+            if pending:
+                committer.submit(pending[:])
+        finally:
+            committer.close()  # before the staging folder goes: a commit may be moving it
     order = {str(log.path) + log.name: i for i, log in enumerate(logs)}
     outcomes.sort(key=lambda o: order.get(o.path + o.name, 0))
     return outcomes

@@ -7,6 +7,7 @@ from terrainlog.store.objects import (
     copy_and_hash,
     hash_file,
     stage_copy,
+    start_writeback,
     sync_filesystem,
 )
 from terrainlog.store.store import DEFAULT_STORE, StagedLog, Store
@@ -25,5 +26,6 @@ __all__ = [
     "copy_and_hash",
     "hash_file",
     "stage_copy",
+    "start_writeback",
     "sync_filesystem",
 ]

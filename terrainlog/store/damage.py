@@ -37,6 +37,7 @@ __all__ = [
     "StoreDamageError",
     "TableScan",
     "note_head",
+    "parquet_input",
     "raise_first",
     "read_head",
     "scan_newest",
@@ -115,6 +116,7 @@ class TableScan:
     live: dict[str, int | None] = field(default_factory=dict)  # data file -> size
     records: dict[str, int | None] = field(default_factory=dict)  # data file -> row count
     history: set[str] = field(default_factory=set)  # every data file any version named
+    deletion_vectors: bool = False  # a live file has rows hidden by a deletion vector
 
 
 @dataclass(frozen=True)
@@ -122,6 +124,7 @@ class _Commit:
     adds: list[tuple[str, int | None, int | None]]  # path, size, numRecords
     removes: list[str]
     problem: str | None
+    vectors: frozenset[str] = frozenset()  # added files that carry a deletion vector
 
 
 _COMMITS: dict[tuple[str, int, int | str], _Commit] = {}
@@ -206,8 +209,9 @@ def scan_table(table: StorePath, *, deep: bool = False, upto: int | None = None)
     last = scan.newest if upto is None else min(upto, scan.newest)
     base = None if deep else max((c for c in checkpoints if c <= last), default=None)
     first = 0 if base is None else base + 1
+    vectors: set[str] = set()
     if base is not None:
-        _load_checkpoint(log / f"{base:020d}.checkpoint.parquet", scan)
+        vectors = _load_checkpoint(log / f"{base:020d}.checkpoint.parquet", scan)
     for version in range(first, last + 1):
         name = commits.get(version)
         if name is None:
@@ -223,12 +227,15 @@ def scan_table(table: StorePath, *, deep: bool = False, upto: int | None = None)
         if commit.problem is not None:
             scan.faults.append(Fault("table-commit-corrupt", log / name, commit.problem))
             continue
+        for path in commit.removes:  # first: a file given a deletion vector is both
+            scan.live.pop(path, None)
+            vectors.discard(path)
         for path, size, records in commit.adds:
             scan.live[path] = size
             scan.records[path] = records
             scan.history.add(path)
-        for path in commit.removes:
-            scan.live.pop(path, None)
+        vectors |= commit.vectors
+    scan.deletion_vectors = bool(vectors)
     _check_files(table, scan, deep)
     return scan
 
@@ -252,6 +259,7 @@ def _parse_commit(path: StorePath) -> _Commit:
         return _Commit([], [], f"cannot read: {exc}")
     adds: list[tuple[str, int | None, int | None]] = []
     removes: list[str] = []
+    vectors: set[str] = set()
     lines = [line for line in text.splitlines() if line.strip()]
     if not lines:
         return _Commit([], [], "the commit file is empty (its rows would silently vanish)")
@@ -267,9 +275,11 @@ def _parse_commit(path: StorePath) -> _Commit:
             return _Commit([], [], f"line {number}: {kind} without a path")
         if kind == "add":
             adds.append((unquote(body["path"]), _int(body.get("size")), _records(body)))
+            if body.get("deletionVector"):
+                vectors.add(unquote(body["path"]))
         elif kind == "remove":
             removes.append(unquote(body["path"]))
-    return _Commit(adds, removes, None)
+    return _Commit(adds, removes, None, frozenset(vectors))
 
 
 def _records(add: dict[str, Any]) -> int | None:
@@ -283,33 +293,39 @@ def _int(value: Any) -> int | None:
     return value if isinstance(value, int) else None
 
 
-def _load_checkpoint(path: StorePath, scan: TableScan) -> None:
+def _load_checkpoint(path: StorePath, scan: TableScan) -> set[str]:
+    """Take the live files of a checkpoint into `scan`; returns those with a deletion
+    vector."""
     try:
         adds = _checkpoint_adds(path)
     except Exception as exc:  # any failure to read it is the fault
         scan.faults.append(Fault("table-checkpoint-corrupt", path, f"does not read: {exc}"))
-        return
-    for name, size in adds:
+        return set()
+    for name, size, _vector in adds:
         scan.live[name] = size
         scan.records[name] = None
         scan.history.add(name)
+    return {name for name, _size, vector in adds if vector}
 
 
-_CHECKPOINTS: dict[tuple[str, int, int | str], list[tuple[str, int | None]]] = {}
+_CHECKPOINTS: dict[tuple[str, int, int | str], list[tuple[str, int | None, bool]]] = {}
 
 
-def _checkpoint_adds(path: StorePath) -> list[tuple[str, int | None]]:
-    """(data file, size) of every add action of a checkpoint, cached per process."""
+def _checkpoint_adds(path: StorePath) -> list[tuple[str, int | None, bool]]:
+    """(data file, size, has a deletion vector) of every add action of a checkpoint, cached
+    per process."""
     import pyarrow.parquet as pq
 
     stat = path.stat()
     key = (str(path), stat.st_size, getattr(stat, "etag", stat.st_mtime_ns))
     if key not in _CHECKPOINTS:
         # ParquetFile, not read_table: the latter imports pyarrow.dataset (0.3 s).
-        parquet = pq.ParquetFile(_parquet_input(path))
+        parquet = pq.ParquetFile(parquet_input(path))
         adds = parquet.read(columns=["add"]).column("add").to_pylist()
         _CHECKPOINTS[key] = [
-            (unquote(a["path"]), _int(a.get("size"))) for a in adds if a and a.get("path")
+            (unquote(a["path"]), _int(a.get("size")), bool(a.get("deletionVector")))
+            for a in adds
+            if a and a.get("path")
         ]
     return _CHECKPOINTS[key]
 
@@ -354,7 +370,7 @@ def _listed_sizes(table: StorePath) -> dict[str, int] | None:
     return {str(p.relative_to(table)): p.stat().st_size for p in table.rglob("*")}
 
 
-def _parquet_input(path: StorePath) -> Any:
+def parquet_input(path: StorePath) -> Any:
     """What pyarrow opens a parquet file from: the path, or an S3 object's bytes."""
     if isinstance(path, BucketPath):
         import pyarrow as pa
@@ -367,7 +383,7 @@ def _check_parquet(path: StorePath, records: int | None, scan: TableScan) -> Non
     import pyarrow.parquet as pq
 
     try:
-        rows = pq.ParquetFile(_parquet_input(path)).read().num_rows
+        rows = pq.ParquetFile(parquet_input(path)).read().num_rows
     except Exception as exc:  # any failure to read it is the fault
         scan.faults.append(Fault("table-file-corrupt", path, f"does not read as parquet: {exc}"))
         return

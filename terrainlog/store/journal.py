@@ -11,9 +11,9 @@ rows. Leaving the block without an exception commits, under the store lock:
    will place and, per append, the table, its key column and the keys of its rows;
 2. the objects are moved into objects/ (a staged file is moved, so stage it on the store's
    filesystem, e.g. in `store.staging()`, where moving is a rename). Staged files need not be
-   synced by their writers: one syncfs before the journal makes the whole batch's bytes
-   durable, and one after the renames makes the folders durable, before any Delta commit
-   names them;
+   synced by their writers: one syncfs after the renames makes the whole batch durable, its
+   files' bytes and the folders they were renamed into, before any Delta commit names them
+   (a crash before that sync finds the journal, which rolls the objects back);
 3. the appends run in order, one Delta commit each (tagged `terrainlog.txn`);
 4. the journal is removed.
 
@@ -121,14 +121,12 @@ class Transaction:
             placed = [sha for sha in self.objects if not self.store.objects.has(sha)]
             journal = self.store.root / "journal" / f"{self.txn}.json"
             journal.parent.mkdir(exist_ok=True)
-            if placed:
-                self.store.sync()  # the batch's staged files, in one call
             write_synced(journal, self._entry(placed))
             try:
                 for sha in placed:
                     self.store.objects.place(self.objects[sha], sha)
                 if placed:
-                    self.store.sync()  # the folders they were renamed into
+                    self.store.sync()  # their bytes and folders, in one call
                 for step in self.appends:
                     step.table.append(step.rows, self.description, txn=self.txn)
             except BaseException:
@@ -142,7 +140,7 @@ class Transaction:
 
     def _refuse_present_keys(self) -> None:
         for step in self.appends:
-            present = set(step.keys()) & key_values(step.table.path, step.key)
+            present = set(step.keys()) & step.table.keys(step.key)
             if present:
                 raise StoreError(
                     f"{step.table.path}: {len(present)} rows of this {self.description!r} are "
@@ -167,12 +165,9 @@ class Transaction:
         }
 
 
-def key_values(table: StorePath, key: str) -> set[str]:
+def key_values(table: StorePath, key: str) -> frozenset[str]:
     """Every value of column `key` in the table at `table` (empty when it has no commit)."""
-    probe = Table(table, pa.schema([pa.field(key, pa.string())]))
-    if not probe.exists():
-        return set()
-    return {str(v) for v in probe.read(columns=[key]).column(key).to_pylist()}
+    return Table(table, pa.schema([pa.field(key, pa.string())])).keys(key)
 
 
 def journal_entries(root: StorePath) -> list[StorePath]:

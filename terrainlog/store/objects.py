@@ -16,7 +16,14 @@ from typing import Any, Literal
 from terrainlog.store.damage import Fault, StoreDamageError
 from terrainlog.store.files import BucketPath, StorePath, local_cache
 
-__all__ = ["ObjectStore", "copy_and_hash", "hash_file", "stage_copy", "sync_filesystem"]
+__all__ = [
+    "ObjectStore",
+    "copy_and_hash",
+    "hash_file",
+    "stage_copy",
+    "start_writeback",
+    "sync_filesystem",
+]
 
 CHUNK = 1 << 20
 FICLONE = 0x40049409  # linux/fs.h: share the extents of a file (btrfs, xfs, bcachefs)
@@ -68,23 +75,47 @@ def stage_copy(src: Path, dst: Path) -> Literal["reflink", "kernel", "copy"]:
                 raise
         else:
             if os.fstat(fout.fileno()).st_size == size:
+                start_writeback(fout.fileno())
                 return "kernel"
         fin.seek(0)
         fout.seek(0)
         fout.truncate()
         shutil.copyfileobj(fin, fout, CHUNK)
+        fout.flush()
+        start_writeback(fout.fileno())
         return "copy"
 
 
-def _syncfs() -> Any:
+def _libc(function: str) -> Any:
     name = ctypes.util.find_library("c")
     try:
-        return ctypes.CDLL(name or "libc.so.6", use_errno=True).syncfs
+        return getattr(ctypes.CDLL(name or "libc.so.6", use_errno=True), function)
     except (OSError, AttributeError):
         return None
 
 
-SYNCFS = _syncfs()
+SYNCFS = _libc("syncfs")
+SYNC_FILE_RANGE = _libc("sync_file_range")
+SYNC_FILE_RANGE_WRITE = 2  # linux/fs.h: start writeback of the range's dirty pages, no wait
+if SYNC_FILE_RANGE is not None:
+    SYNC_FILE_RANGE.argtypes = [ctypes.c_int, ctypes.c_int64, ctypes.c_int64, ctypes.c_uint]
+
+
+def start_writeback(target: Path | int) -> None:
+    """Ask the kernel to start writing a staged file (a path or an open descriptor) to disk,
+    without waiting: its bytes then go to disk while the next log is read, and the batch's
+    sync at commit finds little left to do. Durability still comes from that sync; where
+    the call is missing, nothing happens."""
+    if SYNC_FILE_RANGE is None:
+        return
+    if isinstance(target, int):
+        SYNC_FILE_RANGE(target, 0, 0, SYNC_FILE_RANGE_WRITE)
+        return
+    handle = os.open(target, os.O_RDONLY)
+    try:
+        SYNC_FILE_RANGE(handle, 0, 0, SYNC_FILE_RANGE_WRITE)
+    finally:
+        os.close(handle)
 
 
 def sync_filesystem(folder: Path) -> None:

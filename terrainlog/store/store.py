@@ -310,7 +310,7 @@ class Store:
         return refs
 
     def log_ids(self) -> set[str]:
-        return set(self.logs.read(columns=["log_id"]).column("log_id").to_pylist())
+        return set(self.logs.keys("log_id"))
 
     def logs_table(self) -> pa.Table:
         return self.logs.read()
@@ -325,7 +325,8 @@ class Store:
         """
         with self.lock():
             present = self.log_ids()
-            fresh = [s for s in staged if s.row["log_id"] not in present]
+            fresh = list({s.row["log_id"]: s for s in staged}.values())  # a log found twice
+            fresh = [s for s in fresh if s.row["log_id"] not in present]
             if not fresh:
                 return []
             tx = self.transaction(description)
@@ -338,7 +339,7 @@ class Store:
             return [s.row["log_id"] for s in fresh]
 
     def segment_ids(self) -> set[str]:
-        return set(self.segments.read(columns=["segment_id"]).column("segment_id").to_pylist())
+        return set(self.segments.keys("segment_id"))
 
     def segments_table(self) -> pa.Table:
         """Segments of the logs in the store (rows of a log whose commit died are left out)."""
@@ -380,7 +381,7 @@ class Store:
             if seg.get("label")
         ]
         if events:
-            have = set(self.labels.read(columns=["event_id"]).column("event_id").to_pylist())
+            have = self.labels.keys("event_id")
             events = [e for e in events if e["event_id"] not in have]
         tx.append(self.labels, events, key="event_id")
         return len(unique)

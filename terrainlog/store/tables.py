@@ -1,8 +1,16 @@
-"""The store's Delta Lake tables and their schemas."""
+"""The store's Delta Lake tables and their schemas.
+
+Each `Table` keeps one deltalake handle at the newest version and brings it up to date by
+reading only the commits it has not seen (`update_incremental`), instead of loading the whole
+log for every append, read and version check. The values of a key column (`Table.keys`,
+what commits check new rows against) come from the table's live data files, each read once
+per process: a data file is never changed once written, so its keys are known forever.
+"""
 
 from __future__ import annotations
 
 import random
+import threading
 import time
 from collections.abc import Iterator
 from contextlib import contextmanager
@@ -13,7 +21,9 @@ from deltalake import DeltaTable, write_deltalake
 
 from terrainlog.store.damage import (
     StoreDamageError,
+    TableScan,
     note_head,
+    parquet_input,
     raise_first,
     read_head,
     scan_newest,
@@ -142,11 +152,45 @@ class Table:
         self.path = path
         self.schema = schema
         self.uri, self.storage_options = delta_location(path)
+        self._handle: DeltaTable | None = None  # at the newest version this Table saw
+        self._handle_lock = threading.Lock()
 
     def delta(self, version: int | None = None) -> DeltaTable:
         """The deltalake table (at `version`, default the newest), opened with the store's
-        storage options."""
+        storage options: a fresh handle the caller owns."""
         return DeltaTable(self.uri, version=version, storage_options=self.storage_options)
+
+    @contextmanager
+    def _newest(self) -> Iterator[DeltaTable]:
+        """This Table's own handle, brought up to the newest version, held under a lock for
+        the block. Reopened when the log holds fewer versions than the handle has seen (the
+        table was removed and made again) and after any error inside the block."""
+        with self._handle_lock:
+            handle = self._handle
+            newest = scan_newest(self.path)
+            with self._guard("read"):
+                if handle is None or newest is None or handle.version() > newest:
+                    handle = self.delta()
+                else:
+                    handle.update_incremental()
+            self._handle = handle
+            try:
+                yield handle
+            except BaseException:
+                self._handle = None
+                raise
+
+    def keys(self, column: str) -> frozenset[str]:
+        """Every value of the key column `column` at the newest version (empty without a
+        commit), after the same damage checks as `read`."""
+        if not self.exists():
+            return frozenset()
+        scan = scan_table(self.path)
+        raise_first(scan.faults)
+        if scan.deletion_vectors:  # rows hidden by a vector: only deltalake knows which
+            table = self.read(columns=[column])
+            return frozenset(str(v) for v in table.column(column).to_pylist() if v is not None)
+        return _live_keys(self.path, scan, column)
 
     def exists(self) -> bool:
         """Whether the table has a commit (a table whose log is damaged exists too)."""
@@ -175,27 +219,41 @@ class Table:
         from deltalake.exceptions import CommitFailedError
 
         data = pa.Table.from_pylist(rows, schema=self.schema)
-        if self.exists():
-            self.check()  # never write onto a damaged log (a lost head would be re-made)
-        with self._guard("append to"):
-            merge = self._lacks_columns()
+        if not self.exists():
+            return self._create(data, description, txn)
+        self.check()  # never write onto a damaged log (a lost head would be re-made)
         for attempt in range(APPEND_ATTEMPTS):
             try:
-                write_deltalake(
-                    self.uri,
-                    data,
-                    storage_options=self.storage_options,
-                    mode="append",
-                    schema_mode="merge" if merge else None,
-                    commit_properties=_commit_properties(description, txn),
-                )
+                with self._newest() as handle:
+                    with self._guard("append to"):
+                        stored = set(handle.schema().to_arrow().names)
+                    write_deltalake(
+                        handle,
+                        data,
+                        mode="append",
+                        schema_mode=None if set(self.schema.names) <= stored else "merge",
+                        commit_properties=_commit_properties(description, txn),
+                    )
+                    version = int(handle.version())  # the handle moved to its own commit
                 break
             except CommitFailedError:
                 if attempt == APPEND_ATTEMPTS - 1:
                     raise
                 time.sleep(min(1.0, 0.02 * 2**attempt) * (0.5 + random.random()))
-        with self._guard("read"):
-            version = int(self.delta().version())
+        note_head(self.path, version)
+        return version
+
+    def _create(self, data: pa.Table, description: str, txn: str) -> int:
+        """The table's first commit (or an append, where another writer made it first)."""
+        write_deltalake(
+            self.uri,
+            data,
+            storage_options=self.storage_options,
+            mode="append",
+            commit_properties=_commit_properties(description, txn),
+        )
+        with self._guard("read"), self._newest() as handle:
+            version = int(handle.version())
         note_head(self.path, version)
         return version
 
@@ -207,30 +265,20 @@ class Table:
             return schema.empty_table()
         self.check(version)
         with self._guard("read"):
-            table = self.delta(version)
-            stored = set(table.schema().to_arrow().names)
-            # The datafusion engine: the pyarrow one is deprecated and its dataset scan left
-            # native threads behind that aborted the interpreter at exit now and then.
-            data = table.to_pyarrow_table(
-                columns=[n for n in names if n in stored], engine="datafusion"
-            )
+            if version is None:
+                with self._newest() as table:
+                    data = _read_columns(table, names)
+            else:
+                data = _read_columns(self.delta(version), names)
         data = _with_new_columns(data, schema)
         return data.select(names).cast(schema)  # string views to strings
-
-    def _lacks_columns(self) -> bool:
-        """Whether the stored table predates a nullable column of the schema."""
-        if not self.exists():
-            return False
-        stored = set(self.delta().schema().to_arrow().names)
-        return not set(self.schema.names) <= stored
 
     def delete(self, column: str, values: list[str], description: str, *, txn: str = "") -> None:
         """Delete rows whose `column` is one of `values` (a new version; history stays)."""
         if not values:
             return
         quoted = ", ".join("'" + v.replace("'", "''") + "'" for v in values)
-        with self._guard("delete from"):
-            table = self.delta()
+        with self._guard("delete from"), self._newest() as table:
             table.delete(
                 f"{column} IN ({quoted})", commit_properties=_commit_properties(description, txn)
             )
@@ -240,8 +288,8 @@ class Table:
     def version(self) -> int | None:
         if not self.exists():
             return None
-        with self._guard("read"):
-            return int(self.delta().version())
+        with self._guard("read"), self._newest() as table:
+            return int(table.version())
 
     @contextmanager
     def _guard(self, doing: str) -> Iterator[None]:
@@ -257,6 +305,60 @@ class Table:
             raise StoreDamageError(
                 "table-unreadable", self.path, f"cannot {doing} the table: {first}"
             ) from exc
+
+
+def _read_columns(table: DeltaTable, names: list[str]) -> pa.Table:
+    """The columns `names` that `table` stores (those it lacks are left for
+    `_with_new_columns`)."""
+    stored = set(table.schema().to_arrow().names)
+    # The datafusion engine: the pyarrow one is deprecated and its dataset scan left native
+    # threads behind that aborted the interpreter at exit now and then.
+    return table.to_pyarrow_table(columns=[n for n in names if n in stored], engine="datafusion")
+
+
+# Keys of each data file read so far, by (file, size, column): data files never change.
+_FILE_KEYS: dict[tuple[str, int | None, str], frozenset[str]] = {}
+# The last key set made per (table, column), with the live files it came from.
+_TABLE_KEYS: dict[tuple[str, str], tuple[frozenset[str], frozenset[str]]] = {}
+
+
+def _live_keys(table: StorePath, scan: TableScan, column: str) -> frozenset[str]:
+    """The values of `column` in the live data files of `scan`: the last set made for this
+    table, plus the files added since (a table only appended to never rereads a file)."""
+    live = frozenset(scan.live)
+    last = _TABLE_KEYS.get((str(table), column))
+    if last is not None and last[0] <= live:
+        keys, new = set(last[1]), live - last[0]
+    else:
+        keys, new = set(), live
+    for name in new:
+        keys |= _file_keys(table, name, scan.live[name], column)
+    frozen = frozenset(keys)
+    _TABLE_KEYS[(str(table), column)] = (live, frozen)
+    return frozen
+
+
+def _file_keys(table: StorePath, name: str, size: int | None, column: str) -> frozenset[str]:
+    """The values of `column` in one data file of `table` (cached: files never change)."""
+    import pyarrow.parquet as pq
+
+    path = table / name
+    cache = (str(path), size, column)
+    hit = _FILE_KEYS.get(cache)
+    if hit is not None:
+        return hit
+    try:
+        parquet = pq.ParquetFile(parquet_input(path))
+        if column not in parquet.schema_arrow.names:
+            values: list[Any] = []
+        else:
+            values = parquet.read(columns=[column]).column(column).to_pylist()
+    except Exception as exc:  # any failure to read it is the fault
+        raise StoreDamageError(
+            "table-file-corrupt", path, f"does not read as parquet: {exc}"
+        ) from exc
+    hit = _FILE_KEYS[cache] = frozenset(str(v) for v in values if v is not None)
+    return hit
 
 
 def _with_new_columns(data: pa.Table, schema: pa.Schema) -> pa.Table:
