@@ -33,6 +33,19 @@ def best_of(repeat: int, fn: Callable[[], Any]) -> tuple[float, Any]:
     return best, result
 
 
+def best_of_prepared(
+    repeat: int, prepare: Callable[[], Any], fn: Callable[[], Any]
+) -> tuple[float, Any]:
+    """`best_of`, with `prepare()` called untimed before each call (to remove a cache)."""
+    best, result = float("inf"), None
+    for _ in range(repeat):
+        prepare()
+        t0 = time.perf_counter()
+        result = fn()
+        best = min(best, time.perf_counter() - t0)
+    return best, result
+
+
 def machine() -> dict[str, Any]:
     """What the figures were measured on."""
     from importlib.metadata import PackageNotFoundError, version

@@ -168,7 +168,7 @@ def _fill_span(
     temporaries stay near _BATCH_BYTES: a batch of segments of the dataset's length is
     sliced, any other is resampled on one grid shared by its channels and valid."""
     length = values.shape[2]
-    ok = np.logical_and.reduce([samples.valid for samples in read.values()])
+    ok = functools.reduce(np.logical_and, [samples.valid for samples in read.values()])
     sliced = _same_length(starts, ends, span, length)
     if sliced:
         offsets = starts[span.first : span.stop] - span.begin
@@ -180,7 +180,8 @@ def _fill_span(
         target = values[part.first : part.stop]
         grid = None if sliced else _Grid.of(starts, ends, part, length)
         if grid is not None:
-            valid[part.first : part.stop] = ok[grid.before] & (ok[grid.after] | grid.exact)
+            after = np.take(ok, grid.after) | grid.exact
+            valid[part.first : part.stop] = np.take(ok, grid.before) & after
         if grid is not None and not _same_length(starts, ends, part, length):
             _each_channel(target, read, functools.partial(_resample_into, grid=grid))
         else:
@@ -216,8 +217,8 @@ def _slice_into(out: npt.NDArray[np.floating], data: F64, offsets: list[int]) ->
 def _resample_into(out: npt.NDArray[np.floating], data: F64, grid: _Grid) -> None:
     """out (segments, rows, length) = data (rows, span samples) interpolated linearly at the
     grid: left + (right - left) * frac, or left itself where frac is 0."""
-    left = data[:, grid.before]  # (rows, segments, length)
-    mixed = data[:, grid.after]
+    left = np.take(data, grid.before, axis=1)  # (rows, segments, length)
+    mixed = np.take(data, grid.after, axis=1)
     np.subtract(mixed, left, out=mixed)
     np.multiply(mixed, grid.frac, out=mixed)
     np.add(mixed, left, out=mixed)
