@@ -99,13 +99,17 @@ def derivation(store: Store, cuts: pa.Table, layout: Layout) -> dict[str, Any] |
     }
 
 
-def _identity(store: Store, sha256: str) -> tuple[int, int] | None:
-    """(size, modification time) of the object's local file; None when it is missing."""
+def _identity(store: Store, sha256: str, *, fetch: bool = True) -> tuple[int, int] | None:
+    """(size, modification time) of the object's local file (of an S3 store: its checked
+    local copy, downloaded first unless `fetch` is False); None when there is none."""
     try:
-        path = store.objects.path_of(sha256)
-        if not isinstance(path, Path):  # an S3 store's: its checked local copy
-            path = store.object_path(sha256, f"object {sha256[:16]}")
-        stat = path.stat()
+        stored = store.objects.path_of(sha256)
+        local = stored if isinstance(stored, Path) else store.objects.cached(sha256)
+        if local is None and fetch:
+            local = store.object_path(sha256, f"object {sha256[:16]}")
+        if local is None:
+            return None
+        stat = local.stat()
     except (OSError, StoreDamageError):
         return None
     return stat.st_size, stat.st_mtime_ns
@@ -216,12 +220,14 @@ def _stale(store: Store, derived_from: dict[str, Any], cuts: pa.Table | None) ->
     except (KeyError, TypeError, ValueError, IndexError):
         return ["its header does not say what the arrays derive from"]
     for sha, size, mtime_ns in objects:
-        identity = _identity(store, sha)
+        identity = _identity(store, sha, fetch=False)
+        if identity is None and store.remote:
+            continue  # no local copy to compare with: a load downloads it, then checks
         if identity is None:
             return [f"built from object {sha[:16]}…, which is not in the store"]
         if identity != (size, mtime_ns):
             return [f"built from another state (size or time) of object {sha[:16]}…"]
-    if cuts is not None:
+    if cuts is not None and not store.remote:
         now = derivation(store, cuts, Layout(channel_names, length, dtype))
         if now != derived_from:
             return ["holds the arrays of other segments than its version's index"]
