@@ -19,6 +19,7 @@ import numpy.typing as npt
 __all__ = [
     "BlockDecoder",
     "DecodedBlock",
+    "SegmentEncoder",
     "decode_block",
     "encode_block",
     "encode_blocks",
@@ -280,3 +281,66 @@ def encode_segment(
     parts += [_ZEROS[pad], _F64.pack(purity)]
     _string_parts(parts, at + pad + 8, params)
     return b"".join(parts)
+
+
+_SEG_REST = struct.Struct("<d")
+
+
+class SegmentEncoder:
+    """`encode_segment` for many segments: the CDR around the numbers depends only on the
+    id's length and the segment's kind, member, label and parameters, which repeat across a
+    log's segments, so it is laid out once per combination and the numbers packed into it."""
+
+    def __init__(self) -> None:
+        self._layouts: dict[tuple[int, str, str, str, str], tuple[bytes, bytes, bytes]] = {}
+
+    def _layout(self, key: tuple[int, str, str, str, str]) -> tuple[bytes, bytes, bytes]:
+        """The CDR after the id, between the numbers and the purity, after the purity."""
+        id_length, kind, member, label, params = key
+        parts: list[Any] = []
+        at = _string_parts(parts, 5 + id_length, kind)  # after the id's length, bytes and NUL
+        at = _string_parts(parts, at, member)
+        pad = -at % 8
+        parts.append(_ZEROS[pad])
+        after_id = b"".join(parts)
+        parts = []
+        at = _string_parts(parts, at + pad + _SEG_INTS.size, label)
+        pad = -at % 8
+        parts.append(_ZEROS[pad])
+        before_purity = b"".join(parts)
+        parts = []
+        _string_parts(parts, at + pad + 8, params)
+        return after_id, before_purity, b"".join(parts)
+
+    def encode(
+        self,
+        *,
+        segment_id: str,
+        kind: str,
+        member: str,
+        label: str,
+        params: str,
+        numbers: tuple[int, int, int, int, float, float],
+        purity: float,
+    ) -> bytes:
+        """The Segment: its id, strings, (start_index, end_index, start_ns, end_ns, start_m,
+        end_m) and purity, byte for byte `encode_segment`'s."""
+        raw = segment_id.encode()
+        key = (len(raw), kind, member, label, params)
+        layout = self._layouts.get(key)
+        if layout is None:
+            layout = self._layouts[key] = self._layout(key)
+        after_id, before_purity, after_purity = layout
+        return b"".join(
+            (
+                _CDR_LE,
+                _U32.pack(len(raw) + 1),
+                raw,
+                b"\0",
+                after_id,
+                _SEG_INTS.pack(*numbers),
+                before_purity,
+                _SEG_REST.pack(purity),
+                after_purity,
+            )
+        )

@@ -16,7 +16,7 @@ import numpy.typing as npt
 from mcap.writer import CompressionType, Writer
 
 from terrainlog.channels import schema_dir, schema_text
-from terrainlog.normalized.blocks import encode_block, encode_blocks, encode_segment
+from terrainlog.normalized.blocks import SegmentEncoder, encode_block, encode_blocks
 from terrainlog.normalized.format import (
     FORMAT_VERSION,
     META_CHANNELS,
@@ -141,22 +141,24 @@ def _channels_yaml() -> bytes:
 SEGMENT_BATCH = 1024  # segment messages encoded before they are written
 
 
-def _segment_message(row: dict[str, Any]) -> bytes:
+def _segment_message(encoder: SegmentEncoder, row: dict[str, Any]) -> bytes:
     """The Segment message of one segment row."""
     nan = float("nan")
-    return encode_segment(
+    return encoder.encode(
         segment_id=row["segment_id"],
         kind=row["kind"],
         member=row["member"],
-        start_index=row["start_index"],
-        end_index=row["end_index"],
-        start_ns=row["start_ns"],
-        end_ns=row["end_ns"],
-        start_m=nan if row["start_m"] is None else row["start_m"],
-        end_m=nan if row["end_m"] is None else row["end_m"],
         label=row["label"] or "",
-        purity=nan if row["purity"] is None else row["purity"],
         params=row["params"],
+        numbers=(
+            row["start_index"],
+            row["end_index"],
+            row["start_ns"],
+            row["end_ns"],
+            nan if row["start_m"] is None else row["start_m"],
+            nan if row["end_m"] is None else row["end_m"],
+        ),
+        purity=nan if row["purity"] is None else row["purity"],
     )
 
 
@@ -254,9 +256,10 @@ class NormalizedWriter:
             topic=SEGMENTS_TOPIC, message_encoding="cdr", schema_id=schema
         )
         ordered = sorted(rows, key=lambda r: (r["start_ns"], r["kind"], r["member"]))
+        encoder = SegmentEncoder()
         for k in range(0, len(ordered), SEGMENT_BATCH):
             part = ordered[k : k + SEGMENT_BATCH]
-            datas = [_segment_message(row) for row in part]
+            datas = [_segment_message(encoder, row) for row in part]
             self._writer.add_messages(channel, [row["start_ns"] for row in part], datas)
 
     def time_of(self, index: int) -> int:

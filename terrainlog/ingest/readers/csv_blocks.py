@@ -6,6 +6,7 @@ csv.py reads the file again to name the offending line and column."""
 from __future__ import annotations
 
 import csv
+from collections.abc import Iterator
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -19,9 +20,10 @@ from terrainlog.ingest.series import RawSeries, SeriesBuilder
 from terrainlog.profiles import CsvFileSpec, Profile
 from terrainlog.profiles.model import TIME_UNITS
 
-__all__ = ["BLOCK_BYTES", "FileRead", "NotFast", "read_blocks"]
+__all__ = ["BLOCK_BYTES", "WHOLE_FILE_BYTES", "FileRead", "NotFast", "read_blocks"]
 
 BLOCK_BYTES = 1 << 20  # bytes of CSV text per block: with 4 MB, read-ahead held ~150 MB
+WHOLE_FILE_BYTES = 8 << 20  # files up to this size are parsed at once, on pyarrow's threads
 SPILL_AFTER = 8 << 20  # bytes of values held before a series spills to its file
 NULLS = ["", "nan", "NaN"]  # as the pandas path reads them (keep_default_na=False)
 INT64_NS = 2.0**63
@@ -98,7 +100,27 @@ def _wanted(spec: CsvFileSpec, profile: Profile, header: list[str]) -> dict[str,
 
 def _f64(column: pa.Array) -> F64:
     """A float64 column as numpy, nulls (empty, nan) as NaN."""
-    return np.asarray(column.fill_null(np.nan).to_numpy(zero_copy_only=False), dtype=np.float64)
+    if column.null_count:
+        column = column.fill_null(np.nan)
+    return np.asarray(column.to_numpy(zero_copy_only=False), dtype=np.float64)
+
+
+def _batches(path: Path, types: dict[str, pa.DataType]) -> Iterator[pa.RecordBatch]:
+    """The wanted columns of a CSV file, a block at a time. A small file is parsed whole,
+    which spreads its blocks over pyarrow's threads (the streaming reader parses one block
+    at a time): its table is at most a few MB. A larger one is streamed."""
+    read_options = pacsv.ReadOptions(block_size=BLOCK_BYTES, use_threads=True)
+    convert_options = pacsv.ConvertOptions(
+        column_types=types,
+        include_columns=list(types),
+        null_values=NULLS,
+        strings_can_be_null=True,
+    )
+    if path.stat().st_size <= WHOLE_FILE_BYTES:
+        table = pacsv.read_csv(path, read_options=read_options, convert_options=convert_options)
+        yield from table.to_batches()
+    else:
+        yield from pacsv.open_csv(path, read_options=read_options, convert_options=convert_options)
 
 
 def _time_block(column: pa.Array, spec: CsvFileSpec) -> I64:
@@ -138,17 +160,7 @@ def read_blocks(path: Path, spec: CsvFileSpec, profile: Profile, spill_dir: Path
     labels = _Labels() if label_column else None
     times: list[I64] = []
     try:
-        reader = pacsv.open_csv(
-            path,
-            read_options=pacsv.ReadOptions(block_size=BLOCK_BYTES, use_threads=True),
-            convert_options=pacsv.ConvertOptions(
-                column_types=types,
-                include_columns=list(types),
-                null_values=NULLS,
-                strings_can_be_null=True,
-            ),
-        )
-        for batch in reader:
+        for batch in _batches(path, types):
             t_ns = _time_block(batch.column(spec.time_column), spec)
             for name, builder in builders.items():
                 fields = profile.channels[name].fields
