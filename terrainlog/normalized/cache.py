@@ -25,6 +25,7 @@ from __future__ import annotations
 import hashlib
 import json
 import mmap
+import os
 import shutil
 import uuid
 from dataclasses import dataclass
@@ -118,7 +119,7 @@ def build_cache(
 
 def _manifest(folder: Path) -> dict[str, Any] | None:
     try:
-        manifest = json.loads((folder / MANIFEST).read_text())
+        manifest = json.loads((folder / MANIFEST).read_bytes())
     except (OSError, UnicodeDecodeError, ValueError):
         return None
     return manifest if isinstance(manifest, dict) else None
@@ -140,10 +141,7 @@ def load_cache(folder: Path, source: Path, sha256: str) -> CachedLog | None:
     try:
         if manifest is None or not _matches(manifest, source, sha256):
             return None
-        data = folder / DATA
-        if data.stat().st_size != manifest["data"]["bytes"]:
-            return None
-        mapped = _map(data) if manifest["data"]["bytes"] else None
+        mapped = _map(folder / DATA, int(manifest["data"]["bytes"]))
         channels = {}
         for name, entry in manifest["channels"].items():
             width, n = len(entry["fields"]), int(entry["samples"])
@@ -158,9 +156,12 @@ def load_cache(folder: Path, source: Path, sha256: str) -> CachedLog | None:
         return None
 
 
-def _map(path: Path) -> npt.NDArray[np.uint8]:
-    """The file's bytes, mapped read-only (unmapped once no view of them is left)."""
+def _map(path: Path, size: int) -> npt.NDArray[np.uint8] | None:
+    """The file's bytes, mapped read-only (unmapped once no view of them is left); None when
+    the file is empty or has another size than `size`."""
     with path.open("rb") as f:
+        if size == 0 or os.fstat(f.fileno()).st_size != size:
+            return None
         mapped = mmap.mmap(f.fileno(), 0, access=mmap.ACCESS_READ)
     return np.frombuffer(mapped, dtype=np.uint8)
 
