@@ -20,6 +20,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import os
 import shutil
 import statistics
 import subprocess
@@ -217,6 +218,7 @@ STAGES = [
     ("load_profile (once per log)", "terrainlog.ingest.run", "load_profile", 0),
     ("hash_file (sources, output)", "terrainlog.ingest.run", "hash_file", 0),
     ("copy_and_hash (+ fsync)", "terrainlog.ingest.run", "copy_and_hash", 0),
+    ("stage_copy (sources into staging)", "terrainlog.ingest.run", "stage_copy", 0),
     ("read_log", "terrainlog.ingest.run", "read_log", 0),
     ("pd.read_csv as text (_load)", "terrainlog.ingest.readers.csv", "_load", 1),
     ("to_numeric and checks (_numeric)", "terrainlog.ingest.readers.csv", "_numeric", 1),
@@ -225,8 +227,15 @@ STAGES = [
     ("Resampler.block", "terrainlog.ingest.resample", "Resampler.block", 1),
     ("NormalizedWriter.add_block", "terrainlog.normalized.writer", "NormalizedWriter.add_block", 1),
     ("NormalizedWriter._finish", "terrainlog.normalized.writer", "NormalizedWriter._finish", 1),
+    ("waiting for the commit thread", "terrainlog.ingest.run", "_Committer.wait", 0),
     ("Store.commit_logs", "terrainlog.store.store", "Store.commit_logs", 0),
+    ("keys of the tables (Table.keys)", "terrainlog.store.tables", "Table.keys", 1),
+    ("journal (write_synced)", "terrainlog.store.journal", "write_synced", 1),
+    ("syncfs (Store.sync)", "terrainlog.store.store", "Store.sync", 1),
+    ("Delta commits (Table.append)", "terrainlog.store.tables", "Table.append", 1),
 ]
+# Stages that run in the ingest's commit thread, beside the others (not part of "other").
+THREAD_STAGES = {"Store.commit_logs"}
 
 
 def stage_breakdown(root: Path, store: Path) -> tuple[float, list[tuple[str, int, float, int]]]:
@@ -262,6 +271,7 @@ def stage_breakdown(root: Path, store: Path) -> tuple[float, list[tuple[str, int
 
         setattr(owner, name, functools.wraps(original)(timed))
         undo.append((owner, name, original))
+    settle()
     try:
         total = run_ingest([root], "husky-borealtc", store, jobs=1)["seconds"]
     finally:
@@ -272,6 +282,13 @@ def stage_breakdown(root: Path, store: Path) -> tuple[float, list[tuple[str, int
 
 
 # --------------------------------------------------------------------------- parts
+
+
+def settle() -> None:
+    """Write out what earlier work left dirty, untimed, before a timed run: the files of the
+    run before (and the blocks its removed store freed, which this mount discards at the
+    next journal commit) would otherwise be paid by the next run's first sync."""
+    os.sync()
 
 
 def part_borealtc(args: argparse.Namespace, tmp: Path) -> dict[str, Any]:
@@ -294,12 +311,14 @@ def part_borealtc(args: argparse.Namespace, tmp: Path) -> dict[str, Any]:
     for rep in range(args.repeat):
         for jobs in args.jobs:
             store = tmp / f"store-{jobs}-{rep}"
+            settle()
             r = run_ingest([root], "husky-borealtc", store, jobs)
             print(
                 f"  ingest jobs={jobs} run {rep + 1}: {r['seconds']:.2f} s "
                 f"(CPU {r['cpu_s']:.2f} s in this process), {r['registered']} logs"
             )
             if len(floors) <= rep:  # the floor once per repeat, between the ingests
+                settle()
                 parse = floor_parse_csv(files)
                 write_s, write_cpu, messages, payload = floor_write_objects(r["objects"], tmp)
                 floors.append(
@@ -423,7 +442,7 @@ def part_borealtc(args: argparse.Namespace, tmp: Path) -> dict[str, Any]:
     if args.breakdown:
         total, stages = stage_breakdown(root, tmp / "store-breakdown")
         shutil.rmtree(tmp / "store-breakdown")
-        top = sum(sec for _l, depth, sec, _n in stages if depth == 0)
+        top = sum(sec for lb, d, sec, _n in stages if d == 0 and lb not in THREAD_STAGES)
         stages.append(("other (discover, store open, rows, pool)", 0, total - top, 0))
         result["breakdown"] = {
             "seconds": total,
@@ -436,6 +455,11 @@ def part_borealtc(args: argparse.Namespace, tmp: Path) -> dict[str, Any]:
             ["stage", "calls", "seconds", "share"],
             [("  " * d + lb, n, sec, f"{100 * sec / total:.1f}%") for lb, d, sec, n in stages],
         )
+        if any(lb in THREAD_STAGES for lb, _d, _s, _n in stages):
+            print(
+                "  Store.commit_logs runs in the ingest's commit thread, beside the stages "
+                "above it; what the reading waited for it is the row before it"
+            )
     return result
 
 
@@ -454,6 +478,7 @@ def part_bag(args: argparse.Namespace, tmp: Path) -> dict[str, Any]:
     idle, _ = in_subprocess(["--child-idle"])
     idle_rss = idle["peak_rss_mb"]
     store = tmp / "bag-store"
+    settle()
     r, wall = in_subprocess(["--child-ingest", str(bag), str(store)])
     rss, seconds, cpu = r["peak_rss_mb"], r["seconds"], r["cpu_s"]
     print(
@@ -463,6 +488,7 @@ def part_bag(args: argparse.Namespace, tmp: Path) -> dict[str, Any]:
     if r["failed"]:
         print(f"  FAILED: {r['failed']}")
 
+    settle()
     read_s, read_cpu, read_n, read_bytes = floor_read_bag(bag)
     print(f"  floor read: {read_s:.1f} s, CPU {read_cpu:.1f} s for {read_n:,} messages")
     write_s, write_cpu, w_messages, w_payload = floor_write_objects(r["objects"], tmp)

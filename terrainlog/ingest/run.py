@@ -220,6 +220,15 @@ def _note_other_terrain(outcome: LogOutcome, stored: str | None, here: str | Non
         )
 
 
+def _note_twice(outcome: LogOutcome, first: str) -> None:
+    """A log whose files this ingest already staged from another place: stored once."""
+    outcome.status = "unchanged"
+    outcome.warnings.append(
+        f"the same files as {first} (log {outcome.log_id}), already ingested by this run: "
+        "stored once"
+    )
+
+
 def source_labels(read: ReadResult) -> list[str]:
     """The terrain labels a log carries: its terrain and its per-row labels."""
     labels = {read.terrain} if read.terrain else set()
@@ -424,12 +433,17 @@ def ingest(
     outcomes: list[LogOutcome] = []
     pending: list[StagedLog] = []
     committer = _Committer(store, stats, outcomes)
+    staged_at: dict[str, str] = {}  # log id -> the path it was first staged from, this run
 
     def collect(outcome: LogOutcome, staged: StagedLog | None) -> None:
         outcomes.append(outcome)
+        if staged is not None and staged.row["log_id"] in staged_at:
+            _note_twice(outcome, staged_at[staged.row["log_id"]])
+            staged = None
         if staged is not None and not _admit(store, outcome, staged, strict_labels):
             staged = None
         if staged is not None:
+            staged_at[staged.row["log_id"]] = outcome.path
             pending.append(staged)
             if len(pending) >= COMMIT_EVERY:
                 committer.submit(pending[:])

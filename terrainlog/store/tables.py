@@ -153,6 +153,7 @@ class Table:
         self.schema = schema
         self.uri, self.storage_options = delta_location(path)
         self._handle: DeltaTable | None = None  # at the newest version this Table saw
+        self._handle_origin: tuple[int, int | str] | None = None  # of its first commit
         self._handle_lock = threading.Lock()
 
     def delta(self, version: int | None = None) -> DeltaTable:
@@ -163,22 +164,35 @@ class Table:
     @contextmanager
     def _newest(self) -> Iterator[DeltaTable]:
         """This Table's own handle, brought up to the newest version, held under a lock for
-        the block. Reopened when the log holds fewer versions than the handle has seen (the
-        table was removed and made again) and after any error inside the block."""
+        the block. Reopened when the table was removed and made again (its first commit is
+        another file, or the log holds fewer versions than the handle has seen) and after
+        any error inside the block."""
         with self._handle_lock:
             handle = self._handle
             newest = scan_newest(self.path)
+            origin = self._origin()
+            stale = handle is None or origin != self._handle_origin or newest is None
             with self._guard("read"):
-                if handle is None or newest is None or handle.version() > newest:
+                if stale or handle is None or handle.version() > (newest or 0):
                     handle = self.delta()
                 else:
                     handle.update_incremental()
-            self._handle = handle
+            self._handle, self._handle_origin = handle, origin
             try:
                 yield handle
             except BaseException:
                 self._handle = None
                 raise
+
+    def _origin(self) -> tuple[int, int | str] | None:
+        """What tells this table's first commit file from one of a table made again at the
+        same place: its size and modification time (or ETag); None once log clean-up has
+        removed it."""
+        try:
+            stat = (self.path / "_delta_log" / f"{0:020d}.json").stat()
+        except OSError:
+            return None
+        return (stat.st_size, getattr(stat, "etag", stat.st_mtime_ns))
 
     def keys(self, column: str) -> frozenset[str]:
         """Every value of the key column `column` at the newest version (empty without a
