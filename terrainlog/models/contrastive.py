@@ -46,7 +46,7 @@ import numpy as np
 import numpy.typing as npt
 
 from terrainlog.features.segments import F64
-from terrainlog.models.learned import LearnedClassifier, seed_of
+from terrainlog.models.learned import LearnedClassifier, NetworkParams, check_positive_integers
 
 __all__ = [
     "ENCODERS",
@@ -210,53 +210,28 @@ def attribute_metrics(
     return AttributeMetrics(accuracy, silhouette, best[1], best[0], best[2], matched)
 
 
-class ContrastiveAttributesClassifier(LearnedClassifier):
+@dataclass(eq=False, repr=False, kw_only=True)
+class ContrastiveAttributesClassifier(LearnedClassifier, NetworkParams):
     """contrastive-attributes: self-supervised encoder, NCA, GMM attributes, KNN (see the
     module)."""
 
     registry_name = "contrastive-attributes"
     _fitted_json = ("curves_", "attribute_names_")
 
-    def __init__(
-        self,
-        channel_names: tuple[str, ...] = (),
-        *,
-        encoder: str = "ts2vec-ssim",
-        reducer: str = "nca",
-        length: int = 69,
-        hidden: int = 64,
-        output_dims: int = 320,
-        depth: int = 10,
-        n_iters: int = 200,
-        batch_size: int = 8,
-        lr: float = 1e-3,
-        ssim_weight: float = 1.0,
-        n_dims: int = 2,
-        n_components: int = 0,
-        n_init: int = 5,
-        n_neighbors: int = 5,
-        max_fit_samples: int = 2000,
-        device: str = "auto",
-        random_state: Any = 0,
-    ) -> None:
-        self.channel_names = channel_names
-        self.encoder = encoder
-        self.reducer = reducer
-        self.length = length
-        self.hidden = hidden
-        self.output_dims = output_dims
-        self.depth = depth
-        self.n_iters = n_iters
-        self.batch_size = batch_size
-        self.lr = lr
-        self.ssim_weight = ssim_weight
-        self.n_dims = n_dims
-        self.n_components = n_components
-        self.n_init = n_init
-        self.n_neighbors = n_neighbors
-        self.max_fit_samples = max_fit_samples
-        self.device = device
-        self.random_state = random_state
+    encoder: str = "ts2vec-ssim"
+    reducer: str = "nca"
+    length: int = 69
+    hidden: int = 64
+    output_dims: int = 320
+    depth: int = 10
+    n_iters: int = 200
+    batch_size: int = 8
+    ssim_weight: float = 1.0
+    n_dims: int = 2
+    n_components: int = 0
+    n_init: int = 5
+    n_neighbors: int = 5
+    max_fit_samples: int = 2000
 
     def _check_params(self) -> None:
         super()._check_params()
@@ -264,10 +239,9 @@ class ContrastiveAttributesClassifier(LearnedClassifier):
             raise ValueError(f"encoder must be one of {', '.join(ENCODERS)}, got {self.encoder!r}")
         if self.reducer not in REDUCERS:
             raise ValueError(f"reducer must be one of {', '.join(REDUCERS)}, got {self.reducer!r}")
-        for name in ("length", "hidden", "output_dims", "depth", "n_iters", "batch_size"):
-            value = getattr(self, name)
-            if not isinstance(value, (int, np.integer)) or value < 1:
-                raise ValueError(f"{name} must be a positive integer, got {value!r}")
+        check_positive_integers(
+            self, "length", "hidden", "output_dims", "depth", "n_iters", "batch_size"
+        )
         if self.output_dims < 2 or self.length < 2 or self.batch_size < 2:
             raise ValueError("output_dims, length and batch_size must be at least 2")
         if self.n_init < 5:
@@ -282,13 +256,8 @@ class ContrastiveAttributesClassifier(LearnedClassifier):
 
         return ContrastiveModel
 
-    def _model_settings(self) -> dict[str, Any]:
-        settings = super()._model_settings()
-        settings["random_state"] = seed_of(self.random_state)
-        return settings
-
     def _after_fit(self) -> None:
-        self.curves_: list[dict[str, Any]] = self.model_.extra_json["curves"]
+        super()._after_fit()
         self.attribute_names_: list[str] = list(self.model_.extra_json["attribute_names"])
 
     @property

@@ -24,74 +24,39 @@ on the held-out runs: fused, network alone, ridge alone).
 
 from __future__ import annotations
 
-from typing import Any
+from dataclasses import dataclass
 
 import numpy as np
 
 from terrainlog.features.segments import F64
-from terrainlog.models.learned import LearnedClassifier, seed_of
+from terrainlog.models.learned import EarlyStopping, LearnedClassifier, check_positive_integers
 
 __all__ = ["RocketSpectralClassifier"]
 
 
-class RocketSpectralClassifier(LearnedClassifier):
+@dataclass(eq=False, repr=False, kw_only=True)
+class RocketSpectralClassifier(LearnedClassifier, EarlyStopping):
     """rocket-spectral: MiniRocket + ridge and a spectral conv net, fused by a weight chosen
     on held-out runs (see the module)."""
 
     registry_name = "rocket-spectral"
     _fitted_json = ("curves_", "fusion_weight_", "temperature_", "inner_accuracy_")
 
-    def __init__(
-        self,
-        channel_names: tuple[str, ...] = (),
-        *,
-        n_kernels: int = 10_000,
-        max_dilations_per_kernel: int = 32,
-        bin_pool: int = 2,
-        width: int = 24,
-        hidden: int = 64,
-        dropout: float = 0.5,
-        lr: float = 1e-3,
-        weight_decay: float = 1e-4,
-        batch_size: int = 64,
-        max_epochs: int = 60,
-        patience: int = 10,
-        val_fraction: float = 0.2,
-        refit: bool = True,
-        gain: float = 0.2,
-        jitter: float = 0.1,
-        device: str = "auto",
-        random_state: Any = 0,
-    ) -> None:
-        self.channel_names = channel_names
-        self.n_kernels = n_kernels
-        self.max_dilations_per_kernel = max_dilations_per_kernel
-        self.bin_pool = bin_pool
-        self.width = width
-        self.hidden = hidden
-        self.dropout = dropout
-        self.lr = lr
-        self.weight_decay = weight_decay
-        self.batch_size = batch_size
-        self.max_epochs = max_epochs
-        self.patience = patience
-        self.val_fraction = val_fraction
-        self.refit = refit
-        self.gain = gain
-        self.jitter = jitter
-        self.device = device
-        self.random_state = random_state
+    n_kernels: int = 10_000
+    max_dilations_per_kernel: int = 32
+    bin_pool: int = 2
+    width: int = 24
+    hidden: int = 64
+    weight_decay: float = 1e-4
+    refit: bool = True
+    gain: float = 0.2
+    jitter: float = 0.1
 
     def _check_params(self) -> None:
         super()._check_params()
-        names = ("n_kernels", "max_dilations_per_kernel", "bin_pool", "width", "hidden",
-                 "batch_size", "max_epochs", "patience")  # fmt: skip
-        for name in names:
-            value = getattr(self, name)
-            if not isinstance(value, (int, np.integer)) or value < 1:
-                raise ValueError(f"{name} must be a positive integer, got {value!r}")
-        if not 0 <= self.dropout < 1 or not 0 < self.val_fraction < 1:
-            raise ValueError("dropout must be in [0, 1) and val_fraction in (0, 1)")
+        self._check_early_stopping()
+        names = ("n_kernels", "max_dilations_per_kernel", "bin_pool", "width", "hidden")
+        check_positive_integers(self, *names)
         if not isinstance(self.refit, (bool, np.bool_)):
             raise ValueError(f"refit must be true or false, got {self.refit!r}")
         if not self.lr > 0 or self.weight_decay < 0 or self.gain < 0 or self.jitter < 0:
@@ -111,14 +76,9 @@ class RocketSpectralClassifier(LearnedClassifier):
 
         return RocketSpectralModel
 
-    def _model_settings(self) -> dict[str, Any]:
-        settings = super()._model_settings()
-        settings["random_state"] = seed_of(self.random_state)
-        return settings
-
     def _after_fit(self) -> None:
+        super()._after_fit()
         extra = self.model_.extra_json
-        self.curves_: list[dict[str, Any]] = extra["curves"]
         self.fusion_weight_: float = float(extra["fusion_weight"])
         self.temperature_: float = float(extra["temperature"])
         self.inner_accuracy_: dict[str, float] = dict(extra["inner_accuracy"])

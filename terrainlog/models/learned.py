@@ -11,11 +11,20 @@ configuration) and the numpy arrays (weights and statistics) that go into a safe
 file; `from_network_payload` rebuilds the fitted pipeline from them without running any
 code the file names. Confidences are the predicted class's softmax probability (averaged
 over an ensemble's networks).
+
+The parameters the pipelines share are fields of dataclass mixins (`NetworkParams`: the
+rows, device, seed, learning rate and batch size of every one; `EarlyStopping`: AdamW with
+early stopping on an inner run split, for the supervised ones). An estimator is a dataclass
+too (`eq=False, repr=False, kw_only=True`: identity hashing and scikit-learn's repr kept),
+so its generated `__init__` takes exactly its parameters and scikit-learn's `get_params`
+reads them from that signature; an estimator declares its own parameters, and a shared one
+again where its default differs.
 """
 
 from __future__ import annotations
 
 import importlib
+from dataclasses import dataclass, field
 from typing import Any
 
 import numpy as np
@@ -26,7 +35,10 @@ from terrainlog.models.base import SegmentClassifier
 
 __all__ = [
     "LEARNED_ESTIMATORS",
+    "EarlyStopping",
     "LearnedClassifier",
+    "NetworkParams",
+    "check_positive_integers",
     "labels_from_json",
     "labels_to_json",
     "learned_class",
@@ -69,6 +81,43 @@ def labels_from_json(raw: dict[str, Any]) -> npt.NDArray[Any]:
     return np.asarray(values, dtype=dtype)
 
 
+@dataclass(eq=False, repr=False, kw_only=True)
+class NetworkParams:
+    """The parameters of every learned pipeline: X's rows (`channel_names`, the only
+    positional one), where the networks train, the seed, the learning rate and the batch."""
+
+    channel_names: tuple[str, ...] = field(default=(), kw_only=False)
+    lr: float = 1e-3
+    batch_size: int = 64
+    device: str = "auto"
+    random_state: Any = 0
+
+
+@dataclass(eq=False, repr=False, kw_only=True)
+class EarlyStopping(NetworkParams):
+    """The supervised pipelines' training: dropout, and epochs until the loss on an inner
+    split of `val_fraction` of the runs has not fallen for `patience` epochs."""
+
+    dropout: float = 0.5
+    max_epochs: int = 60
+    patience: int = 10
+    val_fraction: float = 0.2
+
+    def _check_early_stopping(self) -> None:
+        check_positive_integers(self, "batch_size", "max_epochs", "patience")
+        if not 0 <= self.dropout < 1 or not 0 < self.val_fraction < 1:
+            raise ValueError("dropout must be in [0, 1) and val_fraction in (0, 1)")
+
+
+def check_positive_integers(estimator: object, *names: str) -> None:
+    """A ValueError naming the first of the estimator's parameters `names` that is not a
+    positive integer."""
+    for name in names:
+        value = getattr(estimator, name)
+        if not isinstance(value, (int, np.integer)) or value < 1:
+            raise ValueError(f"{name} must be a positive integer, got {value!r}")
+
+
 class LearnedClassifier(SegmentClassifier):
     """Base of the torch pipelines: probabilities from a network model, saved as weights."""
 
@@ -82,10 +131,15 @@ class LearnedClassifier(SegmentClassifier):
         raise NotImplementedError
 
     def _model_settings(self) -> dict[str, Any]:
-        """The parameters the network model needs (JSON-able)."""
+        """The parameters the network model needs (JSON-able), the seed an integer."""
         params: dict[str, Any] = dict(self.get_params())
         params["channel_names"] = list(params["channel_names"])
+        params["random_state"] = seed_of(params.get("random_state"))
         return params
+
+    def _after_fit(self) -> None:
+        """The networks' training curves (`curves_`, one entry per network)."""
+        self.curves_: list[dict[str, Any]] = self.model_.extra_json["curves"]
 
     def _make_model(self) -> Any:
         return self._model_class()(self._model_settings())

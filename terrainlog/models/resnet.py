@@ -17,67 +17,34 @@ the outer test fold. After fit: `curves_`, one entry per network.
 
 from __future__ import annotations
 
-from typing import Any
+from dataclasses import dataclass
 
-import numpy as np
-
-from terrainlog.models.learned import LearnedClassifier, seed_of
+from terrainlog.models.learned import EarlyStopping, LearnedClassifier, check_positive_integers
 
 __all__ = ["ResNetClassifier"]
 
 
-class ResNetClassifier(LearnedClassifier):
+@dataclass(eq=False, repr=False, kw_only=True)
+class ResNetClassifier(LearnedClassifier, EarlyStopping):
     """resnet1d: an ensemble of small 1D ResNets with augmentation (see the module)."""
 
     registry_name = "resnet1d"
     _fitted_json = ("curves_",)
     min_samples = 8
 
-    def __init__(
-        self,
-        channel_names: tuple[str, ...] = (),
-        *,
-        width: int = 32,
-        dropout: float = 0.2,
-        lr: float = 1e-3,
-        weight_decay: float = 1e-4,
-        batch_size: int = 64,
-        max_epochs: int = 60,
-        patience: int = 10,
-        val_fraction: float = 0.2,
-        n_models: int = 1,
-        downsample: int = 1,
-        shift: float = 0.1,
-        scale: float = 0.1,
-        jitter: float = 0.05,
-        device: str = "auto",
-        random_state: Any = 0,
-    ) -> None:
-        self.channel_names = channel_names
-        self.width = width
-        self.dropout = dropout
-        self.lr = lr
-        self.weight_decay = weight_decay
-        self.batch_size = batch_size
-        self.max_epochs = max_epochs
-        self.patience = patience
-        self.val_fraction = val_fraction
-        self.n_models = n_models
-        self.downsample = downsample
-        self.shift = shift
-        self.scale = scale
-        self.jitter = jitter
-        self.device = device
-        self.random_state = random_state
+    width: int = 32
+    dropout: float = 0.2
+    weight_decay: float = 1e-4
+    n_models: int = 1
+    downsample: int = 1
+    shift: float = 0.1
+    scale: float = 0.1
+    jitter: float = 0.05
 
     def _check_params(self) -> None:
         super()._check_params()
-        for name in ("width", "batch_size", "max_epochs", "patience", "n_models", "downsample"):
-            value = getattr(self, name)
-            if not isinstance(value, (int, np.integer)) or value < 1:
-                raise ValueError(f"{name} must be a positive integer, got {value!r}")
-        if not 0 <= self.dropout < 1 or not 0 < self.val_fraction < 1:
-            raise ValueError("dropout must be in [0, 1) and val_fraction in (0, 1)")
+        self._check_early_stopping()
+        check_positive_integers(self, "width", "n_models", "downsample")
         if not self.lr > 0 or self.weight_decay < 0:
             raise ValueError("lr must be positive and weight_decay not negative")
         if not 0 <= self.shift < 1 or self.scale < 0 or self.jitter < 0:
@@ -87,11 +54,3 @@ class ResNetClassifier(LearnedClassifier):
         from terrainlog.models.network_models import ResNetModel
 
         return ResNetModel
-
-    def _model_settings(self) -> dict[str, Any]:
-        settings = super()._model_settings()
-        settings["random_state"] = seed_of(self.random_state)
-        return settings
-
-    def _after_fit(self) -> None:
-        self.curves_: list[dict[str, Any]] = self.model_.extra_json["curves"]

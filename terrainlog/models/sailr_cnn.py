@@ -28,13 +28,14 @@ Deterministic on CPU for a `random_state`; a CUDA device is used when present (`
 from __future__ import annotations
 
 from collections.abc import Iterable
+from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
 import numpy.typing as npt
 
 from terrainlog.features.segments import F64
-from terrainlog.models.learned import LearnedClassifier, seed_of
+from terrainlog.models.learned import EarlyStopping, LearnedClassifier, check_positive_integers
 
 __all__ = ["FEATURE_VARIANTS", "SailRCNNClassifier", "class_head_of", "class_mapping"]
 
@@ -87,48 +88,24 @@ def _class_of(labels: npt.NDArray[Any], spec: str) -> list[str | None]:
     return [mapping.get(str(label)) for label in labels]
 
 
-class SailRCNNClassifier(LearnedClassifier):
+@dataclass(eq=False, repr=False, kw_only=True)
+class SailRCNNClassifier(LearnedClassifier, EarlyStopping):
     """sailr-cnn: SAIL-R's 1D CNN with a terrain and a class head (see the module)."""
 
     registry_name = "sailr-cnn"
     _fitted_json = ("curves_", "feature_names_", "class_classes_")
 
-    def __init__(
-        self,
-        channel_names: tuple[str, ...] = (),
-        *,
-        features: str = "raw",
-        class_head: str = "builtin",
-        length: int = 69,
-        width: int = 24,
-        hidden: int = 64,
-        dropout: float = 0.5,
-        lr: float = 1e-4,
-        batch_size: int = 32,
-        max_epochs: int = 200,
-        patience: int = 20,
-        val_fraction: float = 0.2,
-        rate_hz: float = 100.0,
-        drive_joint: str = "",
-        device: str = "auto",
-        random_state: Any = 0,
-    ) -> None:
-        self.channel_names = channel_names
-        self.features = features
-        self.class_head = class_head
-        self.length = length
-        self.width = width
-        self.hidden = hidden
-        self.dropout = dropout
-        self.lr = lr
-        self.batch_size = batch_size
-        self.max_epochs = max_epochs
-        self.patience = patience
-        self.val_fraction = val_fraction
-        self.rate_hz = rate_hz
-        self.drive_joint = drive_joint
-        self.device = device
-        self.random_state = random_state
+    features: str = "raw"
+    class_head: str = "builtin"
+    length: int = 69
+    width: int = 24
+    hidden: int = 64
+    lr: float = 1e-4
+    batch_size: int = 32
+    max_epochs: int = 200
+    patience: int = 20
+    rate_hz: float = 100.0
+    drive_joint: str = ""
 
     def _check_params(self) -> None:
         super()._check_params()
@@ -137,14 +114,10 @@ class SailRCNNClassifier(LearnedClassifier):
                 f"features must be one of {', '.join(FEATURE_VARIANTS)}, got {self.features!r}"
             )
         class_mapping(self.class_head)
-        for name in ("length", "width", "hidden", "batch_size", "max_epochs", "patience"):
-            value = getattr(self, name)
-            if not isinstance(value, (int, np.integer)) or value < 1:
-                raise ValueError(f"{name} must be a positive integer, got {value!r}")
+        check_positive_integers(self, "length", "width", "hidden")
+        self._check_early_stopping()
         if self.length < 16:
             raise ValueError(f"length must be at least 16 (four max-pools), got {self.length}")
-        if not 0 <= self.dropout < 1 or not 0 < self.val_fraction < 1:
-            raise ValueError("dropout must be in [0, 1) and val_fraction in (0, 1)")
         if not self.lr > 0 or not self.rate_hz > 0:
             raise ValueError("lr and rate_hz must be positive")
         if self.features != "raw":
@@ -157,11 +130,6 @@ class SailRCNNClassifier(LearnedClassifier):
 
         return SailRCNNModel
 
-    def _model_settings(self) -> dict[str, Any]:
-        settings = super()._model_settings()
-        settings["random_state"] = seed_of(self.random_state)
-        return settings
-
     def _targets(self, codes: npt.NDArray[np.intp]) -> dict[str, npt.NDArray[np.intp]]:
         classes = _class_of(self.classes_, self.class_head)
         named = sorted({c for c in classes if c is not None})
@@ -173,7 +141,7 @@ class SailRCNNClassifier(LearnedClassifier):
         return {"terrain": codes, "class": per_terrain[codes]}
 
     def _after_fit(self) -> None:
-        self.curves_: list[dict[str, Any]] = self.model_.extra_json["curves"]
+        super()._after_fit()
         self.feature_names_: list[str] = list(self.model_.extra_json["feature_names"])
 
     def predict_class(self, X: object) -> npt.NDArray[np.str_]:
