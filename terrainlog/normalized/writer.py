@@ -13,6 +13,9 @@ from typing import IO, Any
 
 import numpy as np
 import numpy.typing as npt
+from mcap.data_stream import RecordBuilder
+from mcap.opcode import Opcode
+from mcap.records import MessageIndex
 from mcap.writer import CompressionType, Writer
 
 from terrainlog.channels import schema_dir, schema_text
@@ -87,8 +90,6 @@ class BatchWriter(Writer):
     def _add_to_chunk(self, batch: _Messages, i: int) -> int:
         """Messages i.. of `batch` into the open chunk, up to the one after which
         `add_message` would close it (closed here too); the first message not written."""
-        from mcap.records import MessageIndex
-
         chunk = self._chunk
         buffer = chunk.record_writer._buffer
         at = buffer.tell()
@@ -102,7 +103,7 @@ class BatchWriter(Writer):
         chunk.message_end_time = max(chunk.message_end_time, *group)
         index = chunk.message_indices.get(batch.channel_id)
         if index is None:
-            index = chunk.message_indices[batch.channel_id] = MessageIndex(
+            index = chunk.message_indices[batch.channel_id] = _PackedMessageIndex(
                 channel_id=batch.channel_id, records=[]
             )
         starts = [at, *(ends[: stop - i - 1].tolist())]
@@ -113,6 +114,19 @@ class BatchWriter(Writer):
         if buffer.tell() > self._limit:
             self._finalize()
         return stop
+
+
+class _PackedMessageIndex(MessageIndex):
+    """A chunk's message index written with its (time, offset) pairs packed at once: the
+    bytes of `MessageIndex.write`, which makes two small writes a message."""
+
+    def write(self, stream: RecordBuilder) -> None:
+        pairs = np.array(self.records, dtype="<u8").reshape(-1, 2).tobytes()
+        stream.start_record(Opcode.MESSAGE_INDEX)
+        stream.write2(self.channel_id)
+        stream.write4(len(pairs))
+        stream.write(pairs)
+        stream.finish_record()  # type: ignore[no-untyped-call]
 
 
 @dataclass
