@@ -202,7 +202,7 @@ def arrays_from_cache(root: Path, ref: str) -> Callable[[], int]:
     path = arrays_path(store, info)
 
     def read() -> int:
-        derived_from = derivation(store, cached.table, layout)
+        derived_from = derivation(store, cached.table, layout, info.resample)
         found = None if derived_from is None else read_arrays(path, derived_from)
         assert found is not None, "the loads before this one cache the arrays"
         return int(found[0].shape[0])

@@ -47,7 +47,7 @@ __all__ = [
     "write_arrays",
 ]
 
-CACHE_FORMAT = 1
+CACHE_FORMAT = 1  # bump it whenever arrays.read_segments would cut or resample differently
 SUFFIX = ".x"
 MAX_BYTES = 1 << 30  # X and valid together; a larger version is read from the columnar caches
 _ALIGN = 64
@@ -76,9 +76,12 @@ def arrays_path(store: Store, info: DatasetVersion) -> Path:
     return datasets_cache_root(store) / f"{cache_key(info)}{SUFFIX}"
 
 
-def derivation(store: Store, cuts: pa.Table, layout: Layout) -> dict[str, Any] | None:
+def derivation(
+    store: Store, cuts: pa.Table, layout: Layout, resample: str
+) -> dict[str, Any] | None:
     """What the arrays of the segments `cuts` gives (columns object_sha256, start_index and
-    end_index, in X's order) derive from; None when one of the objects is missing."""
+    end_index, in X's order) derive from, made to X's layout with the version's `resample`
+    mode; None when one of the objects is missing."""
     shas = cuts.column("object_sha256").to_pylist()
     digest = hashlib.sha256()
     for column in ("start_index", "end_index"):
@@ -93,6 +96,7 @@ def derivation(store: Store, cuts: pa.Table, layout: Layout) -> dict[str, Any] |
     return {
         "format": CACHE_FORMAT,
         "layout": [list(layout.channel_names), layout.length, np.dtype(layout.dtype).str],
+        "resample": resample,
         "segments": cuts.num_rows,
         "cuts_sha256": digest.hexdigest(),
         "objects": objects,
@@ -217,6 +221,7 @@ def _stale(store: Store, derived_from: dict[str, Any], cuts: pa.Table | None) ->
         objects = [(str(o[0]), int(o[1]), int(o[2])) for o in derived_from["objects"]]
         layout = derived_from["layout"]
         channel_names, length, dtype = tuple(layout[0]), int(layout[1]), str(layout[2])
+        resample = str(derived_from["resample"])
     except (KeyError, TypeError, ValueError, IndexError):
         return ["its header does not say what the arrays derive from"]
     for sha, size, mtime_ns in objects:
@@ -228,7 +233,7 @@ def _stale(store: Store, derived_from: dict[str, Any], cuts: pa.Table | None) ->
         if identity != (size, mtime_ns):
             return [f"built from another state (size or time) of object {sha[:16]}…"]
     if cuts is not None and not store.remote:
-        now = derivation(store, cuts, Layout(channel_names, length, dtype))
+        now = derivation(store, cuts, Layout(channel_names, length, dtype), resample)
         if now != derived_from:
             return ["holds the arrays of other segments than its version's index"]
     return []

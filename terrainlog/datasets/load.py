@@ -187,7 +187,7 @@ def _cached_arrays(
 ) -> tuple[npt.NDArray[np.floating], npt.NDArray[np.bool_]]:
     """X and valid from the version's arrays cache where it holds those of the index's
     segments and objects; else read from the logs and cached."""
-    derived_from = derivation(store, cached.table, layout)
+    derived_from = derivation(store, cached.table, layout, info.resample)
     path = arrays_path(store, info)
     found = None if derived_from is None else read_arrays(path, derived_from)
     if found is not None:
