@@ -6,6 +6,7 @@ import csv
 import hashlib
 import json
 import os
+import shutil
 import tempfile
 import time
 import uuid
@@ -87,7 +88,6 @@ def prepare(
     outcome = LogOutcome(name=log.name, path=str(log.path), status="failed")
     folder = staging / f"{run_key(log.name)}-{uuid.uuid4().hex[:8]}"  # names may repeat
     try:
-        folder.mkdir(parents=True)
         files = log.files()
         seen = [_identity(p) for p in files]
         hashes = [hash_file(p) for p in files]
@@ -97,6 +97,7 @@ def prepare(
             outcome.status = "unchanged"
             _note_other_terrain(outcome, known[log_id], terrain_without_reading(log, profile))
             return outcome, None
+        folder.mkdir(parents=True)  # only for a log to stage: removing folders is not free
         staged: list[tuple[Path, str]] = []
         for i, (p, (sha, _)) in enumerate(zip(files, hashes, strict=True)):
             dst = folder / f"source-{i}"
@@ -167,7 +168,7 @@ def prepare(
         outcome.segments = len(result.segments)
         outcome.meta = meta
         outcome.labels = labels
-        return outcome, StagedLog(row=row, objects=staged, segments=result.segments)
+        return outcome, StagedLog(row=row, objects=staged, segments=result.segments, folder=folder)
     except TerrainlogError as exc:
         message = str(exc)  # every error names the log's file; some only know their field
         outcome.error = message if str(log.path) in message else f"{log.path}: {message}"
@@ -339,7 +340,9 @@ def unpack(
             return outcome, None
         (folder / name).write_bytes(data)
         objects.append((folder / name, sha))
-    return outcome, StagedLog(row=packed.row, objects=objects, segments=packed.segments)
+    return outcome, StagedLog(
+        row=packed.row, objects=objects, segments=packed.segments, folder=folder
+    )
 
 
 @dataclass
@@ -391,6 +394,9 @@ class _Committer:
     def _commit(self, batch: list[StagedLog]) -> list[str]:
         started = time.perf_counter()
         committed = self.store.commit_logs(batch, f"ingest {len(batch)} logs")
+        for staged in batch:  # what is left there: spilled series, copies already stored
+            if staged.folder is not None:
+                shutil.rmtree(staged.folder, ignore_errors=True)
         self.stats.commit_seconds.append(time.perf_counter() - started)
         self.stats.commit_logs.append(len(batch))
         return committed

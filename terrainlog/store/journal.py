@@ -72,9 +72,12 @@ class Append:
     table: Table
     rows: list[dict[str, Any]]
     key: str
+    _keys: list[str] | None = field(default=None, repr=False, compare=False)
 
     def keys(self) -> list[str]:
-        return [str(r[self.key]) for r in self.rows]
+        if self._keys is None:  # asked for by the check and by the journal
+            self._keys = [str(r[self.key]) for r in self.rows]
+        return self._keys
 
 
 @dataclass

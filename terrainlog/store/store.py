@@ -73,11 +73,13 @@ CACHE_TMP_AGE_S = 600  # a columnar cache folder still being written after this 
 
 @dataclass
 class StagedLog:
-    """A log ready to commit: its logs-table row and the staged files of its objects."""
+    """A log ready to commit: its logs-table row and the staged files of its objects (and
+    the staging folder of its own they lie in, if any, which may go once it is committed)."""
 
     row: dict[str, Any]
     objects: list[tuple[Path, str]] = field(default_factory=list)  # (staged file, sha256)
     segments: list[dict[str, Any]] = field(default_factory=list)
+    folder: Path | None = None
 
 
 class Store:
