@@ -6,8 +6,10 @@ ingested with the builtin profile husky-borealtc, jobs 1, into a fresh store, in
 subprocess whose peak RSS (VmHWM) is read from /proc. The baseline of every row is the 1x
 log of the same round; a subprocess that only imports what an ingest imports gives the RSS
 floor. Goal: seconds per million rows about constant (linear time) and the 64x peak RSS within
-1.25x of the 1x one. Every round runs the four sizes in turn; the best time and the median
-peak over the rounds count. Figures are printed with the load average, never asserted.
+1.25x of the 1x one. The peak anonymous RSS (sampled every 20 ms) is printed beside it: it
+leaves out mapped library pages, the same at every size. Every round runs the four sizes in
+turn; the best time and the median peaks over the rounds count. Figures are printed with the
+load average, never asserted.
 
     python bench/ingest_scaling.py [--borealtc PATH] [--rounds 3] [--sizes 1 4 16 64]
 """
@@ -140,17 +142,41 @@ def main() -> None:
                 loads.append(os.getloadavg()[0])
         base_t = min(x["seconds"] for x in runs[1]) / logs[1][1] * 1e6
         base_m = statistics.median(x["peak_rss_mb"] for x in runs[1])
+        base_a = statistics.median(x["peak_rss_anon_mb"] for x in runs[1])
         table = []
         for k in sizes:
             per_m = min(x["seconds"] for x in runs[k]) / logs[k][1] * 1e6
             peak = statistics.median(x["peak_rss_mb"] for x in runs[k])
+            anon = statistics.median(x["peak_rss_anon_mb"] for x in runs[k])
             load = statistics.median(x["load"] for x in runs[k])
-            table.append([f"{k}x", logs[k][1], per_m, per_m / base_t, peak, peak / base_m, load])
+            table.append(
+                [
+                    f"{k}x",
+                    logs[k][1],
+                    per_m,
+                    per_m / base_t,
+                    peak,
+                    peak / base_m,
+                    anon,
+                    anon / base_a,
+                    load,
+                ]
+            )
         print(f"run {imu.parent.name}/{imu.name} + {pro.name}; {args.rounds} rounds")
         print(f"RSS floor (imports only): {statistics.median(idle):.0f} MB")
         print_table(
             "ingest scaling (jobs 1; ratios against the 1x log of the same run)",
-            ["log", "rows", "s/M rows", "x 1x", "peak RSS MB", "x 1x", "load avg"],
+            [
+                "log",
+                "rows",
+                "s/M rows",
+                "x 1x",
+                "peak RSS MB",
+                "x 1x",
+                "peak anon MB",
+                "x 1x",
+                "load avg",
+            ],
             table,
         )
         write_json(
