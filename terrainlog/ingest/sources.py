@@ -149,6 +149,7 @@ def _log_name(folder: Path, groups: dict[str, str], profile: Profile) -> str:
 def _discover_csv(paths: list[Path], profile: Profile) -> list[SourceLog]:
     found: dict[tuple[Path, tuple[tuple[str, str], ...]], dict[str, Path]] = {}
     values: dict[tuple[Path, tuple[tuple[str, str], ...]], dict[str, str]] = {}
+    folders: dict[Path, Path] = {}  # each folder resolved once, not once per file
     for path in paths:
         if not path.exists():
             raise SourceError(path, "no such file or folder")
@@ -158,8 +159,13 @@ def _discover_csv(paths: list[Path], profile: Profile) -> list[SourceLog]:
             if hit is None:
                 continue
             role, groups = hit
-            key = (file.parent.resolve(), _run_key(groups))
-            found.setdefault(key, {})[role] = file.resolve()
+            folder = folders.get(file.parent) or folders.setdefault(
+                file.parent, file.parent.resolve()
+            )
+            key = (folder, _run_key(groups))
+            found.setdefault(key, {})[role] = (
+                file.resolve() if file.is_symlink() else folder / file.name
+            )
             values[key] = groups
             matched += 1
         if path.is_dir() and matched == 0:
