@@ -192,7 +192,7 @@ def _train(args: argparse.Namespace) -> int:
         if args.json
         else f"run {result.run_id}: {result.pipeline} on {result.dataset}: accuracy "
         f"{result.metrics.accuracy:.3f}, macro-F1 {result.metrics.macro_f1:.3f} "
-        f"(out-of-fold), fit {result.fit_seconds:.1f} s on {describe_engine(result.engine)}"
+        f"(out-of-fold), fit {result.fit_seconds:.1f} s"
     )
     return 0
 

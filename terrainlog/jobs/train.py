@@ -36,6 +36,7 @@ import pyarrow.parquet as pq
 
 import terrainlog
 from terrainlog.datasets.index import SEGMENT
+from terrainlog.datasets.steps import PAD, own_steps
 from terrainlog.engine import Engine, LocalEngine, using
 from terrainlog.errors import TerrainlogError
 from terrainlog.evaluation import Metrics, score
@@ -229,7 +230,7 @@ def _settings(
         settings["random_state"] = seed
     if RATE_PARAM in known and RATE_PARAM not in settings:
         rate = getattr(dataset.info, "rate_hz", None)
-        if rate is not None and dataset.info.resample == "none":
+        if rate is not None and dataset.info.resample in ("none", PAD):  # their own samples
             settings[RATE_PARAM] = float(rate)
         else:
             why = "no single sample rate" if rate is None else "segments resampled to one length"
@@ -270,8 +271,6 @@ def _whole_segments(dataset: Any, say: Callable[[str], None]) -> npt.NDArray[np.
 
 def _valid_or_padding(dataset: Any) -> npt.NDArray[np.bool_]:
     """(segments, samples): valid samples, and the NaN tail of a padded version's segments."""
-    from terrainlog.datasets.steps import PAD, own_steps
-
     valid: npt.NDArray[np.bool_] = dataset.valid
     if getattr(dataset.info, "resample", None) != PAD:
         return valid
@@ -281,8 +280,6 @@ def _valid_or_padding(dataset: Any) -> npt.NDArray[np.bool_]:
 
 def _check_takes_padding(dataset: Any, pipeline: str, built: Any) -> None:
     """Refuse a pipeline that would read a padded version's NaN tails as missing samples."""
-    from terrainlog.datasets.steps import PAD
-
     if getattr(dataset.info, "resample", None) == PAD and not getattr(built, "per_step", False):
         raise TrainError(
             f"dataset {dataset.ref} pads its shorter segments with a NaN tail (--resample "
