@@ -25,6 +25,7 @@ from terrainlog.datasets.catalog import Catalog
 from terrainlog.datasets.index import DatasetIndex, TableVersions, build_index, read_tables
 from terrainlog.datasets.index_cache import LOAD_COLUMNS, CachedIndex, load_cached, store_cached
 from terrainlog.datasets.model import DatasetError, DatasetVersion
+from terrainlog.datasets.steps import PAD, read_padded, read_step_labels
 from terrainlog.store import Store
 
 __all__ = ["SIDE_COLUMNS", "SIDE_SCHEMA", "Dataset", "load_dataset", "load_index", "side_table"]
@@ -205,14 +206,15 @@ def _load_rebuilt(
     opened: Store, info: DatasetVersion, index: DatasetIndex, cache_bytes: int
 ) -> Dataset:
     layout = Layout(info.channel_names, info.length, info.spec.dtype)
-    values, valid = read_segments(opened, index.frame, layout, cache_bytes)
+    if info.resample == PAD:  # segments of their own lengths, each with a NaN tail
+        values, valid = read_padded(opened, index.frame, layout)
+    else:
+        values, valid = read_segments(opened, index.frame, layout, cache_bytes)
     frame = index.frame
     position = {label: i for i, label in enumerate(index.classes)}
     y = np.array([position[x] for x in frame["label"]], dtype=np.int64)
     step_y = None
     if info.spec.targets == "step":
-        from terrainlog.datasets.steps import read_step_labels
-
         step_y = read_step_labels(opened, frame, info.length, index.classes, y)
     return Dataset(
         info=info,
