@@ -23,6 +23,7 @@ from __future__ import annotations
 
 import hashlib
 import json
+import time
 import uuid
 from dataclasses import dataclass
 from pathlib import Path
@@ -51,6 +52,7 @@ CACHE_FORMAT = 1  # bump it whenever arrays.read_segments would cut or resample 
 SUFFIX = ".x"
 MAX_BYTES = 1 << 30  # X and valid together; a larger version is read from the columnar caches
 _ALIGN = 64
+TMP_AGE_S = 600  # a temporary file this old was left by a writer that died
 _CHUNK = 1 << 24
 
 Arrays = tuple[npt.NDArray[np.floating], npt.NDArray[np.bool_]]
@@ -165,6 +167,7 @@ def write_arrays(path: Path, derived_from: dict[str, Any], values: Any, valid: A
     tmp = path.with_name(f".{path.name}.{uuid.uuid4().hex[:8]}.tmp")
     try:
         path.parent.mkdir(parents=True, exist_ok=True)
+        _remove_abandoned(path)
         with tmp.open("wb") as out:
             out.write(head)
             for array in data:
@@ -172,6 +175,17 @@ def write_arrays(path: Path, derived_from: dict[str, Any], values: Any, valid: A
         tmp.rename(path)
     except OSError:
         tmp.unlink(missing_ok=True)
+
+
+def _remove_abandoned(path: Path) -> None:
+    """Remove the temporary files of writers of `path` that died (older than TMP_AGE_S)."""
+    now = time.time()
+    for tmp in path.parent.glob(f".{path.name}.*.tmp"):
+        try:
+            if now - tmp.stat().st_mtime > TMP_AGE_S:
+                tmp.unlink()
+        except OSError:
+            continue  # another process removed or renamed it
 
 
 def _read_header(f: BinaryIO) -> _Header | None:

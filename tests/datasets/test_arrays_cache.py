@@ -159,3 +159,20 @@ def test_a_file_of_other_segments_or_of_no_version_is_not_served(
     [(where, problem)] = _problems(root)
     assert where == stray and "no dataset version" in problem
     stray.unlink()
+
+
+def test_a_writer_that_died_leaves_nothing_for_long(root: Path, refs: dict[str, str]) -> None:
+    ref = refs["patches32"]
+    path = _path(root, ref)
+    abandoned = path.with_name(f".{path.name}.dead0001.tmp")
+    running = path.with_name(f".{path.name}.live0001.tmp")
+    for tmp in (abandoned, running):
+        tmp.write_bytes(b"half an arrays file")
+    old = abandoned.stat().st_mtime - 20 * 60
+    os.utime(abandoned, (old, old))
+    path.unlink()
+    load_dataset(root, ref)  # writes the file again
+    assert path.is_file() and not abandoned.exists()
+    assert running.exists()  # may be another load's, still being written
+    running.unlink()
+    assert _problems(root) == []
