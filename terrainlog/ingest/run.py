@@ -385,9 +385,13 @@ class _Committer:
             if o.status == "ingested" and o.log_id in mine and o.log_id not in committed:
                 o.status = "unchanged"
 
-    def close(self) -> None:
+    def close(self, *, quiet: bool = False) -> None:
+        """Wait for the batch in flight and stop the thread; `quiet`: its error unraised."""
         try:
             self.wait()
+        except Exception:
+            if not quiet:
+                raise
         finally:
             self._pool.shutdown(wait=True)
 
@@ -424,7 +428,9 @@ def ingest(
     than one local job the logs are read in worker processes started by a fork server, so a
     script calling this must guard its entry point with `if __name__ == "__main__":`. Tasks
     of an engine whose workers do not share this machine's files (Ray) send the staged files
-    back as bytes; this process alone stages and commits them.
+    back as bytes; this process alone stages and commits them. Logs are committed in batches
+    of COMMIT_EVERY, each in a thread beside the reading of the next ones; a batch that fails
+    stops the ingest with its error, and the batches before it stay committed.
     """
     engine = engine or LocalEngine(choose_jobs(logs, jobs))
     stats = stats or IngestStats()
@@ -474,8 +480,10 @@ def ingest(
                     stats.unpack_seconds += time.perf_counter() - started
             if pending:
                 committer.submit(pending[:])
-        finally:
-            committer.close()  # before the staging folder goes: a commit may be moving it
+        except BaseException:
+            committer.close(quiet=True)  # the error to see is this one, not a commit's
+            raise
+        committer.close()  # before the staging folder goes: a commit may be moving it
     order = {str(log.path) + log.name: i for i, log in enumerate(logs)}
     outcomes.sort(key=lambda o: order.get(o.path + o.name, 0))
     return outcomes
