@@ -1,12 +1,13 @@
 """A derived cache of each dataset version's arrays (X and valid), so a warm load reads one file.
 
-Loading a version from the columnar caches still opens every log's cache, checks it, and cuts
-and resamples each segment: about half a millisecond a file, however few samples it gives,
-and most of a patches load (0.3 m patches resampled to 64 samples). What a load makes of the
-arrays depends only on the objects the segments come from and on where they are cut: the
-objects' sha256 (and their size and modification time, as for the columnar cache), each
-segment's object, start and end index, and X's layout (rows, samples per segment, value
-type). This cache keeps X and valid as one file per version, beside its index cache:
+Loading a version from the columnar caches still opens and checks every log's cache (a
+quarter of a millisecond a file, however few samples it gives) and cuts and resamples each
+segment: most of a patches load (0.3 m patches resampled to 64 samples). What a load makes
+of the arrays depends only on the objects the segments come from and on where they are cut:
+the objects' sha256 (and their size and modification time, as for the columnar cache), each
+segment's object, start and end index, X's layout (rows, samples per segment, value type)
+and the version's resample mode. This cache keeps X and valid as one file per version,
+beside its index cache:
 
     <cache>/datasets/<key>.x     key: index_cache.cache_key (the version's identity and spec)
 
@@ -16,13 +17,13 @@ the size and sha256 of the bytes after it. A load computes what its arrays deriv
 the checked index and the objects' identities, and reads the file only when the header names
 exactly that and the file has the size it gives (cheap); `store verify` also checks the hash.
 A file that does not match is ignored and written again by that load. Written under a
-temporary name and renamed into place; arrays above MAX_BYTES are not cached.
-"""
+temporary name and renamed into place; arrays above MAX_BYTES are not cached."""
 
 from __future__ import annotations
 
 import hashlib
 import json
+import os
 import time
 import uuid
 from dataclasses import dataclass
@@ -54,12 +55,15 @@ MAX_BYTES = 1 << 30  # X and valid together; a larger version is read from the c
 _ALIGN = 64
 TMP_AGE_S = 600  # a temporary file this old was left by a writer that died
 _CHUNK = 1 << 24
+_HEADER_LIMIT = 1 << 26  # bytes of a header line (about 100 bytes an object)
 
 Arrays = tuple[npt.NDArray[np.floating], npt.NDArray[np.bool_]]
 
 
 @dataclass(frozen=True)
 class _Header:
+    """What the header line of an arrays file says."""
+
     derived_from: dict[str, Any]
     shape: tuple[int, int, int]  # X's (segments, rows, samples); valid is (segments, samples)
     dtype: str
@@ -129,7 +133,7 @@ def read_arrays(path: Path, derived_from: dict[str, Any]) -> Arrays | None:
             header = _read_header(f)
             if header is None or header.derived_from != derived_from:
                 return None
-            if path.stat().st_size != header.offset + header.data_bytes:
+            if os.fstat(f.fileno()).st_size != header.offset + header.data_bytes:
                 return None
             segments, _rows, samples = header.shape
             values = np.empty(header.shape, dtype=header.dtype)
@@ -189,7 +193,9 @@ def _remove_abandoned(path: Path) -> None:
 
 
 def _read_header(f: BinaryIO) -> _Header | None:
-    line = f.readline(1 << 20)
+    """The header of the file open as `f` (its position left after the line); None when it
+    does not read or its sizes do not fit its shape."""
+    line = f.readline(_HEADER_LIMIT)
     try:
         raw = json.loads(line)
         header = _Header(
@@ -216,7 +222,7 @@ def arrays_problems(store: Store, path: Path, cuts: pa.Table | None) -> list[str
             header = _read_header(f)
             if header is None:
                 return ["its header does not read"]
-            size = path.stat().st_size
+            size = os.fstat(f.fileno()).st_size
             if size != header.offset + header.data_bytes:
                 return [f"has {size} bytes, its header says {header.offset + header.data_bytes}"]
             f.seek(header.offset)
@@ -231,6 +237,8 @@ def arrays_problems(store: Store, path: Path, cuts: pa.Table | None) -> list[str
 
 
 def _stale(store: Store, derived_from: dict[str, Any], cuts: pa.Table | None) -> list[str]:
+    """Why arrays made from `derived_from` are no longer those of the store's objects or of
+    the version's index (`cuts`, where known); empty when they still are."""
     try:
         objects = [(str(o[0]), int(o[1]), int(o[2])) for o in derived_from["objects"]]
         layout = derived_from["layout"]
