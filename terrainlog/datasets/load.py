@@ -3,7 +3,8 @@
 The index is rebuilt from the logs, segments and labels tables read at the Delta versions the
 dataset recorded, and its sha256 must equal the recorded one; label events appended since do
 not change a version. A load keeps what it needs of the checked index in the version's index
-cache (index_cache.py), so later loads skip the rebuild.
+cache (index_cache.py), so later loads skip the rebuild, and its arrays in the version's
+arrays cache (arrays_cache.py), so later loads read one file instead of cutting the logs.
 """
 
 from __future__ import annotations
