@@ -66,13 +66,12 @@ def _check(config: Any) -> None:
 
 
 @dataclass(frozen=True)
-class PuppyLRConfig:
-    """puppy-lr: per-step terrain from the exponential low-pass of the inputs and a
-    linear-regression readout (Puppy II, seed 004)."""
+class _PuppyConfig:
+    """The parameters every puppy pipeline shares: the inputs' low-pass and PCA, the
+    washout, the CMA-ES search (generations, inner folds, log, processes) and the seed."""
 
     leak_rate: float = param(0.1, _LEAK)
     pca_rate: float = param(1.0, _PCA)
-    ridge: float = param(1e-6, _RIDGE)
     washout: int = param(25, _WASHOUT)
     cma_generations: int = param(0, _CMA)
     inner_folds: int = param(3, _INNER)
@@ -85,89 +84,53 @@ class PuppyLRConfig:
 
 
 @dataclass(frozen=True)
-class PuppyELMConfig:
+class PuppyLRConfig(_PuppyConfig):
+    """puppy-lr: per-step terrain from the exponential low-pass of the inputs and a
+    linear-regression readout (Puppy II, seed 004)."""
+
+    ridge: float = param(1e-6, _RIDGE)
+
+
+@dataclass(frozen=True)
+class PuppyELMConfig(_PuppyConfig):
     """puppy-elm: per-step terrain from a leaky ELM (fixed weights in {-1, 0, 1}, tanh
     nodes) and a ridge readout (Puppy II, seed 004)."""
 
     n_nodes: int = param(100, _NODES)
     input_scaling: float = param(0.5, _SCALING)
-    leak_rate: float = param(0.1, _LEAK)
-    pca_rate: float = param(1.0, _PCA)
     ridge: float = param(1e-6, _RIDGE)
-    washout: int = param(25, _WASHOUT)
-    cma_generations: int = param(0, _CMA)
-    inner_folds: int = param(3, _INNER)
-    search_log: str = param("", _LOG)
-    n_jobs: int = param(1, _JOBS)
-    random_state: int = param(0, _SEED)
-
-    def __post_init__(self) -> None:
-        _check(self)
 
 
 @dataclass(frozen=True)
-class PuppyRCConfig:
+class PuppyRCConfig(_PuppyConfig):
     """puppy-rc: per-step terrain from a leaky echo state network (standard normal
     reservoir scaled to a spectral radius) and a ridge readout (Puppy II, seed 004)."""
 
     n_nodes: int = param(100, _NODES)
     spectral_radius: float = param(0.9, _RADIUS)
     input_scaling: float = param(0.5, _SCALING)
-    leak_rate: float = param(0.1, _LEAK)
-    pca_rate: float = param(1.0, _PCA)
     ridge: float = param(1e-6, _RIDGE)
-    washout: int = param(25, _WASHOUT)
-    cma_generations: int = param(0, _CMA)
-    inner_folds: int = param(3, _INNER)
-    search_log: str = param("", _LOG)
-    n_jobs: int = param(1, _JOBS)
-    random_state: int = param(0, _SEED)
-
-    def __post_init__(self) -> None:
-        _check(self)
 
 
 @dataclass(frozen=True)
-class PuppyRCSFAConfig:
+class PuppyRCSFAConfig(_PuppyConfig):
     """puppy-rc-sfa: unsupervised terrain cells (leaky reservoir, slow feature analysis,
     FastICA) read out per step by histograms and Bayes' rule (Puppy II, seed 004)."""
 
     n_nodes: int = param(100, _NODES)
     spectral_radius: float = param(0.9, _RADIUS)
     input_scaling: float = param(0.5, _SCALING)
-    leak_rate: float = param(0.1, _LEAK)
-    pca_rate: float = param(1.0, _PCA)
     n_slow: int = param(8, _SLOW)
     n_bins: int = param(10, _BINS)
-    washout: int = param(25, _WASHOUT)
-    cma_generations: int = param(0, _CMA)
-    inner_folds: int = param(3, _INNER)
-    search_log: str = param("", _LOG)
-    n_jobs: int = param(1, _JOBS)
-    random_state: int = param(0, _SEED)
-
-    def __post_init__(self) -> None:
-        _check(self)
 
 
 @dataclass(frozen=True)
-class PuppySFA2Config:
+class PuppySFA2Config(_PuppyConfig):
     """puppy-sfa2: the SFA2 baseline: low-passed inputs expanded quadratically, slow
     feature analysis, FastICA terrain cells, histogram and Bayes readout (seed 004)."""
 
-    leak_rate: float = param(0.1, _LEAK)
-    pca_rate: float = param(1.0, _PCA)
     n_slow: int = param(8, _SLOW)
     n_bins: int = param(10, _BINS)
-    washout: int = param(25, _WASHOUT)
-    cma_generations: int = param(0, _CMA)
-    inner_folds: int = param(3, _INNER)
-    search_log: str = param("", _LOG)
-    n_jobs: int = param(1, _JOBS)
-    random_state: int = param(0, _SEED)
-
-    def __post_init__(self) -> None:
-        _check(self)
 
 
 def _factory(name: str) -> Callable[[Any, tuple[str, ...]], SegmentClassifier]:

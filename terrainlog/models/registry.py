@@ -57,6 +57,7 @@ __all__ = [
     "SailRConfig",
     "SherpaTTConfig",
     "SpectralCNNConfig",
+    "config_fields",
     "describe_pipeline",
     "describe_pipelines",
     "make_config",
@@ -253,7 +254,39 @@ _FEATURE_VARIANTS = ("raw", "all", "control")
 
 
 @dataclass(frozen=True)
-class SailRCNNConfig:
+class _NetworkConfig:
+    """The parameters every torch pipeline shares: learning rate, batch, device and seed."""
+
+    lr: float = param(1e-3, "AdamW's learning rate")
+    batch_size: int = param(64, "segments per mini-batch")
+    device: str = param("auto", _DEVICE_DOC)
+    random_state: int = param(0, _SEED_DOC)
+
+    def __post_init__(self) -> None:
+        if self.device not in {"auto", "cpu", "cuda"}:
+            raise ParamError(f"device must be auto, cpu or cuda, got {self.device!r}")
+        _positive(self, "lr", "batch_size")
+
+
+@dataclass(frozen=True)
+class _EarlyStoppingConfig(_NetworkConfig):
+    """The supervised torch pipelines' training: dropout and early stopping on an inner
+    split of whole runs."""
+
+    dropout: float = param(0.5, "dropout on the learned features")
+    max_epochs: int = param(60, "epochs at most")
+    patience: int = param(10, "epochs without a lower validation loss before stopping")
+    val_fraction: float = param(0.2, "share of the segments (whole runs) for early stopping")
+
+    def __post_init__(self) -> None:
+        super().__post_init__()
+        _positive(self, "max_epochs", "patience", "val_fraction")
+        if not 0 <= self.dropout < 1 or not self.val_fraction < 1:
+            raise ParamError("dropout must be in [0, 1) and val_fraction in (0, 1)")
+
+
+@dataclass(frozen=True)
+class SailRCNNConfig(_EarlyStoppingConfig):
     """sailr-cnn: SAIL-R's 1D CNN (torch) on steps resampled to 69 samples; terrain and
     taxonomy-class heads; early stopping on an inner split grouped by run."""
 
@@ -264,30 +297,22 @@ class SailRCNNConfig:
     length: int = param(69, "samples each step is resampled to")
     width: int = param(24, "channels of the four conv layers")
     hidden: int = param(64, "units of the first fully connected layer")
-    dropout: float = param(0.5, "dropout on the learned features")
     lr: float = param(1e-4, "Adam's learning rate")
     batch_size: int = param(32, "segments per mini-batch")
     max_epochs: int = param(200, "epochs at most")
     patience: int = param(20, "epochs without a lower validation loss before stopping")
-    val_fraction: float = param(0.2, "share of the segments (whole runs) for early stopping")
     rate_hz: float = param(100.0, _RATE_DOC + "; for the hand features")
     drive_joint: str = param("", "suffix naming foot f's motor: joints/<f><drive_joint>")
-    device: str = param("auto", _DEVICE_DOC)
-    random_state: int = param(0, _SEED_DOC)
 
     def __post_init__(self) -> None:
+        super().__post_init__()
         if self.features not in _FEATURE_VARIANTS:
             raise ParamError(
                 f"features must be one of {', '.join(_FEATURE_VARIANTS)}, got {self.features!r}"
             )
-        if self.device not in {"auto", "cpu", "cuda"}:
-            raise ParamError(f"device must be auto, cpu or cuda, got {self.device!r}")
-        _positive(self, "length", "width", "hidden", "lr", "batch_size", "max_epochs")
-        _positive(self, "patience", "val_fraction", "rate_hz")
+        _positive(self, "length", "width", "hidden", "rate_hz")
         if self.length < 16:
             raise ParamError(f"length must be at least 16 (four max-pools), got {self.length}")
-        if not 0 <= self.dropout < 1 or not self.val_fraction < 1:
-            raise ParamError("dropout must be in [0, 1) and val_fraction in (0, 1)")
 
 
 @dataclass(frozen=True)
@@ -307,72 +332,48 @@ class SailRCNNControlConfig(SailRCNNConfig):
 
 
 @dataclass(frozen=True)
-class ResNetConfig:
+class ResNetConfig(_EarlyStoppingConfig):
     """resnet1d: a small 1D ResNet ensemble (torch) with augmentation; early stopping on
     an inner split grouped by run."""
 
     width: int = param(32, "channels of the first block (then twice that)")
     dropout: float = param(0.2, "dropout before the head")
-    lr: float = param(1e-3, "AdamW's learning rate")
     weight_decay: float = param(1e-4, "AdamW's weight decay")
-    batch_size: int = param(64, "segments per mini-batch")
-    max_epochs: int = param(60, "epochs at most")
-    patience: int = param(10, "epochs without a lower validation loss before stopping")
-    val_fraction: float = param(0.2, "share of the segments (whole runs) for early stopping")
     n_models: int = param(1, "networks (own seed and inner split) whose softmax is averaged")
     downsample: int = param(1, "average each window over blocks of this many samples first")
     shift: float = param(0.1, "random circular time shift, up to this share of a window")
     scale: float = param(0.1, "random amplitude factor within 1 +- this")
     jitter: float = param(0.05, "Gaussian jitter in standard deviations of a channel")
-    device: str = param("auto", _DEVICE_DOC)
-    random_state: int = param(0, _SEED_DOC)
 
     def __post_init__(self) -> None:
-        if self.device not in {"auto", "cpu", "cuda"}:
-            raise ParamError(f"device must be auto, cpu or cuda, got {self.device!r}")
-        _positive(self, "width", "lr", "batch_size", "max_epochs", "patience", "n_models")
-        _positive(self, "downsample")
-        _positive(self, "val_fraction")
-        if not 0 <= self.dropout < 1 or not self.val_fraction < 1:
-            raise ParamError("dropout must be in [0, 1) and val_fraction in (0, 1)")
+        super().__post_init__()
+        _positive(self, "width", "n_models", "downsample")
         if not 0 <= self.shift < 1 or self.scale < 0 or self.jitter < 0 or self.weight_decay < 0:
             raise ParamError("shift must be in [0, 1); scale, jitter, weight_decay not negative")
 
 
 @dataclass(frozen=True)
-class SpectralCNNConfig:
+class SpectralCNNConfig(_EarlyStoppingConfig):
     """spectral-cnn: an ensemble of small conv nets (torch) over the windows' log spectra,
     with channel means and spreads; augmentation; early stopping on inner run splits."""
 
     bin_pool: int = param(1, "spectrum bins averaged into one")
     width: int = param(24, "channels of the four conv layers")
     hidden: int = param(64, "units of the first fully connected layer")
-    dropout: float = param(0.5, "dropout on the learned features")
-    lr: float = param(1e-3, "AdamW's learning rate")
     weight_decay: float = param(1e-4, "AdamW's weight decay")
-    batch_size: int = param(64, "segments per mini-batch")
-    max_epochs: int = param(60, "epochs at most")
-    patience: int = param(10, "epochs without a lower validation loss before stopping")
-    val_fraction: float = param(0.2, "share of the segments (whole runs) for early stopping")
     n_models: int = param(5, "networks (own seed and inner split) whose softmax is averaged")
     gain: float = param(0.2, "random gain per channel on the log spectra, within +- this")
     jitter: float = param(0.1, "Gaussian jitter on the standardised log spectra")
-    device: str = param("auto", _DEVICE_DOC)
-    random_state: int = param(0, _SEED_DOC)
 
     def __post_init__(self) -> None:
-        if self.device not in {"auto", "cpu", "cuda"}:
-            raise ParamError(f"device must be auto, cpu or cuda, got {self.device!r}")
-        _positive(self, "bin_pool", "width", "hidden", "lr", "batch_size", "max_epochs")
-        _positive(self, "patience", "val_fraction", "n_models")
-        if not 0 <= self.dropout < 1 or not self.val_fraction < 1:
-            raise ParamError("dropout must be in [0, 1) and val_fraction in (0, 1)")
+        super().__post_init__()
+        _positive(self, "bin_pool", "width", "hidden", "n_models")
         if self.weight_decay < 0 or self.gain < 0 or self.jitter < 0:
             raise ParamError("weight_decay, gain and jitter must not be negative")
 
 
 @dataclass(frozen=True)
-class RocketSpectralConfig:
+class RocketSpectralConfig(_EarlyStoppingConfig):
     """rocket-spectral: MiniRocket + ridge and one spectral-cnn network (torch), fitted on
     the inner training runs and fused by a weight chosen on held-out runs."""
 
@@ -381,26 +382,15 @@ class RocketSpectralConfig:
     bin_pool: int = param(2, "spectrum bins averaged into one")
     width: int = param(24, "channels of the four conv layers")
     hidden: int = param(64, "units of the first fully connected layer")
-    dropout: float = param(0.5, "dropout on the learned features")
-    lr: float = param(1e-3, "AdamW's learning rate")
     weight_decay: float = param(1e-4, "AdamW's weight decay")
-    batch_size: int = param(64, "segments per mini-batch")
-    max_epochs: int = param(60, "epochs at most")
-    patience: int = param(10, "epochs without a lower validation loss before stopping")
     val_fraction: float = param(0.2, "share of the segments (whole runs) held out for the fusion")
     refit: bool = param(True, "fit both parts again on every training run after the fusion")
     gain: float = param(0.2, "random gain per channel on the log spectra, within +- this")
     jitter: float = param(0.1, "Gaussian jitter on the standardised log spectra")
-    device: str = param("auto", _DEVICE_DOC)
-    random_state: int = param(0, _SEED_DOC)
 
     def __post_init__(self) -> None:
-        if self.device not in {"auto", "cpu", "cuda"}:
-            raise ParamError(f"device must be auto, cpu or cuda, got {self.device!r}")
+        super().__post_init__()
         _positive(self, "n_kernels", "max_dilations_per_kernel", "bin_pool", "width", "hidden")
-        _positive(self, "lr", "batch_size", "max_epochs", "patience", "val_fraction")
-        if not 0 <= self.dropout < 1 or not self.val_fraction < 1:
-            raise ParamError("dropout must be in [0, 1) and val_fraction in (0, 1)")
         if self.weight_decay < 0 or self.gain < 0 or self.jitter < 0:
             raise ParamError("weight_decay, gain and jitter must not be negative")
 
@@ -412,7 +402,7 @@ _REDUCER_DOC = "reduction before the GMM and KNN: nca (the seed), pca or lda"
 
 
 @dataclass(frozen=True)
-class ContrastiveConfig:
+class ContrastiveConfig(_NetworkConfig):
     """contrastive-attributes: seed 000's extractor (torch): a TS2Vec-style encoder trained
     without labels (hierarchical contrastive + SSIM loss), NCA, a GMM of terrain
     attributes, KNN."""
@@ -432,18 +422,15 @@ class ContrastiveConfig:
     n_init: int = param(5, "GMM initialisations (at least 5)")
     n_neighbors: int = param(5, "neighbours of the KNN classifier")
     max_fit_samples: int = param(2000, "segments NCA, PCA or LDA is fitted on at most")
-    device: str = param("auto", _DEVICE_DOC)
-    random_state: int = param(0, _SEED_DOC)
 
     def __post_init__(self) -> None:
+        super().__post_init__()
         if self.encoder not in _ENCODERS:
             raise ParamError(f"encoder must be one of {', '.join(_ENCODERS)}, got {self.encoder!r}")
         if self.reducer not in _REDUCERS:
             raise ParamError(f"reducer must be one of {', '.join(_REDUCERS)}, got {self.reducer!r}")
-        if self.device not in {"auto", "cpu", "cuda"}:
-            raise ParamError(f"device must be auto, cpu or cuda, got {self.device!r}")
-        _positive(self, "length", "hidden", "output_dims", "depth", "n_iters", "batch_size")
-        _positive(self, "lr", "n_dims", "n_neighbors", "max_fit_samples")
+        _positive(self, "length", "hidden", "output_dims", "depth", "n_iters")
+        _positive(self, "n_dims", "n_neighbors", "max_fit_samples")
         if self.n_init < 5:
             raise ParamError(f"n_init must be at least 5, got {self.n_init}")
         if self.n_components < 0 or self.ssim_weight < 0:
@@ -626,11 +613,25 @@ def _hints(config: type) -> dict[str, Any]:
     return typing.get_type_hints(config)
 
 
+def config_fields(config: type) -> list[dataclasses.Field[Any]]:
+    """A config's fields in the order help texts show them: the pipeline's own parameters
+    first, then those of its bases (shared through `_NetworkConfig` or the puppy configs'
+    base), so the shared training parameters and the seed come last; a field stays with
+    the class that introduced it, wherever a subclass gives it another default."""
+    mro = config.__mro__
+
+    def introduced_by(name: str) -> int:
+        return max(i for i, cls in enumerate(mro) if name in vars(cls).get("__annotations__", {}))
+
+    fields = dataclasses.fields(config)
+    return sorted(fields, key=lambda f: introduced_by(f.name))  # stable: declaration order
+
+
 def pipeline_params(name: str) -> dict[str, tuple[str, Any]]:
     """{parameter: (type, default)} of pipeline `name`, for help texts."""
     config = _spec(name).config
     hints = _hints(config)
-    return {f.name: (_type_name(hints[f.name]), f.default) for f in dataclasses.fields(config)}
+    return {f.name: (_type_name(hints[f.name]), f.default) for f in config_fields(config)}
 
 
 def _type_name(hint: Any) -> str:
@@ -759,7 +760,7 @@ def describe_pipeline(name: str) -> PipelineInfo:
     hints = _hints(spec.config)
     params = tuple(
         ParamInfo(f.name, _type_name(hints[f.name]), f.default, str(f.metadata.get("doc", "")))
-        for f in dataclasses.fields(spec.config)
+        for f in config_fields(spec.config)
     )
     return PipelineInfo(
         name=name,

@@ -10,6 +10,7 @@ import pytest
 
 from terrainlog.models.registry import (
     PIPELINES,
+    config_fields,
     describe_pipeline,
     describe_pipelines,
     make_config,
@@ -27,7 +28,11 @@ def test_every_pipeline_is_described_in_registry_order() -> None:
 def test_parameters_are_the_config_fields(name: str) -> None:
     info = describe_pipeline(name)
     fields = dataclasses.fields(PIPELINES[name].config)
-    assert [p.name for p in info.params] == [f.name for f in fields]
+    names = [p.name for p in info.params]
+    assert names == [f.name for f in config_fields(PIPELINES[name].config)]
+    assert sorted(names) == sorted(f.name for f in fields)  # each once, in help order
+    if "random_state" in names:  # shared parameters come after the pipeline's own
+        assert names[-1] == "random_state"
     defaults = make_config(name)
     for param in info.params:
         assert param.default == getattr(defaults, param.name)

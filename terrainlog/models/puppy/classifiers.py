@@ -32,6 +32,7 @@ final fit (`terrainlog.models.puppy.tuning`).
 from __future__ import annotations
 
 from collections.abc import Iterator
+from dataclasses import dataclass, field
 from typing import Any
 
 import numpy as np
@@ -73,26 +74,26 @@ _BATCH_BYTES = 128 << 20  # states of a batch: long runs go several at a time
 _ICA_STEPS = 20_000
 
 
-def _common_params(self: Any, channel_names: tuple[str, ...], kw: dict[str, Any]) -> None:
-    self.channel_names = channel_names
-    for key, value in kw.items():
-        setattr(self, key, value)
-
-
+@dataclass(eq=False, repr=False, kw_only=True)
 class StepClassifier(SegmentClassifier):
-    """Base of the per-step classifiers: inputs, expansion, masks, batching, tuning."""
+    """Base of the per-step classifiers: inputs, expansion, masks, batching, tuning.
+
+    A dataclass (as each pipeline below it: `eq=False, repr=False`, identity hashing and
+    scikit-learn's repr kept), so that the parameters every pipeline shares are written
+    once here and each pipeline's generated `__init__` takes exactly its parameters, which
+    scikit-learn's `get_params` reads."""
 
     per_step = True  # jobs pass step labels and score steps
 
-    channel_names: tuple[str, ...]
-    leak_rate: float
-    pca_rate: float
-    washout: int
-    cma_generations: int
-    inner_folds: int
-    search_log: str
-    n_jobs: int
-    random_state: Any
+    channel_names: tuple[str, ...] = field(default=(), kw_only=False)
+    leak_rate: float = 0.1
+    pca_rate: float = 1.0
+    washout: int = 25
+    cma_generations: int = 0
+    inner_folds: int = 3
+    search_log: str = ""
+    n_jobs: int = 1
+    random_state: Any = 0
 
     # --- what subclasses define ---------------------------------------------------------
     def _init_weights(self, rng: np.random.RandomState, dims: int) -> None:
@@ -284,10 +285,11 @@ def _step_targets(
     return steps, valid
 
 
+@dataclass(eq=False, repr=False, kw_only=True)
 class _SupervisedStepClassifier(StepClassifier):
     """A ridge readout of the states on +1/-1 targets per terrain."""
 
-    ridge: float
+    ridge: float = 1e-6
 
     def tunable(self) -> dict[str, tuple[float, float, bool]]:
         return {**super().tunable(), "ridge": (1e-8, 1.0, True)}
@@ -338,53 +340,16 @@ class _SupervisedStepClassifier(StepClassifier):
 class PuppyLRClassifier(_SupervisedStepClassifier):
     """puppy-lr: the exponential low-pass of the inputs with a linear-regression readout."""
 
-    def __init__(
-        self,
-        channel_names: tuple[str, ...] = (),
-        *,
-        leak_rate: float = 0.1,
-        pca_rate: float = 1.0,
-        ridge: float = 1e-6,
-        washout: int = 25,
-        cma_generations: int = 0,
-        inner_folds: int = 3,
-        search_log: str = "",
-        n_jobs: int = 1,
-        random_state: Any = 0,
-    ) -> None:
-        _common_params(self, channel_names, {k: v for k, v in locals().items() if _own(k)})
-
     def _expand(self, u: F64) -> F64:
         return leaky(u, self.leak_rate)
 
 
-def _own(key: str) -> bool:
-    return key not in {"self", "channel_names", "__class__"}
-
-
+@dataclass(eq=False, repr=False, kw_only=True)
 class PuppyELMClassifier(_SupervisedStepClassifier):
     """puppy-elm: a leaky ELM (fixed input weights in {-1, 0, 1}, tanh) and a ridge readout."""
 
-    def __init__(
-        self,
-        channel_names: tuple[str, ...] = (),
-        *,
-        n_nodes: int = 100,
-        input_scaling: float = 0.5,
-        leak_rate: float = 0.1,
-        pca_rate: float = 1.0,
-        ridge: float = 1e-6,
-        washout: int = 25,
-        cma_generations: int = 0,
-        inner_folds: int = 3,
-        search_log: str = "",
-        n_jobs: int = 1,
-        random_state: Any = 0,
-    ) -> None:
-        _common_params(self, channel_names, {k: v for k, v in locals().items() if _own(k)})
-
-    n_nodes: int
-    input_scaling: float
+    n_nodes: int = 100
+    input_scaling: float = 0.5
 
     def tunable(self) -> dict[str, tuple[float, float, bool]]:
         return {
@@ -408,30 +373,12 @@ class PuppyELMClassifier(_SupervisedStepClassifier):
         return elm_states(u, self.w_in_, self.leak_rate)
 
 
+@dataclass(eq=False, repr=False, kw_only=True)
 class PuppyRCClassifier(PuppyELMClassifier):
     """puppy-rc: a leaky ESN (standard normal reservoir scaled to a spectral radius) and a
     ridge readout."""
 
-    def __init__(
-        self,
-        channel_names: tuple[str, ...] = (),
-        *,
-        n_nodes: int = 100,
-        spectral_radius: float = 0.9,
-        input_scaling: float = 0.5,
-        leak_rate: float = 0.1,
-        pca_rate: float = 1.0,
-        ridge: float = 1e-6,
-        washout: int = 25,
-        cma_generations: int = 0,
-        inner_folds: int = 3,
-        search_log: str = "",
-        n_jobs: int = 1,
-        random_state: Any = 0,
-    ) -> None:
-        _common_params(self, channel_names, {k: v for k, v in locals().items() if _own(k)})
-
-    spectral_radius: float
+    spectral_radius: float = 0.9
 
     def tunable(self) -> dict[str, tuple[float, float, bool]]:
         return {**super().tunable(), "spectral_radius": (0.1, 1.5, False)}
@@ -449,11 +396,12 @@ class PuppyRCClassifier(PuppyELMClassifier):
         return reservoir_states(u, self.w_in_, self.w_res_, self.leak_rate)
 
 
+@dataclass(eq=False, repr=False, kw_only=True)
 class _SlowStepClassifier(StepClassifier):
     """SFA then FastICA terrain cells, read out by per-cell histograms and Bayes' rule."""
 
-    n_slow: int
-    n_bins: int
+    n_slow: int = 8
+    n_bins: int = 10
 
     def _check_params(self) -> None:
         super()._check_params()
@@ -533,33 +481,14 @@ class _SlowStepClassifier(StepClassifier):
         return self._segment_scores(*self._raw_scores(X))
 
 
+@dataclass(eq=False, repr=False, kw_only=True)
 class PuppyRCSFAClassifier(_SlowStepClassifier):
     """puppy-rc-sfa: a leaky ESN, slow feature analysis and FastICA terrain cells, read out
     by histograms and Bayes' rule."""
 
-    def __init__(
-        self,
-        channel_names: tuple[str, ...] = (),
-        *,
-        n_nodes: int = 100,
-        spectral_radius: float = 0.9,
-        input_scaling: float = 0.5,
-        leak_rate: float = 0.1,
-        pca_rate: float = 1.0,
-        n_slow: int = 8,
-        n_bins: int = 10,
-        washout: int = 25,
-        cma_generations: int = 0,
-        inner_folds: int = 3,
-        search_log: str = "",
-        n_jobs: int = 1,
-        random_state: Any = 0,
-    ) -> None:
-        _common_params(self, channel_names, {k: v for k, v in locals().items() if _own(k)})
-
-    n_nodes: int
-    spectral_radius: float
-    input_scaling: float
+    n_nodes: int = 100
+    spectral_radius: float = 0.9
+    input_scaling: float = 0.5
 
     def tunable(self) -> dict[str, tuple[float, float, bool]]:
         return {
@@ -588,23 +517,6 @@ class PuppyRCSFAClassifier(_SlowStepClassifier):
 class PuppySFA2Classifier(_SlowStepClassifier):
     """puppy-sfa2: the low-passed inputs expanded quadratically, slow feature analysis and
     FastICA terrain cells, read out by histograms and Bayes' rule (the seed's baseline)."""
-
-    def __init__(
-        self,
-        channel_names: tuple[str, ...] = (),
-        *,
-        leak_rate: float = 0.1,
-        pca_rate: float = 1.0,
-        n_slow: int = 8,
-        n_bins: int = 10,
-        washout: int = 25,
-        cma_generations: int = 0,
-        inner_folds: int = 3,
-        search_log: str = "",
-        n_jobs: int = 1,
-        random_state: Any = 0,
-    ) -> None:
-        _common_params(self, channel_names, {k: v for k, v in locals().items() if _own(k)})
 
     def _state_width(self, dims: int) -> int:
         return dims + dims * (dims - 1) // 2
