@@ -20,10 +20,9 @@ from terrainlog.ingest.series import RawSeries, SeriesBuilder
 from terrainlog.profiles import CsvFileSpec, Profile
 from terrainlog.profiles.model import TIME_UNITS
 
-__all__ = ["BLOCK_BYTES", "WHOLE_FILE_BYTES", "FileRead", "NotFast", "read_blocks"]
+__all__ = ["BLOCK_BYTES", "FileRead", "NotFast", "read_blocks"]
 
 BLOCK_BYTES = 1 << 20  # bytes of CSV text per block: with 4 MB, read-ahead held ~150 MB
-WHOLE_FILE_BYTES = 8 << 20  # files up to this size are parsed at once, on pyarrow's threads
 SPILL_AFTER = 8 << 20  # bytes of values held before a series spills to its file
 NULLS = ["", "nan", "NaN"]  # as the pandas path reads them (keep_default_na=False)
 INT64_NS = 2.0**63
@@ -106,21 +105,22 @@ def _f64(column: pa.Array) -> F64:
 
 
 def _batches(path: Path, types: dict[str, pa.DataType]) -> Iterator[pa.RecordBatch]:
-    """The wanted columns of a CSV file, a block at a time. A small file is parsed whole,
-    which spreads its blocks over pyarrow's threads (the streaming reader parses one block
-    at a time): its table is at most a few MB. A larger one is streamed."""
-    read_options = pacsv.ReadOptions(block_size=BLOCK_BYTES, use_threads=True)
-    convert_options = pacsv.ConvertOptions(
-        column_types=types,
-        include_columns=list(types),
-        null_values=NULLS,
-        strings_can_be_null=True,
+    """The wanted columns of a CSV file, a block at a time. Streamed whatever the file's
+    size: parsing a small file whole (`read_csv`) spreads it over pyarrow's threads and
+    saved a third of the parse on BorealTC, but its threads' buffers stayed, about 5 MB on
+    the peak of a one-run ingest."""
+    return iter(
+        pacsv.open_csv(
+            path,
+            read_options=pacsv.ReadOptions(block_size=BLOCK_BYTES, use_threads=True),
+            convert_options=pacsv.ConvertOptions(
+                column_types=types,
+                include_columns=list(types),
+                null_values=NULLS,
+                strings_can_be_null=True,
+            ),
+        )
     )
-    if path.stat().st_size <= WHOLE_FILE_BYTES:
-        table = pacsv.read_csv(path, read_options=read_options, convert_options=convert_options)
-        yield from table.to_batches()
-    else:
-        yield from pacsv.open_csv(path, read_options=read_options, convert_options=convert_options)
 
 
 def _time_block(column: pa.Array, spec: CsvFileSpec) -> I64:
