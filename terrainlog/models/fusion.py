@@ -19,6 +19,7 @@ on the inner training part (one Cholesky solve per penalty), the winner is refit
 
 from __future__ import annotations
 
+from dataclasses import dataclass, field
 from itertools import combinations
 from typing import Any
 
@@ -39,31 +40,35 @@ from terrainlog.features.segments import F64
 from terrainlog.models.base import SegmentClassifier
 from terrainlog.models.rocket import MIN_SAMPLES
 
-__all__ = ["ALPHAS", "BLOCKS", "FusionModel", "RocketFusionClassifier", "blocks_problem"]
+__all__ = [
+    "ALPHAS",
+    "BLOCKS",
+    "FusionModel",
+    "FusionParams",
+    "RocketFusionClassifier",
+    "blocks_problem",
+]
 
 BLOCKS = ("rocket", "diff", "haptic", "moments")
 ALPHAS = tuple(float(a) for a in np.logspace(-3, 2, 6))
 
 
-class FusionModel(BaseEstimator):  # type: ignore[misc]
-    """The fitted parts: the two MiniRockets, block scaling, the chosen ridge."""
+@dataclass(eq=False, repr=False, kw_only=True)
+class FusionParams:
+    """The parameters of rocket-fusion, which its classifier hands to the model it fits
+    (dataclass fields, so each class's generated `__init__` is what `get_params` reads)."""
 
-    def __init__(
-        self,
-        *,
-        rate_hz: float = 100.0,
-        n_kernels: int = 10_000,
-        blocks: str = "auto",
-        inner_folds: int = 3,
-        n_jobs: int = 1,
-        random_state: Any = 0,
-    ) -> None:
-        self.rate_hz = rate_hz
-        self.n_kernels = n_kernels
-        self.blocks = blocks
-        self.inner_folds = inner_folds
-        self.n_jobs = n_jobs
-        self.random_state = random_state
+    rate_hz: float = 100.0
+    n_kernels: int = 10_000
+    blocks: str = "auto"
+    inner_folds: int = 3
+    n_jobs: int = 1
+    random_state: Any = 0
+
+
+@dataclass(eq=False, repr=False, kw_only=True)
+class FusionModel(BaseEstimator, FusionParams):  # type: ignore[misc]
+    """The fitted parts: the two MiniRockets, block scaling, the chosen ridge."""
 
     def fit(self, segments: F64, codes: npt.NDArray[np.intp], groups: Any = None) -> FusionModel:
         from aeon.transformations.collection.convolution_based import (  # type: ignore[import-untyped,unused-ignore]
@@ -188,7 +193,8 @@ def blocks_problem(blocks: str) -> str | None:
     return f"blocks must be auto or rocket joined by + with diff, haptic, moments; got {blocks!r}"
 
 
-class RocketFusionClassifier(SegmentClassifier):
+@dataclass(eq=False, repr=False, kw_only=True)
+class RocketFusionClassifier(SegmentClassifier, FusionParams):
     """rocket-fusion: MiniRocket of the segments and of their differences, haptic and moment
     features; blocks and ridge penalty chosen on inner folds of the training runs.
 
@@ -196,24 +202,7 @@ class RocketFusionClassifier(SegmentClassifier):
     mean inner macro-F1}).
     """
 
-    def __init__(
-        self,
-        channel_names: tuple[str, ...] = (),
-        *,
-        rate_hz: float = 100.0,
-        n_kernels: int = 10_000,
-        blocks: str = "auto",
-        inner_folds: int = 3,
-        n_jobs: int = 1,
-        random_state: Any = 0,
-    ) -> None:
-        self.channel_names = channel_names
-        self.rate_hz = rate_hz
-        self.n_kernels = n_kernels
-        self.blocks = blocks
-        self.inner_folds = inner_folds
-        self.n_jobs = n_jobs
-        self.random_state = random_state
+    channel_names: tuple[str, ...] = field(default=(), kw_only=False)
 
     def _methods(self) -> frozenset[str]:
         return frozenset({"decision_function"})

@@ -156,6 +156,34 @@ class SailRCNNModel(NetworkModel):
         self.extra_json["curves"] = [curves.as_json()]
 
 
+def _fit_ensemble(
+    model: NetworkModel, inputs: tuple[F32, F32], targets: Targets, groups: Any, augment: Any
+) -> None:
+    """Train `n_models` networks of `model.net_config` (AdamW, early stopping on an inner
+    split of whole runs), each with its own seed and split; their curves into extra_json."""
+    s, (x, extra) = model.settings, inputs
+    device = pick_device(str(s["device"]))
+    settings = TrainSettings(
+        lr=float(s["lr"]),
+        weight_decay=float(s["weight_decay"]),
+        batch_size=int(s["batch_size"]),
+        max_epochs=int(s["max_epochs"]),
+        patience=int(s["patience"]),
+    )
+    model.nets, curves = [], []
+    for member in range(int(s["n_models"])):
+        seed = int(s["random_state"]) + 1000 * member
+        train_rows, val_rows = inner_split(targets["terrain"], groups, s["val_fraction"], seed)
+        with seeded(seed):
+            net = model.build_net(model.net_config).to(device)
+            train = _batch(x, extra, targets, train_rows, device)
+            val = _batch(x, extra, targets, val_rows, device)
+            trained = train_network(net, train, val, settings, seed=seed, augment=augment)
+            curves.append(trained.as_json())
+        model.nets.append(net.cpu())
+    model.extra_json["curves"] = curves
+
+
 def _augment(shift: float, scale: float, jitter: float) -> Any:
     def augment(x: torch.Tensor, generator: torch.Generator) -> torch.Tensor:
         n, _c, t = x.shape
@@ -206,27 +234,8 @@ class ResNetModel(NetworkModel):
             "width": int(s["width"]),
             "dropout": float(s["dropout"]),
         }
-        device = pick_device(str(s["device"]))
-        settings = TrainSettings(
-            lr=float(s["lr"]),
-            weight_decay=float(s["weight_decay"]),
-            batch_size=int(s["batch_size"]),
-            max_epochs=int(s["max_epochs"]),
-            patience=int(s["patience"]),
-        )
         augment = _augment(float(s["shift"]), float(s["scale"]), float(s["jitter"]))
-        self.nets, curves = [], []
-        for member in range(int(s["n_models"])):
-            seed = int(s["random_state"]) + 1000 * member
-            train_rows, val_rows = inner_split(targets["terrain"], groups, s["val_fraction"], seed)
-            with seeded(seed):
-                net = self.build_net(self.net_config).to(device)
-                train = _batch(x, extra, targets, train_rows, device)
-                val = _batch(x, extra, targets, val_rows, device)
-                trained = train_network(net, train, val, settings, seed=seed, augment=augment)
-                curves.append(trained.as_json())
-            self.nets.append(net.cpu())
-        self.extra_json["curves"] = curves
+        _fit_ensemble(self, (x, extra), targets, groups, augment)
 
 
 def _contrast(a: torch.Tensor, b: torch.Tensor) -> torch.Tensor:
@@ -474,27 +483,8 @@ class SpectralModel(NetworkModel):
             "hidden": int(s["hidden"]),
             "dropout": float(s["dropout"]),
         }
-        device = pick_device(str(s["device"]))
-        settings = TrainSettings(
-            lr=float(s["lr"]),
-            weight_decay=float(s["weight_decay"]),
-            batch_size=int(s["batch_size"]),
-            max_epochs=int(s["max_epochs"]),
-            patience=int(s["patience"]),
-        )
         augment = _spectral_augment(float(s["gain"]), float(s["jitter"]))
-        self.nets, curves = [], []
-        for member in range(int(s["n_models"])):
-            seed = int(s["random_state"]) + 1000 * member
-            train_rows, val_rows = inner_split(targets["terrain"], groups, s["val_fraction"], seed)
-            with seeded(seed):
-                net = self.build_net(self.net_config).to(device)
-                train = _batch(x, extra, targets, train_rows, device)
-                val = _batch(x, extra, targets, val_rows, device)
-                trained = train_network(net, train, val, settings, seed=seed, augment=augment)
-                curves.append(trained.as_json())
-            self.nets.append(net.cpu())
-        self.extra_json["curves"] = curves
+        _fit_ensemble(self, (x, extra), targets, groups, augment)
 
 
 ROCKET_PARTS = ("channels_per_combination", "channel_indices", "dilations",
