@@ -234,8 +234,15 @@ STAGES = [
     ("syncfs (Store.sync)", "terrainlog.store.store", "Store.sync", 1),
     ("Delta commits (Table.append)", "terrainlog.store.tables", "Table.append", 1),
 ]
-# Stages that run in the ingest's commit thread, beside the others (not part of "other").
+# Stages that run in the ingest's commit thread, beside the others (not part of "other"),
+# where the code has one.
 THREAD_STAGES = {"Store.commit_logs"}
+
+
+def thread_stages() -> set[str]:
+    import terrainlog.ingest.run
+
+    return THREAD_STAGES if hasattr(terrainlog.ingest.run, "_Committer") else set()
 
 
 def stage_breakdown(root: Path, store: Path) -> tuple[float, list[tuple[str, int, float, int]]]:
@@ -442,7 +449,8 @@ def part_borealtc(args: argparse.Namespace, tmp: Path) -> dict[str, Any]:
     if args.breakdown:
         total, stages = stage_breakdown(root, tmp / "store-breakdown")
         shutil.rmtree(tmp / "store-breakdown")
-        top = sum(sec for lb, d, sec, _n in stages if d == 0 and lb not in THREAD_STAGES)
+        threaded = thread_stages()
+        top = sum(sec for lb, d, sec, _n in stages if d == 0 and lb not in threaded)
         stages.append(("other (discover, store open, rows, pool)", 0, total - top, 0))
         result["breakdown"] = {
             "seconds": total,
@@ -455,7 +463,7 @@ def part_borealtc(args: argparse.Namespace, tmp: Path) -> dict[str, Any]:
             ["stage", "calls", "seconds", "share"],
             [("  " * d + lb, n, sec, f"{100 * sec / total:.1f}%") for lb, d, sec, n in stages],
         )
-        if any(lb in THREAD_STAGES for lb, _d, _s, _n in stages):
+        if any(lb in threaded for lb, _d, _s, _n in stages):
             print(
                 "  Store.commit_logs runs in the ingest's commit thread, beside the stages "
                 "above it; what the reading waited for it is the row before it"
