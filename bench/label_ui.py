@@ -128,6 +128,40 @@ PRESS = """() => new Promise(resolve => {
 })"""
 
 
+def _payload_bytes(value: object) -> int:
+    """About what a message's fields weigh on the wire (arrays and text)."""
+    if isinstance(value, np.ndarray):
+        return int(value.nbytes)
+    if isinstance(value, dict):
+        return sum(_payload_bytes(v) for v in value.values())
+    if isinstance(value, list | tuple):
+        return sum(_payload_bytes(v) for v in value)
+    return len(value) if isinstance(value, str | bytes) else 8
+
+
+def count_messages(view: object, counts: dict[str, list[int]]) -> None:
+    """Count what the server sends `view`'s page into `counts["PHASE:TYPE[fields]"]` as
+    [messages, bytes]: by message type and the fields an update sets, per `PHASE[0]`."""
+    connection = view.client._websock_connection  # type: ignore[attr-defined]
+    send = connection.queue_message
+
+    def spy(message: object) -> None:
+        fields = vars(message)
+        what = type(message).__name__.removesuffix("Message")
+        updates = fields.get("updates")
+        if isinstance(updates, dict):
+            what += "[" + ",".join(sorted(updates)) + "]"
+        tally = counts.setdefault(f"{PHASE[0]}:{what}", [0, 0])
+        tally[0] += 1
+        tally[1] += _payload_bytes(fields)
+        send(message)
+
+    connection.queue_message = spy
+
+
+PHASE = ["setup"]  # which presses the counted messages belong to
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     parser.add_argument("--hours", type=float, default=3.0)
@@ -149,6 +183,7 @@ def main() -> None:
     store = Store.open(root)
     log = store.logs_table().to_pylist()[0]
     samples = int(log["sample_count"]) * CHANNELS
+    messages: dict[str, list[int]] = {}
     app = LabelApp(
         LabelSession(store, SegmentQueue.open(store, kind="window")),
         LogViews(store),
@@ -163,17 +198,21 @@ def main() -> None:
         with browser() as chromium:
             page = open_ui(chromium, app.url)
             (view,) = wait_for_clients(app, 1)
+            count_messages(view, messages)
             app.prewarmed.join()  # the path and whole-log strip, computed at start
             for channel, box in view._channel_boxes.items():  # all ten plotted
                 box.value = True
                 view.shown_channels[channel] = True
             view.step(1)
             wait_ready(page)
+            PHASE[0] = "warm"
             for _ in range(args.presses):
                 wait_ready(page)
                 total, answered = page.evaluate(PRESS)
                 warm.append(float(total))
                 warm_answer.append(float(answered))
+            wait_ready(page)
+            PHASE[0] = "cold"
             for _ in range(args.cold):
                 wait_ready(page)
                 app.views.drop_caches()
@@ -212,6 +251,24 @@ def main() -> None:
         ["keypress to plots drawn", "presses", "median ms", "p95 ms", "goal"],
         rows,
     )
+    per_switch = {
+        phase: sorted(
+            (
+                (k.split(":", 1)[1], n / presses, size / presses / 1e3)
+                for k, (n, size) in messages.items()
+                if k.startswith(phase + ":")
+            ),
+            key=lambda row: -row[2],
+        )
+        for phase, presses in (("warm", len(warm)), ("cold", len(cold)))
+        if presses
+    }
+    for phase, rows_of in per_switch.items():
+        print_table(
+            f"messages the server sent per {phase} switch",
+            ["message", "per switch", "kB per switch"],
+            rows_of,
+        )
     print(
         f"store: {'cached' if made_s == 0 else f'made in {made_s:.0f} s'} at {root} "
         "(CSV written, ingested with 2.56 s windows)"
@@ -233,6 +290,7 @@ def main() -> None:
             "warm_answer_ms": warm_answer,
             "cold_answer_ms": cold_answer,
             "load_average": load,
+            "messages_per_switch": per_switch,
         },
     )
 

@@ -4,7 +4,8 @@
 
 - `label-ui-patch.png`: a distance patch of the bundled BorealTC sample (ingested into a
   temporary store) that a model has a suggestion for (the coloured band, the pale markers),
-  with a queue search typed in;
+  with a queue search typed in (the controls scrolled back to their top, so the Labeller
+  panel's progress shows);
 - `label-ui-contact.png`: a simulated hexapod's contact, its defining force first, the
   boundaries and their nudge keys.
 
@@ -30,6 +31,12 @@ from terrainlog.store import Store
 
 REPO = Path(__file__).resolve().parent.parent
 TERRAINS = ("asphalt", "grass", "gravel", "snow", "ice")
+TOP = """() => {
+  const labels = [...document.querySelectorAll('label')];
+  const author = labels.find(l => l.textContent.trim() === 'Author');
+  for (let a = author; a; a = a.parentElement)
+    if (a.scrollHeight > a.clientHeight + 4) a.scrollTop = 0;
+}"""
 
 
 def ingest(*args: str) -> None:
@@ -62,6 +69,8 @@ def shoot(server: LabelServer, chromium: object, out: Path, search: str = "") ->
         blur(page)
     time.sleep(2.0)  # the whole-log strip and the path arrive after the segment
     wait_ready(page)
+    page.evaluate(TOP)  # typing scrolled the controls: the Labeller panel's progress in view
+    time.sleep(0.3)
     page.screenshot(path=str(out))
     page.close()
     print(f"wrote {out}")

@@ -57,6 +57,8 @@ CONTROLS_PX = 400  # the control panel, docked left
 SIGNALS_PX = 1000  # the plots panel, docked right: 62% of a 1600 px wide window
 PLOT_HEIGHT = 165  # px: five plots and the whole-log strip fit a 1000 px high window
 MAX_MARKERS = 120  # clickable markers around the current segment
+PATH_SEGMENTS = 250  # the path is drawn as this many segments at most: a software-rendered
+# frame of a 2000-segment path took 60 to 80 ms, blocking the page (1 frame a second at rest)
 MARKER_SUBDIVISIONS = 1  # 80 faces a marker (viser's default, 3, is 1280): a light 3D view
 CAMERA_KEEP_M = 0.8  # the camera moves only when the segment is farther than this
 UNLABELLED = (150, 150, 150)
@@ -82,8 +84,8 @@ SUGGESTED_SCALE = 0.7  # markers of segments only the model labelled are this mu
 COLOUR_LEGEND = (
     "**Path and markers**: a terrain's colour is a label; pale and small, the model's "
     "suggestion (paler: less confident); grey: unlabelled; the large marker is the segment "
-    "shown.  \n**Plots**: the amber band is the segment; the coloured band is the model's "
-    "suggestion, as high as its confidence (hover: the model value)."
+    "shown.  \n**Plots**: the grey shading between dark edges is the segment; the coloured "
+    "strip along its top is the model's suggestion, as tall as its confidence."
 )
 
 
@@ -195,6 +197,7 @@ class LabelApp:
                 renewed = time.monotonic()
                 with contextlib.suppress(OSError):
                     self.claims.renew(v.claim_key() for v in self.clients() if v.current)
+                    self.claims.sweep()  # lapsed claims: every switch lists the folder
             try:
                 changed = self.session.refresh()
             except Exception:  # a table mid-commit; the next poll reads it
@@ -244,7 +247,8 @@ class ClientView:
         self._overview_plot: Any = None  # the whole-log strip, made with the panels
         self._strip_key: tuple[str, str] | None = None  # the log and channel it shows
         self._band_colour = ""  # the model band's colour in the plots ("" : no suggestion)
-        self._band_height = 0.0  # the model band's height: the suggestion's confidence
+        self._band_confidence = 0.0  # the model band's height: the suggestion's confidence
+        self._span: tuple[float, float] | None = None  # the plots' shading (plot seconds)
         self._marker_looks: dict[str, tuple[tuple[int, int, int], float]] = {}
         self._path_key: tuple[str, bytes] | None = None
         self._path_state: tuple[str, int | None, int] | None = None  # what coloured the path
@@ -257,7 +261,6 @@ class ClientView:
         self._x0 = 0.0
         self._offset = 0.0  # plot time minus clock time (s)
         self._setting_bounds = False
-        self._plot_data: dict[str, tuple[Any, Any]] = {}
         self._looking_at: tuple[float, float, str] | None = None
         self.opened_at = time.time()  # labels after this are skipped when moving on
         self.holder = f"{app.server_id}/{client.client_id}"
@@ -385,6 +388,8 @@ class ClientView:
             ):
                 handle.on_update(lambda _: self.reorder())
             self.client.scene.set_up_direction("+z")
+            # no shadow passes: a software-rendered frame of the path costs a tenth as much
+            self.client.scene.configure_default_lights(cast_shadow=False)
             self.reorder()
 
     def _build_signals_panel(self) -> None:
@@ -474,6 +479,8 @@ class ClientView:
             strip=self._overview_plot._impl.uuid,
             mark=self._strip_mark(),
             suggest=self._band_colour,
+            span=self._span,
+            confidence=self._band_confidence,
         )
 
     def _strip_mark(self) -> tuple[float, float] | None:
@@ -507,6 +514,10 @@ class ClientView:
             row, self._scene_pending = self._scene_pending, None
             if row is not None and row.segment_id == self.current:
                 self._update_scene(row)  # the path after the plots: they are drawn now
+                # and only now what the page does not wait for: nothing competes with the
+                # switch's answer for the interpreter
+                self.app.background.submit(self._update_overview, row)
+                self.app.background.submit(self._read_ahead, row.segment_id)
 
     # ---------------------------------------------------------------- queue and navigation
     def where(self) -> QueueFilter:
@@ -676,13 +687,11 @@ class ClientView:
             with self.client.atomic():  # one batch, applied by the page at once
                 self._update_plots(row)
                 self._update_bounds(row)
-                self._scene_pending = row  # moved once the page says the plots are drawn
+                self._scene_pending = row  # the path, strip and read-ahead: once drawn
                 self._update_progress()
                 self._publish()
                 self._update_info(row)  # last: the text never runs ahead of the plots
             self.client.flush()  # sent now, not at the end of viser's message window
-            self.app.background.submit(self._update_overview, row)
-            self.app.background.submit(self._read_ahead, segment_id)
             return True
 
     # ---------------------------------------------------------------- labelling
@@ -828,12 +837,11 @@ class ClientView:
             self._shade()
 
     def _shade(self) -> None:
-        """The segment band of every plot follows the boundaries (data updated in place)."""
+        """The shading of every plot follows the boundaries: a new span in the sync element
+        (the page redraws the charts; no plot data is sent)."""
         low, high = (float(v) + self._offset for v in self.bounds.value)
-        for channel, plot in self._plots.items():
-            times, values = self._plot_data[channel]
-            inside = ((times >= low) & (times < high)).astype(np.float64)
-            plot.handle.data = (times, *values, inside * self._band_height, inside)
+        self._span = (low, high)
+        self.sync.content = self._sync_html()
 
     def _show_bounds(self) -> None:
         if self.current is None:
@@ -951,6 +959,7 @@ class ClientView:
             else ""
         )
         model = f"{suggestion[0]} ({suggestion[1]:.2f})" if suggestion else "none"
+        model += self._estimated(row.segment_id)
         conflict = queue.conflicts.get(row.segment_id)
         extra = ""
         if conflict:
@@ -967,6 +976,19 @@ class ClientView:
             f"{row.samples} samples){distance}  \n"
             f"label: **{label or 'unlabelled'}**{f' by {by}' if label else ''} · "
             f"source: {row.source_label or 'none'} · model: {model}{extra}"
+        )
+
+    def _estimated(self, segment_id: str) -> str:
+        """The attributes the model estimated for the segment, with their units (" · softness
+        0.42 [1] · …"), or "" when it estimated none."""
+        estimates = self.app.queue.estimates.get(segment_id)
+        if not estimates:
+            return ""
+        known = self.app.session.taxonomy.attributes
+        return "".join(
+            f" · {name} {value:.2f}"
+            + (f" {known[name].unit}" if name in known and known[name].unit != "1" else "")
+            for name, value in sorted(estimates.items())
         )
 
     def _channels_for(self, row: SegmentRow) -> list[str]:
@@ -1031,37 +1053,35 @@ class ClientView:
         self._offset = (float(times[0]) - window.first / log.rate_hz) if len(times) else 0.0
         low = row.start_index / log.rate_hz + self._offset
         high = row.end_index / log.rate_hz + self._offset
-        inside = ((times >= low) & (times < high)).astype(np.float64)
+        self._span = (low, high)
         self._suggest(row)
         self._x0 = float(times[0]) if len(times) else 0.0
         keys = {g.key for g in groups}
         for key in list(self._plots):
             if key not in keys:
                 self._plots.pop(key).handle.remove()
-                self._plot_data.pop(key, None)
         for order, group in enumerate(groups):
             fields, values = window.series.get(group.channel, ([], np.empty((0, len(times)))))
             rows = [fields.index(f) for f in group.fields if f in fields]
             chosen = values[rows] if rows else np.full((len(group.fields), len(times)), np.nan)
-            self._plot_data[group.key] = (times, chosen)
-            self._draw(group, order, (times, *chosen, inside * self._band_height, inside))
+            self._draw(group, order, (times, *chosen))
 
     def _suggest(self, row: SegmentRow) -> None:
         """The model band of the plots for `row`: colour, height and the line above them."""
         suggestion = self.app.queue.suggestions.get(row.segment_id)
         if suggestion is None:
-            self._band_colour, self._band_height = "", 0.0
+            self._band_colour, self._band_confidence = "", 0.0
             self.band_legend.content = ""
             return
         label, confidence = suggestion
         rgb = self.app.colours.get(label, UNLABELLED)
-        self._band_colour = "rgba({},{},{},0.3)".format(*rgb)
-        self._band_height = 0.5 if not math.isfinite(confidence) else max(confidence, 0.02)
+        self._band_colour = "rgba({},{},{},0.8)".format(*rgb)
+        self._band_confidence = 0.5 if not math.isfinite(confidence) else max(confidence, 0.02)
         sure = "confidence unknown" if not math.isfinite(confidence) else f"{confidence:.2f}"
         self.band_legend.content = (
             f'<div style="font-size:0.85em">model suggests <span style="background:'
             f'{_hex(rgb)};color:white;padding:0 4px">{html.escape(label)}</span> ({sure}): '
-            "the coloured band, as high as the confidence</div>"
+            "the coloured strip along the segment's top, as tall as the confidence</div>"
         )
 
     def _draw(self, group: PlotGroup, order: int, data: tuple[Any, ...]) -> None:
@@ -1082,25 +1102,13 @@ class ClientView:
                 }
                 for i, label in enumerate(group.labels)
             ),
-            {  # coloured by the page (data-suggest), its height the model's confidence
-                "label": "model",
-                "stroke": "rgba(0,0,0,0)",
-                "fill": "rgba(0,0,0,0)",
-                "scale": "segment",
-            },
-            {
-                "label": "segment",
-                "stroke": "rgba(0,0,0,0)",
-                "fill": "rgba(255,190,0,0.22)",
-                "scale": "segment",
-            },
-        )
+        )  # the segment and the model's strip: drawn by the page from the sync element
         with self.plot_folder:
             handle = self.client.gui.add_uplot(
                 data,
                 series,  # type: ignore[arg-type]
                 title=group.key,
-                scales={"x": {"time": False}, "segment": {"range": [0, 1]}},
+                scales={"x": {"time": False}},
                 axes=({"label": "s since the log's start"}, {"label": group.unit}),
                 cursor={
                     "drag": {"x": True, "y": False, "setScale": False},
@@ -1195,6 +1203,8 @@ class ClientView:
                     subdivisions=MARKER_SUBDIVISIONS,
                     color=UNLABELLED,
                     position=(x, y, 0.0),
+                    cast_shadow=False,
+                    receive_shadow=False,
                 )
                 marker.on_click(self._on_marker(r.segment_id))
                 self._markers[r.segment_id] = marker
@@ -1253,15 +1263,18 @@ class ClientView:
         starts = np.array([r.start_index for r in rows])
         ends = np.array([r.end_index for r in rows])
         palette = [self.app.colours.get(labels.get(r.segment_id, ""), UNLABELLED) for r in rows]
-        which = np.searchsorted(starts, path.indices[:-1], side="right") - 1
-        covered = (which >= 0) & (path.indices[:-1] < ends[np.maximum(which, 0)])
+        drawn = np.unique(np.linspace(0, len(path.xy) - 1, PATH_SEGMENTS + 1).astype(np.int64))
+        indices = path.indices[drawn]
+        which = np.searchsorted(starts, indices[:-1], side="right") - 1
+        covered = (which >= 0) & (indices[:-1] < ends[np.maximum(which, 0)])
         table = np.array([*palette, UNLABELLED], dtype=np.uint8)  # last row: not covered
         colours = table[np.where(covered, which, len(palette))]
         key = (row.log_id, colours.tobytes())
         if key == self._path_key:
             return
         self._path_key = key
-        points = np.column_stack([path.xy, np.zeros(len(path.xy))]).astype(np.float32)
+        xy = path.xy[drawn]
+        points = np.column_stack([xy, np.zeros(len(xy))]).astype(np.float32)
         self.client.scene.add_line_segments(
             "/path",
             points=np.stack([points[:-1], points[1:]], axis=1),

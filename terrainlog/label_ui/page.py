@@ -19,8 +19,12 @@ script is a constant of this module and carries no user text; the sync element i
   through the hidden brush input, otherwise it zooms every plot to it (double-click: back);
   the plots share one crosshair through uPlot's cursor sync (`CURSOR_SYNC`, set by the
   server in each plot's options);
-- colours the "model" band of every plot in the suggested terrain's colour (`data-suggest`;
-  the band's height is the model's confidence);
+- draws, under every plot's signals, the segment (`data-span`, plot seconds) as a grey
+  shading with dark edges, and the model's suggestion (`data-suggest`, a colour;
+  `data-conf`, its confidence) as a strip of that colour along the segment's top, as tall as
+  the confidence (`BAND_SHARE` of the plot at 1): a boundary that moves or a new suggestion
+  redraws the charts, no plot data is sent for either; a plot counts as drawn once it
+  shows the current span;
 - draws the shown segment's mark on the whole-log strip (`data-mark`, so the strip's data
   is sent once per log, not with every segment);
 - reports a click on the whole-log strip (`data-strip`, the strip's plot id) as the time
@@ -54,6 +58,7 @@ SYNC_LABEL = "tlsync"  # the hidden text input the page acknowledges through
 PICK_LABEL = "tlpick"  # the hidden text input strip clicks and search hits come through
 CURSOR_SYNC = "tl-signals"  # uPlot's cursor sync key shared by the segment's plots
 STRIP_TOLERANCE_PX = 8  # a click on the strip this close to a segment opens it
+BAND_SHARE = 0.22  # the model's strip at full confidence: this share of a plot's height
 
 # One line once sent (newlines become spaces): no `//` comments in it.
 _SCRIPT = r"""
@@ -100,6 +105,7 @@ _SCRIPT = r"""
       if (!tp || !tp.chart || !tp.chart.data || !tp.chart.data[0]) return false;
       var xs = tp.chart.data[0];
       if (!xs.length || Math.abs(xs[0] - x0) > 1e-9 * Math.max(1, Math.abs(x0))) return false;
+      if (tp.chart.__tlBandKey !== bandKey(s)) return false;
     }
     return true;
   }
@@ -208,19 +214,38 @@ _SCRIPT = r"""
       tp.chart.redraw(false);
     }
   }
-  function colourBands(s) {
-    var colour = s.dataset.suggest || "";
-    charts(s).forEach(function (u) {
-      if (u.__tlSuggest === colour) return;
-      var fill = colour || "rgba(0,0,0,0)";
-      for (var i = 1; i < u.series.length; i++) {
-        if (u.series[i].label !== "model") continue;
-        u.series[i].fill = function () { return fill; };
-        u.series[i].stroke = function () { return fill; };
-      }
-      u.__tlSuggest = colour;
-      u.redraw(false);
-    });
+  function bandKey(s) {
+    return [s.dataset.span || "", s.dataset.suggest || "", s.dataset.conf || ""].join("|");
+  }
+  function drawBands(u) {
+    var s = sync();
+    if (!s) return;
+    u.__tlBandKey = bandKey(s);
+    var span = (s.dataset.span || "").split("|");
+    if (span.length !== 2) return;
+    var box = u.bbox, ctx = u.ctx, px = window.devicePixelRatio || 1;
+    var lo = Math.max(u.valToPos(parseFloat(span[0]), "x", true), box.left);
+    var hi = Math.min(u.valToPos(parseFloat(span[1]), "x", true), box.left + box.width);
+    if (!(hi > lo)) return;
+    ctx.save();
+    ctx.fillStyle = "rgba(90,90,90,0.12)";
+    ctx.fillRect(lo, box.top, hi - lo, box.height);
+    ctx.fillStyle = "rgba(60,60,60,0.75)";
+    ctx.fillRect(lo, box.top, px, box.height);
+    ctx.fillRect(hi - px, box.top, px, box.height);
+    var colour = s.dataset.suggest || "", conf = parseFloat(s.dataset.conf || "0");
+    if (colour && conf > 0) {
+      var h = Math.max(3 * px, BAND_SHARE * box.height * Math.min(conf, 1));
+      ctx.fillStyle = colour;
+      ctx.fillRect(lo, box.top, hi - lo, h);
+    }
+    ctx.restore();
+    u.__tlBands = {lo: parseFloat(span[0]), hi: parseFloat(span[1]), colour: colour,
+      conf: conf, top: box.top / px, height: h ? h / px : 0};
+  }
+  function redrawBands(s) {
+    var key = bandKey(s);
+    charts(s).forEach(function (u) { if (u.__tl && u.__tlBandKey !== key) u.redraw(false); });
   }
   function hookPlots(s) {
     charts(s).forEach(function (u) {
@@ -228,6 +253,8 @@ _SCRIPT = r"""
       u.__tl = true;
       u.hooks.setSelect = (u.hooks.setSelect || []).concat([onSelect]);
       u.over.addEventListener("dblclick", function () { unzoom(sync()); });
+      u.hooks.drawClear = (u.hooks.drawClear || []).concat([drawBands]);
+      u.redraw(false);
     });
   }
   var pendingGen = "", frames = 0;
@@ -245,7 +272,7 @@ _SCRIPT = r"""
       hookPlots(s);
       hookStrip(s);
       redrawStrip(s);
-      colourBands(s);
+      redrawBands(s);
       var gen = s.dataset.gen || "";
       if (gen !== tl.gen) {
         tl.gen = gen; tl.pending = false; tl.seen += 1; frames = 0; tl.genAt = performance.now();
@@ -270,7 +297,11 @@ _SCRIPT = r"""
 
 def script_html() -> str:
     """The element that runs the page script once (sent once per page, never again)."""
-    code = _SCRIPT.replace("STRIP_TOLERANCE_PX", str(STRIP_TOLERANCE_PX)).replace("\n", " ")
+    code = (
+        _SCRIPT.replace("STRIP_TOLERANCE_PX", str(STRIP_TOLERANCE_PX))
+        .replace("BAND_SHARE", repr(BAND_SHARE))
+        .replace("\n", " ")
+    )
     script = html.escape(code, quote=True)
     return f'<img src="data:," alt="" style="display:none" onerror="{script}">'
 
@@ -287,19 +318,24 @@ def sync_html(
     strip: str = "",
     mark: tuple[float, float] | None = None,
     suggest: str = "",
+    span: tuple[float, float] | None = None,
+    confidence: float = 0.0,
 ) -> str:
     """The sync element: what the page must have drawn before keys act; `refused` counts
     the keys the server ignored (they slipped past the script); with `brush`, a drag across
     a plot sets the boundaries (else it zooms every plot); `strip` is the whole-log strip's
     plot id and `mark` the span it marks (s), `suggest` the colour of the model band
-    (empty: no suggestion)."""
+    (empty: no suggestion) and `confidence` its height; `span` is the segment the plots
+    shade (plot seconds)."""
     marked = "" if mark is None else f"{float(mark[0])!r}|{float(mark[1])!r}"
+    shaded = "" if span is None else f"{float(span[0])!r}|{float(span[1])!r}"
     return (
         f'<div id="tl-sync" data-gen="{html.escape(gen)}" data-x0="{json.dumps(float(x0))}" '
         f'data-plots="{html.escape(",".join(plots))}" data-keys="{html.escape(keys)}" '
         f'data-segment="{html.escape(segment)}" data-refused="{int(refused)}" '
         f'data-brush="{int(brush)}" data-strip="{html.escape(strip)}" '
         f'data-suggest="{html.escape(suggest)}" data-mark="{marked}" '
+        f'data-span="{shaded}" data-conf="{float(confidence)!r}" '
         'style="font-size:0.85em;padding:2px 0">'
         '<span class="tl-state">…</span></div>'
     )

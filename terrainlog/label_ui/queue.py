@@ -104,6 +104,7 @@ class SegmentQueue:
     labels: dict[str, str] = field(default_factory=dict)  # segment -> label (latest rule)
     label_authors: dict[str, str] = field(default_factory=dict)
     suggestions: dict[str, tuple[str, float]] = field(default_factory=dict)  # model
+    estimates: dict[str, dict[str, float]] = field(default_factory=dict)  # model attributes
     label_times: dict[str, float] = field(default_factory=dict)  # segment -> POSIX time
     label_origins: dict[str, str] = field(default_factory=dict)  # human | source:… | …
     conflicts: dict[str, list[tuple[str, str]]] = field(default_factory=dict)  # (author, label)
@@ -173,7 +174,7 @@ class SegmentQueue:
         self.label_authors = _mapping(current, "author")
         self.label_origins = _mapping(current, "origin")
         self.label_times = _times(current)
-        self.suggestions = _suggestions(events)
+        self.suggestions, self.estimates = _suggestions(events)
         self.conflicts = _conflicts(events)
         self.cleared = _cleared(events)
         self.labels_version = version
@@ -354,22 +355,28 @@ def _mapping(table: pa.Table, column: str) -> dict[str, str]:
     )
 
 
-def _suggestions(events: pa.Table) -> dict[str, tuple[str, float]]:
-    """The latest model event of each segment: (label, confidence; NaN when not given)."""
+def _suggestions(
+    events: pa.Table,
+) -> tuple[dict[str, tuple[str, float]], dict[str, dict[str, float]]]:
+    """The latest model event of each segment: (label, confidence; NaN when not given), and
+    the attributes it estimated (`terrainlog predict` with a model that estimates them), by
+    segment, for the segments it estimated any."""
     models = events.filter(pc.starts_with(events.column("origin"), "model:"))
     latest = resolve(models, "any")
+    ids = latest.column("segment_id").to_pylist()
     confidence = [
         np.nan if c is None else float(c) for c in latest.column("confidence").to_pylist()
     ]
-    return {
+    suggestions = {
         s: (label, c)
-        for s, label, c in zip(
-            latest.column("segment_id").to_pylist(),
-            latest.column("label").to_pylist(),
-            confidence,
-            strict=True,
-        )
+        for s, label, c in zip(ids, latest.column("label").to_pylist(), confidence, strict=True)
     }
+    estimates: dict[str, dict[str, float]] = {}
+    if "attributes" in latest.column_names:
+        for segment, text in zip(ids, latest.column("attributes").to_pylist(), strict=True):
+            if text:
+                estimates[segment] = {k: float(v) for k, v in json.loads(text).items()}
+    return suggestions, estimates
 
 
 def _times(current: pa.Table) -> dict[str, float]:

@@ -75,11 +75,17 @@ def test_accept_is_one_key_and_a_refused_accept_stays(
 PLOT_BAND = """() => {
   const id = document.getElementById('tl-sync').dataset.plots.split(',')[0];
   const c = window.__viserTestpoints.uplots[id].chart;
-  const band = c.data[c.data.length - 1];
-  const xs = c.data[0];
-  let lo = null, hi = null;
-  for (let i = 0; i < xs.length; i++) if (band[i] > 0) { if (lo === null) lo = xs[i]; hi = xs[i]; }
-  return [lo, hi];
+  const b = c.__tlBands, px = window.devicePixelRatio || 1, box = c.bbox;
+  function shade(t, dx) {  // the commonest opacity a few pixels beside time t, down the plot
+    const x = Math.round(c.valToPos(t, 'x', true) + dx * px), seen = {};
+    for (let k = 1; k < 12; k++) {
+      const y = Math.round(box.top + k * box.height / 12);
+      const r = c.ctx.getImageData(x, y, 1, 1).data[3];
+      seen[r] = (seen[r] || 0) + 1;
+    }
+    return Number(Object.entries(seen).sort((p, q) => q[1] - p[1])[0][0]);
+  }
+  return [b.lo, b.hi, [shade(b.lo, -4), shade(b.lo, 4), shade(b.hi, -4), shade(b.hi, 4)]];
 }"""
 PLOT_BOX = """() => {
   const id = document.getElementById('tl-sync').dataset.plots.split(',')[0];
@@ -89,6 +95,19 @@ PLOT_BOX = """() => {
   const first = c.valToPos(xs[0], 'x'), last = c.valToPos(xs[xs.length - 1], 'x');
   return [r.left, r.top, r.height, first, last];
 }"""
+
+
+def shaded_from_to(band: list[Any]) -> bool:
+    """True when the plot's canvas (transparent where nothing is drawn) is shaded just inside
+    the band's edges and not outside them (or the band starts at the plot's start)."""
+    before, after_start, before_end, after = band[2]
+    shaded = 0.12 * 255  # the shading's opacity
+    return bool(
+        abs(after_start - shaded) <= 4
+        and abs(before_end - shaded) <= 4
+        and after == 0
+        and (before == 0 or band[0] < 0.03)
+    )
 
 
 def numbers(text: str) -> tuple[float, float]:
@@ -108,8 +127,11 @@ def test_boundaries_by_keys_and_by_dragging_record_the_corrected_segment(
     press(page, "x")  # the start 10 ms later, twice
     press(page, "x")
     wait_for(lambda: "start +20 ms" in bounds_text(page), what="the nudge shown")
-    band = page.evaluate(PLOT_BAND)
-    assert band[0] >= start + 0.019  # the shading follows the start
+    band = wait_for(
+        lambda: (b := page.evaluate(PLOT_BAND)) and b[0] >= start + 0.019 and b,
+        what="the shading follows the start",
+    )
+    assert shaded_from_to(band), band  # drawn where it says
     left, top, height, x_first, x_last = page.evaluate(PLOT_BOX)
     y = top + height / 2
     a, b = left + x_first + 0.3 * (x_last - x_first), left + x_first + 0.7 * (x_last - x_first)
@@ -120,8 +142,12 @@ def test_boundaries_by_keys_and_by_dragging_record_the_corrected_segment(
     wait_for(lambda: numbers(bounds_text(page)) != (start + 0.02, end), what="drag applied")
     low, high = numbers(bounds_text(page))
     assert low > start + 0.02 and high < end + 1.0 and high > low
-    band = page.evaluate(PLOT_BAND)
-    assert abs(band[0] - low) < 0.02 and abs(band[1] - high) < 0.02  # the shading follows
+    band = wait_for(
+        lambda: (b := page.evaluate(PLOT_BAND)) and abs(b[0] - low) < 0.02 and b,
+        what="the shading follows the drag",
+    )
+    assert abs(band[0] - low) < 0.02 and abs(band[1] - high) < 0.02
+    assert shaded_from_to(band), band
     screenshot(page, "label-ui-contact-drag")
     press(page, "s")  # save the boundaries: a corrected segment
     wait_saved(page, "correct")

@@ -9,10 +9,11 @@ leaves the page ready for the next.
 
 from __future__ import annotations
 
-from collections.abc import Iterator
+from collections.abc import Iterator, Sequence
 from pathlib import Path
 from typing import Any
 
+import numpy as np
 import pyarrow.compute as pc
 import pytest
 from harness import (
@@ -21,6 +22,7 @@ from harness import (
     free_port,
     input_in_row,
     open_ui,
+    press,
     status_text,
     wait_ready,
     wait_saved,
@@ -42,6 +44,7 @@ from terrainlog.label_ui.app import (
     suggestion_colour,
     wait_for_clients,
 )
+from terrainlog.label_ui.page import BAND_SHARE
 from terrainlog.label_ui.queue import SegmentQueue
 from terrainlog.label_ui.session import LabelSession
 from terrainlog.label_ui.views import LogViews
@@ -106,10 +109,23 @@ def view(app: LabelApp, page: Any) -> ClientView:
 
 MODEL_BANDS = """() => {
   const s = document.getElementById('tl-sync');
+  function mode(c, xs, y) {  // the commonest colour at xs (a signal or grid line may cross)
+    const seen = {};
+    xs.forEach(x => {
+      const p = c.ctx.getImageData(Math.round(x), Math.round(y), 1, 1).data;
+      const k = [p[0], p[1], p[2], p[3]].join(',');
+      seen[k] = (seen[k] || 0) + 1;
+    });
+    return Object.entries(seen).sort((a, b) => b[1] - a[1])[0][0].split(',').map(Number);
+  }
   return s.dataset.plots.split(',').map(id => {
     const c = window.__viserTestpoints.uplots[id].chart;
-    const i = c.series.findIndex(x => x.label === 'model');
-    return [c.series[i].fill(c, i), Math.max(...c.data[i])];
+    const b = c.__tlBands, px = window.devicePixelRatio || 1;
+    const lo = c.valToPos(b.lo, 'x', true), hi = c.valToPos(b.hi, 'x', true);
+    const y = (b.top + b.height / 2) * px;
+    const inside = [0.2, 0.3, 0.4, 0.5, 0.6, 0.7, 0.8].map(f => lo + f * (hi - lo));
+    const after = [8, 11, 14, 17, 20].map(d => hi + d * px);
+    return [b.colour, b.conf, b.height / c.bbox.height * px, mode(c, inside, y), mode(c, after, y)];
   });
 }"""
 
@@ -119,14 +135,20 @@ def test_a_models_suggestion_colours_the_plots_and_the_path(
 ) -> None:
     segment = shown_segment(page)
     label, confidence = app.queue.suggestions[segment]
-    red, green, blue = app.colours[label]
-    colour = f"rgba({red},{green},{blue},0.3)"
+    rgb = app.colours[label]
+    colour = "rgba({},{},{},0.8)".format(*rgb)
     bands = wait_for(
-        lambda: (b := page.evaluate(MODEL_BANDS)) and all(f == colour for f, _h in b) and b,
-        what="every plot's model band in the suggested terrain's colour",
+        lambda: (b := page.evaluate(MODEL_BANDS)) and all(r[0] == colour for r in b) and b,
+        what="every plot's model strip in the suggested terrain's colour",
     )
     assert len(bands) >= 2
-    assert all(abs(height - confidence) < 1e-9 for _f, height in bands)  # as high as sure
+    alpha = 0.8 + 0.2 * 0.12  # the strip over the segment's grey shading, on a clear canvas
+    painted = [*((0.8 * c + 0.2 * 0.12 * 90) / alpha for c in rgb), 255 * alpha]
+    for _colour, sure, share, inside, after in bands:
+        assert abs(sure - confidence) < 1e-9
+        assert abs(share - BAND_SHARE * confidence) < 0.02  # as tall as the model is sure
+        assert all(abs(a - b) <= 8 for a, b in zip(inside, painted, strict=True)), inside
+        assert any(abs(a - b) > 40 for a, b in zip(after, painted, strict=True)), after
     assert f"model suggests {label} ({confidence:.2f})" in page.inner_text("body")
     wait_for(lambda: segment in view._marker_looks, what="the path's markers, after the plots")
     others = [s for s in view._marker_looks if s != segment and s not in app.queue.labels]
@@ -299,3 +321,85 @@ def test_a_patch_the_robot_stood_still_through_is_not_shown_first(
         ]
         assert place > len(moving)  # after every unlabelled patch the robot moved through
         page.close()
+
+
+def test_the_attributes_a_model_estimated_are_in_the_segment_info(
+    app: LabelApp, page: Any, view: ClientView, store: Path
+) -> None:
+    segment = shown_segment(page)
+    assert " · model: " in segment_info(page)
+    wanted = list(app.session.taxonomy.attributes.values())
+    assert wanted  # the simulated store's taxonomy has numeric attributes
+    estimated = {a.name: a.minimum + 0.37 * (a.maximum - a.minimum) for a in wanted}
+    event = LabelEvent(
+        segment, "gravel", "model:r2", origin="model:r2", confidence=0.83, attributes=estimated
+    )
+    commit_events(Store.open(store), [event])  # as `terrainlog predict` writes them
+    expected = "model: gravel (0.83)" + "".join(
+        f" · {name} {value:.2f}" for name, value in sorted(estimated.items())
+    )
+    wait_for(lambda: expected in segment_info(page), what=f"{expected!r} in the segment info")
+    unestimated = next(s for s in app.queue.suggestions if s not in app.queue.estimates)
+    view.open_segment(unestimated)
+    wait_for(lambda: shown_segment(page) == unestimated, what="a segment without estimates")
+    assert " · model: " in segment_info(page)
+    assert not any(f"{name} " in segment_info(page).split("model:")[1] for name in estimated)
+
+
+SCENE_CENTRE = """() => {
+  const canvases = [...document.querySelectorAll('canvas')].filter(c => !c.closest('.u-wrap'));
+  const scene = canvases.sort((a, b) => b.width * b.height - a.width * a.height)[0];
+  const copy = document.createElement('canvas');  // the 3D view keeps its drawing buffer
+  copy.width = scene.width;
+  copy.height = scene.height;
+  const ctx = copy.getContext('2d');
+  ctx.drawImage(scene, 0, 0);
+  const d = ctx.getImageData(Math.floor(scene.width / 2) - 2, Math.floor(scene.height / 2) - 2,
+    5, 5).data;
+  const mean = [0, 0, 0];
+  for (let i = 0; i < d.length; i += 4) for (let k = 0; k < 3; k++) mean[k] += d[i + k] / 25;
+  return mean;
+}"""
+
+
+def tint_likeness(pixel: Sequence[float], colour: Sequence[float]) -> float:
+    """How alike two colours' hues are, whatever their lightness: the cosine of their
+    differences from their own grey (1: the same hue; lighting and paleness change the
+    length, not the direction)."""
+    a = np.asarray(pixel, dtype=float) - np.mean(pixel)
+    b = np.asarray(colour, dtype=float) - np.mean(colour)
+    norm = float(np.linalg.norm(a) * np.linalg.norm(b))
+    return float(a @ b) / norm if norm > 0 else 0.0
+
+
+def test_the_shown_segments_marker_in_the_3d_view_takes_its_labels_colour(
+    app: LabelApp, page: Any, view: ClientView
+) -> None:
+    """Read out of the page's WebGL canvas: the camera looks at the shown segment's marker
+    (the canvas centre), pale in the model's colour, then in the colour of the label."""
+    input_in_row(page, "Label and next").uncheck()  # the labelled segment stays shown
+    blur(page)
+    segment = shown_segment(page)
+    hint, _sure = app.queue.suggestions[segment]
+    suggested = app.colours[hint]
+    wait_for(
+        lambda: tint_likeness(page.evaluate(SCENE_CENTRE), suggested) > 0.9,
+        what=f"the shown marker in the model's colour ({hint})",
+    )
+    terrain = min(app.terrains[:9], key=lambda t: tint_likeness(app.colours[t], suggested))
+    assert tint_likeness(app.colours[terrain], suggested) < 0.5
+    press(page, str(app.terrains.index(terrain) + 1))
+    wait_saved(page, terrain)
+    assert shown_segment(page) == segment
+    wait_for(
+        lambda: tint_likeness(page.evaluate(SCENE_CENTRE), app.colours[terrain]) > 0.9,
+        what=f"the shown marker in the label's colour ({terrain})",
+    )
+    press(page, "u")  # undo: the model's colour again
+    wait_saved(page, "undo")
+    wait_for(
+        lambda: tint_likeness(page.evaluate(SCENE_CENTRE), suggested) > 0.9,
+        what="the shown marker back in the model's colour after undo",
+    )
+    input_in_row(page, "Label and next").check()
+    blur(page)
