@@ -11,30 +11,20 @@ import shutil
 from pathlib import Path
 
 import pytest
-from conftest import SAMPLE, ingest_cli, snapshot
+from conftest import snapshot
+from step_store import step_store
 
 from terrainlog.cli import main
-from terrainlog.datasets import DatasetSpec, create_dataset
 from terrainlog.jobs.ablation import AblationError, group_rows, parse_group, run_ablation
 from terrainlog.models.registry import PIPELINES
-from terrainlog.segment.spec import WindowSpec
-from terrainlog.segment.stored import segment_stored
 from terrainlog.store import Store
 
-STEPS = DatasetSpec(
-    kind="window", filters=("param.length_s == 5",), channels=("wheels",), folds=2, targets="step"
-)
 GROUPS = ["--group", "current=wheels/*.current", "--group", "speed=wheels/*speed*"]
 
 
 @pytest.fixture(scope="module")
 def ingested(tmp_path_factory: pytest.TempPathFactory) -> Path:
-    root = tmp_path_factory.mktemp("ablation") / "store"
-    assert ingest_cli(str(SAMPLE), "--profile", "husky-borealtc", "--store", str(root)) == 0
-    store = Store.open(root)
-    segment_stored(store, WindowSpec(length_s=5.0, stride_s=5.0))
-    create_dataset(store, "steps", STEPS)
-    return root
+    return step_store(tmp_path_factory.mktemp("ablation") / "store")
 
 
 @pytest.fixture

@@ -12,29 +12,18 @@ from pathlib import Path
 import numpy as np
 import pyarrow.parquet as pq
 import pytest
-from conftest import SAMPLE, ingest_cli
+from step_store import step_store
 
-from terrainlog.datasets import DatasetSpec, create_dataset, load_dataset
+from terrainlog.datasets import load_dataset
 from terrainlog.jobs.report import compare, load_runs
 from terrainlog.jobs.train import train
 from terrainlog.models.registry import PIPELINES
-from terrainlog.segment.spec import WindowSpec
-from terrainlog.segment.stored import segment_stored
 from terrainlog.store import Store
-
-STEPS = DatasetSpec(
-    kind="window", filters=("param.length_s == 5",), channels=("wheels",), folds=2, targets="step"
-)
 
 
 @pytest.fixture(scope="module")
 def ingested(tmp_path_factory: pytest.TempPathFactory) -> Path:
-    root = tmp_path_factory.mktemp("train-steps") / "store"
-    assert ingest_cli(str(SAMPLE), "--profile", "husky-borealtc", "--store", str(root)) == 0
-    store = Store.open(root)
-    segment_stored(store, WindowSpec(length_s=5.0, stride_s=5.0))
-    create_dataset(store, "steps", STEPS)
-    return root
+    return step_store(tmp_path_factory.mktemp("train-steps") / "store")
 
 
 @pytest.fixture
