@@ -9,7 +9,6 @@ segment, and a version loads the same step labels again after more labels arrive
 from __future__ import annotations
 
 import dataclasses
-import inspect
 import json
 from pathlib import Path
 
@@ -20,7 +19,6 @@ from conftest import snapshot
 from dataset_helpers import append_labels, dataset_cli, label_event, sample_store
 
 from terrainlog.datasets import DatasetError, DatasetSpec, create_dataset, load_dataset, load_index
-from terrainlog.datasets import load as dataset_load
 from terrainlog.datasets.arrays import Layout
 from terrainlog.datasets.describe import describe
 from terrainlog.datasets.model import DatasetVersion
@@ -322,13 +320,6 @@ PATCHES = DatasetSpec(
     targets="step",
 )
 
-# The step path of load_dataset reads a padded version through steps.read_padded: the lead
-# adds that call to datasets/load.py (owned by another engineer); until then these skip.
-PADDED_LOADS = "read_padded" in inspect.getsource(dataset_load)
-needs_padded_loads = pytest.mark.skipif(
-    not PADDED_LOADS, reason="datasets/load.py does not read padded versions yet"
-)
-
 
 def _padded(store: Store, name: str = "patches", **changes: object) -> DatasetVersion:
     spec = dataclasses.replace(PATCHES, **changes)  # type: ignore[arg-type]
@@ -373,7 +364,6 @@ def test_padded_segments_keep_their_own_samples_and_a_nan_tail(root: Path) -> No
     assert not again.created  # the same spec, mode and index: the same version
 
 
-@needs_padded_loads
 def test_a_padded_version_loads_with_no_label_past_each_end(root: Path) -> None:
     store = Store.open(root)
     data = load_dataset(store, _padded(store).ref)
@@ -391,7 +381,6 @@ def test_a_padded_version_loads_with_no_label_past_each_end(root: Path) -> None:
             assert set(data.step_y[i, :n].tolist()) == {int(data.y[i])}
 
 
-@needs_padded_loads
 def test_a_per_step_pipeline_trains_on_padded_segments_and_never_sees_the_padding(
     root: Path,
 ) -> None:
