@@ -153,9 +153,12 @@ class ObjectStore:
         if target.is_file():
             staged.unlink(missing_ok=True)
             return False
-        target.parent.mkdir(parents=True, exist_ok=True)
         try:
-            staged.replace(target)
+            try:
+                staged.replace(target)
+            except FileNotFoundError:  # the first object of its prefix folder (or no staged)
+                target.parent.mkdir(parents=True, exist_ok=True)
+                staged.replace(target)
         except OSError:  # another filesystem: copy next to the target, then rename
             tmp = target.with_suffix(".partial")
             shutil.copyfile(staged, tmp)
