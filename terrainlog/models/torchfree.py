@@ -12,6 +12,7 @@ trusted). The rocket pipelines call these from `__getstate__` and `__setstate__`
 from __future__ import annotations
 
 import copy
+from collections.abc import Callable
 from dataclasses import dataclass
 from typing import Any
 
@@ -56,30 +57,45 @@ def _module_internals() -> set[str]:
     return set(vars(torch.nn.Module()))
 
 
-def _to_numpy(obj: Any, seen: dict[int, Any]) -> Any:
-    import torch
+_NOT_A_LEAF = object()  # what a leaf converter returns for an object it leaves to the walk
+Leaf = Callable[[Any, dict[int, Any]], Any]
 
+
+def _walk(obj: Any, seen: dict[int, Any], leaf: Leaf) -> Any:
+    """`obj` with `leaf`'s conversion applied to every leaf it reaches: lists, tuples,
+    dicts and the aeon and scikit-learn objects are walked into (objects in place), each
+    object converted once however often it is referred to (`seen`)."""
     if id(obj) in seen:
         return seen[id(obj)]
-    if isinstance(obj, torch.Tensor):
-        out: Any = TensorArray(obj.detach().cpu().numpy().copy())
-    elif isinstance(obj, torch.nn.Module):
-        out = _module_state(obj, seen)
-    elif isinstance(obj, list):
-        out = [_to_numpy(v, seen) for v in obj]
-    elif isinstance(obj, tuple):
-        out = tuple(_to_numpy(v, seen) for v in obj)
-    elif isinstance(obj, dict):
-        out = {k: _to_numpy(v, seen) for k, v in obj.items()}
-    elif _walked(obj):
-        seen[id(obj)] = obj
-        for key, value in list(vars(obj).items()):
-            setattr(obj, key, _to_numpy(value, seen))
-        out = obj
-    else:
-        out = obj
+    out = leaf(obj, seen)
+    if out is _NOT_A_LEAF:
+        out = _walk_into(obj, seen, leaf)
     seen[id(obj)] = out
     return out
+
+
+def _walk_into(obj: Any, seen: dict[int, Any], leaf: Leaf) -> Any:
+    if isinstance(obj, list):
+        return [_walk(v, seen, leaf) for v in obj]
+    if isinstance(obj, tuple):
+        return tuple(_walk(v, seen, leaf) for v in obj)
+    if isinstance(obj, dict):
+        return {k: _walk(v, seen, leaf) for k, v in obj.items()}
+    if _walked(obj):
+        seen[id(obj)] = obj
+        for key, value in list(vars(obj).items()):
+            setattr(obj, key, _walk(value, seen, leaf))
+    return obj
+
+
+def _numpy_leaf(obj: Any, seen: dict[int, Any]) -> Any:
+    import torch
+
+    if isinstance(obj, torch.Tensor):
+        return TensorArray(obj.detach().cpu().numpy().copy())
+    if isinstance(obj, torch.nn.Module):
+        return _module_state(obj, seen)
+    return _NOT_A_LEAF
 
 
 def _module_state(module: Any, seen: dict[int, Any]) -> ModuleState:
@@ -90,45 +106,29 @@ def _module_state(module: Any, seen: dict[int, Any]) -> ModuleState:
     if any(len(getattr(module, k)) for k in ("_parameters", "_buffers", "_modules")):
         raise TypeError(f"cannot persist {type(module).__qualname__}: it registers tensors")
     internals = _module_internals()
-    attrs = {k: _to_numpy(v, seen) for k, v in vars(module).items() if k not in internals}
+    attrs = {k: _walk(v, seen, _numpy_leaf) for k, v in vars(module).items() if k not in internals}
     return ModuleState(kind, attrs)
 
 
-def _to_torch(obj: Any, seen: dict[int, Any]) -> Any:
+def _torch_leaf(obj: Any, seen: dict[int, Any]) -> Any:
     import torch
 
-    if id(obj) in seen:
-        return seen[id(obj)]
     if isinstance(obj, TensorArray):
-        out: Any = torch.from_numpy(np.array(obj.values))
-    elif isinstance(obj, ModuleState):
-        cls = _module_classes()[obj.kind]
-        out = object.__new__(cls)
+        return torch.from_numpy(np.array(obj.values))
+    if isinstance(obj, ModuleState):
+        out: Any = object.__new__(_module_classes()[obj.kind])
         torch.nn.Module.__init__(out)
         for key, value in obj.attrs.items():
-            setattr(out, key, _to_torch(value, seen))
-    elif isinstance(obj, list):
-        out = [_to_torch(v, seen) for v in obj]
-    elif isinstance(obj, tuple):
-        out = tuple(_to_torch(v, seen) for v in obj)
-    elif isinstance(obj, dict):
-        out = {k: _to_torch(v, seen) for k, v in obj.items()}
-    elif _walked(obj):
-        seen[id(obj)] = obj
-        for key, value in list(vars(obj).items()):
-            setattr(obj, key, _to_torch(value, seen))
-        out = obj
-    else:
-        out = obj
-    seen[id(obj)] = out
-    return out
+            setattr(out, key, _walk(value, seen, _torch_leaf))
+        return out
+    return _NOT_A_LEAF
 
 
 def torch_free(model: Any) -> Any:
     """A copy of `model` with its torch tensors and allowed modules as numpy records."""
-    return _to_numpy(copy.deepcopy(model), {})
+    return _walk(copy.deepcopy(model), {}, _numpy_leaf)
 
 
 def with_torch(model: Any) -> Any:
     """`model` (a `torch_free` copy) with its tensors and modules rebuilt, in place."""
-    return _to_torch(model, {})
+    return _walk(model, {}, _torch_leaf)
