@@ -41,6 +41,8 @@ __all__ = [
 ]
 
 COMMIT_EVERY = 32  # logs per Delta commit: a killed run keeps what it committed so far
+# While a batch commits, the next one may grow to this many logs before the reading waits.
+COMMIT_AT_MOST = 4 * COMMIT_EVERY
 BYTES_PER_WORKER = 64 << 20  # source bytes that pay for a worker process (~1 s to start)
 MAX_AUTO_JOBS = 8
 
@@ -359,7 +361,8 @@ class IngestStats:
 class _Committer:
     """Commits batches of staged logs in a thread of its own while the caller reads the next
     logs, so that a batch's sync and Delta commits overlap that work. One batch at a time, in
-    the order given: `submit` first waits for the batch before (and raises its error)."""
+    the order given: `submit` first waits for the batch before (and raises its error), which
+    the caller avoids by asking `idle` first."""
 
     def __init__(self, store: Store, stats: IngestStats, outcomes: list[LogOutcome]) -> None:
         self.store = store
@@ -368,6 +371,10 @@ class _Committer:
         self._pool = ThreadPoolExecutor(max_workers=1, thread_name_prefix="terrainlog-commit")
         self._running: Future[list[str]] | None = None
         self._batch: list[StagedLog] = []
+
+    def idle(self) -> bool:
+        """Whether no batch is committing (one that finished is collected by `submit`)."""
+        return self._running is None or self._running.done()
 
     def submit(self, batch: list[StagedLog]) -> None:
         self.wait()
@@ -429,8 +436,9 @@ def ingest(
     script calling this must guard its entry point with `if __name__ == "__main__":`. Tasks
     of an engine whose workers do not share this machine's files (Ray) send the staged files
     back as bytes; this process alone stages and commits them. Logs are committed in batches
-    of COMMIT_EVERY, each in a thread beside the reading of the next ones; a batch that fails
-    stops the ingest with its error, and the batches before it stay committed.
+    of COMMIT_EVERY or more, each in a thread beside the reading of the next ones (a batch
+    grows while the one before still commits, up to COMMIT_AT_MOST); a batch that fails stops
+    the ingest with its error, and the batches before it stay committed.
     """
     engine = engine or LocalEngine(choose_jobs(logs, jobs))
     stats = stats or IngestStats()
@@ -457,7 +465,9 @@ def ingest(
         if staged is not None:
             staged_at[staged.row["log_id"]] = outcome.path
             pending.append(staged)
-            if len(pending) >= COMMIT_EVERY:
+            if len(pending) >= COMMIT_EVERY and (
+                committer.idle() or len(pending) >= COMMIT_AT_MOST
+            ):
                 committer.submit(pending[:])
                 pending.clear()
         if on_done is not None:

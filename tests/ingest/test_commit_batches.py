@@ -46,9 +46,10 @@ def before(step, fn):
     return wrapped
 
 commit_logs = Store.commit_logs
-def counted(self, *args, **kwargs):
+def counted(self, staged, *args, **kwargs):
     batch[0] += 1
-    return commit_logs(self, *args, **kwargs)
+    print(len(staged), flush=True)  # the batch's size: a batch grows while one commits
+    return commit_logs(self, staged, *args, **kwargs)
 Store.commit_logs = counted
 journal.write_synced = before("journal", journal.write_synced)
 objects.ObjectStore.place = before("place", objects.ObjectStore.place)
@@ -76,17 +77,20 @@ def consistent_logs(root: Path) -> int:
 
 
 @pytest.mark.parametrize(
-    ("step", "logs"),
-    [("sync", 2), ("append:logs", 2), ("after:logs", 4)],
+    ("step", "batches_kept"),
+    [("sync", 1), ("append:logs", 1), ("after:logs", 2)],
 )
 def test_a_kill_in_a_later_batch_keeps_the_batches_before_it(
-    tmp_path: Path, sample_dir: Path, step: str, logs: int
+    tmp_path: Path, sample_dir: Path, step: str, batches_kept: int
 ) -> None:
     root = tmp_path / "store"
     child = [sys.executable, "-c", KILLED_INGEST, str(sample_dir), str(root), step]
     env = {**os.environ, "PYTHONPATH": str(REPO)}
     proc = subprocess.run(child, env=env, capture_output=True, check=False, timeout=120)
     assert proc.returncode == -signal.SIGKILL, proc.stderr.decode()
+    sizes = [int(line) for line in proc.stdout.decode().split()]
+    assert len(sizes) == 2 and sizes[0] == 2  # the first batch had no batch to wait for
+    logs = sum(sizes[:batches_kept])
     assert consistent_logs(root) == logs
     if step == "append:logs":  # the rest lands on the next ingest
         profile = load_profile("husky-borealtc")
@@ -119,7 +123,8 @@ def test_one_sync_per_batch_after_its_renames_before_its_delta_commits(
     assert [o.status for o in outcomes] == ["ingested"] * 6
     squeezed = [s for i, s in enumerate(steps) if s != "place" or steps[i - 1] != "place"]
     batch = ["journal", "place", "sync", "append segments", "append labels", "append logs"]
-    assert squeezed == batch * 3
+    batches = len(squeezed) // len(batch)
+    assert squeezed == batch * batches and 1 < batches <= 3  # of two logs or more each
     assert steps.count("place") == sum(1 + len(row["source_files"]) for row in logs_of(store))
     assert consistent_logs(store.root) == 6
 
