@@ -9,14 +9,20 @@ per channel and unit: 10 plots), Debian's
 chromium presses "n", and the page itself measures from the keydown to the frame after every
 plot holds the next segment's data (the moment keys act again):
 
-- warm: the log is open and its path and whole-log strip are cached;
+- warm: the log is open and its path and whole-log strip are cached; each press as soon
+  as the page is ready (a labeller flipping through segments: the 3D view waits until the
+  page stays on one, `SCENE_PAUSE_S`);
+- warm, looked at: 600 ms on each segment before the next press, so the 3D view follows
+  every segment (its markers and camera move, and the page renders it) before the key;
 - cold: the first segment of a log: before each press the app's log views are dropped
   (open logs, paths, whole-log strips), as when a labeller moves to another log.
 
-Goal: under 200 ms at p95 for both. The load average is printed beside the figures (the
-machine is shared; figures on a loaded machine are slower). Nothing is asserted.
+It also counts the messages the server sends per switch (by type and the fields an update
+sets, with their payload). Goal: under 200 ms at p95 for each. The load average is printed
+beside the figures (the machine is shared; figures on a loaded machine are slower). Nothing
+is asserted.
 
-    python bench/label_ui.py [--hours 3] [--presses 40] [--cold 10]
+    python bench/label_ui.py [--hours 3] [--presses 40] [--looking 15] [--cold 10]
 """
 
 from __future__ import annotations
@@ -121,11 +127,25 @@ PRESS = """() => new Promise(resolve => {
   function wait() {
     if (tl.gen !== before && tl.drawn === tl.gen && !tl.pending)
       resolve([tl.drawnAt - t0, tl.genAt - t0]);
+    else if (performance.now() - t0 > 20000)  // stuck: say where
+      resolve({gen: tl.gen, before: before, drawn: tl.drawn, pending: tl.pending,
+        ignored: tl.ignored, sync: (document.getElementById('tl-sync') || {}).outerHTML,
+        charts: Object.entries((window.__viserTestpoints || {}).uplots || {}).map(
+          ([k, v]) => [k, v.chart.__tlBandKey, v.chart.data[0] && v.chart.data[0][0],
+            v.chart.bbox.width, v.chart.bbox.height])});
     else requestAnimationFrame(wait);
   }
   document.documentElement.dispatchEvent(new KeyboardEvent('keydown', {key: 'n', bubbles: true}));
   requestAnimationFrame(wait);
 })"""
+
+
+def press(page: object) -> tuple[float, float]:
+    """Press N; (keydown to plots drawn, keydown to the answer in the page) in ms."""
+    result = page.evaluate(PRESS)  # type: ignore[attr-defined]
+    if isinstance(result, dict):
+        raise RuntimeError(f"the page did not draw the next segment within 20 s: {result}")
+    return float(result[0]), float(result[1])
 
 
 def _payload_bytes(value: object) -> int:
@@ -159,6 +179,7 @@ def count_messages(view: object, counts: dict[str, list[int]]) -> None:
     connection.queue_message = spy
 
 
+LOOK_MS = 600  # how long a labeller looks at a segment before the next key (`looking`)
 PHASE = ["setup"]  # which presses the counted messages belong to
 
 
@@ -167,6 +188,9 @@ def main() -> None:
     parser.add_argument("--hours", type=float, default=3.0)
     parser.add_argument("--presses", type=int, default=40)
     parser.add_argument("--cold", type=int, default=10)
+    parser.add_argument(
+        "--looking", type=int, default=15, help="presses after looking 0.6 s at each segment"
+    )
     args = parser.parse_args()
 
     from harness import browser, free_port, open_ui, wait_ready
@@ -194,6 +218,8 @@ def main() -> None:
     cold: list[float] = []
     warm_answer: list[float] = []  # keydown to the server's answer arriving in the page
     cold_answer: list[float] = []
+    looking: list[float] = []  # warm, the labeller looks LOOK_MS at each segment first
+    looking_answer: list[float] = []
     try:
         with browser() as chromium:
             page = open_ui(chromium, app.url)
@@ -208,17 +234,24 @@ def main() -> None:
             PHASE[0] = "warm"
             for _ in range(args.presses):
                 wait_ready(page)
-                total, answered = page.evaluate(PRESS)
-                warm.append(float(total))
-                warm_answer.append(float(answered))
+                total, answered = press(page)
+                warm.append(total)
+                warm_answer.append(answered)
+            PHASE[0] = "looking"
+            for _ in range(args.looking):
+                wait_ready(page)
+                page.wait_for_timeout(LOOK_MS)  # the 3D view follows (SCENE_PAUSE_S)
+                total, answered = press(page)
+                looking.append(total)
+                looking_answer.append(answered)
             wait_ready(page)
             PHASE[0] = "cold"
             for _ in range(args.cold):
                 wait_ready(page)
                 app.views.drop_caches()
-                total, answered = page.evaluate(PRESS)
-                cold.append(float(total))
-                cold_answer.append(float(answered))
+                total, answered = press(page)
+                cold.append(total)
+                cold_answer.append(answered)
             plots = len(view._plots)
     finally:
         app.stop()
@@ -230,6 +263,13 @@ def main() -> None:
     rows = [
         ("warm: next segment drawn", len(warm), statistics.median(warm), p95(warm), "< 200 ms"),
         ("cold: first segment of a log", len(cold), statistics.median(cold), p95(cold), "< 200 ms"),
+        (
+            f"warm, {LOOK_MS} ms looked at each",
+            len(looking),
+            statistics.median(looking),
+            p95(looking),
+            "< 200 ms",
+        ),
         (
             "  warm: server's answer in the page",
             len(warm),
@@ -260,7 +300,7 @@ def main() -> None:
             ),
             key=lambda row: -row[2],
         )
-        for phase, presses in (("warm", len(warm)), ("cold", len(cold)))
+        for phase, presses in (("warm", len(warm)), ("looking", len(looking)), ("cold", len(cold)))
         if presses
     }
     for phase, rows_of in per_switch.items():
@@ -289,6 +329,10 @@ def main() -> None:
             "cold_p95_ms": p95(cold),
             "warm_answer_ms": warm_answer,
             "cold_answer_ms": cold_answer,
+            "looking_ms": looking,
+            "looking_median_ms": statistics.median(looking) if looking else None,
+            "looking_p95_ms": p95(looking) if looking else None,
+            "looking_answer_ms": looking_answer,
             "load_average": load,
             "messages_per_switch": per_switch,
         },

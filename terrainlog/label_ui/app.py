@@ -60,6 +60,7 @@ MAX_MARKERS = 120  # clickable markers around the current segment
 PATH_SEGMENTS = 250  # the path is drawn as this many segments at most: a software-rendered
 # frame of a 2000-segment path took 60 to 80 ms, blocking the page (1 frame a second at rest)
 MARKER_SUBDIVISIONS = 1  # 80 faces a marker (viser's default, 3, is 1280): a light 3D view
+SCENE_PAUSE_S = 0.3  # the 3D view follows a segment the page has stayed on this long
 CAMERA_KEEP_M = 0.8  # the camera moves only when the segment is farther than this
 UNLABELLED = (150, 150, 150)
 PALETTE = (
@@ -253,6 +254,7 @@ class ClientView:
         self._path_key: tuple[str, bytes] | None = None
         self._path_state: tuple[str, int | None, int] | None = None  # what coloured the path
         self._scene_pending: SegmentRow | None = None  # the path's update, after the plots
+        self._shows = 0  # segments shown so far (the 3D view follows the latest, after a pause)
         self._nonce = secrets.token_hex(3)  # generations of this view, not of an earlier one
         self._count = 0
         self.gen = ""  # what the page must draw before a key acts (`_publish`)
@@ -513,11 +515,26 @@ class ClientView:
             self.acked = gen
             row, self._scene_pending = self._scene_pending, None
             if row is not None and row.segment_id == self.current:
-                self._update_scene(row)  # the path after the plots: they are drawn now
-                # and only now what the page does not wait for: nothing competes with the
-                # switch's answer for the interpreter
+                # the plots are drawn: only now what the page does not wait for, so nothing
+                # competes with the switch's answer for the interpreter or the page
+                self._scene_after_pause(row)
                 self.app.background.submit(self._update_overview, row)
                 self.app.background.submit(self._read_ahead, row.segment_id)
+
+    def _scene_after_pause(self, row: SegmentRow) -> None:
+        """Move the 3D view to `row` once the page has stayed on it `SCENE_PAUSE_S`: each
+        change of the scene makes viser's page render it for a quarter of a second (in
+        software WebGL, frames that hold up the page), so while a labeller flips through
+        segments the path waits, and follows as soon as they stop on one."""
+        shows = self._shows
+        timer = threading.Timer(SCENE_PAUSE_S, self._scene_if_still, args=(row, shows))
+        timer.daemon = True
+        timer.start()
+
+    def _scene_if_still(self, row: SegmentRow, shows: int) -> None:
+        with contextlib.suppress(Exception), self.lock:  # suppress: a browser that left
+            if self.current == row.segment_id and self._shows == shows:
+                self._update_scene(row)
 
     # ---------------------------------------------------------------- queue and navigation
     def where(self) -> QueueFilter:
@@ -678,6 +695,7 @@ class ClientView:
             else:
                 self.release_claim()
             self.current = segment_id
+            self._shows += 1
             if segment_id is None:
                 self.info.content = "**No segment matches the filters.**"
                 self._update_progress()
