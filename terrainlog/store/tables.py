@@ -3,8 +3,8 @@
 Each `Table` keeps one deltalake handle at the newest version and brings it up to date by
 reading only the commits it has not seen (`update_incremental`), instead of loading the whole
 log for every append, read and version check. The values of a key column (`Table.keys`,
-what commits check new rows against) come from the table's live data files, each read once
-per process: a data file is never changed once written, so its keys are known forever.
+what commits check new rows against) come from the table's live data files, kept per process
+and extended by the files added since: a data file never changes once written.
 """
 
 from __future__ import annotations
@@ -330,49 +330,43 @@ def _read_columns(table: DeltaTable, names: list[str]) -> pa.Table:
     return table.to_pyarrow_table(columns=[n for n in names if n in stored], engine="datafusion")
 
 
-# Keys of each data file read so far, by (file, size, column): data files never change.
-_FILE_KEYS: dict[tuple[str, int | None, str], frozenset[str]] = {}
-# The last key set made per (table, column), with the live files it came from.
+# The last key set made per (table, column), with the live data files it came from.
 _TABLE_KEYS: dict[tuple[str, str], tuple[frozenset[str], frozenset[str]]] = {}
 
 
 def _live_keys(table: StorePath, scan: TableScan, column: str) -> frozenset[str]:
     """The values of `column` in the live data files of `scan`: the last set made for this
-    table, plus the files added since (a table only appended to never rereads a file)."""
+    table plus the files added since (a table only appended to never rereads a file; one
+    that lost a file, by a delete or a roll-back, is read again whole)."""
     live = frozenset(scan.live)
     last = _TABLE_KEYS.get((str(table), column))
+    if last is not None and last[0] == live:
+        return last[1]
     if last is not None and last[0] <= live:
         keys, new = set(last[1]), live - last[0]
     else:
         keys, new = set(), live
     for name in new:
-        keys |= _file_keys(table, name, scan.live[name], column)
+        keys |= _file_keys(table / name, column)
     frozen = frozenset(keys)
     _TABLE_KEYS[(str(table), column)] = (live, frozen)
     return frozen
 
 
-def _file_keys(table: StorePath, name: str, size: int | None, column: str) -> frozenset[str]:
-    """The values of `column` in one data file of `table` (cached: files never change)."""
+def _file_keys(path: StorePath, column: str) -> set[str]:
+    """The values of `column` in one data file (none where the file predates the column)."""
     import pyarrow.parquet as pq
 
-    path = table / name
-    cache = (str(path), size, column)
-    hit = _FILE_KEYS.get(cache)
-    if hit is not None:
-        return hit
     try:
         parquet = pq.ParquetFile(parquet_input(path))
         if column not in parquet.schema_arrow.names:
-            values: list[Any] = []
-        else:
-            values = parquet.read(columns=[column]).column(column).to_pylist()
+            return set()
+        values = parquet.read(columns=[column]).column(column).to_pylist()
     except Exception as exc:  # any failure to read it is the fault
         raise StoreDamageError(
             "table-file-corrupt", path, f"does not read as parquet: {exc}"
         ) from exc
-    hit = _FILE_KEYS[cache] = frozenset(str(v) for v in values if v is not None)
-    return hit
+    return {str(v) for v in values if v is not None}
 
 
 def _with_new_columns(data: pa.Table, schema: pa.Schema) -> pa.Table:
