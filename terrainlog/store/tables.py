@@ -154,7 +154,7 @@ class Table:
         self.uri, self.storage_options = delta_location(path)
         self._handle: DeltaTable | None = None  # at the newest version this Table saw
         self._handle_origin: tuple[int, int | str] | None = None  # of its first commit
-        self._handle_lock = threading.Lock()
+        self._handle_lock = threading.RLock()  # one thread at a time uses the handle
 
     def delta(self, version: int | None = None) -> DeltaTable:
         """The deltalake table (at `version`, default the newest), opened with the store's
