@@ -40,6 +40,16 @@ _MESSAGE_OPCODE = 0x05
 _MESSAGE_FIXED = _MESSAGE_HEAD.size - 9  # the record's length counts from the channel id
 
 
+# What add_messages reads and updates of mcap's chunk builder and statistics.
+_CHUNK_STATE = ("num_messages", "message_start_time", "message_end_time", "message_indices")
+_STATISTICS_STATE = (
+    "message_count",
+    "message_start_time",
+    "message_end_time",
+    "channel_message_counts",
+)
+
+
 class BatchWriter(Writer):
     """mcap's `Writer` with `add_messages`: many messages of one channel at once, giving the
     records, message indexes, statistics and chunk boundaries that one `add_message` per
@@ -54,7 +64,12 @@ class BatchWriter(Writer):
             self._stats = getattr(self, "_Writer__statistics")  # noqa: B009 - name-mangled
             self._chunk = getattr(self, "_Writer__chunk_builder")  # noqa: B009
             self._finalize = getattr(self, "_Writer__finalize_chunk")  # noqa: B009
-            self._fast = hasattr(self._chunk.record_writer, "_buffer") and callable(self._finalize)
+            self._fast = (
+                callable(self._finalize)
+                and hasattr(self._chunk.record_writer, "_buffer")
+                and all(hasattr(self._chunk, a) for a in _CHUNK_STATE)
+                and all(hasattr(self._stats, a) for a in _STATISTICS_STATE)
+            )
         except AttributeError:
             self._fast = False
 
