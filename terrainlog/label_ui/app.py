@@ -532,7 +532,9 @@ class ClientView:
         timer.start()
 
     def _scene_if_still(self, row: SegmentRow, shows: int) -> None:
-        with contextlib.suppress(Exception), self.lock:  # suppress: a browser that left
+        if self not in self.app.clients():
+            return  # the browser left meanwhile
+        with contextlib.suppress(Exception), self.lock:  # suppress: one leaving just now
             if self.current == row.segment_id and self._shows == shows:
                 self._update_scene(row)
 
