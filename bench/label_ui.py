@@ -10,8 +10,10 @@ chromium presses "n", and the page itself measures from the keydown to the frame
 plot holds the next segment's data (the moment keys act again):
 
 - warm: the log is open and its path and whole-log strip are cached; each press as soon
-  as the page is ready (a labeller flipping through segments: the 3D view waits until the
-  page stays on one, `SCENE_PAUSE_S`);
+  as the page is ready and the server has heard so (a labeller flipping through segments:
+  the 3D view waits until the page stays on one, `SCENE_PAUSE_S`); how long the server takes
+  to hear it is printed: a key pressed before is refused. Every timed press must move to
+  the next segment (a refused key is an error, not a fast answer);
 - warm, looked at: 600 ms on each segment before the next press, so the 3D view follows
   every segment (its markers and camera move, and the page renders it) before the key;
 - cold: the first segment of a log: before each press the app's log views are dropped
@@ -123,10 +125,12 @@ def make_store(cache: Path, hours: float) -> tuple[Path, float]:
 
 PRESS = """() => new Promise(resolve => {
   const tl = window.__tl, before = tl.gen;
+  const segment = () => (document.getElementById('tl-sync') || {dataset: {}}).dataset.segment;
+  const shown = segment();
   const t0 = performance.now();
   function wait() {
     if (tl.gen !== before && tl.drawn === tl.gen && !tl.pending)
-      resolve([tl.drawnAt - t0, tl.genAt - t0]);
+      resolve([tl.drawnAt - t0, tl.genAt - t0, segment() !== shown]);
     else if (performance.now() - t0 > 20000)  // stuck: say where
       resolve({gen: tl.gen, before: before, drawn: tl.drawn, pending: tl.pending,
         ignored: tl.ignored, sync: (document.getElementById('tl-sync') || {}).outerHTML,
@@ -141,11 +145,28 @@ PRESS = """() => new Promise(resolve => {
 
 
 def press(page: object) -> tuple[float, float]:
-    """Press N; (keydown to plots drawn, keydown to the answer in the page) in ms."""
+    """Press N; (keydown to plots drawn, keydown to the answer in the page) in ms. A press
+    the server answered without moving on (a refused key) is an error: its answer would be
+    timed as if it were a switch."""
     result = page.evaluate(PRESS)  # type: ignore[attr-defined]
     if isinstance(result, dict):
         raise RuntimeError(f"the page did not draw the next segment within 20 s: {result}")
+    if not result[2]:
+        raise RuntimeError("the server answered N without moving to the next segment")
     return float(result[0]), float(result[1])
+
+
+def server_heard_ack(view: object, timeout_s: float = 5.0) -> float:
+    """Wait until the server has the page's acknowledgement of what it shows (its keys act);
+    the ms that took after the page was ready. A press before it would be refused: the page
+    sends the acknowledgement and viser sends the key on their own paths, and the key can
+    arrive first (`ClientView.keys_ready`)."""
+    t0 = time.perf_counter()
+    while not view.keys_ready():  # type: ignore[attr-defined]
+        if time.perf_counter() - t0 > timeout_s:
+            raise RuntimeError("the server never heard the page's acknowledgement")
+        time.sleep(0.001)
+    return (time.perf_counter() - t0) * 1e3
 
 
 def _payload_bytes(value: object) -> int:
@@ -220,6 +241,7 @@ def main() -> None:
     cold_answer: list[float] = []
     looking: list[float] = []  # warm, the labeller looks LOOK_MS at each segment first
     looking_answer: list[float] = []
+    ack_lag: list[float] = []  # page ready -> the server has its acknowledgement (warm)
     try:
         with browser() as chromium:
             page = open_ui(chromium, app.url)
@@ -234,6 +256,7 @@ def main() -> None:
             PHASE[0] = "warm"
             for _ in range(args.presses):
                 wait_ready(page)
+                ack_lag.append(server_heard_ack(view))
                 total, answered = press(page)
                 warm.append(total)
                 warm_answer.append(answered)
@@ -241,6 +264,7 @@ def main() -> None:
             for _ in range(args.looking):
                 wait_ready(page)
                 page.wait_for_timeout(LOOK_MS)  # the 3D view follows (SCENE_PAUSE_S)
+                server_heard_ack(view)
                 total, answered = press(page)
                 looking.append(total)
                 looking_answer.append(answered)
@@ -249,6 +273,7 @@ def main() -> None:
             for _ in range(args.cold):
                 wait_ready(page)
                 app.views.drop_caches()
+                server_heard_ack(view)
                 total, answered = press(page)
                 cold.append(total)
                 cold_answer.append(answered)
@@ -290,6 +315,11 @@ def main() -> None:
         f"({samples:,} samples), {plots} plots; load average " + " ".join(f"{x:.2f}" for x in load),
         ["keypress to plots drawn", "presses", "median ms", "p95 ms", "goal"],
         rows,
+    )
+    print(
+        f"warm: the server had the page's acknowledgement {statistics.median(ack_lag):.1f} ms "
+        f"(median; p95 {p95(ack_lag):.1f} ms) after the page was ready; a key pressed "
+        "sooner is refused and the page says so"
     )
     per_switch = {
         phase: sorted(
@@ -334,6 +364,7 @@ def main() -> None:
             "looking_p95_ms": p95(looking) if looking else None,
             "looking_answer_ms": looking_answer,
             "load_average": load,
+            "ack_lag_ms": ack_lag,
             "messages_per_switch": per_switch,
         },
     )
