@@ -21,8 +21,8 @@ plot holds the next segment's data (the moment keys act again):
 
 It also counts the messages the server sends per switch (by type and the fields an update
 sets, with their payload). Goal: under 200 ms at p95 for each. The load average is printed
-beside the figures (the machine is shared; figures on a loaded machine are slower). Nothing
-is asserted.
+beside the figures (the machine is shared; figures on a loaded machine are slower). No
+timing is asserted; a timed press that does not move on stops the bench.
 
     python bench/label_ui.py [--hours 3] [--presses 40] [--looking 15] [--cold 10]
 """
@@ -158,9 +158,8 @@ def press(page: object) -> tuple[float, float]:
 
 def server_heard_ack(view: object, timeout_s: float = 5.0) -> float:
     """Wait until the server has the page's acknowledgement of what it shows (its keys act);
-    the ms that took after the page was ready. A press before it would be refused: the page
-    sends the acknowledgement and viser sends the key on their own paths, and the key can
-    arrive first (`ClientView.keys_ready`)."""
+    the ms that took after the page was ready. A key the server gets before it is refused
+    (`ClientView.keys_ready`), and its answer must not be timed as a switch."""
     t0 = time.perf_counter()
     while not view.keys_ready():  # type: ignore[attr-defined]
         if time.perf_counter() - t0 > timeout_s:
@@ -318,8 +317,7 @@ def main() -> None:
     )
     print(
         f"warm: the server had the page's acknowledgement {statistics.median(ack_lag):.1f} ms "
-        f"(median; p95 {p95(ack_lag):.1f} ms) after the page was ready; a key pressed "
-        "sooner is refused and the page says so"
+        f"(median; p95 {p95(ack_lag):.1f} ms) after the page was ready"
     )
     per_switch = {
         phase: sorted(

@@ -69,6 +69,37 @@ def test_a_held_key_labels_one_segment(server: LabelServer, chromium: Any, store
     page.close()
 
 
+NEXT_AT_ONCE = """() => new Promise(resolve => {
+  const tl = window.__tl, moves = [];
+  const sync = () => document.getElementById('tl-sync');
+  function next() {
+    const before = sync().dataset.segment, gen = tl.gen, t0 = performance.now();
+    document.documentElement.dispatchEvent(new KeyboardEvent('keydown', {key: 'n', bubbles: true}));
+    (function wait() {
+      const drawn = tl.gen !== gen && tl.drawn === tl.gen && !tl.pending;
+      if (drawn && sync().dataset.segment !== before) {
+        moves.push(true);
+        if (moves.length < 5) next(); else resolve({moves: moves, refused: sync().dataset.refused});
+      } else if (performance.now() - t0 > 10000) {
+        moves.push(false);
+        resolve({moves: moves, refused: sync().dataset.refused});
+      } else requestAnimationFrame(wait);
+    })();
+  }
+  next();
+})"""
+
+
+def test_a_key_the_moment_the_plots_are_drawn_acts(server: LabelServer, chromium: Any) -> None:
+    """The page's acknowledgement and viser's hotkey travel apart: N pressed in the frame the
+    page acknowledges the plots (four times in a row) must not reach the server first and be
+    refused."""
+    page = open_ui(chromium, server.url, author="ora")
+    wait_ready(page)
+    assert page.evaluate(NEXT_AT_ONCE) == {"moves": [True] * 5, "refused": "0"}
+    page.close()
+
+
 def test_undo_walks_back_every_action(server: LabelServer, chromium: Any, store: Path) -> None:
     page = open_ui(chromium, server.url, author="max")
     before = dict(
