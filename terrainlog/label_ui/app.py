@@ -61,6 +61,9 @@ PATH_SEGMENTS = 250  # the path is drawn as this many segments at most: a softwa
 # frame of a 2000-segment path took 60 to 80 ms, blocking the page (1 frame a second at rest)
 MARKER_SUBDIVISIONS = 1  # 80 faces a marker (viser's default, 3, is 1280): a light 3D view
 SCENE_PAUSE_S = 0.3  # the 3D view follows a segment the page has stayed on this long
+# A key that reaches the server before the page's acknowledgement of the plots (the two
+# travel on their own paths) waits this long for it; a key still waiting then is refused.
+KEY_WAIT_S = 1.0
 CAMERA_KEEP_M = 0.8  # the camera moves only when the segment is farther than this
 UNLABELLED = (150, 150, 150)
 PALETTE = (
@@ -260,6 +263,7 @@ class ClientView:
         self.gen = ""  # what the page must draw before a key acts (`_publish`)
         self.acked = ""  # the last generation the page says it drew
         self.ignored_keys = 0
+        self._waiting_key: tuple[Callable[[Any], None], Any, str] | None = None
         self._x0 = 0.0
         self._offset = 0.0  # plot time minus clock time (s)
         self._setting_bounds = False
@@ -454,17 +458,50 @@ class ClientView:
 
     def _keyed(self, act: Callable[[Any], None]) -> Callable[[Any], None]:
         """`act` for a hotkey: done only when the page drew the segment it would act on;
-        either way the page gets a new generation, its answer to the key."""
+        either way the page gets a new generation, its answer to the key. A key that comes
+        before the page's acknowledgement of what the server published last waits for it
+        (`KEY_WAIT_S`, one key at a time): the page lets a key through only once it has
+        drawn, but its acknowledgement can arrive after the key."""
 
         def run(event: Any) -> None:
             with self.lock:
                 if self.keys_ready():
                     act(event)
+                elif self._waiting_key is None:
+                    self._waiting_key = (act, event, self.gen)
+                    timer = threading.Timer(KEY_WAIT_S, self._key_lapsed, args=(self.gen,))
+                    timer.daemon = True
+                    timer.start()
+                    return  # answered once the acknowledgement comes, or refused
                 else:
                     self.ignored_keys += 1
                 self._publish()
 
         return run
+
+    def _settle_waiting_key(self) -> None:
+        """Act on the key waiting for this acknowledgement, or refuse it when the server
+        has published something newer since it came (it was meant for what went)."""
+        if self._waiting_key is None:
+            return
+        act, event, gen = self._waiting_key
+        if gen != self.gen:
+            self._waiting_key = None
+            self.ignored_keys += 1
+            self._publish()
+        elif self.keys_ready():
+            self._waiting_key = None
+            act(event)
+            self._publish()
+
+    def _key_lapsed(self, gen: str) -> None:
+        if self not in self.app.clients():
+            return  # the browser left meanwhile
+        with contextlib.suppress(Exception), self.lock:  # suppress: one leaving just now
+            if self._waiting_key is not None and self._waiting_key[2] == gen:
+                self._waiting_key = None
+                self.ignored_keys += 1
+                self._publish()
 
     def _sync_html(self) -> str:
         keys = "".join(HOTKEYS[: len(self.app.terrains)]) + COMMAND_KEYS
@@ -511,6 +548,7 @@ class ClientView:
             if not self.acked and segment and segment != self.current and segment in self.app.queue:
                 self.acked = gen
                 self.show(segment)  # a reconnected page goes on where it was
+                self._settle_waiting_key()
                 return
             self.acked = gen
             row, self._scene_pending = self._scene_pending, None
@@ -520,6 +558,7 @@ class ClientView:
                 self._scene_after_pause(row)
                 self.app.background.submit(self._update_overview, row)
                 self.app.background.submit(self._read_ahead, row.segment_id)
+            self._settle_waiting_key()
 
     def _scene_after_pause(self, row: SegmentRow) -> None:
         """Move the 3D view to `row` once the page has stayed on it `SCENE_PAUSE_S`: each

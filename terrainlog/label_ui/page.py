@@ -34,8 +34,10 @@ script is a constant of this module and carries no user text; the sync element i
   after a reload or a reconnect, puts that name back into the Author field.
 
 The server is the authority: it acts on a hotkey only when the page's last acknowledged
-generation is the one it published last (`ClientView.keys_ready`), so a key that slips past
-the script (another tab, an old page) is ignored as well.
+generation is the one it published last (`ClientView.keys_ready`). The acknowledgement and
+viser's hotkey travel on their own paths, so a key the page let through can reach the server
+first: it waits for the acknowledgement (`KEY_WAIT_S`), one key at a time, and is refused
+if none comes or the server shows something else meanwhile.
 """
 
 from __future__ import annotations

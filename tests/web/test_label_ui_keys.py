@@ -11,9 +11,10 @@ from pathlib import Path
 from typing import Any
 
 import pytest
-from harness import LabelServer, open_ui, press, wait_ready, wait_saved
+from harness import LabelServer, input_in_row, open_ui, press, wait_ready, wait_saved
 from ui_support import BROWSER_TEST, events_by, shown_segment
 
+from terrainlog.label_ui.page import SYNC_LABEL
 from terrainlog.labels.current import resolve
 from terrainlog.labels.events import read_events
 from terrainlog.store import Store
@@ -90,12 +91,21 @@ NEXT_AT_ONCE = """() => new Promise(resolve => {
 })"""
 
 
+# The page's acknowledgement leaves 60 ms late, so the key pressed in its frame surely
+# reaches the server first (on a busy machine that happens by itself).
+LATE_ACK = """el => {
+  const send = el.dispatchEvent.bind(el);
+  el.dispatchEvent = e => { setTimeout(() => send(e), 60); return true; };
+}"""
+
+
 def test_a_key_the_moment_the_plots_are_drawn_acts(server: LabelServer, chromium: Any) -> None:
     """The page's acknowledgement and viser's hotkey travel apart: N pressed in the frame the
-    page acknowledges the plots (four times in a row) must not reach the server first and be
-    refused."""
+    page acknowledges the plots (four times in a row) reaches the server before the
+    acknowledgement, waits for it and acts; none is refused."""
     page = open_ui(chromium, server.url, author="ora")
     wait_ready(page)
+    input_in_row(page, SYNC_LABEL).evaluate(LATE_ACK)
     assert page.evaluate(NEXT_AT_ONCE) == {"moves": [True] * 5, "refused": "0"}
     page.close()
 
