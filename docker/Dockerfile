@@ -25,14 +25,14 @@ WORKDIR /src
 COPY pyproject.toml README.md ./
 COPY schemas ./schemas
 COPY terrainlog ./terrainlog
-# The extras a deployment uses: torch (the same pin), query (duckdb, polars) and s3 (boto3,
-# for s3:// stores on S3 or MinIO). `dev` (test tools, Playwright) stays out of the image.
-RUN /opt/terrainlog/bin/pip install --no-cache-dir ".[torch,query,s3]" \
+# The extras a deployment uses: query (duckdb, polars) and s3 (boto3, for s3:// stores on S3
+# or MinIO); torch is a dependency (the pin above). `dev` (test tools, Playwright) stays out.
+RUN /opt/terrainlog/bin/pip install --no-cache-dir ".[query,s3]" \
     && /opt/terrainlog/bin/pip check
 
 # ---- build-ray: the same environment with the ray extra (`--engine ray`, Ray Tune) --------
 FROM build AS build-ray
-RUN /opt/terrainlog/bin/pip install --no-cache-dir ".[torch,query,s3,ray]" \
+RUN /opt/terrainlog/bin/pip install --no-cache-dir ".[query,s3,ray]" \
     && /opt/terrainlog/bin/pip check
 
 # ---- base: a non-root user with the store as a volume (each target adds its environment) --

@@ -1,7 +1,7 @@
 """A PyTorch view of a loaded dataset: `TorchSegments(dataset)[i] -> (tensor, label index)`.
 
-PyTorch is optional: importing this module without it raises an ImportError that names the
-extra to install (`pip install 'terrainlog[torch]'`).
+PyTorch is a dependency of terrainlog; in an environment where it was removed, importing this
+module raises an ImportError that says which release to install.
 """
 
 from __future__ import annotations
@@ -16,7 +16,7 @@ from terrainlog.datasets.load import Dataset
 
 __all__ = ["TorchSegments"]
 
-INSTALL_HINT = "pip install 'terrainlog[torch]'"
+INSTALL_HINT = "pip install torch==2.13.0 (terrainlog's pin)"
 
 
 def _import_torch() -> Any:

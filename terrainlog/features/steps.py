@@ -53,7 +53,11 @@ def _at(values: F64, index: npt.NDArray[np.intp]) -> F64:
 def _sum_features(total: F64, rate_hz: float) -> Named:
     peak = total.max(axis=1)
     dt = 1.0 / rate_hz
-    area = np.trapezoid(total, dx=dt, axis=1) if total.shape[1] > 1 else total[:, 0] * dt
+    area: F64 = (
+        np.asarray(np.trapezoid(total, dx=dt, axis=1), dtype=np.float64)
+        if total.shape[1] > 1
+        else total[:, 0] * dt
+    )
     return [
         ("sum.peak", peak),
         ("sum.area", area),

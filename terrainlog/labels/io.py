@@ -284,7 +284,7 @@ def _export_table(store: Store, joined: pa.Table, taxonomy: Taxonomy) -> pa.Tabl
 
 
 def _attribute_columns(texts: list[str | None], taxonomy: Taxonomy) -> dict[str, list[Any]]:
-    values = [json.loads(t) if t else {} for t in texts]
+    values: list[dict[str, Any]] = [json.loads(t) if t else {} for t in texts]
     names = list(taxonomy.attributes)
     names += sorted({k for v in values for k in v} - set(names))
     return {name: [v.get(name) for v in values] for name in names}

@@ -187,7 +187,8 @@ class Gait:
         t = np.asarray(t, dtype=np.float64)
         if not a.size:
             return np.zeros_like(t)
-        return self.gait_hz * (np.cos(np.multiply.outer(t, w) + p) @ (a * w))
+        slope = np.cos(np.multiply.outer(t, w) + p) @ (a * w)
+        return np.asarray(self.gait_hz * slope, dtype=np.float64)
 
     def legs(self, robot: Robot, t: Array) -> LegPhases:
         """Where every leg is in its cycle at times t: arrays (samples, legs)."""

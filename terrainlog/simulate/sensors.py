@@ -235,7 +235,8 @@ class _Model:
     def gauss(self, sigma: float | Array, shape: tuple[int, ...]) -> Array:
         if self.noise == 0:
             return np.zeros(shape)
-        return self.rng.standard_normal(shape) * (np.asarray(sigma) * self.noise)
+        scale = np.asarray(sigma, dtype=np.float64) * self.noise
+        return np.asarray(self.rng.standard_normal(shape) * scale, dtype=np.float64)
 
     def run(self) -> Signals:
         sc, robot = self.sc, self.sc.robot

@@ -35,7 +35,7 @@ def test_torch_segments_feed_a_data_loader(tmp_path: Path) -> None:
     assert not any(torch.isnan(train[i][0]).any() for i in range(len(train)))
 
 
-def test_without_torch_the_error_names_the_extra() -> None:
+def test_without_torch_the_error_names_the_release() -> None:
     code = (
         "import sys; sys.modules['torch'] = None\n"
         "try:\n"
@@ -46,4 +46,4 @@ def test_without_torch_the_error_names_the_extra() -> None:
     out = subprocess.run(
         [sys.executable, "-c", code], capture_output=True, text=True, check=True
     ).stdout
-    assert "needs PyTorch" in out and "pip install 'terrainlog[torch]'" in out
+    assert "needs PyTorch" in out and "pip install torch==2.13.0" in out

@@ -1,5 +1,5 @@
 """What the image's build gets: the repository's files that docker/Dockerfile.dockerignore
-admits build a terrainlog wheel (as the Dockerfile's `pip install ".[torch,query]"` does),
+admits build a terrainlog wheel (as the Dockerfile's `pip install ".[query,s3]"` does),
 and the package from that wheel runs, schemas included. Slow: pip fetches the build backend
 (hatchling) from the package index."""
 

@@ -67,7 +67,7 @@ def test_the_default_target_is_the_runtime_and_runs_as_non_root() -> None:
     assert ("COPY", "--from=build /opt/terrainlog /opt/terrainlog") in by_stage["runtime"]
     assert ("COPY", "--from=build-ray /opt/terrainlog /opt/terrainlog") in by_stage["ray"]
     [ray_install] = [rest for word, rest in by_stage["build-ray"] if word == "RUN"]
-    assert '".[torch,query,s3,ray]"' in ray_install
+    assert '".[query,s3,ray]"' in ray_install
 
 
 def test_torch_is_the_projects_pin_from_the_cpu_index_and_the_extras_exist() -> None:
@@ -82,6 +82,9 @@ def test_torch_is_the_projects_pin_from_the_cpu_index_and_the_extras_exist() -> 
     wanted = extras.group(1).split(",")
     assert set(wanted) <= set(PYPROJECT["project"]["optional-dependencies"])
     assert "dev" not in wanted and runs.index(torch_run) < runs.index(project_run)
+    # torch is a dependency, not an extra: no extra may name it again.
+    optional = PYPROJECT["project"]["optional-dependencies"]
+    assert "torch" not in optional and "torch" not in wanted
 
 
 def test_no_secret_is_baked_in() -> None:

@@ -109,18 +109,17 @@ def _batches(path: Path, types: dict[str, pa.DataType]) -> Iterator[pa.RecordBat
     size: parsing a small file whole (`read_csv`) spreads it over pyarrow's threads and
     saved a third of the parse on BorealTC, but its threads' buffers stayed, about 5 MB on
     the peak of a one-run ingest."""
-    return iter(
-        pacsv.open_csv(
-            path,
-            read_options=pacsv.ReadOptions(block_size=BLOCK_BYTES, use_threads=True),
-            convert_options=pacsv.ConvertOptions(
-                column_types=types,
-                include_columns=list(types),
-                null_values=NULLS,
-                strings_can_be_null=True,
-            ),
-        )
+    reader: Iterator[pa.RecordBatch] = pacsv.open_csv(
+        path,
+        read_options=pacsv.ReadOptions(block_size=BLOCK_BYTES, use_threads=True),
+        convert_options=pacsv.ConvertOptions(
+            column_types=types,
+            include_columns=list(types),
+            null_values=NULLS,
+            strings_can_be_null=True,
+        ),
     )
+    return iter(reader)
 
 
 def _time_block(column: pa.Array, spec: CsvFileSpec) -> I64:
