@@ -20,7 +20,7 @@ services:
     command:
       - label
       - --store
-      - /store
+      - ${TERRAINLOG_STORE_URI:-/store}     # as compose.yaml: the bucket with compose.s3.yaml
       - --segments
       - ${TERRAINLOG_LABEL_SEGMENTS:-window}
       - --host

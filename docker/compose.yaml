@@ -112,8 +112,9 @@ services:
       - store:/store
       - ./config:/config:ro
     healthcheck:
-      # The loop runs, its config loads and /store is a store. (Without a store the service
-      # stops at start, as `label` does: ingest first, with `cli`.)
+      # The loop runs, its config loads and the loop's store (the volume, or the bucket that
+      # TERRAINLOG_STORE_URI names) is a store. (Without a store the service stops at start,
+      # as `label` does: ingest first, with `cli`.)
       test: ["CMD", "terrainlog-healthcheck", "retrain", "--config", "/config/retrain.yaml", "--store", "${TERRAINLOG_STORE_URI:-/store}"]
       interval: 1m
       timeout: 30s

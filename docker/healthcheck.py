@@ -13,7 +13,9 @@ why (docker keeps it: `docker inspect --format '{{json .State.Health}}' CONTAINE
   ($TERRAINLOG_LABEL_TOKEN, which `terrainlog label` reads too); a 403 is unhealthy, and the
   probe prints the server's reason (a token that is not the server's, a Host it refuses).
 - `retrain`: a `terrainlog retrain --every` loop with this config is running, the config
-  loads (a broken one fails every cycle) and the store's marker reads. It does not run
+  loads (a broken one fails every cycle) and the store's marker reads. `--store` is what
+  the loop was given: a folder or an `s3://bucket/prefix` (read with the container's AWS_*
+  environment, as the loop reads it). It does not run
   `store verify`: that takes the store's writer lock to recover dead writers, reports a live
   writer's staging folder as a leftover, and grows with the tables' history.
 - `url`: `GET URL` answers 200 (and its body holds TEXT): for the Ray placeholders.
@@ -64,8 +66,9 @@ def check_label(port: int) -> str:
     return f"the labelling UI on port {port} serves its page"
 
 
-def check_retrain(config: Path, store: Path) -> str:
-    """A retrain loop on `config` runs, the config loads and the store's marker reads."""
+def check_retrain(config: Path, store: str) -> str:
+    """A retrain loop on `config` runs, the config loads and the store's marker reads
+    (`store` a folder or an s3:// URI, kept a string: a Path would fold `s3://` to `s3:/`)."""
     pid = _retrain_loop_pid(config)
     if pid is None:
         raise UnhealthyError(f"no `terrainlog retrain --every` process runs with --config {config}")
@@ -120,9 +123,7 @@ def _parser() -> argparse.ArgumentParser:
     label.add_argument("--port", type=int, default=8080)
     retrain = checks.add_parser("retrain", help="the retrain loop runs on a store")
     retrain.add_argument("--config", type=Path, required=True)
-    retrain.add_argument(
-        "--store", type=Path, default=Path(os.environ.get("TERRAINLOG_STORE", "/store"))
-    )
+    retrain.add_argument("--store", default=os.environ.get("TERRAINLOG_STORE", "/store"))
     url = checks.add_parser("url", help="an HTTP endpoint answers 200")
     url.add_argument("url")
     url.add_argument("--expect", default="", help="text the body must hold")

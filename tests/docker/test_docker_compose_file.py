@@ -240,3 +240,51 @@ def test_the_ui_listens_on_the_compose_network_and_is_published_on_loopback_only
 def test_the_retrain_config_loads_and_writes_its_reports_into_the_store() -> None:
     config = load_config(DOCKER / "config" / "retrain.yaml")
     assert config.name == "terrain" and config.reports is None  # STORE/reports/retrain
+
+
+@needs_compose
+def test_with_the_proxy_and_s3_the_ui_labels_the_bucket_retrain_works_on(tmp_path: Path) -> None:
+    copy = tmp_path / "docker"
+    shutil.copytree(DOCKER, copy, ignore=shutil.ignore_patterns("__pycache__", "minio.env"))
+    (copy / "minio.env").write_text("MINIO_ROOT_USER=admin\nMINIO_ROOT_PASSWORD=a-long-secret\n")
+    for order in (
+        ("compose.s3.yaml", "compose.proxy.yaml"),
+        ("compose.proxy.yaml", "compose.s3.yaml"),
+    ):
+        files = [arg for name in order for arg in ("-f", str(copy / name))]
+        done = _compose(
+            tmp_path,
+            *files,
+            "--profile",
+            "tools",
+            "config",
+            "--format",
+            "json",
+            file=copy / "compose.yaml",
+            extra_env=S3_ENV | PROXY_ENV,
+        )
+        assert done.returncode == 0, done.stderr
+        services = json.loads(done.stdout)["services"]
+        assert "--no-token" in services["label"]["command"], order
+        for name in TERRAINLOG_SERVICES:
+            command = services[name]["command"]
+            assert command[command.index("--store") + 1] == "s3://terrainlog/store", (order, name)
+        probe = services["retrain"]["healthcheck"]["test"]
+        assert probe[probe.index("--store") + 1] == "s3://terrainlog/store", order
+
+
+def test_no_compose_file_names_a_store_but_through_terrainlog_store_uri() -> None:
+    """Every `--store` in a command or healthcheck of every file is the one variable, so an
+    override cannot put one service on the volume while the others use the bucket."""
+    for path in (COMPOSE_FILE, PROXY_FILE, S3_FILE):
+        document = compose_document(
+            {"TERRAINLOG_LABEL_TOKEN": TOKEN}
+            | PROXY_ENV
+            | S3_ENV
+            | {"TERRAINLOG_STORE_URI": "s3://b/p"},
+            *([path] if path != COMPOSE_FILE else []),
+        )
+        for name, service in document["services"].items():
+            for words in (service.get("command"), (service.get("healthcheck") or {}).get("test")):
+                if isinstance(words, list) and "--store" in words:
+                    assert words[words.index("--store") + 1] == "s3://b/p", (path.name, name)

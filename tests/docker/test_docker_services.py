@@ -3,7 +3,8 @@ container exactly as compose would start them (the image's entrypoint, the servi
 and environment, its volumes mapped to temporary folders, only the UI's port changed to a
 free one), with their healthchecks run against them: healthy while they serve, unhealthy
 after a SIGTERM stopped them (within the service's stop_grace_period) and when what they
-need is wrong."""
+need is wrong. With docker/compose.s3.yaml (and the proxy's override) both run on a bucket of
+moto's S3 server, the same one."""
 
 from __future__ import annotations
 
@@ -29,6 +30,7 @@ from docker_helpers import (
     HEALTHCHECK_SCRIPT,
     PROXY_FILE,
     REPO,
+    S3_FILE,
     TERRAINLOG,
     compose_document,
     stages,
@@ -95,8 +97,10 @@ def _mapped(word: str, mounts: dict[str, Path], port: int) -> str:
     return word
 
 
-def _service(name: str, volumes_root: Path, port: int = 0, *overrides: Path) -> Service:
-    spec = compose_document(ENV, *overrides)["services"][name]
+def _service(
+    name: str, volumes_root: Path, port: int = 0, *overrides: Path, env: dict[str, str] = ENV
+) -> Service:
+    spec = compose_document(env, *overrides)["services"][name]
     mounts = _mounts(spec, volumes_root)
     env = {k: v for k, v in os.environ.items() if not k.startswith("TERRAINLOG_")}
     env |= {k: str(v) for k, v in (spec.get("environment") or {}).items()}
@@ -272,3 +276,53 @@ def test_behind_the_proxy_the_ui_takes_no_token_and_only_the_proxys_name(
     assert _get(port, "evil.example.com") == 403
     assert _get(port, PUBLIC, "https://evil.example.com") == 403
     assert label.stop() == 0
+
+
+@pytest.fixture(scope="module")
+def bucket_env(moto_endpoint: str) -> dict[str, str]:
+    """docker/.env for compose.s3.yaml, on a bucket of moto's server holding the sample's ICE
+    log (the endpoint and key the containers would be given)."""
+    from conftest import S3_ENV, new_bucket
+
+    uri = f"s3://{new_bucket(moto_endpoint)}/store"
+    ingest = [TERRAINLOG, "ingest", SAMPLE_LOGS, "--profile", "husky-borealtc", "--store", uri]
+    subprocess.run(ingest, check=True, capture_output=True, timeout=300)
+    return ENV | {
+        "TERRAINLOG_STORE_URI": uri,
+        "AWS_ENDPOINT_URL": moto_endpoint,
+        "AWS_ACCESS_KEY_ID": S3_ENV["AWS_ACCESS_KEY_ID"],
+        "AWS_SECRET_ACCESS_KEY": S3_ENV["AWS_SECRET_ACCESS_KEY"],
+    }
+
+
+def test_on_a_bucket_retrain_and_the_proxied_ui_share_it_and_both_are_healthy(
+    volumes: Path, started: list[Running], bucket_env: dict[str, str], tmp_path: Path
+) -> None:
+    uri = bucket_env["TERRAINLOG_STORE_URI"]
+    cache = {"XDG_CACHE_HOME": str(tmp_path / "cache")}  # the image's ENV sets one
+    retrain = _service("retrain", volumes, 0, S3_FILE, PROXY_FILE, env=bucket_env)
+    port = _free_port()
+    label = _service("label", volumes, port, S3_FILE, PROXY_FILE, env=bucket_env)
+    for service in (retrain, label):
+        service.env |= cache
+        assert service.argv[service.argv.index("--store") + 1] == uri, service.argv
+    assert retrain.healthcheck[-2:] == ["--store", uri]
+    looping, serving = Running(retrain), Running(label)
+    started.extend([looping, serving])
+    looping.wait_for(r"cycle 1")
+    serving.wait_for(r"^terrainlog label: \d+ segments")
+
+    status, said = _healthcheck(retrain.healthcheck, retrain.env)
+    assert status == 0 and said.rstrip().endswith(f"; {uri} is a store"), said
+    status, said = _healthcheck(label.healthcheck, label.env)
+    assert status == 0 and said.startswith("healthy: the labelling UI on port"), said
+
+    empty = uri.rsplit("/", 1)[0] + "/no-store-here"
+    status, said = _healthcheck([*retrain.healthcheck[:-1], empty], retrain.env)
+    assert status == 1 and f"{empty}: not a terrainlog store" in said, said
+    unreachable = retrain.env | {"AWS_ENDPOINT_URL": "http://127.0.0.1:9"}
+    status, said = _healthcheck(retrain.healthcheck, unreachable)
+    assert status == 1 and said.startswith("unhealthy:") and len(said.splitlines()) == 1, said
+    assert "http://127.0.0.1:9" in said  # the endpoint it could not reach
+
+    assert looping.stop() == 0 and serving.stop() == 0
