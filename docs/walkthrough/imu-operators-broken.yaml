@@ -7,6 +7,7 @@ csv:
     imu:
       pattern: '(?P<terrain>[a-z_]+)_(?P<operator>[a-z]+)_(?P<trial>\d+)\.csv'
       time: {column: t_ms, unit: milliseconds}
+  meta: [operator]
 channels:
   imu:
     from: {file: imu}

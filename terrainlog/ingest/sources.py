@@ -108,11 +108,13 @@ def _discover_bags(paths: list[Path]) -> list[SourceLog]:
 
 
 def _match_role(profile: Profile, name: str) -> tuple[str, dict[str, str]] | None:
-    """The role of a file name and the values of its pattern's named groups."""
+    """The role of a file name and the values of its pattern's named groups; `run` is the
+    file's stem where the pattern has no run group."""
     for role, spec in profile.csv_files.items():
         m = spec.pattern.fullmatch(name)
         if m:
-            return role, {k: v or "" for k, v in m.groupdict().items()}
+            groups = {k: v or "" for k, v in m.groupdict().items()}
+            return role, {**groups, "run": spec.run_of(name, groups)}
     return None
 
 
@@ -138,9 +140,12 @@ def _candidates(path: Path, profile: Profile) -> list[Path]:
 
 
 def _log_name(folder: Path, groups: dict[str, str], profile: Profile) -> str:
-    """FOLDER/RUN, or FOLDER/V1_V2_RUN with the other groups' values in pattern order."""
+    """FOLDER/RUN, or FOLDER/V1_V2_RUN with the other groups' values in pattern order;
+    FOLDER/STEM for a pattern without a run group (the stem is the run)."""
     spec = next(iter(profile.csv_files.values()))
     order = [g for g in spec.pattern.groupindex if g in groups]
+    if "run" not in order:
+        return f"{folder.name}/{groups['run']}"
     if order == ["run"]:
         return f"{folder.name}/{groups['run']}"
     return f"{folder.name}/{'_'.join(groups[g] for g in order)}"

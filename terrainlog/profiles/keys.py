@@ -180,13 +180,16 @@ _CSV_FILE = Section(
     "csv.files.ROLE",
     "One kind of file of a run (ROLE is a name you choose, e.g. imu). Files whose names give "
     "the same `run` and the same values of every other named group, in one folder, make one "
-    "log. Every pattern must have the same named groups.",
+    "log. Every pattern must have the same named groups. A pattern without a `run` group "
+    "(file names without a trial number) makes every file a run of its own, named after the "
+    "file's stem (`csv/grass_alice` for `csv/grass_alice.csv`); that needs a single file role.",
     (
         Key(
             "pattern",
             "regex",
-            "Full match of the file name, with a named group `(?P<run>...)`; other named "
-            "groups (e.g. `(?P<user>...)`) become log metadata or the terrain.",
+            "Full match of the file name. A named group `(?P<run>...)` says which run a file "
+            "belongs to; without one, the run is the file's stem. Other named groups (e.g. "
+            "`(?P<user>...)`) become log metadata or the terrain.",
             example="'(?P<terrain>[a-z]+)_(?P<user>[a-z]+)_(?P<run>\\d+)\\.csv'",
         ),
         Key("required", "flag", "A run without this file fails.", default=True),

@@ -45,6 +45,7 @@ __all__ = [
 BUILTIN_DIR = Path(__file__).resolve().parent / "builtin"
 
 TIME_UNITS = {"s": 1e9, "ms": 1e6, "us": 1e3, "ns": 1.0, "iso8601": 0.0}
+RUN_GROUP = "run"  # the named group of csv file patterns that numbers a run (optional)
 
 
 class CollectedProfileError(ProfileError):
@@ -120,6 +121,11 @@ class CsvFileSpec:
     required: bool
     time_column: str
     time_unit: str
+
+    def run_of(self, file_name: str, groups: dict[str, str]) -> str:
+        """The run a file belongs to: its pattern's `run` group, else the file's stem (each
+        file a run of its own: names without a trial number)."""
+        return groups["run"] if RUN_GROUP in self.pattern.groupindex else Path(file_name).stem
 
 
 @dataclass(frozen=True)
@@ -554,8 +560,6 @@ class _Validator:
         sec, tsec = "csv.files.ROLE", "csv.files.ROLE.time"
         spec = self.mapping(raw, where, sec)
         pattern: re.Pattern[str] = self.get(spec, sec, "pattern", where)
-        if "run" not in pattern.groupindex:
-            self.record(f"{where}.pattern", "expected a named group (?P<run>...)")
         out = CsvFileSpec(role, pattern, True, "time", "s")
         with self.collect():
             out = replace(out, required=self.get(spec, sec, "required", where))
@@ -567,8 +571,17 @@ class _Validator:
         return out
 
     def same_groups(self, files: dict[str, CsvFileSpec]) -> None:
-        """Every file pattern names the same groups, so the files of one log agree."""
+        """Every file pattern names the same groups, so the files of one log agree. Without
+        a `run` group each file is a run of its own (its stem), so one file role only."""
         specs = list(files.values())
+        if len(specs) > 1 and RUN_GROUP not in specs[0].pattern.groupindex:
+            self.record(
+                f"csv.files.{specs[0].role}.pattern",
+                f"{len(specs)} file roles ({', '.join(s.role for s in specs)}) but no named "
+                "group (?P<run>...): without one each file is a run of its own, named after "
+                "its stem, so the files of a run cannot be paired; add (?P<run>...) around "
+                "the part of the names that a run's files share",
+            )
         for spec in specs[1:]:
             if set(spec.pattern.groupindex) != set(specs[0].pattern.groupindex):
                 self.record(
@@ -606,12 +619,17 @@ class _Validator:
                     f"{name!r} is not a named group of the file patterns (other than run); "
                     f"their groups: {have}",
                 )
+        as_run = (
+            ""
+            if RUN_GROUP in spec.pattern.groupindex
+            else f", name it (?P<{RUN_GROUP}>...) if it numbers the runs"
+        )
         for g in groups:
             if g not in listed and g != terrain.group:
                 self.record(
                     f"csv.files.{spec.role}.pattern",
                     f"named group {g!r} is used by nothing: list it in csv.meta, use it as "
-                    f"terrain.group, or make it a plain group (...) or (?:...)",
+                    f"terrain.group{as_run}, or make it a plain group (...) or (?:...)",
                 )
         return listed
 
