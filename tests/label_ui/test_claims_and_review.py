@@ -21,7 +21,7 @@ from terrainlog.store import Store
 @pytest.fixture(scope="module")
 def base_store(tmp_path_factory: pytest.TempPathFactory) -> Path:
     out = tmp_path_factory.mktemp("ui-claims")
-    log = simulate(out, robot="hexapod", duration_s=20.0, seed=3)
+    log = simulate(out, robot="hexapod", duration_s=20.0, seed=3, source_labels=False)
     root = out / "store"
     assert ingest_cli(str(log.bag), "--profile", log.profile, "--store", str(root)) == 0
     return root

@@ -88,6 +88,7 @@ def test_bag_has_the_expected_topics_and_counts(sim: SimulatedLog) -> None:
         "/joint_telemetry": (JOINTS_TYPE, n),
         "/odom": ("nav_msgs/msg/Odometry", n // 4),
         "/gnss/fix": ("sensor_msgs/msg/NavSatFix", n // 20),
+        "/terrain": ("std_msgs/msg/String", n),  # the source labels
     }
     for leg in HEXAPOD_LEGS:
         expected[f"/leg_{leg}/accel"] = ("geometry_msgs/msg/Vector3Stamped", n)
@@ -228,6 +229,7 @@ def test_ingest_through_the_profile(sim: SimulatedLog, ingested: Path) -> None:
             "joints",
             "gnss",
             "odometry",
+            "source_label",  # the /terrain topic: the terrain under the body, per sample
             "travel",  # derived from the DGPS track for the profile's distance patches
         }
         assert log.sample_count == sim.samples

@@ -54,7 +54,7 @@ def make_store(out: Path) -> Path:
 
     from terrainlog.simulate import simulate
 
-    log = simulate(out, robot="hexapod", duration_s=20.0, seed=3)
+    log = simulate(out, robot="hexapod", duration_s=20.0, seed=3, source_labels=False)
     store = out / "store"
     assert ingest_cli(str(log.bag), "--profile", log.profile, "--store", str(store)) == 0
     return store

@@ -38,7 +38,7 @@ BROWSER_TEST = [  # a browser test module's `pytestmark`
 def simulated_store(factory: pytest.TempPathFactory, name: str) -> Path:
     """A store holding a 20 s SYNTHETIC hexapod log (patches, windows and contacts)."""
     out = factory.mktemp(name)
-    log = simulate(out, robot="hexapod", duration_s=20.0, seed=3)
+    log = simulate(out, robot="hexapod", duration_s=20.0, seed=3, source_labels=False)
     root = out / "store"
     assert ingest_cli(str(log.bag), "--profile", log.profile, "--store", str(root)) == 0
     return root

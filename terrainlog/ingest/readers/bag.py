@@ -108,6 +108,10 @@ class _Extractor:
         self._by_name: list[tuple[str, FieldSpec, Getter]] = []
         self._index_cache: dict[tuple[str, ...], list[int]] = {}
         self.dropped: list[str] = []  # fields the first message marked unknown
+        # A categorical channel (source_label) reads text, e.g. std_msgs/String's data: each
+        # distinct label gets a code in order of appearance; empty text is -1 (unlabelled).
+        self.categorical = canonical(spec.name).categorical
+        self.labels: dict[str, int] = {}
         where = f"channels.{spec.name}.fields"
         for f in spec.fields:
             self.fields.append(f.name.replace("{name}", instance or ""))
@@ -196,6 +200,8 @@ class _Extractor:
     def row(self, msg: Any, path: Path) -> list[float]:
         """The raw (unconverted) values of one message, in field order."""
         try:
+            if self.categorical:
+                return [self._code(g(msg)) for g in self._getters]
             if self._all is not None:  # every path plain: one C-level attrgetter call
                 got = self._all(msg)
                 out = list(map(float, got)) if len(self._getters) > 1 else [float(got)]
@@ -208,6 +214,12 @@ class _Extractor:
         except FIELD_ERRORS as exc:
             raise self.fail(path, exc, msg) from exc
         return out
+
+    def _code(self, value: Any) -> float:
+        label = self._profile.terrain.normalise(str(value))
+        if not label:
+            return -1.0
+        return float(self.labels.setdefault(label, len(self.labels)))
 
     def _named(self, msg: Any) -> list[float]:
         assert self._names_of is not None
@@ -673,7 +685,8 @@ def _builder(ex: _Extractor, key: int, index: int, spill_dir: Path) -> SeriesBui
         units,
         ex.topic.topic,
         spill_dir / f"{key}-{index}.f64",
-        scale=None if (scale == 1).all() else scale,
+        categorical=ex.categorical,
+        scale=None if (scale == 1).all() or ex.categorical else scale,
         offset=None if (offset == 0).all() else offset,
     )
 
@@ -711,6 +724,7 @@ def read_bag_log(log: SourceLog, profile: Profile, spill_dir: Path) -> ReadResul
             )
         if builder is None:
             continue
+        builder.labels = list(ex.labels)
         series = builder.finish()
         result.origins.setdefault(series.channel, []).append(ex.topic.topic)
         result.series.append(_with_enu(series) if profile.channels[series.channel].enu else series)

@@ -1,7 +1,7 @@
 # SYNTHETIC hexapod: the logs that terrainlog.simulate writes (`simulate(robot="hexapod")`).
 # Not a real robot. The bags are real ROS 2 bags (mcap or sqlite3 storage); their ground
 # truth (terrain and stance of every sample) lies beside them in <name>.truth.parquet and
-# <name>.stances.parquet. Leg instances are named from the topics: /leg_lf/accel -> lf.
+# <name>.stances.parquet; the terrain is also in the bag (/terrain), ingested as source labels. Leg instances are named from the topics: /leg_lf/accel -> lf.
 name: sim-hexapod
 robot: synthetic-hexapod
 description: SYNTHETIC hexapod logs from terrainlog.simulate (not a real robot); per-leg accelerometers, taxels and force-torque, joints with motor current, IMU, DGPS, leg odometry
@@ -106,6 +106,13 @@ channels:
       linear_velocity.y: {path: twist.twist.linear.y, unit: m/s}
       linear_velocity.z: {path: twist.twist.linear.z, unit: m/s}
       angular_velocity.z: {path: twist.twist.angular.z, unit: rad/s}
+  # The terrain under the body at every sample (std_msgs/String on /terrain): per-sample
+  # source labels, as the per-row terrain column of BorealTC's MIXED run, so every segment
+  # gets its terrain and purity at ingest. Bags simulated without it ingest unlabelled.
+  source_label:
+    from: {topic: /terrain, type: std_msgs/msg/String}
+    fields:
+      terrain: {path: data, unit: code}
 # The simulator's own message types, for bags whose storage does not carry them.
 types:
   terrainlog_sim_msgs/msg/Taxels: |
