@@ -69,13 +69,12 @@ def _segment(args: argparse.Namespace) -> int:
     and append them to the segments table. The normalised files are not rewritten. Segment
     ids are stable: running the same segmentation twice adds nothing.
     """
-    import yaml
-
     from terrainlog.segment import parse_spec
+    from terrainlog.segment.spec import parse_params
     from terrainlog.segment.stored import segment_stored
 
     raw: dict[str, Any] = {"kind": args.kind}
-    raw.update({k: yaml.safe_load(v) for k, v in key_values(args.param).items()})
+    raw.update(parse_params(key_values(args.param)))
     spec = parse_spec(raw, "--param")
     outcomes = segment_stored(open_store(args), spec, args.log or None)
     if args.json:

@@ -22,7 +22,7 @@ from terrainlog.engine import Engine, LocalEngine
 from terrainlog.errors import SourceError, TerrainlogError
 from terrainlog.ingest.normalise import normalise
 from terrainlog.ingest.readers import ReadResult, read_log
-from terrainlog.ingest.sources import SourceLog, run_key
+from terrainlog.ingest.sources import SourceLog, check_regular, run_key
 from terrainlog.profiles import Profile
 from terrainlog.store import StagedLog, Store, hash_file, stage_copy, start_writeback
 
@@ -91,6 +91,10 @@ def prepare(
     folder = staging / f"{run_key(log.name)}-{uuid.uuid4().hex[:8]}"  # names may repeat
     try:
         files = log.files()
+        check_regular(files)  # a FIFO or a link into /proc in a run: named, never opened
+        missing = [p for p in files if not p.exists()]
+        if missing:
+            raise SourceError(missing[0], "a link to a file that does not exist")
         seen = [_identity(p) for p in files]
         hashes = [hash_file(p) for p in files]
         named = [(_relative(log, p), sha) for p, (sha, _) in zip(files, hashes, strict=True)]

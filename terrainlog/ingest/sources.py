@@ -13,7 +13,7 @@ import yaml
 from terrainlog.errors import SourceError
 from terrainlog.profiles import Profile
 
-__all__ = ["SourceLog", "discover", "unmatched_files"]
+__all__ = ["SourceLog", "check_regular", "discover", "unmatched_files"]
 
 SourceKind = Literal["csv", "ros1", "rosbag2", "mcap"]
 
@@ -44,6 +44,8 @@ def _rosbag2_files(folder: Path) -> list[Path]:
     bag, so they neither change its log id nor travel into the store.
     """
     meta = folder / "metadata.yaml"
+    if _special(meta) is not None:  # never read: prepare names it
+        return sorted(p for p in folder.iterdir() if not p.is_dir())
     try:
         info = yaml.safe_load(meta.read_text())["rosbag2_bagfile_information"]
         names = [Path(str(n)).name for n in info["relative_file_paths"]]
@@ -79,7 +81,7 @@ def _discover_bags(paths: list[Path]) -> list[SourceLog]:
                 for p in path.rglob("*")
                 if (p.is_dir() and (p / "metadata.yaml").is_file())
                 or (
-                    p.is_file()
+                    (p.is_file() or _is_entry(p))
                     and p.suffix in (".bag", ".mcap")
                     and not (p.parent / "metadata.yaml").is_file()
                 )
@@ -124,8 +126,8 @@ def _run_key(groups: dict[str, str]) -> tuple[tuple[str, str], ...]:
 
 
 def _candidates(path: Path, profile: Profile) -> list[Path]:
-    if path.is_dir():
-        return sorted(p for p in path.rglob("*.csv") if p.is_file())
+    if path.is_dir():  # special files too (FIFOs, devices, links to them): named, not skipped
+        return sorted(p for p in path.rglob("*.csv") if p.is_file() or _is_entry(p))
     given = _match_role(profile, path.name)
     if given is None:
         patterns = ", ".join(s.pattern.pattern for s in profile.csv_files.values())
@@ -135,8 +137,17 @@ def _candidates(path: Path, profile: Profile) -> list[Path]:
         for p in sorted(path.parent.glob("*.csv"))
         if (m := _match_role(profile, p.name))
         and _run_key(m[1]) == _run_key(given[1])
-        and (p == path or p.is_file())  # a FIFO beside the given file is no part of its run
+        and (p == path or p.is_file() or _is_entry(p))  # a FIFO beside it: named by prepare
     ]
+
+
+def _is_entry(path: Path) -> bool:
+    """Something other than a folder at `path` (a FIFO, a device, a link to anything): a
+    file a run may name, which `check_regular` then refuses by name before it is read."""
+    try:
+        return not path.is_dir() and (path.is_symlink() or path.exists())
+    except OSError:
+        return True
 
 
 def _log_name(folder: Path, groups: dict[str, str], profile: Profile) -> str:
@@ -169,7 +180,9 @@ def _discover_csv(paths: list[Path], profile: Profile) -> list[SourceLog]:
             )
             key = (folder, _run_key(groups))
             found.setdefault(key, {})[role] = (
-                file.resolve() if file.is_symlink() else folder / file.name
+                file.resolve()
+                if file.is_symlink() and file.exists() and _special(file) is None
+                else folder / file.name  # a special file or broken link: named as it lies
             )
             values[key] = groups
             matched += 1
@@ -206,12 +219,20 @@ SPECIAL_ROOTS = (Path("/proc"), Path("/sys"), Path("/dev"))
 
 def _special(path: Path) -> str | None:
     """Why a path given as a log is no regular file (reading it could block forever)."""
-    real = path.resolve()
+    try:
+        real = path.resolve()
+    except (OSError, RuntimeError):  # a loop of links
+        return "a link that resolves to nothing (a loop of links?)"
     if any(real == root or root in real.parents for root in SPECIAL_ROOTS):
         return f"lies in {real.parts[0]}{real.parts[1]} (resolves to {real}), not a log file"
     if path.is_dir():
         return None
-    mode = path.stat().st_mode
+    try:
+        mode = path.stat().st_mode
+    except FileNotFoundError:
+        return None  # a missing file: the reader names it
+    except OSError as exc:
+        return f"cannot be looked at: {exc.strerror or exc}"
     if stat.S_ISREG(mode):
         return None
     kinds = {stat.S_ISFIFO: "a FIFO", stat.S_ISCHR: "a device", stat.S_ISBLK: "a device"}
@@ -219,9 +240,11 @@ def _special(path: Path) -> str | None:
     return f"{kind}, not a regular file; terrainlog reads only regular files"
 
 
-def _check_regular(paths: list[Path]) -> None:
+def check_regular(paths: list[Path]) -> None:
+    """SourceError naming the first path that is a FIFO, a device, under /proc, /sys or /dev,
+    or a link to one of those: what must not be opened (it could block or never end)."""
     for path in paths:
-        if path.exists():
+        if path.exists() or path.is_symlink():
             problem = _special(path)
             if problem is not None:
                 raise SourceError(path, problem)
@@ -231,7 +254,7 @@ def discover(paths: list[Path], profile: Profile) -> list[SourceLog]:
     """The logs in `paths`, found the way the profile's format says; SourceError if none.
     Only regular files are read: a FIFO, a device or anything under /proc, /sys or /dev is
     refused by name before any byte is read."""
-    _check_regular(paths)
+    check_regular(paths)
     logs = _discover_csv(paths, profile) if profile.format == "csv" else _discover_bags(paths)
     return logs
 

@@ -40,7 +40,8 @@ KINDS = {
     "ratio": "finite number >= 1",
     "flag": "true or false",
     "choice": "one of the listed words",
-    "regex": "regular expression (Python syntax; no repeated repetition such as `(a+)+`)",
+    "regex": "regular expression (RE2 syntax, matched in linear time: no backreferences "
+    "or lookaround)",
     "rate": "`auto` or a finite number > 0",
     "range": "list of two finite numbers > 0, low < high",
     "names": "list of strings",

@@ -12,18 +12,17 @@ from __future__ import annotations
 import hashlib
 import math
 import re
-import re._parser as _regex_parser  # type: ignore[import-not-found]
 from collections.abc import Iterator
 from contextlib import contextmanager
 from dataclasses import dataclass, field, replace
 from pathlib import Path
 from typing import Any, Literal
 
-import yaml
-
 from terrainlog.channels import Channel, canonical_channels
 from terrainlog.errors import ProfileError
 from terrainlog.profiles.keys import DEFAULT_MAX_RATE_RATIO, RATE_DEFAULTS, REQUIRED, section
+from terrainlog.profiles.patterns import Pattern, PatternError, compile_pattern
+from terrainlog.safe_yaml import YamlError, load_yaml
 from terrainlog.segment.spec import SegmentSpec, SpecError, parse_spec
 from terrainlog.units import UnitError, conversion
 
@@ -43,6 +42,9 @@ __all__ = [
 ]
 
 BUILTIN_DIR = Path(__file__).resolve().parent / "builtin"
+
+MAX_PROFILE_BYTES = 1 << 20
+SPECIAL_ROOTS = (Path("/proc"), Path("/sys"), Path("/dev"))
 
 TIME_UNITS = {"s": 1e9, "ms": 1e6, "us": 1e3, "ns": 1.0, "iso8601": 0.0}
 RUN_GROUP = "run"  # the named group of csv file patterns that numbers a run (optional)
@@ -78,7 +80,7 @@ class ByName:
 
     names: str
     fields: tuple[FieldSpec, ...]  # name is the suffix, e.g. "position"
-    match: re.Pattern[str] | None = None  # only the names it fully matches
+    match: Pattern | None = None  # only the names it fully matches
 
     def takes(self, name: str) -> bool:
         return self.match is None or self.match.fullmatch(name) is not None
@@ -108,7 +110,7 @@ class ChannelSpec:
     by_name: ByName | None = None
     enu: bool = False
     max_gap_s: float | None = None
-    instance: re.Pattern[str] | None = None  # names an instance from its topic: (?P<name>...)
+    instance: Pattern | None = None  # names an instance from its topic: (?P<name>...)
     max_rate_ratio: float = DEFAULT_MAX_RATE_RATIO
     rate_range_hz: tuple[float, float] = (0.01, 1e6)
     drop_fields: tuple[DropRule, ...] = ()
@@ -117,7 +119,7 @@ class ChannelSpec:
 @dataclass(frozen=True)
 class CsvFileSpec:
     role: str
-    pattern: re.Pattern[str]
+    pattern: Pattern
     required: bool
     time_column: str
     time_unit: str
@@ -195,8 +197,8 @@ def load_profile(name_or_path: str | Path) -> Profile:
     path = builtin.get(str(name_or_path), Path(name_or_path))
     text = _read_text(path, builtin)
     try:
-        raw = yaml.safe_load(text)
-    except yaml.YAMLError as exc:
+        raw = load_yaml(text)
+    except YamlError as exc:
         raise ProfileError(path, "(yaml)", f"not valid YAML: {exc}") from exc
     return _Validator(path).run(raw, text)
 
@@ -206,12 +208,17 @@ def _read_text(path: Path, builtin: dict[str, Path]) -> str:
         raise ProfileError(
             path, "(file)", f"no such profile; builtin profiles: {', '.join(builtin)}"
         )
-    if not path.is_file():
+    if not path.is_file() or _special_place(path):
         raise ProfileError(path, "(file)", "not a regular file (a folder, a FIFO or a device?)")
     try:
-        data = path.read_bytes()
+        with path.open("rb") as f:
+            data = f.read(MAX_PROFILE_BYTES + 1)
     except OSError as exc:
         raise ProfileError(path, "(file)", f"cannot be read: {exc.strerror or exc}") from exc
+    if len(data) > MAX_PROFILE_BYTES:
+        raise ProfileError(
+            path, "(file)", f"larger than {MAX_PROFILE_BYTES >> 20} MiB; a profile is a short text"
+        )
     try:
         return data.decode("utf-8")
     except UnicodeDecodeError as exc:
@@ -222,6 +229,12 @@ def _read_text(path: Path, builtin: dict[str, Path]) -> str:
             f"not UTF-8 text: byte 0x{data[exc.start]:02x} on line {line} cannot be decoded; "
             "save the profile as UTF-8",
         ) from exc
+
+
+def _special_place(path: Path) -> bool:
+    """Whether a path resolves into /proc, /sys or /dev (files there may never end)."""
+    real = path.resolve()
+    return any(real == root or root in real.parents for root in SPECIAL_ROOTS)
 
 
 def _finite_problems(value: Any, where: str) -> Iterator[tuple[str, str]]:
@@ -371,18 +384,11 @@ class _Validator:
             raise self.fail(where, f"expected one of {', '.join(options)}, got {value!r}")
         return value
 
-    def regex(self, value: Any, where: str) -> re.Pattern[str]:
+    def regex(self, value: Any, where: str) -> Pattern:
         try:
-            pattern = re.compile(self.text(value, where))
-        except re.error as exc:
-            raise self.fail(where, f"not a valid regular expression: {exc}") from exc
-        if _nested_repeat(_regex_parser.parse(pattern.pattern)):
-            raise self.fail(
-                where,
-                "a repeated group holds another repetition (as in (a+)+ or (.*)*), which can "
-                "take exponential time on a long name; repeat a single item instead",
-            )
-        return pattern
+            return compile_pattern(self.text(value, where))
+        except PatternError as exc:
+            raise self.fail(where, str(exc)) from exc
 
     def range(self, value: Any, where: str) -> tuple[float, float]:
         if not isinstance(value, list) or len(value) != 2:
@@ -559,7 +565,7 @@ class _Validator:
         where = f"csv.files.{role}"
         sec, tsec = "csv.files.ROLE", "csv.files.ROLE.time"
         spec = self.mapping(raw, where, sec)
-        pattern: re.Pattern[str] = self.get(spec, sec, "pattern", where)
+        pattern: Pattern = self.get(spec, sec, "pattern", where)
         out = CsvFileSpec(role, pattern, True, "time", "s")
         with self.collect():
             out = replace(out, required=self.get(spec, sec, "required", where))
@@ -739,10 +745,10 @@ class _Validator:
                     out.append(self.field(f"{where}.fields.{fname}", fname, fspec, canon, fmt))
         return tuple(out)
 
-    def instance(self, spec: dict[str, Any], where: str, multiple: str) -> re.Pattern[str]:
+    def instance(self, spec: dict[str, Any], where: str, multiple: str) -> Pattern:
         if multiple != "instances":
             raise self.fail(f"{where}.instance", "only with multiple: instances")
-        instance: re.Pattern[str] = self.get(spec, "channels.CHANNEL", "instance", where)
+        instance: Pattern = self.get(spec, "channels.CHANNEL", "instance", where)
         if "name" not in instance.groupindex:
             raise self.fail(f"{where}.instance", "expected a named group (?P<name>...)")
         return instance
@@ -855,28 +861,6 @@ class _Validator:
             with self.collect():
                 values[name] = self.get(spec, "timestamps", name, "timestamps")
         return TimestampPolicy(**values)
-
-
-_REPEATS = (_regex_parser.MAX_REPEAT, _regex_parser.MIN_REPEAT, _regex_parser.POSSESSIVE_REPEAT)
-
-
-def _nested_repeat(items: Any, inside: bool = False) -> bool:
-    """Whether a parsed pattern repeats a variable number of times something that itself
-    repeats a variable number of times: the shape that backtracks exponentially."""
-    for op, arg in items:
-        if op in _REPEATS:
-            low, high, sub = arg
-            many = (high is _regex_parser.MAXREPEAT or high > 1) and high != low
-            if many and inside:
-                return True
-            if _nested_repeat(sub, inside or many):
-                return True
-        elif op in (_regex_parser.SUBPATTERN, _regex_parser.ATOMIC_GROUP):
-            if _nested_repeat(arg[-1] if op is _regex_parser.SUBPATTERN else arg, inside):
-                return True
-        elif op is _regex_parser.BRANCH and any(_nested_repeat(b, inside) for b in arg[1]):
-            return True
-    return False
 
 
 def _unique(problems: list[ProfileError]) -> list[ProfileError]:

@@ -21,6 +21,7 @@ __all__ = [
     "SegmentSpec",
     "SpecError",
     "WindowSpec",
+    "parse_params",
     "parse_spec",
 ]
 
@@ -86,6 +87,20 @@ KINDS: dict[str, type[SegmentSpec]] = {
 def canonical_json(spec: SegmentSpec) -> str:
     """The spec as sorted, compact JSON: equal specs give equal strings."""
     return json.dumps(asdict(spec), sort_keys=True, separators=(",", ":"))
+
+
+def parse_params(pairs: dict[str, str], where: str = "--param") -> dict[str, Any]:
+    """KEY=VALUE texts (`--param length_m=0.5`) to values, each VALUE read as YAML within
+    terrainlog's budget (no alias bombs, bounded nesting); SpecError names a bad one."""
+    from terrainlog.safe_yaml import YamlError, load_yaml
+
+    out: dict[str, Any] = {}
+    for key, text in pairs.items():
+        try:
+            out[key] = load_yaml(text)
+        except YamlError as exc:
+            raise SpecError(f"{where} {key}", f"cannot read the value {text!r}: {exc}") from None
+    return out
 
 
 def parse_spec(raw: Any, where: str = "segments") -> SegmentSpec:

@@ -193,15 +193,17 @@ def test_every_file_pattern_names_the_same_groups(tmp_path: Path) -> None:
 
 
 @pytest.mark.parametrize("pattern", [r"(?P<run>(\d+)+)\.csv", r"(?P<run>(?:a|b*)*)x\.csv"])
-def test_a_pattern_that_backtracks_exponentially_is_refused(tmp_path: Path, pattern: str) -> None:
+def test_a_pattern_that_backtracks_in_python_matches_in_linear_time(
+    tmp_path: Path, pattern: str
+) -> None:
+    """Repeated repetition was refused while Python's re matched the patterns; RE2 matches
+    them without backtracking, so they are valid and a long name that fails is cheap."""
     path = _edited(
         tmp_path, HUSKY.read_text(), lambda r: r["csv"]["files"]["imu"].update(pattern=pattern)
     )
-    with pytest.raises(ProfileError) as info:
-        load_profile(path)
-    problems = getattr(info.value, "problems", [info.value])
-    nested = [p for p in problems if p.field == "csv.files.imu.pattern"]
-    assert nested and "exponential time" in nested[0].problem
+    compiled = load_profile(path).csv_files["imu"].pattern
+    assert compiled.fullmatch("1" * 4000 + "!") is None  # 2**4000 steps for a backtracker
+    assert compiled.fullmatch("ab" * 2000 + "!") is None
 
 
 def test_the_reference_example_is_a_valid_profile(tmp_path: Path) -> None:
