@@ -36,7 +36,8 @@ Segments of the kind are filtered, then those without a current label under --la
 (latest: human and source events; human: human only; any: model guesses too) are left out
 and counted. --split run keeps every run (log) in one fold; --split COLUMN groups by a field
 instead: --split meta.user --folds <number of users> leaves one user out per fold (a log
-without the field is an error naming it). Folds are stratified by label as far as the groups
+without the field is an error naming it); without --folds, fewer than 5 groups get one fold
+per group, and create says so. Folds are stratified by label as far as the groups
 allow; every class in fewer groups than folds is named in a warning recorded with the
 version. The version records the logs' clock rate (rate_hz), or warns when they differ.
 Without --channels, X holds every channel the chosen logs share except source_label and
@@ -85,7 +86,11 @@ def _create_parser(actions: Subcommands) -> None:
         help="run (default), a field such as meta.user, or segment (window-wise: a run on both "
         "sides; only to compare with papers that split so)",
     )
-    create.add_argument("--folds", type=int, default=5, help="folds (default 5; 1: no split)")
+    create.add_argument(
+        "--folds",
+        type=int,
+        help="folds (default 5, or one per group when there are fewer; 1: no split)",
+    )
     create.add_argument("--seed", type=int, default=0, help="fold assignment seed (default 0)")
     create.add_argument("--channels", help="comma-separated CHANNEL or CHANNEL/FIELD entries")
     create.add_argument(
@@ -116,6 +121,7 @@ def _create(args: argparse.Namespace) -> int:
     and record the result as the next version of dataset NAME.
     """
     from terrainlog.datasets.create import create_dataset
+    from terrainlog.datasets.folds import DEFAULT_FOLDS
     from terrainlog.datasets.model import DatasetSpec
 
     spec = DatasetSpec(
@@ -123,17 +129,20 @@ def _create(args: argparse.Namespace) -> int:
         filters=tuple(args.filter),
         label_rule=args.labels,
         split_by=args.split,
-        folds=args.folds,
+        folds=DEFAULT_FOLDS if args.folds is None else args.folds,
         seed=args.seed,
         channels=tuple(c.strip() for c in args.channels.split(",")) if args.channels else (),
         length=args.length,
         dtype=args.dtype,
         targets=args.targets,
     )
-    outcome = create_dataset(open_store(args), args.name, spec, resample=args.resample)
+    outcome = create_dataset(
+        open_store(args), args.name, spec, resample=args.resample, fit_folds=args.folds is None
+    )
     version = outcome.version
     if args.json:
-        print(json.dumps({"created": outcome.created, **version_json(version)}, default=str))
+        shown = {"created": outcome.created, "notes": list(outcome.notes), **version_json(version)}
+        print(json.dumps(shown, default=str))
         return 0
     counts = version.counts
     state = "created" if outcome.created else "unchanged: the newest version is already"
@@ -146,6 +155,8 @@ def _create(args: argparse.Namespace) -> int:
     print(f"index sha256 {version.index_sha256}")
     rate = "differs between the logs" if version.rate_hz is None else f"{version.rate_hz:g} Hz"
     print(f"rate {rate}")
+    for note in outcome.notes:
+        print(f"note: {note}")
     for warning in version.warnings:
         print(f"warning: {version.ref}: {warning}", file=sys.stderr)
     return 0

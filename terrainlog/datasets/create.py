@@ -16,7 +16,13 @@ import pandas as pd
 
 from terrainlog import __version__
 from terrainlog.datasets.catalog import Catalog
-from terrainlog.datasets.coverage import class_groups, few_group_warnings, group_folds, rate_of_logs
+from terrainlog.datasets.coverage import (
+    class_groups,
+    few_group_warnings,
+    group_folds,
+    group_noun,
+    rate_of_logs,
+)
 from terrainlog.datasets.filters import parse_filter
 from terrainlog.datasets.index import DatasetIndex, build_index, current_versions, read_tables
 from terrainlog.datasets.model import (
@@ -52,6 +58,7 @@ DEFAULT_EXCLUDED_CHANNELS = ("source_label", "travel")
 class Created:
     version: DatasetVersion
     created: bool  # False: the newest version already had this spec and index
+    notes: tuple[str, ...] = ()  # what was chosen for the request (fewer folds than asked)
 
     @property
     def warnings(self) -> tuple[str, ...]:
@@ -60,18 +67,25 @@ class Created:
 
 
 def create_dataset(
-    store: Store, name: str, spec: DatasetSpec, *, resample: str = LINEAR
+    store: Store,
+    name: str,
+    spec: DatasetSpec,
+    *,
+    resample: str = LINEAR,
+    fit_folds: bool = False,
 ) -> Created:
     """Record a new version of dataset `name` as `spec` selects it from the store now.
 
     `resample` says what becomes of segments of another length than the version's: `linear`
     resamples each to the length; `pad` (step targets only) keeps each segment's own samples
     and pads the shorter ones with a NaN tail to the longest (or to `spec.length`, which no
-    segment may exceed), recorded as the version's resample mode `pad`."""
+    segment may exceed), recorded as the version's resample mode `pad`. With `fit_folds`
+    (no --folds given), fewer groups than `spec.folds` give one fold per group, and the
+    result's `notes` say so."""
     check_name(name)
     _check_spec_values(spec, resample)
     versions = current_versions(store)
-    index = build_index(read_tables(store, versions), spec)
+    index = build_index(read_tables(store, versions), spec, fit_folds=fit_folds)
     if index.frame.empty:
         raise DatasetError(
             f"dataset {name}: no segments left of {index.candidates} {spec.kind} segments "
@@ -87,11 +101,12 @@ def create_dataset(
             "the shorter segments with --resample pad"
         )
     filters = tuple(str(parse_filter(text)) for text in spec.filters)  # canonical text
-    spec = replace(spec, filters=filters, channels=channels, length=length)
+    notes = _folds_notes(index, spec)
+    spec = replace(spec, filters=filters, channels=channels, length=length, folds=index.folds)
     catalog = Catalog(store)
     previous = catalog.versions_of(name)
     if previous and _same(previous[-1], spec, channel_names, index, resample):
-        return Created(previous[-1], created=False)
+        return Created(previous[-1], created=False, notes=notes)
 
     rate_hz, rate_warning = rate_of_logs(index.frame)
     warnings = few_group_warnings(index.frame, spec.split_by, spec.folds)
@@ -118,7 +133,18 @@ def create_dataset(
             class_groups=class_groups(index.frame, spec.split_by),
         )
 
-    return Created(catalog.add(name, make), created=True)
+    return Created(catalog.add(name, make), created=True, notes=notes)
+
+
+def _folds_notes(index: DatasetIndex, spec: DatasetSpec) -> tuple[str, ...]:
+    """Say so when the split got fewer folds than the spec's (one per group)."""
+    if index.folds == spec.folds:
+        return ()
+    one, many = group_noun(spec.split_by)
+    return (
+        f"{index.folds} folds, one per {one}: --split {spec.split_by} gives {index.folds} "
+        f"{many}, fewer than the default {spec.folds} folds (--folds N chooses)",
+    )
 
 
 def _check_spec_values(spec: DatasetSpec, resample: str) -> None:

@@ -28,10 +28,17 @@ import numpy.typing as npt
 
 from terrainlog.datasets.model import DatasetError
 
-__all__ = ["assign_folds"]
+__all__ = ["DEFAULT_FOLDS", "assign_folds", "fitted_folds"]
 
 I64 = npt.NDArray[np.int64]
 MAX_PASSES = 10
+DEFAULT_FOLDS = 5  # `dataset create` without --folds (fewer when there are fewer groups)
+
+
+def fitted_folds(groups: int, folds: int = DEFAULT_FOLDS) -> int:
+    """The folds of a split that asked for none: `folds`, or one per group when there are
+    fewer groups (at least two; with one group the request stays an error naming it)."""
+    return groups if 2 <= groups < folds else folds
 
 
 def assign_folds(groups: Sequence[str], labels: Sequence[str], folds: int, seed: int) -> I64:

@@ -16,7 +16,7 @@ import hashlib
 import json
 import math
 from collections import Counter
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from typing import Any
 
 import pandas as pd
@@ -25,7 +25,7 @@ import pyarrow.compute as pc
 
 from terrainlog.datasets.coverage import group_noun
 from terrainlog.datasets.filters import FIELDS, apply_filters, parse_filter
-from terrainlog.datasets.folds import assign_folds
+from terrainlog.datasets.folds import assign_folds, fitted_folds
 from terrainlog.datasets.model import KINDS, DatasetError, DatasetSpec
 from terrainlog.labels.current import RULES, resolve
 from terrainlog.store import Store
@@ -95,6 +95,7 @@ class DatasetIndex:
     filtered_out: int
     unlabelled: int
     sha256: str
+    folds: int = 0  # the folds the segments were split into (fewer than asked: fit_folds)
 
     def counts(self) -> dict[str, Any]:
         """The count columns of a dataset version's row."""
@@ -155,8 +156,9 @@ def read_tables(store: Store, versions: TableVersions) -> TablesAt:
     return TablesAt(versions, logs, segments, labels)
 
 
-def build_index(tables: TablesAt, spec: DatasetSpec) -> DatasetIndex:
-    """The dataset index `spec` selects from `tables`."""
+def build_index(tables: TablesAt, spec: DatasetSpec, *, fit_folds: bool = False) -> DatasetIndex:
+    """The dataset index `spec` selects from `tables`. With `fit_folds` (the folds were not
+    asked for), fewer groups than `spec.folds` give one fold per group instead of an error."""
     filters = [parse_filter(text) for text in spec.filters]
     _check_spec(spec)
     frame = candidate_frame(tables, spec.kind, spec.label_rule)
@@ -169,6 +171,8 @@ def build_index(tables: TablesAt, spec: DatasetSpec) -> DatasetIndex:
     frame["group"] = _groups(frame, spec.split_by)
     if spec.split_by != SEGMENT:
         _check_runs_stay_whole(frame, spec.split_by)
+    if fit_folds:
+        spec = replace(spec, folds=fitted_folds(int(frame["group"].nunique()), spec.folds))
     _check_enough_groups(frame, spec)
     frame["fold"] = assign_folds(
         frame["group"].tolist(), frame["label"].tolist(), spec.folds, spec.seed
@@ -180,6 +184,7 @@ def build_index(tables: TablesAt, spec: DatasetSpec) -> DatasetIndex:
         filtered_out=candidates - passed,
         unlabelled=passed - len(frame),
         sha256=index_sha256(frame),
+        folds=spec.folds,
     )
 
 
@@ -299,6 +304,7 @@ def _check_enough_groups(frame: pd.DataFrame, spec: DatasetSpec) -> None:
         f"{len(names)} groups cannot fill {spec.folds} folds without splitting a group: "
         f"--split {spec.split_by} gives {len(names)} {one if len(names) == 1 else many} "
         f"({listed}); use --folds {len(names)} or fewer"
+        + (", or leave out --folds for one fold per group" if len(names) >= 2 else "")
     )
 
 

@@ -146,7 +146,14 @@ def test_too_few_users_for_the_folds_are_named(users_root: Path) -> None:
         create_dataset(Store.open(users_root), "four", spec)
     assert str(caught.value) == (
         "3 groups cannot fill 4 folds without splitting a group: --split meta.user gives "
-        "3 users (alice, bob, carol); use --folds 3 or fewer"
+        "3 users (alice, bob, carol); use --folds 3 or fewer, or leave out --folds for one "
+        "fold per group"
+    )
+    fitted = create_dataset(Store.open(users_root), "four", spec, fit_folds=True)
+    assert fitted.version.spec.folds == 3
+    assert fitted.notes == (
+        "3 folds, one per user: --split meta.user gives 3 users, fewer than the default 4 "
+        "folds (--folds N chooses)",
     )
 
 
