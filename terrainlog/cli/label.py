@@ -28,7 +28,12 @@ def register(commands: Subcommands) -> None:
     parser.add_argument(
         "--host", default="127.0.0.1", help="address to serve on (default 127.0.0.1)"
     )
-    parser.add_argument("--port", type=int, default=8080)
+    parser.add_argument(
+        "--port",
+        type=int,
+        default=8080,
+        help="port to serve on (default 8080); one in use is an error; 0: a free one, printed",
+    )
     parser.add_argument(
         "--author",
         default=os.environ.get("TERRAINLOG_AUTHOR", ""),
@@ -74,7 +79,7 @@ def _serve(args: argparse.Namespace) -> int:
     name this server (Host, Origin) and carry the token in the URL printed at start
     (docs/label-ui-security.md).
     """
-    from terrainlog.label_ui.app import LabelApp
+    from terrainlog.label_ui.app import LabelApp, stop_then_exit
     from terrainlog.label_ui.queue import SegmentQueue
     from terrainlog.label_ui.session import LabelSession
     from terrainlog.label_ui.views import LogViews
@@ -111,7 +116,7 @@ def _serve(args: argparse.Namespace) -> int:
     except KeyboardInterrupt:
         pass
     finally:
-        app.stop()
+        stop_then_exit(app)  # ended within 2 s of SIGTERM, whatever its threads do
     return 0
 
 

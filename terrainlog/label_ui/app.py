@@ -47,11 +47,24 @@ from terrainlog.label_ui.queue import ORDERS, STATES, QueueFilter, SegmentQueue,
 from terrainlog.label_ui.session import Action, LabelSession
 from terrainlog.label_ui.signals import SIGNAL_PALETTE, PlotGroup, plot_groups
 from terrainlog.label_ui.views import LogViews, SegmentWindow, strip_span
+from terrainlog.label_ui.watch import ACTIVITY, ViewLock, exit_by, watchdog_from_env
 
-__all__ = ["POLL_S", "ClientView", "LabelApp", "suggestion_colour", "terrain_colours"]
+__all__ = [
+    "POLL_S",
+    "STOP_S",
+    "ClientView",
+    "LabelApp",
+    "Notifier",
+    "stop_then_exit",
+    "suggestion_colour",
+    "terrain_colours",
+]
 
 POLL_S = 0.25  # how often the labels table is re-read for other writers' events
 RENEW_S = 5.0  # how often this server renews its pages' claims (a lease is claims.LEASE_S)
+STOP_S = 1.2  # `LabelApp.stop` waits at most this long for its threads
+EXIT_S = 1.8  # `terrainlog label` has ended this long after SIGTERM, whatever its threads do
+DELIVER_WAIT_S = 0.2  # the notifier waits this long for a busy view's lock, then goes on
 DEFAULT_CHANNELS = 2  # channels plotted when a log opens
 CONTROLS_PX = 400  # the control panel, docked left
 SIGNALS_PX = 1000  # the plots panel, docked right: 62% of a 1600 px wide window
@@ -109,6 +122,77 @@ def suggestion_colour(rgb: tuple[int, int, int], confidence: float) -> tuple[int
     return tuple(round(255 * (1 - share) + c * share) for c in rgb)  # type: ignore[return-value]
 
 
+class Notifier:
+    """The one way a server's views hear of a change: labels saved (by a page of this
+    server or by another writer), the taxonomy grown, a claim lost.
+
+    The rule (docs/architecture.md, "The labelling UI"): a thread that holds a view's lock
+    never takes another view's lock. `post` only notes which views must redraw and
+    returns at once, whatever locks its caller holds; one thread per server delivers, taking
+    the lock of one view at a time and holding nothing else, so two pages labelling at the
+    same moment never wait for each other. A view whose lock stays busy for
+    `DELIVER_WAIT_S` is passed over and tried again, so one slow page never holds up the
+    others; notes for one view coalesce (ten labels, one redraw).
+    """
+
+    RETRY_S = 0.05
+
+    def __init__(self, views: Callable[[], list[ClientView]]) -> None:
+        self._views = views
+        self._cond = threading.Condition()
+        self._due: dict[ClientView, set[str]] = {}
+        self._stopped = False
+        self.delivered = 0  # deliveries so far (a view and what changed)
+        self._thread = threading.Thread(target=self._run, name="label-notify", daemon=True)
+        self._thread.start()
+
+    def post(self, what: str, to: Sequence[ClientView] | None = None, skip: object = None) -> None:
+        """Tell `to` (default: every view but `skip`) that `what` changed ("labels",
+        "terrains", "claim"); delivered later by the notifier's thread."""
+        views = self._views() if to is None else list(to)
+        with self._cond:
+            for view in views:
+                if view is not skip:
+                    self._due.setdefault(view, set()).add(what)
+            self._cond.notify()
+
+    def stop(self, timeout_s: float = 1.0) -> None:
+        with self._cond:
+            self._stopped = True
+            self._cond.notify()
+        self._thread.join(timeout=timeout_s)
+
+    def _run(self) -> None:
+        while True:
+            with self._cond:
+                while not self._due and not self._stopped:
+                    self._cond.wait()
+                if self._stopped:
+                    return
+                due, self._due = self._due, {}
+            live = set(self._views())
+            left: dict[ClientView, set[str]] = {}
+            for view, kinds in due.items():
+                if view not in live:
+                    continue  # the browser left
+                if not view.lock.acquire(timeout=DELIVER_WAIT_S):
+                    left[view] = kinds  # busy (a switch, a commit): later
+                    continue
+                try:
+                    with ACTIVITY.busy(f"telling {view.lock.name} of {sorted(kinds)}"):
+                        for kind in sorted(kinds):
+                            with contextlib.suppress(Exception):  # a browser that just left
+                                view.notified(kind)
+                            self.delivered += 1
+                finally:
+                    view.lock.release()
+            if left:
+                with self._cond:
+                    for view, kinds in left.items():
+                        self._due.setdefault(view, set()).update(kinds)
+                    self._cond.wait(self.RETRY_S)
+
+
 class LabelApp:
     """The server: the store's queue, the session, and one `ClientView` per browser.
 
@@ -142,13 +226,17 @@ class LabelApp:
         self.claims = ClaimBook(session.store.root)
         self.server_id = secrets.token_hex(4)  # claims name their server and page
         self._clients: dict[int, ClientView] = {}
-        self._lock = threading.Lock()
+        self._lock = threading.Lock()  # the dict of views only: held for no call
         self._stop = threading.Event()
+        self.notifier = Notifier(self.clients)
         self.server.on_client_connect(self._connect)
         self.server.on_client_disconnect(self._disconnect)
         self._poller = threading.Thread(target=self._poll, name="label-poll", daemon=True)
         self._poller.start()
+        self._renewer = threading.Thread(target=self._renew, name="label-claims", daemon=True)
+        self._renewer.start()
         self.background = ThreadPoolExecutor(max_workers=2, thread_name_prefix="label-bg")
+        self.watchdog = watchdog_from_env()  # $TERRAINLOG_LABEL_WATCHDOG_S: stuck threads
         self.prewarmed = self.views.prewarm(list(dict.fromkeys(r.log_id for r in self.queue.rows)))
 
     @property
@@ -169,9 +257,15 @@ class LabelApp:
         token = self.guard.token
         return self.base_url if token is None else f"{self.base_url}?token={token}"
 
-    def stop(self) -> None:
+    def stop(self, within_s: float = STOP_S) -> None:
+        """Stop polling, notifying and serving; release the pages' claims. Waits for its
+        own threads at most `within_s` in all (a thread stuck elsewhere is left behind:
+        `terrainlog label` then ends the process, see `watch.exit_by`)."""
+        deadline = time.monotonic() + within_s
         self._stop.set()
-        self._poller.join(timeout=2)
+        self.notifier.stop(timeout_s=within_s / 3)
+        for thread in (self._poller, self._renewer):
+            thread.join(timeout=max(deadline - time.monotonic(), 0.0))
         for view in self.clients():
             view.release_claim()
         self.background.shutdown(wait=False, cancel_futures=True)
@@ -195,19 +289,27 @@ class LabelApp:
             view.release_claim()
 
     def _poll(self) -> None:
-        renewed = time.monotonic()
         while not self._stop.wait(POLL_S):
-            if time.monotonic() - renewed > RENEW_S:
-                renewed = time.monotonic()
-                with contextlib.suppress(OSError):
-                    self.claims.renew(v.claim_key() for v in self.clients() if v.current)
-                    self.claims.sweep()  # lapsed claims: every switch lists the folder
             try:
-                changed = self.session.refresh()
+                with ACTIVITY.busy("reading the labels table for other writers' events"):
+                    changed = self.session.refresh()
             except Exception:  # a table mid-commit; the next poll reads it
                 continue
             if changed:
                 self.labels_changed()
+
+    def _renew(self) -> None:
+        """Renew the pages' claims every `RENEW_S` (a thread of its own, so that a slow
+        read of the labels table never lets a claim lapse); a page whose claim another
+        page took meanwhile (this server was stalled past the lease) is told so."""
+        while not self._stop.wait(RENEW_S):
+            views = [v for v in self.clients() if v.current]
+            with contextlib.suppress(OSError), ACTIVITY.busy("renewing claims"):
+                lost = self.claims.renew(v.claim_key() for v in views)
+                if lost:
+                    taken = [v for v in views if v.current in lost and v.claimed == v.current]
+                    self.notifier.post("claim", to=taken)
+                self.claims.sweep()  # lapsed claims: every switch lists the folder
 
     def add_terrain(self, name: str) -> bool:
         """Make `name` a terrain of the store's taxonomy (unclassified) unless it is one;
@@ -216,15 +318,13 @@ class LabelApp:
         if name not in self.terrains:
             self.terrains.append(name)
             self.colours = terrain_colours(self.terrains)
-            for view in self.clients():
-                with contextlib.suppress(Exception):  # a browser that just left
-                    view.terrains_changed()
+            self.notifier.post("terrains")
         return added
 
-    def labels_changed(self) -> None:
-        for view in self.clients():
-            with contextlib.suppress(Exception):  # a browser that just left
-                view.labels_changed()
+    def labels_changed(self, skip: ClientView | None = None) -> None:
+        """Every view (but `skip`, which redrew itself) redraws what labels show; returns
+        at once (`Notifier`): never call a view's method for another view."""
+        self.notifier.post("labels", skip=skip)
 
 
 @dataclass
@@ -244,7 +344,7 @@ class ClientView:
         self.history: list[Action] = []  # this browser's actions, for undo
         self.shown_channels: dict[str, bool] = {}
         self.marker_log: str | None = None
-        self.lock = threading.RLock()
+        self.lock = ViewLock(f"view {client.client_id}'s lock")
         self._plots: dict[str, _Plot] = {}
         self._markers: dict[str, Any] = {}
         self._channel_boxes: dict[str, Any] = {}
@@ -963,7 +1063,8 @@ class ClientView:
             self.history.append(done)
         stamp = done.time.astimezone().strftime("%H:%M:%S")
         self._say(f"Saved: {done.summary()} at {stamp} ({len(done.event_ids)} events in the store)")
-        self.app.labels_changed()
+        self.labels_changed()  # this view, under its own lock
+        self.app.labels_changed(skip=self)  # the others, by the notifier
         return True
 
     def _advance_past(self, segment_id: str) -> None:
@@ -974,6 +1075,27 @@ class ClientView:
         self.status.content = text + (" ⚠" if error else "")
 
     # ---------------------------------------------------------------- redrawing
+    def notified(self, what: str) -> None:
+        """A note of the server's `Notifier` (delivered with this view's lock held)."""
+        if what == "labels":
+            self.labels_changed()
+        elif what == "terrains":
+            self.terrains_changed()
+        elif what == "claim":
+            self.claim_lost()
+
+    def claim_lost(self) -> None:
+        """Another page took this page's segment while this server could not renew its
+        claim: say who, as when a page is sent to a held segment."""
+        with self.lock:
+            if self.current is None:
+                return
+            other = self.app.claims.holder_of(self.current)
+            if other is None or other.holder == self.holder:
+                return
+            self.claimed, self.held_by = None, other.author or "another page"
+            self._update_info(self.app.queue.row(self.current))
+
     def labels_changed(self) -> None:
         with self.lock:
             self._update_progress()
@@ -1341,6 +1463,16 @@ class ClientView:
             thickness=3.0,
             thickness_units="screen",
         )
+
+
+def stop_then_exit(app: LabelApp, within_s: float = EXIT_S) -> None:
+    """What `terrainlog label` does on SIGTERM or Ctrl+C: `app.stop`, with the process
+    ended `within_s` from now whatever its threads do (`watch.exit_by`): a viser callback
+    stuck on a lock or a hung file system would otherwise keep the interpreter from exiting.
+    Every label the page called saved was committed before it said so; a commit still in
+    flight is left to the store's journal, as after a kill."""
+    exit_by(within_s)
+    app.stop(within_s=min(STOP_S, within_s * 0.7))
 
 
 def wait_for_clients(app: LabelApp, count: int, timeout_s: float = 30.0) -> list[ClientView]:

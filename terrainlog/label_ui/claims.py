@@ -34,9 +34,11 @@ from collections.abc import Iterable, Iterator
 from dataclasses import dataclass
 from pathlib import Path
 
-from terrainlog.store.files import BucketPath, StorePath, store_location
+from terrainlog.store.files import BucketPath, StorePath, read_small, store_location
 
-__all__ = ["LEASE_S", "SETTLE_S", "Claim", "ClaimBook", "claims_folder"]
+__all__ = ["LEASE_S", "SETTLE_S", "Claim", "ClaimBook", "claim_problems", "claims_folder"]
+
+CLAIM_LIMIT = 1 << 16  # bytes: a claim is a line of JSON
 
 LEASE_S = 30.0
 SETTLE_S = 5.0  # many label-table polls (every 0.25 s), even on a loaded machine
@@ -77,13 +79,16 @@ class ClaimBook:
                 fcntl.flock(handle, fcntl.LOCK_UN)
 
     def _path(self, segment_id: str) -> StorePath:
+        if "/" in segment_id or "\0" in segment_id or segment_id in ("", ".", ".."):
+            raise ValueError(f"segment id {segment_id[:40]!r} cannot name a claim file")
         return self.folder / f"{segment_id}.json"
 
     def _read(self, path: StorePath) -> Claim | None:
         try:
-            return _parse(path.read_text())
-        except (OSError, UnicodeDecodeError):
-            return None  # gone meanwhile: nobody holds it
+            claim = _parse(read_small(path, CLAIM_LIMIT).decode())
+        except (OSError, UnicodeDecodeError, ValueError):
+            return None  # gone meanwhile (or not a regular file: never followed)
+        return claim if claim is not None and path.name == f"{claim.segment_id}.json" else None
 
     def _write(self, claim: Claim) -> None:
         path = self._path(claim.segment_id)
@@ -127,10 +132,14 @@ class ClaimBook:
                 with contextlib.suppress(FileNotFoundError):
                     self._path(segment_id).unlink()
 
-    def renew(self, held: Iterable[tuple[str, str, str]]) -> None:
-        """Extend the leases of (segment, holder, author) claims this server holds."""
+    def renew(self, held: Iterable[tuple[str, str, str]]) -> set[str]:
+        """Extend the leases of (segment, holder, author) claims this server holds; the
+        segments another holder has a live claim on (taken while this lease had lapsed)."""
+        lost = set()
         for segment_id, holder, author in held:
-            self.take(segment_id, holder, author)
+            if self.take(segment_id, holder, author) is None:
+                lost.add(segment_id)
+        return lost
 
     def others(self, holder: str) -> dict[str, Claim]:
         """Live claims of every holder but `holder`, by segment."""
@@ -192,6 +201,30 @@ class ClaimBook:
                 path.unlink(missing_ok=True, if_match=etag)
                 removed += 1
         return removed
+
+
+def claim_problems(store_root: StorePath) -> list[tuple[StorePath, str]]:
+    """(entry, problem) of everything under ui/claims/ that is not a claim file (for
+    `store verify`): junk, a claim under another segment's name, a link or a folder. The
+    lock file and a writer's temporary file (`.<name>.<pid>.<thread>`) are the UI's own."""
+    folder = claims_folder(store_root)
+    found: list[tuple[StorePath, str]] = []
+    for path in sorted(folder.iterdir(), key=str) if folder.is_dir() else []:
+        if path.name == ".lock" or (path.name.startswith(".") and ".json." in path.name):
+            continue
+        if isinstance(path, Path) and (path.is_symlink() or not path.is_file()):
+            found.append((path, "not a regular file"))
+            continue
+        try:
+            claim = _parse(read_small(path, CLAIM_LIMIT).decode())
+        except (OSError, UnicodeDecodeError, ValueError) as exc:
+            found.append((path, f"does not read ({exc})"))
+            continue
+        if claim is None:
+            found.append((path, "not a claim (segment_id, holder, expires)"))
+        elif path.name != f"{claim.segment_id}.json":
+            found.append((path, f"a claim on segment {claim.segment_id[:40]!r} under another name"))
+    return found
 
 
 def _parse(text: str) -> Claim | None:
