@@ -32,7 +32,7 @@ from __future__ import annotations
 import json
 import math
 import re
-from collections.abc import Callable
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 from typing import Any
 
@@ -42,7 +42,7 @@ import pandas as pd
 
 from terrainlog.datasets.model import DatasetError
 
-__all__ = ["FIELDS", "OPERATORS", "Filter", "apply_filters", "parse_filter"]
+__all__ = ["FIELDS", "OPERATORS", "Filter", "apply_filters", "parse_filter", "telling_filters"]
 
 STR, NUM, LIST, DYN = "text", "number", "list", "json"
 
@@ -215,6 +215,49 @@ def _render(value: Value) -> str:
     if _BARE.fullmatch(text):
         return text
     return f"'{text}'" if '"' in text else f'"{text}"'
+
+
+def telling_filters(params: Sequence[str], order: Sequence[str] = ()) -> list[list[str]]:
+    """For each segmentation (its params JSON), the `param.NAME == VALUE` filters that keep
+    it and no other: one parameter that tells them all apart where there is one (the first
+    in `order`, a spec's own field order, then by name), else a few, added in that order
+    until only it is left."""
+    specs = [_params_dict(text) for text in params]
+    keys = sorted({k for spec in specs for k in spec}, key=lambda k: (_rank(order, k), k))
+    shown = [{k: _text(v) for k, v in spec.items()} for spec in specs]
+    differing = [k for k in keys if len({row.get(k) for row in shown}) > 1]
+    for key in differing:
+        values = [row.get(key) for row in shown]
+        if len(set(values)) == len(values):
+            return [[_param_filter(key, value)] for value in values]
+    out = []
+    for i, row in enumerate(shown):
+        chosen, left = [], set(range(len(shown)))
+        for key in differing:
+            keep = {j for j in left if shown[j].get(key) == row.get(key)}
+            if keep != left:
+                chosen.append(_param_filter(key, row.get(key)))
+                left = keep
+            if left == {i}:
+                break
+        out.append(chosen)
+    return out
+
+
+def _params_dict(text: str) -> dict[str, Any]:
+    try:
+        data = json.loads(text)
+    except (TypeError, ValueError):
+        return {}
+    return data if isinstance(data, dict) else {}
+
+
+def _rank(order: Sequence[str], key: str) -> int:
+    return order.index(key) if key in order else len(order)
+
+
+def _param_filter(key: str, value: str | None) -> str:
+    return str(Filter(f"param.{key}", "==", value))
 
 
 def _error(text: str, problem: str) -> DatasetError:

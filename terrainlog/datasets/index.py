@@ -16,7 +16,7 @@ import hashlib
 import json
 import math
 from collections import Counter
-from dataclasses import dataclass, replace
+from dataclasses import dataclass, fields, replace
 from typing import Any
 
 import pandas as pd
@@ -24,10 +24,11 @@ import pyarrow as pa
 import pyarrow.compute as pc
 
 from terrainlog.datasets.coverage import group_noun
-from terrainlog.datasets.filters import FIELDS, apply_filters, parse_filter
+from terrainlog.datasets.filters import FIELDS, apply_filters, parse_filter, telling_filters
 from terrainlog.datasets.folds import assign_folds, fitted_folds
 from terrainlog.datasets.model import KINDS, DatasetError, DatasetSpec
 from terrainlog.labels.current import RULES, resolve
+from terrainlog.segment.spec import KINDS as SPECS
 from terrainlog.store import Store
 
 __all__ = [
@@ -236,9 +237,14 @@ def _check_one_segmentation(frame: pd.DataFrame, kind: str) -> None:
     if len(params) <= 1:
         return
     listed = "; ".join(f"{p} ({n} segments)" for p, n in params.items())
+    order = [f.name for f in fields(SPECS[kind])] if kind in SPECS else []
+    choices = telling_filters([str(p) for p in params.index], order)
+    options = [" ".join(f"--filter '{text}'" for text in chosen) for chosen in choices]
+    names = sorted({text.split(" ", 1)[0] for chosen in choices for text in chosen})
     raise DatasetError(
         f"the chosen {kind} segments come from {len(params)} segmentations: {listed}; "
-        "choose one with a filter such as --filter 'param.length_m == 0.3'"
+        f"{' and '.join(names)} {'tells' if len(names) == 1 else 'tell'} them apart: choose "
+        f"one with {' or '.join(options)}"
     )
 
 
