@@ -5,9 +5,10 @@
     ds = load_dataset(store, "windows@1")     # ds.X, ds.y, ds.classes, ds.groups, ds.folds
     train, test = ds.fold_split(0)
 
-The names below are imported when first used, so `terrainlog.datasets.cli` (which the command
-line imports at start) stays light. `terrainlog.datasets.torch.TorchSegments` is the PyTorch
-view (needs the `torch` extra).
+The names below are imported when first used, so importing this package (as
+`terrainlog.cli.dataset`, the `dataset` commands, does) stays light.
+`terrainlog.datasets.torch.TorchSegments` is the PyTorch view (torch is a dependency of
+terrainlog; README's "Labels and dataset versions" shows it in use).
 """
 
 from __future__ import annotations
