@@ -12,6 +12,7 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
+import numpy.typing as npt
 
 import terrainlog
 from terrainlog.errors import SourceError
@@ -125,6 +126,67 @@ def _without_single_samples(
     return kept
 
 
+IMPLAUSIBLE = 1e15  # |value| in SI units beyond any robot's quantity (1e300 is a wrong cell)
+
+
+def _check_overlap(cleaned: list[CleanSeries], path: Path) -> None:
+    """The sources of one log must share some time: an IMU file and a wheel file that do not
+    overlap (two recordings paired by name) would make one long log of two halves, each
+    channel invalid where the other is valid."""
+    spans: dict[str, tuple[int, int]] = {}
+    for series in cleaned:
+        if series.raw.categorical or len(series.t_ns) == 0:
+            continue
+        first, last = int(series.t_ns[0]), int(series.t_ns[-1])
+        low, high = spans.get(series.raw.origin, (first, last))
+        spans[series.raw.origin] = (min(low, first), max(high, last))
+    if len(spans) < 2:
+        return
+    start = max(low for low, _ in spans.values())
+    end = min(high for _, high in spans.values())
+    if start <= end:
+        return
+    ranges = "; ".join(
+        f"{origin} {low / 1e9:.6g}-{high / 1e9:.6g} s" for origin, (low, high) in spans.items()
+    )
+    raise SourceError(
+        path,
+        f"its sources share no time ({ranges}): they are not one recording; check that the "
+        "files paired into this log belong together, and their time columns and units",
+    )
+
+
+def _track_magnitude(
+    largest: dict[str, npt.NDArray[np.float64]], name: str, values: npt.NDArray[np.float64]
+) -> None:
+    if values.size == 0:
+        return
+    top = np.nan_to_num(np.fmax.reduce(np.abs(values), axis=1), nan=0.0)  # NaN: invalid
+    largest[name] = top if name not in largest else np.maximum(largest[name], top)
+
+
+def _implausible(
+    largest: dict[str, npt.NDArray[np.float64]],
+    layouts: dict[str, ChannelLayout],
+    categorical: set[str],
+) -> list[str]:
+    """A warning per field whose values reach magnitudes no physical quantity of a robot
+    has in SI units (such as 1e300): most often a wrong column, unit or scale."""
+    out = []
+    for name, top in largest.items():
+        if name in categorical:
+            continue
+        layout = layouts[name]
+        for field_name, unit, value in zip(layout.fields, layout.units, top, strict=False):
+            if value > IMPLAUSIBLE:
+                out.append(
+                    f"channel {name}: field {field_name} reaches {value:.3g} {unit}, an "
+                    f"implausible magnitude (over {IMPLAUSIBLE:g}); check its column, unit "
+                    "and scale in the profile"
+                )
+    return out
+
+
 def _check_rate(series: CleanSeries, clock_hz: float, profile: Profile, path: Path) -> None:
     """A source rate implausible for its channel, or far from the clock, fails the log: most
     often a wrong time unit, which scales the rate by 1000."""
@@ -206,6 +268,7 @@ def normalise(
     if not cleaned:
         raise SourceError(path, "no channel has any usable sample")
     cleaned = _without_single_samples(cleaned, profile, path, warnings)
+    _check_overlap(cleaned, path)
     try:
         clock = choose_clock(cleaned, profile.rate_hz)
     except ValueError as exc:
@@ -249,6 +312,9 @@ def normalise(
         c: (np.empty((len(rows), clock.count)), np.empty(clock.count, dtype=bool))
         for c, rows in kept.items()
     }
+    largest: dict[
+        str, npt.NDArray[np.float64]
+    ] = {}  # per channel, the largest |value| of each field
     with NormalizedWriter(
         out,
         clock_start_ns=clock.start_ns,
@@ -265,6 +331,7 @@ def normalise(
                 values = np.concatenate([p[0] for p in pieces], axis=0)
                 valid = np.logical_and.reduce([p[1].astype(bool) for p in pieces])
                 valid_counts[name] += int(valid.sum())
+                _track_magnitude(largest, name, values)
                 writer.add_blocks(name, c0, values, valid.astype(np.uint8), block)
                 if name in captured:
                     captured[name][0][:, c0:c1] = values[kept[name]]
@@ -280,6 +347,8 @@ def normalise(
                 for name, arrays in captured.items()
             },
         )
+        categorical = {s.raw.channel for s in cleaned if s.raw.categorical}
+        warnings.extend(_implausible(largest, writer.layouts, categorical))
         labels = {s.raw.channel: s.raw.labels for s in cleaned if s.raw.categorical}
         stats = [
             ChannelStats(

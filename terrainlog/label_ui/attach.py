@@ -26,6 +26,7 @@ import viser
 import websockets
 import websockets.asyncio.server
 
+from terrainlog.errors import TerrainlogError
 from terrainlog.label_ui.guard import AccessError, Guard
 
 __all__ = ["start_guarded"]
@@ -113,6 +114,13 @@ def start_guarded(guard: Guard, *, host: str, port: int) -> viser.ViserServer:
         raise AccessError(
             f"viser {viser.__version__} started its server without websockets.serve; the "
             "UI's origin and token guard did not attach, so it will not run"
+        )
+    if port != 0 and server.get_port() != port:  # viser moves on to the next free port
+        taken = server.get_port()
+        server.stop()
+        raise TerrainlogError(
+            f"port {port} on {host} is in use (by another server); choose another --port, "
+            f"or --port 0 for a free one (the next free port was {taken})"
         )
     guard.bind(server.get_port())
     return server

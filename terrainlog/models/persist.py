@@ -28,6 +28,8 @@ from __future__ import annotations
 import hashlib
 import json
 import os
+import re
+import stat
 import struct
 import tempfile
 from pathlib import Path
@@ -127,6 +129,33 @@ def file_sha256(path: str | Path) -> str:
 NETWORK_FORMAT = "terrainlog-network"
 _NETWORK_VERSION = 1
 _MAX_HEADER = 64 << 20
+MAX_MODEL_BYTES = 4 << 30  # a model file larger than this is refused before it is read
+_MAX_JSON_DEPTH = 64  # nesting of a network file's JSON header and description
+_SPECIAL_ROOTS = (Path("/proc"), Path("/sys"), Path("/dev"))
+_JSON_STRING = re.compile(rb'"(?:[^"\\]|\\.)*"')
+
+
+def _json_depth(text: bytes) -> int:
+    """How deeply a JSON text nests arrays and objects (brackets inside strings not counted),
+    measured without parsing it, so that a header of 100,000 `[` is refused, not recursed."""
+    import numpy as np
+
+    bare = np.frombuffer(_JSON_STRING.sub(b'""', text), dtype=np.uint8)
+    if bare.size == 0:
+        return 0
+    step = np.isin(bare, (ord("["), ord("{"))).astype(np.int64)
+    step -= np.isin(bare, (ord("]"), ord("}")))
+    return int(np.cumsum(step).max())
+
+
+def _json(source: Path, text: bytes | str, what: str) -> Any:
+    if not isinstance(text, str | bytes):
+        raise TypeError(f"the {what} is a {type(text).__name__}, not text")
+    raw = text.encode() if isinstance(text, str) else text
+    depth = _json_depth(raw)
+    if depth > _MAX_JSON_DEPTH:
+        raise _not_a_network(source, f"its {what} nests {depth} levels (at most {_MAX_JSON_DEPTH})")
+    return json.loads(raw)
 
 
 def save_model(estimator: Any, path: str | Path) -> str:
@@ -220,8 +249,25 @@ def load_model(path: str | Path, expected_sha256: str) -> Any:
 
 
 def _read(source: Path) -> bytes:
+    """The file's bytes, after checking that it is a regular file (not a FIFO, a device or a
+    link into /proc, /sys or /dev, which could block or never end) of at most MAX_MODEL_BYTES."""
     try:
-        return source.read_bytes()
+        real = source.resolve()
+        if any(real == root or root in real.parents for root in _SPECIAL_ROOTS):
+            raise ModelFileError(f"{source}: resolves to {real}, not a model file")
+        st = source.stat()
+        if not stat.S_ISREG(st.st_mode):
+            raise ModelFileError(f"{source}: not a regular file (a FIFO or a device?)")
+        if st.st_size > MAX_MODEL_BYTES:
+            raise ModelFileError(
+                f"{source}: {st.st_size} bytes, more than a model file's "
+                f"{MAX_MODEL_BYTES >> 20} MiB"
+            )
+        with source.open("rb") as handle:
+            data = handle.read(MAX_MODEL_BYTES + 1)
+        if len(data) > MAX_MODEL_BYTES:
+            raise ModelFileError(f"{source}: grew past {MAX_MODEL_BYTES >> 20} MiB while read")
+        return data
     except FileNotFoundError:
         raise ModelFileError(
             f"{source}: the model file is missing; run `terrainlog store verify`"
@@ -254,9 +300,9 @@ def _network_description(source: Path, data: bytes) -> dict[str, Any]:
     if size > min(len(data) - 8, _MAX_HEADER):
         raise _not_a_network(source, f"header of {size} bytes in a file of {len(data)}")
     try:
-        header = json.loads(data[8 : 8 + size])
+        header = _json(source, data[8 : 8 + size], "JSON header")
         text = header["__metadata__"]["terrainlog"]
-        description = json.loads(text)
+        description = _json(source, text, "description")
     except (ValueError, KeyError, TypeError) as exc:
         raise _not_a_network(source, f"no terrainlog description ({_problem(exc)})") from exc
     if not isinstance(description, dict) or description.get("format") != NETWORK_FORMAT:

@@ -313,8 +313,28 @@ def test_truncated_last_line_is_dropped_with_a_warning(
     imu.write_bytes(data[: len(data) - 30])  # cut inside the last line
     store = tmp_path / "store"
     assert ingest_cli(str(folder), "--profile", "husky-borealtc", "--store", str(store)) == 0
-    assert "with NaN or inf" in capsys.readouterr().err
-    assert read_store_logs(store)[0]["warnings"]
+    assert "imu_11.csv: its last line (line " in capsys.readouterr().err
+    assert any("has no line end" in w for w in read_store_logs(store)[0]["warnings"])
+
+
+def test_a_number_cut_short_on_the_last_line_is_not_kept(
+    tmp_path: Path, sample_dir: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    """Issue 24: a file cut inside the last number (3.14159 kept as 3.1) has every field, so
+    it parsed as a shorter number without a word. A last line without a line end is torn:
+    dropped with a warning naming the file and line."""
+    folder = copy_run(sample_dir, tmp_path / "src", "ICE", "11")
+    imu = folder / "imu_11.csv"
+    data = imu.read_bytes()
+    rows = data.count(b"\n") - 1
+    imu.write_bytes(data[:-3])  # the line end and two digits of the last number
+    store = tmp_path / "store"
+    assert ingest_cli(str(folder), "--profile", "husky-borealtc", "--store", str(store)) == 0
+    err = capsys.readouterr().err
+    assert f"imu_11.csv: its last line (line {rows + 1}," in err and "dropped" in err
+    (row,) = read_store_logs(store)
+    (imu_stats,) = [c for c in row["channel_stats"] if c["channel"] == "imu"]
+    assert imu_stats["source_samples"] == rows - 1
 
 
 def test_run_without_its_required_file(

@@ -124,7 +124,13 @@ def read_csv_log(log: SourceLog, profile: Profile, spill_dir: Path) -> ReadResul
                     f"run {log.name} has no {role} file (a name matching {spec.pattern.pattern})",
                 )
             continue
-        files[role] = _read_file(path, spec, profile, spill_dir)
+        whole = _without_torn_line(path, spill_dir / f"whole-{role}", result.warnings)
+        try:
+            files[role] = _read_file(whole, spec, profile, spill_dir)
+        except SourceError as exc:  # name the source, not the copy without its torn line
+            if whole == path:
+                raise
+            raise SourceError(path, exc.problem) from None
 
     for name, chan in profile.channels.items():
         assert chan.file is not None
@@ -138,6 +144,50 @@ def read_csv_log(log: SourceLog, profile: Profile, spill_dir: Path) -> ReadResul
 
     result.terrain = _terrain(log, profile, files, result)
     return result
+
+
+TAIL_BYTES = 1 << 16  # how far back from the end a torn line's start is looked for
+
+
+def _without_torn_line(path: Path, folder: Path, warnings: list[str]) -> Path:
+    """`path`, or a copy without its last line where that line has no line end: a file cut
+    short while it was written ends inside a row, and a number cut short (3.14159 as 3.1)
+    still parses. The row is dropped with a warning, as a row with too few fields is."""
+    with path.open("rb") as f:
+        size = f.seek(0, 2)
+        if size == 0:
+            return path
+        start = max(0, size - TAIL_BYTES)
+        f.seek(start)
+        tail = f.read()
+    if tail.endswith(b"\n"):
+        return path
+    cut = tail.rfind(b"\n")
+    if cut < 0 and start == 0:
+        return path  # a header alone, without a line end: no row to drop
+    if cut < 0:
+        return path  # a last line over 64 KiB: the reader judges it
+    keep = start + cut + 1
+    folder.mkdir(parents=True, exist_ok=True)
+    copy = folder / path.name
+    lines = 0
+    with path.open("rb") as src, copy.open("wb") as dst:  # a rare case: a copy, block-wise
+        left = keep
+        while left:
+            block = src.read(min(left, 1 << 20))
+            lines += block.count(b"\n")
+            dst.write(block)
+            left -= len(block)
+    if lines < 2:  # only the header before it: the row is all there is, keep it for the reader
+        copy.unlink()
+        return path
+    line = tail[cut + 1 :].decode("utf-8", "replace")
+    shown = line if len(line) <= 40 else line[:37] + "..."
+    warnings.append(
+        f"{path.name}: its last line (line {lines + 1}, {shown!r}) has no line end, as in a "
+        "file cut short while it was written; dropped"
+    )
+    return copy
 
 
 def _read_file(path: Path, spec: CsvFileSpec, profile: Profile, spill_dir: Path) -> FileRead:
