@@ -158,7 +158,7 @@ def _train(args: argparse.Namespace) -> int:
     With --engine ray the folds and the final fit are Ray tasks (the same metrics: each fold
     is seeded from --seed and its number).
     """
-    from terrainlog.jobs.train import train
+    from terrainlog.jobs.train import result_line, train
 
     store = open_store(args)
     engine = engine_from_args(args)
@@ -182,18 +182,14 @@ def _train(args: argparse.Namespace) -> int:
         "accuracy": result.metrics.accuracy,
         "macro_f1": result.metrics.macro_f1,
         "fit_seconds": result.fit_seconds,
+        "fit_cpu_seconds": result.fit_cpu_seconds,
+        "macro_f1_classes": list(result.metrics.averaged),
         "untestable": [u.as_json() for u in result.untestable],
         "left_out_invalid": result.left_out_invalid,
         "engine": args.engine,
         "engine_record": result.engine,
     }
-    print(
-        json.dumps(summary)
-        if args.json
-        else f"run {result.run_id}: {result.pipeline} on {result.dataset}: accuracy "
-        f"{result.metrics.accuracy:.3f}, macro-F1 {result.metrics.macro_f1:.3f} "
-        f"(out-of-fold), fit {result.fit_seconds:.1f} s"
-    )
+    print(json.dumps(summary) if args.json else result_line(result))
     return 0
 
 

@@ -31,6 +31,7 @@ __all__ = [
 RUN, SEGMENT = "run", "segment"
 NAMES_SHOWN = 5
 RATE_DIGITS = 9  # rates equal to 9 significant digits are one rate
+ALLOW_UNTESTABLE = "--allow-untestable"  # train's option that scores such a split anyway
 
 
 def group_noun(split_by: str) -> tuple[str, str]:
@@ -108,7 +109,11 @@ def few_group_warnings(frame: pd.DataFrame, split_by: str, folds: int) -> list[s
         names = _listed([shown[g] for g in groups])
         what = f"{len(groups)} {one if len(groups) == 1 else many} ({names})"
         if len(in_folds) == 1:
-            effect = f"fold {in_folds[0]} tests it without training on it; no other fold tests it"
+            effect = (
+                f"fold {in_folds[0]} tests it without training on it; no other fold tests it; "
+                f"`terrainlog train` refuses this split unless given {ALLOW_UNTESTABLE} (the "
+                f"class is then predicted but not scored in fold {in_folds[0]})"
+            )
         else:
             effect = f"only {len(in_folds)} of the {folds} folds test it"
         out.append(f"class {label} has {what}, fewer than the {folds} folds: {effect}")

@@ -29,6 +29,27 @@ class Metrics:
     confusion: tuple[tuple[int, ...], ...]  # rows: true class, columns: predicted
     per_class: tuple[ClassMetrics, ...]
 
+    @property
+    def averaged(self) -> tuple[str, ...]:
+        """The classes macro-F1 averages: those with a scored segment (support > 0)."""
+        return tuple(c.label for c in self.per_class if c.support > 0)
+
+    @property
+    def unaveraged(self) -> tuple[str, ...]:
+        """The classes macro-F1 leaves out: none of their segments was scored."""
+        return tuple(c.label for c in self.per_class if c.support == 0)
+
+    def macro_scope(self) -> str:
+        """'' when macro-F1 averages every class; else ' over 2 of 3 classes (sand not
+        scored)', to follow the macro-F1 figure."""
+        left = self.unaveraged
+        if not left:
+            return ""
+        return (
+            f" over {len(self.averaged)} of {len(self.classes)} classes "
+            f"({', '.join(left)} not scored)"
+        )
+
     def as_json(self) -> dict[str, Any]:
         return asdict(self)
 

@@ -58,6 +58,20 @@ class StoredRun:
 
         return describe_engine(run_engine(self.row))
 
+    @property
+    def fit_cpu_seconds(self) -> float | None:
+        """The CPU seconds of the run's fold fits (None: recorded before CPU time was)."""
+        from terrainlog.jobs.train import run_cpu_seconds
+
+        return run_cpu_seconds(self.row)
+
+    @property
+    def fit_text(self) -> str:
+        """The fit's wall and CPU seconds in words ("CPU not recorded" for older runs)."""
+        cpu = self.fit_cpu_seconds
+        shown = "CPU not recorded" if cpu is None else f"CPU {cpu:.1f} s"
+        return f"{float(self.row['fit_seconds']):.1f} s wall, {shown}"
+
 
 def load_runs(store: Store, run_ids: list[str]) -> list[StoredRun]:
     """The named runs (id prefixes), re-scored from their predictions objects; runs on
@@ -203,7 +217,8 @@ def compare(runs: list[StoredRun]) -> str:
     )
     lines = [
         f"{head} ({runs[0].row['split'].split('; untestable')[0]})",
-        "run           pipeline               accuracy  macro-F1  fold acc (mean ± sd)  fit s",
+        "run           pipeline               accuracy  macro-F1  fold acc (mean ± sd)"
+        "    fit s    cpu s",
     ]
     with_steps = any(r.steps is not None for r in runs)
     if with_steps:
@@ -217,7 +232,7 @@ def compare(runs: list[StoredRun]) -> str:
             (f"{r.dataset:{width}}" if len(versions) > 1 else "")
             + f"{r.run_id:13} {r.row['pipeline']:22} {r.metrics.accuracy:8.3f}  "
             f"{r.metrics.macro_f1:8.3f}  {np.mean(accs):.3f} ± {np.std(accs):.3f}"
-            f"         {r.row['fit_seconds']:.1f}"
+            f"       {r.row['fit_seconds']:9.1f}  {_seconds(r.fit_cpu_seconds):>7}"
         )
         if with_steps:
             line += f"  {r.steps.accuracy:8.3f}" if r.steps is not None else "         -"
@@ -227,7 +242,15 @@ def compare(runs: list[StoredRun]) -> str:
             "step acc: the share of labelled time steps classified right (per-step "
             "pipelines label every step; others give each step their segment's class)"
         )
+    lines.append(
+        "fit s: wall seconds of the folds' fits, summed (they grow with the machine's load); "
+        "cpu s: their CPU seconds (- : not recorded)"
+    )
     return "\n".join(lines + _notes(runs))
+
+
+def _seconds(value: float | None) -> str:
+    return "-" if value is None else f"{value:.1f}"
 
 
 def _notes(runs: list[StoredRun]) -> list[str]:
@@ -240,6 +263,8 @@ def _notes(runs: list[StoredRun]) -> list[str]:
             "invalid samples in a run's channels, or of untestable classes, are left out"
         )
     for r in runs:
+        if r.metrics.unaveraged:
+            notes.append(f"{r.run_id}: macro-F1{r.metrics.macro_scope()}")
         for text in r.untestable:
             notes.append(f"{r.run_id}: untestable, not scored: {text}")
     return notes
@@ -419,8 +444,9 @@ def write_report(store: Store, runs: list[StoredRun], out: Path) -> tuple[Path, 
         left_out_html = "".join(f"<p><b>Left out:</b> {html.escape(t)}</p>" for t in left_out)
         body.append(
             f"<h2>{html.escape(title)}</h2><p>split: {html.escape(r.row['split'])}; params: "
-            f"{params}; seed {r.row['seed']}; engine {html.escape(r.engine)}; accuracy "
-            f"{r.metrics.accuracy:.3f}, macro-F1 {r.metrics.macro_f1:.3f} (pooled over "
+            f"{params}; seed {r.row['seed']}; engine {html.escape(r.engine)}; fit "
+            f"{html.escape(r.fit_text)}; accuracy {r.metrics.accuracy:.3f}, macro-F1 "
+            f"{r.metrics.macro_f1:.3f}{html.escape(r.metrics.macro_scope())} (pooled over "
             f"out-of-fold predictions of {r.scored} segments)</p>{left_out_html}"
             f"<table border=1 cellpadding=3>{cells}</table>{_confusion_svg(r.metrics)}{plots}"
         )
@@ -428,9 +454,10 @@ def write_report(store: Store, runs: list[StoredRun], out: Path) -> tuple[Path, 
             "",
             f"## {title}",
             "",
-            f"split: {r.row['split']}; params: {r.row['params']}; engine: {r.engine}",
-            f"accuracy {r.metrics.accuracy:.3f}, macro-F1 {r.metrics.macro_f1:.3f} "
-            f"({r.scored} segments scored)",
+            f"split: {r.row['split']}; params: {r.row['params']}; engine: {r.engine}; "
+            f"fit {r.fit_text}",
+            f"accuracy {r.metrics.accuracy:.3f}, macro-F1 {r.metrics.macro_f1:.3f}"
+            f"{r.metrics.macro_scope()} ({r.scored} segments scored)",
             *[f"Left out: {t}" for t in left_out],
             "",
             "| " + " | ".join(table[0]) + " |",

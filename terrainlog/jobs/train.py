@@ -21,6 +21,7 @@ import contextlib
 import hashlib
 import inspect
 import json
+import resource
 import time
 import uuid
 from collections.abc import Callable
@@ -52,6 +53,8 @@ __all__ = [
     "check_trainable",
     "fit_fold",
     "predict_steps",
+    "result_line",
+    "run_cpu_seconds",
     "run_engine",
     "score_steps",
     "train",
@@ -61,6 +64,8 @@ __all__ = [
 
 # Where a run's record keeps the engine its folds ran on: a key of its metrics JSON.
 ENGINE_KEY = "engine"
+# ... and the CPU seconds of its folds' fits, beside the wall seconds of `fit_seconds`.
+CPU_KEY = "fit_cpu_seconds"
 
 
 def run_engine(row: dict[str, Any]) -> dict[str, Any] | None:
@@ -68,6 +73,13 @@ def run_engine(row: dict[str, Any]) -> dict[str, Any] | None:
     before engines were."""
     value = json.loads(row["metrics"]).get(ENGINE_KEY)
     return value if isinstance(value, dict) else None
+
+
+def run_cpu_seconds(row: dict[str, Any]) -> float | None:
+    """The CPU seconds of a runs-table row's fold fits (see `fit_fold`); None for a run
+    recorded before they were."""
+    value = json.loads(row["metrics"]).get(CPU_KEY)
+    return float(value) if isinstance(value, int | float) else None
 
 
 class TrainError(TerrainlogError):
@@ -115,6 +127,21 @@ class RunResult:
     step_metrics: Metrics | None = None  # per time step (datasets with step targets)
     step_fold_metrics: list[Metrics] = field(default_factory=list)
     engine: dict[str, Any] | None = None  # where the folds ran (`Engine.describe`)
+    fit_cpu_seconds: float = 0.0  # CPU seconds of the folds' fits (fit_seconds: wall time)
+
+
+def result_line(result: RunResult) -> str:
+    """`train`'s one line: the pooled scores, which classes macro-F1 averages where it
+    leaves some out, the fit's wall and CPU seconds, and what was left unscored."""
+    line = (
+        f"run {result.run_id}: {result.pipeline} on {result.dataset}: accuracy "
+        f"{result.metrics.accuracy:.3f}, macro-F1 {result.metrics.macro_f1:.3f}"
+        f"{result.metrics.macro_scope()} (out-of-fold), fit {result.fit_seconds:.1f} s "
+        f"(CPU {result.fit_cpu_seconds:.1f} s)"
+    )
+    if result.untestable:
+        line += "; left out, untestable: " + "; ".join(u.describe() for u in result.untestable)
+    return line
 
 
 def _names(dataset: Any, positions: npt.NDArray[np.int64]) -> tuple[str, ...]:
@@ -298,6 +325,7 @@ class _OutOfFold:
     fit_seconds: float
     steps_predicted: npt.NDArray[np.int64] | None = None  # (segments, samples), step targets
     step_fold_metrics: list[Metrics] = field(default_factory=list)
+    fit_cpu_seconds: float = 0.0
 
 
 @dataclass(frozen=True)
@@ -332,29 +360,41 @@ class FoldResult:
     steps_predicted: npt.NDArray[np.int64] | None
     fit_seconds: float
     model: Any = None  # the final fit's only
+    cpu_seconds: float = 0.0  # the fit's CPU time: see fit_fold
 
 
 def fit_fold(fold: int | None, job: FoldJob) -> FoldResult:
     """One task of a train: fit outer fold `fold` and predict its test part, or fit the final
     model (fold None). The global random generators are seeded from the run's seed and the
-    fold, so a fold gives the same model in any process, in any order."""
+    fold, so a fold gives the same model in any process, in any order.
+
+    The fit's wall seconds and its CPU seconds are measured around the fit alone: the CPU
+    time of the process that runs the task (every thread of it: BLAS, numba) plus that of
+    child processes the fit started and waited for. Work a fit hands to an engine's other
+    workers (CMA-ES candidates) is not counted."""
     _seed_globals(job.seed, -1 if fold is None else fold)
     train_idx = np.arange(len(job.y)) if fold is None else np.flatnonzero(job.folds != fold)
     test_idx = np.zeros(0, np.int64) if fold is None else np.flatnonzero(job.folds == fold)
     steps = None if job.steps is None else job.steps[train_idx]
-    started = time.perf_counter()
+    started, cpu_started = time.perf_counter(), _cpu_now()
     model = _fit(job.build(), job.X[train_idx], job.y[train_idx], job.groups[train_idx], steps)
-    seconds = time.perf_counter() - started
+    seconds, cpu = time.perf_counter() - started, _cpu_now() - cpu_started
     if fold is None:
         empty = np.zeros(0, np.int64)
-        return FoldResult(None, empty, empty, np.zeros(0), None, seconds, model)
+        return FoldResult(None, empty, empty, np.zeros(0), None, seconds, model, cpu)
     labels, confidence = model.predict_confidence(job.X[test_idx])
     steps_predicted = None
     if job.steps is not None:
         steps_predicted = predict_steps(model, job.X[test_idx], labels)
     labels = np.asarray(labels, dtype=np.int64)
     confidence = np.asarray(confidence, dtype=np.float64)
-    return FoldResult(fold, test_idx, labels, confidence, steps_predicted, seconds)
+    return FoldResult(fold, test_idx, labels, confidence, steps_predicted, seconds, None, cpu)
+
+
+def _cpu_now() -> float:
+    """CPU seconds so far of this process (all its threads) and its waited-for children."""
+    children = resource.getrusage(resource.RUSAGE_CHILDREN)
+    return time.process_time() + children.ru_utime + children.ru_stime
 
 
 def _seed_globals(seed: int, fold: int) -> None:
@@ -409,6 +449,7 @@ def _score_fold(
     """Put one fold's predictions into `out` and score the fold."""
     y, steps, test_idx = job.y, job.steps, result.test_idx
     out.fit_seconds += result.fit_seconds
+    out.fit_cpu_seconds += result.cpu_seconds
     out.predicted[test_idx], out.confidence[test_idx] = result.labels, result.confidence
     lacking = [classes.index(u.label) for u in untestable if u.fold == result.fold]
     out.scored[test_idx] = ~np.isin(y[test_idx], lacking)
@@ -517,6 +558,7 @@ def train(
         step_pooled,
         oof.step_fold_metrics,
         described,
+        oof.fit_cpu_seconds,
     )
 
 
@@ -546,6 +588,7 @@ def _record(
         "untestable": [u.as_json() for u in untestable],
         "left_out_invalid": int(len(dataset.y) - len(keep)),
         ENGINE_KEY: engine or LocalEngine(1).describe(),
+        CPU_KEY: oof.fit_cpu_seconds,
     }
     if step_pooled is not None:
         metrics["steps"] = step_pooled.as_json()
