@@ -130,10 +130,14 @@ def _scored(run: str | None, score: float | None) -> str:
 
 def _promote(args: argparse.Namespace) -> int:
     """make a run the current model of NAME, by hand (a recorded event)"""
+    from terrainlog.models.persist import load_run_model
     from terrainlog.retrain.models import promote_run
+    from terrainlog.retrain.records import RetrainTables
 
+    store = open_store(args)
+    load_run_model(store, RetrainTables(store).run_row(args.run))  # as predict would read it
     event = promote_run(
-        open_store(args),
+        store,
         args.name,
         args.run,
         reason=args.reason,

@@ -13,9 +13,11 @@ beside its index cache:
 
 The file is one JSON line (the header), zeros up to a multiple of 64 bytes, X's bytes (C
 order), then valid's bytes. The header records what the arrays derive from, their shape, and
-the size and sha256 of the bytes after it. A load computes what its arrays derive from out of
-the checked index and the objects' identities, and reads the file only when the header names
-exactly that and the file has the size it gives (cheap); `store verify` also checks the hash.
+the size, CRC-32 and sha256 of the bytes after it. A load computes what its arrays derive from
+out of the checked index and the objects' identities, and serves the file only when the header
+names exactly that, the file has the size it gives and its bytes have its CRC-32 (seeded with
+what they derive from, so the digest is bound to the objects' sha256s; about 7 GB/s, checked
+as the bytes are read); `store verify` also checks the sha256.
 A file that does not match is ignored and written again by that load. Written under a
 temporary name and renamed into place; arrays above MAX_BYTES are not cached."""
 
@@ -26,6 +28,7 @@ import json
 import os
 import time
 import uuid
+import zlib
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any, BinaryIO
@@ -70,6 +73,7 @@ class _Header:
     offset: int  # where X's bytes start
     data_bytes: int  # X's and valid's bytes
     data_sha256: str
+    data_crc32: int  # seeded with the derivation: `_seed`
 
     @property
     def x_bytes(self) -> int:
@@ -139,12 +143,22 @@ def read_arrays(path: Path, derived_from: dict[str, Any]) -> Arrays | None:
             values = np.empty(header.shape, dtype=header.dtype)
             valid = np.empty((segments, samples), dtype=np.bool_)
             f.seek(header.offset)
+            crc = _seed(derived_from)
             for array in (values, valid):
                 if f.readinto(array.data.cast("B")) != array.nbytes:
                     return None
+                crc = zlib.crc32(array.data.cast("B"), crc)
     except OSError:
         return None
+    if crc != header.data_crc32:
+        return None  # bytes changed since they were written: not served, made again
     return values, valid
+
+
+def _seed(derived_from: dict[str, Any]) -> int:
+    """The CRC-32 every arrays file's digest starts from: that of what they derive from
+    (the objects' sha256s and the cuts), so that the digest is bound to them."""
+    return zlib.crc32(json.dumps(derived_from, sort_keys=True, separators=(",", ":")).encode())
 
 
 def write_arrays(path: Path, derived_from: dict[str, Any], values: Any, valid: Any) -> None:
@@ -154,8 +168,10 @@ def write_arrays(path: Path, derived_from: dict[str, Any], values: Any, valid: A
         return
     data = [np.ascontiguousarray(values), np.ascontiguousarray(valid, dtype=np.bool_)]
     digest = hashlib.sha256()
+    crc = _seed(derived_from)
     for array in data:
         digest.update(array.data.cast("B"))
+        crc = zlib.crc32(array.data.cast("B"), crc)
     line = json.dumps(
         {
             "derived_from": derived_from,
@@ -163,6 +179,7 @@ def write_arrays(path: Path, derived_from: dict[str, Any], values: Any, valid: A
             "dtype": np.dtype(values.dtype).str,
             "data_bytes": sum(a.nbytes for a in data),
             "data_sha256": digest.hexdigest(),
+            "data_crc32": crc,
         },
         separators=(",", ":"),
     ).encode()
@@ -205,6 +222,7 @@ def _read_header(f: BinaryIO) -> _Header | None:
             offset=len(line) + (-len(line) % _ALIGN),
             data_bytes=int(raw["data_bytes"]),
             data_sha256=str(raw["data_sha256"]),
+            data_crc32=int(raw.get("data_crc32", -1)),  # none before: never served
         )
     except (ValueError, KeyError, TypeError, IndexError):
         return None

@@ -25,7 +25,7 @@ from typing import TYPE_CHECKING, Any
 import yaml
 
 from terrainlog.errors import TerrainlogError
-from terrainlog.store.files import BucketPath, ObjectStat, StorePath, store_location
+from terrainlog.store.files import BucketPath, ObjectStat, StorePath, read_small, store_location
 
 if TYPE_CHECKING:
     from terrainlog.store import Store
@@ -56,6 +56,7 @@ __all__ = [
 ]
 
 TAXONOMY_FILE = "taxonomy.yaml"
+TAXONOMY_LIMIT = 4 << 20  # bytes: a taxonomy is a page of YAML
 BUILTIN_TAXONOMY = Path(__file__).resolve().parent / "builtin_taxonomy.yaml"
 BUILTIN_NAME = "the builtin taxonomy"
 UNCLASSIFIED = "unclassified"
@@ -199,8 +200,27 @@ def load_taxonomy(path: str | StorePath) -> Taxonomy:
 
 @functools.lru_cache(maxsize=16)
 def _load(path: StorePath, _inode: int | str, _mtime_ns: int, _size: int) -> Taxonomy:
-    """The taxonomy in `path`, parsed once per version of the file (on S3: per ETag)."""
-    return parse_taxonomy(path.read_text(), str(path))
+    """The taxonomy in `path`, parsed once per version of the file (on S3: per ETag). Only a
+    regular file is read (a link is followed to one; a FIFO, a device or /proc is refused,
+    never waited on), and only UTF-8 text."""
+    local = path.resolve() if isinstance(path, Path) else path
+    if isinstance(local, Path) and local.parts[1:2] in (("proc",), ("sys",), ("dev",)):
+        raise TaxonomyError(str(path), "(file)", f"leads to {local}, not a taxonomy file")
+    try:
+        data = read_small(local, TAXONOMY_LIMIT)
+    except FileNotFoundError:
+        raise TaxonomyError(str(path), "(file)", "no such taxonomy file") from None
+    except (OSError, ValueError) as exc:
+        raise TaxonomyError(str(path), "(file)", f"cannot read it: {exc}") from exc
+    try:
+        text = data.decode("utf-8")
+    except UnicodeDecodeError as exc:
+        raise TaxonomyError(
+            str(path),
+            "(file)",
+            f"not UTF-8 text (byte {exc.start}: {data[exc.start : exc.start + 1]!r})",
+        ) from exc
+    return parse_taxonomy(text, str(path))
 
 
 def store_taxonomy(store: Store) -> Taxonomy:
@@ -503,8 +523,19 @@ def parse_taxonomy(text: str, path: str | Path) -> Taxonomy:
     try:
         raw = yaml.safe_load(text)
     except yaml.YAMLError as exc:
-        raise TaxonomyError(path, "(yaml)", f"not valid YAML: {exc}") from exc
+        raise TaxonomyError(path, "(yaml)", f"not valid YAML: {_yaml_problem(exc)}") from exc
+    except RecursionError as exc:
+        raise TaxonomyError(path, "(yaml)", "not valid YAML: nested too deep") from exc
     return _Parser(path).taxonomy(raw, text)
+
+
+def _yaml_problem(exc: yaml.YAMLError) -> str:
+    """PyYAML's error on one line: what is wrong and where (a `!!python/...` tag, which the
+    safe loader never constructs, says so)."""
+    problem = getattr(exc, "problem", None) or str(exc).splitlines()[0]
+    mark = getattr(exc, "problem_mark", None)
+    where = f"line {mark.line + 1}: " if mark is not None else ""
+    return where + " ".join(str(problem).split())
 
 
 class _Parser:

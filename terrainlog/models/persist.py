@@ -45,6 +45,7 @@ __all__ = [
     "UntrustedModelError",
     "file_sha256",
     "load_model",
+    "load_run_model",
     "save_model",
 ]
 
@@ -329,3 +330,29 @@ def _load_network(source: Path, data: bytes) -> Any:
         return learned_class(name).from_network_payload(description, arrays)
     except Exception as exc:
         raise _not_a_network(source, _problem(exc)) from exc
+
+
+def load_run_model(store: Any, run: dict[str, Any]) -> Any:
+    """The fitted pipeline of a runs-table row, read the way `predict` reads it: the object
+    its `model_sha256` names, checked to be in the store (size, then sha256), of trusted
+    types and kind, and a fitted terrainlog pipeline whose class codes are the run's. Every
+    failure is one error naming the file (`models promote` calls it before a run becomes
+    current, so a forged run row never does)."""
+    from terrainlog.models.base import SegmentClassifier
+
+    sha = str(run.get("model_sha256") or "")
+    path = store.object_path(sha, f"the model of run {run['run_id']}")
+    model = load_model(path, sha)
+    codes = getattr(model, "classes_", None)
+    if not isinstance(model, SegmentClassifier) or codes is None:
+        raise ModelFileError(
+            f"{path}: holds a {type(model).__name__}, not a fitted terrainlog pipeline "
+            f"(run {run['run_id']})"
+        )
+    classes = list(run.get("classes") or [])
+    if not all(0 <= int(c) < len(classes) for c in codes):
+        raise ModelFileError(
+            f"{path}: its classes {list(codes)} are not codes of run {run['run_id']}'s "
+            f"{len(classes)} classes"
+        )
+    return model

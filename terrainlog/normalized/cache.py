@@ -14,8 +14,11 @@ checked by `store verify`.
 
 The manifest names the object (sha256, size and modification time: an object changed in
 place is not served from its old cache), holds its metadata records, and gives each
-channel's fields and offsets and the size and sha256 of columns.bin. A reader checks the
-sizes (cheap); `store verify` also checks the hash. A folder is written under a temporary
+channel's fields and offsets and the size, CRC-32 and sha256 of columns.bin. A reader checks
+the sizes and the CRC-32 (seeded with the object's sha256, so the digest is bound to the object
+the cache derives from: a columns.bin moved under another object's manifest fails even if it
+has the same bytes count), at about 7 GB/s; a cache that fails is not served but rebuilt.
+`store verify` also checks the sha256. A folder is written under a temporary
 name and renamed into place, so a reader sees all of it or none; of two processes building
 the same cache at once, one rename wins and the other's copy is removed.
 """
@@ -28,12 +31,15 @@ import mmap
 import os
 import shutil
 import uuid
+import zlib
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 import numpy.typing as npt
+
+from terrainlog.store.files import read_small
 
 __all__ = [
     "CACHE_FORMAT",
@@ -44,7 +50,7 @@ __all__ = [
     "load_cache",
 ]
 
-CACHE_FORMAT = 2
+CACHE_FORMAT = 3  # 3: the data's CRC-32 is checked on every load
 MANIFEST = "manifest.json"
 DATA = "columns.bin"
 CHUNK = 1 << 20
@@ -66,6 +72,19 @@ class CachedLog:
 def _identity(source: Path) -> dict[str, int]:
     st = source.stat()
     return {"bytes": st.st_size, "mtime_ns": st.st_mtime_ns}
+
+
+def _crc32(data: Any, sha256: str) -> int:
+    """The CRC-32 of `data` (bytes or a buffer) seeded with the object's sha256."""
+    return zlib.crc32(data, zlib.crc32(sha256.encode()))
+
+
+def _file_crc32(path: Path, sha256: str) -> int:
+    value = zlib.crc32(sha256.encode())
+    with path.open("rb") as f:
+        while block := f.read(CHUNK):
+            value = zlib.crc32(block, value)
+    return value
 
 
 def _sha256(path: Path) -> str:
@@ -103,7 +122,11 @@ def build_cache(
             "format": CACHE_FORMAT,
             "object_sha256": sha256,
             "object": _identity(source),
-            "data": {"bytes": (tmp / DATA).stat().st_size, "sha256": _sha256(tmp / DATA)},
+            "data": {
+                "bytes": (tmp / DATA).stat().st_size,
+                "sha256": _sha256(tmp / DATA),
+                "crc32": _file_crc32(tmp / DATA, sha256),
+            },
             "metadata": metadata,
             "channels": entries,
         }
@@ -119,7 +142,7 @@ def build_cache(
 
 def _manifest(folder: Path) -> dict[str, Any] | None:
     try:
-        manifest = json.loads((folder / MANIFEST).read_bytes())
+        manifest = json.loads(read_small(folder / MANIFEST))
     except (OSError, UnicodeDecodeError, ValueError):
         return None
     return manifest if isinstance(manifest, dict) else None
@@ -136,12 +159,15 @@ def _matches(manifest: dict[str, Any] | None, source: Path, sha256: str) -> bool
 
 def load_cache(folder: Path, source: Path, sha256: str) -> CachedLog | None:
     """The cache of `source`, its data file mapped once; None when the cache is missing, of
-    another object, state or format, or its data file has another size than it says."""
+    another object, state or format, or its data file has another size or CRC-32 than it
+    says."""
     manifest = _manifest(folder)
     try:
         if manifest is None or not _matches(manifest, source, sha256):
             return None
         mapped = _map(folder / DATA, int(manifest["data"]["bytes"]))
+        if mapped is None or _crc32(mapped, sha256) != int(manifest["data"]["crc32"]):
+            return None
         channels = {}
         for name, entry in manifest["channels"].items():
             width, n = len(entry["fields"]), int(entry["samples"])
@@ -187,6 +213,8 @@ def cache_problems(folder: Path, source: Path | None, sha256: str) -> list[str]:
             ]
         if _sha256(data) != manifest["data"]["sha256"]:
             return [f"{DATA} does not hash to the sha256 its manifest gives"]
+        if _file_crc32(data, sha256) != manifest["data"]["crc32"]:
+            return [f"{DATA} does not have the CRC-32 its manifest gives"]
     except (KeyError, TypeError):
         return ["the manifest lacks its data entry"]
     if load_cache(folder, source, sha256) is None:

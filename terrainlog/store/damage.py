@@ -19,9 +19,12 @@ process, and stat the live data files: `Store.open` runs them on every table.
 
 from __future__ import annotations
 
+import hashlib
 import json
 import os
 import re
+import threading
+import time
 from collections.abc import Iterable
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -29,7 +32,7 @@ from typing import Any
 from urllib.parse import unquote
 
 from terrainlog.errors import StoreError
-from terrainlog.store.files import BucketPath, StorePath, write_atomic
+from terrainlog.store.files import BucketPath, StorePath, read_small, write_atomic
 
 __all__ = [
     "HEAD_MARK",
@@ -45,6 +48,10 @@ __all__ = [
 ]
 
 HEAD_MARK = "_terrainlog_head"
+SEAL = "_terrainlog_seal"  # {"version": N, "commit_sha256": …}: the mark's second copy
+MARK = re.compile(rb"\d{1,19}\n?")
+SHA256 = re.compile(r"[0-9a-f]{64}")
+IN_FLIGHT_S = 120.0  # data files without a commit younger than this: a first write in flight
 COMMIT = re.compile(r"^(\d{20})\.json$")
 CHECKPOINT = re.compile(r"^(\d{20})\.checkpoint\.parquet$")
 ACTIONS = {
@@ -139,19 +146,93 @@ def read_head(table: StorePath) -> int | None:
 
 
 def note_head(table: StorePath, version: int) -> None:
-    """Record that `table` reached `version` (never moves the mark back)."""
+    """Record that `table` reached `version` (never moves the mark back), in the head mark
+    and in its seal (`_terrainlog_seal`: the version and the sha256 of its commit file)."""
     current = read_head(table)
     if current is not None and current >= version:
         return
-    if isinstance(table, BucketPath):
-        write_atomic(table / HEAD_MARK, f"{version}\n".encode())
-        return
-    tmp = table / f"{HEAD_MARK}.{os.getpid()}.tmp"
+    _put(table, HEAD_MARK, f"{version}\n".encode())
     try:
-        tmp.write_text(f"{version}\n")
-        tmp.replace(table / HEAD_MARK)
+        commit = (table / "_delta_log" / f"{version:020d}.json").read_bytes()
+    except OSError:
+        return  # not a commit file of this table (a checkpoint-only log): no seal
+    seal = {"version": version, "commit_sha256": hashlib.sha256(commit).hexdigest()}
+    _put(table, SEAL, json.dumps(seal).encode())
+
+
+def _put(table: StorePath, name: str, data: bytes) -> None:
+    if isinstance(table, BucketPath):
+        write_atomic(table / name, data)
+        return
+    tmp = table / f"{name}.{os.getpid()}.{threading.get_ident()}.tmp"
+    try:
+        tmp.write_bytes(data)
+        tmp.replace(table / name)
     except OSError:
         tmp.unlink(missing_ok=True)
+
+
+def _head_faults(table: StorePath, log: StorePath) -> tuple[list[Fault], int | None]:
+    """The head mark and the seal as a store wrote them, or a `table-head-corrupt` fault for
+    each that is not; (faults, the sealed version) for `scan_table`'s checks."""
+    faults: list[Fault] = []
+    try:
+        text = read_small(table / HEAD_MARK, 64)
+        if not MARK.fullmatch(text):
+            faults.append(
+                Fault(
+                    "table-head-corrupt",
+                    table / HEAD_MARK,
+                    f"the head mark is not a version number ({text[:40]!r})",
+                )
+            )
+    except FileNotFoundError:
+        pass
+    except (OSError, ValueError) as exc:
+        faults.append(Fault("table-head-corrupt", table / HEAD_MARK, f"does not read: {exc}"))
+    sealed: int | None = None
+    try:
+        raw = json.loads(read_small(table / SEAL, 4096))
+        sealed, digest = raw["version"], raw["commit_sha256"]
+        if not isinstance(sealed, int) or sealed < 0 or not SHA256.fullmatch(str(digest)):
+            raise ValueError("not a version and a sha256")
+    except FileNotFoundError:
+        return faults, None
+    except (OSError, ValueError, KeyError, TypeError) as exc:
+        faults.append(
+            Fault("table-head-corrupt", table / SEAL, f"the head seal does not read ({exc})")
+        )
+        return faults, None
+    commit = log / f"{sealed:020d}.json"
+    try:
+        actual = _digest(commit)
+    except FileNotFoundError:
+        return faults, sealed  # gone: the version checks below name it
+    except OSError as exc:
+        faults.append(Fault("table-commit-corrupt", commit, f"cannot read: {exc}"))
+        return faults, sealed
+    if actual != digest and _read_commit(commit).problem is None:  # else: corrupt, named so
+        faults.append(
+            Fault(
+                "table-head-mismatch",
+                commit,
+                f"version {sealed} is not the commit that was made (its sha256 is not the "
+                "one the head seal recorded): it was replaced",
+            )
+        )
+    return faults, sealed
+
+
+_DIGESTS: dict[tuple[str, int, int | str], str] = {}
+
+
+def _digest(path: StorePath) -> str:
+    """The sha256 of a commit file, cached per process by its size and time (or ETag)."""
+    stat = path.stat()
+    key = (str(path), stat.st_size, getattr(stat, "etag", stat.st_mtime_ns))
+    if key not in _DIGESTS:
+        _DIGESTS[key] = hashlib.sha256(read_small(path)).hexdigest()
+    return _DIGESTS[key]
 
 
 def scan_newest(table: StorePath) -> int | None:
@@ -169,6 +250,8 @@ def scan_table(table: StorePath, *, deep: bool = False, upto: int | None = None)
     scan = TableScan()
     head = read_head(table)  # before the listing: a mark is only moved after its commit lands
     log = table / "_delta_log"
+    scan.faults, sealed = _head_faults(table, log)
+    head = max((v for v in (head, sealed) if v is not None), default=None)
     try:
         entries: dict[str, StorePath] = {p.name: p for p in log.iterdir()}
         names = list(entries)
@@ -182,17 +265,22 @@ def scan_table(table: StorePath, *, deep: bool = False, upto: int | None = None)
     checkpoints = sorted(int(m[1]) for n in names if (m := CHECKPOINT.match(n)))
     known = set(commits) | set(checkpoints)
     if not known:
-        orphans = sorted(table.glob("*.parquet"))
+        orphans: list[StorePath] = list(table.glob("*.parquet"))
         if head is not None:
             scan.faults.append(
                 Fault("table-commit-missing", log, f"no commits, yet version {head} was written")
             )
-        elif orphans:
+        elif orphans and _age(orphans) > IN_FLIGHT_S:
+            # Data files are written before their commit: young ones without a commit are a
+            # table's first write in flight, not damage; old ones are a log that is gone
+            # (or a first write whose writer died: orphans to clean up).
             scan.faults.append(
                 Fault(
                     "table-commit-missing",
                     log,
-                    f"no commits, yet {len(orphans)} data files remain (the log is gone)",
+                    f"no commits, yet {len(orphans)} data files remain, the oldest written "
+                    f"{_age(orphans):.0f} s ago (the log is gone, or the writer of the "
+                    "table's first commit died)",
                 )
             )
         return scan
@@ -203,7 +291,8 @@ def scan_table(table: StorePath, *, deep: bool = False, upto: int | None = None)
                 "table-commit-missing",
                 log / f"{scan.newest + 1:020d}.json",
                 f"the log ends at version {scan.newest}, yet version {head} was committed "
-                f"(commits {scan.newest + 1}..{head} are gone)",
+                f"(commits {scan.newest + 1}..{head} are gone"
+                + (", and the head mark was moved back)" if head == sealed else ")"),
             )
         )
     last = scan.newest if upto is None else min(upto, scan.newest)
@@ -238,6 +327,15 @@ def scan_table(table: StorePath, *, deep: bool = False, upto: int | None = None)
     scan.deletion_vectors = bool(vectors)
     _check_files(table, scan, deep)
     return scan
+
+
+def _age(files: list[StorePath]) -> float:
+    """Seconds since the oldest of `files` was written."""
+    try:
+        oldest = min(f.stat().st_mtime_ns for f in files)
+    except OSError:
+        return 0.0
+    return max(0.0, time.time() - oldest / 1e9)
 
 
 def _read_commit(path: StorePath) -> _Commit:

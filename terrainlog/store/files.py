@@ -19,11 +19,13 @@ columnar caches) live under `local_cache()`: $XDG_CACHE_HOME/terrainlog/s3.
 from __future__ import annotations
 
 import contextlib
+import errno
 import fnmatch
 import io
 import json
 import os
 import socket
+import stat
 import threading
 import time
 import uuid
@@ -42,9 +44,11 @@ __all__ = [
     "ObjectStat",
     "StorePath",
     "check_bucket",
+    "confined",
     "delta_location",
     "is_remote",
     "local_cache",
+    "read_small",
     "relative",
     "remove_tree",
     "store_location",
@@ -442,6 +446,58 @@ def relative(path: StorePath, root: StorePath) -> str:
     if isinstance(path, Path) and isinstance(root, Path):
         return path.relative_to(root).as_posix()
     raise ValueError(f"{path} is not under {root}")
+
+
+def confined(root: StorePath, name: object, *, top: tuple[str, ...] = ()) -> StorePath:
+    """The path inside the store at `root` that `name`, a path read from one of the store's
+    own files (a journal entry, a manifest), names. It must be what the store itself writes:
+    a relative POSIX path of plain parts (no leading `/`, no `.`, `..` or empty part, no
+    backslash or NUL), starting with one of `top` when given, and in a folder store lead
+    through no symbolic link. Anything else is a `ValueError` naming the problem: a file
+    planted in the store cannot make it reach outside."""
+    if not isinstance(name, str) or not name:
+        raise ValueError(f"{name!r} is not a path")
+    parts = name.split("/")
+    if name.startswith("/") or any(p in ("", ".", "..") for p in parts):
+        raise ValueError(f"{name!r} is not a relative path inside the store")
+    if "\\" in name or "\0" in name or any(ord(c) < 32 for c in name):
+        raise ValueError(f"{name!r} holds a character no store path has")
+    if top and parts[0] not in top:
+        raise ValueError(f"{name!r} is not under {' or '.join(t + '/' for t in top)}")
+    path = root / name
+    if isinstance(root, Path):
+        walk = root
+        for part in parts:
+            walk = walk / part
+            if walk.is_symlink():
+                raise ValueError(f"{name!r} leads through a symbolic link ({walk})")
+    return path
+
+
+SMALL_LIMIT = 64 << 20  # the largest journal entry, mark, claim or manifest read whole
+
+
+def read_small(path: StorePath, limit: int = SMALL_LIMIT) -> bytes:
+    """The bytes of one of the store's own small files (a journal entry, a head mark, a
+    claim, the taxonomy, a cache manifest), read only if it is a regular file: in a folder
+    it is opened without following a symbolic link and without blocking, so a link to a
+    FIFO, a device or /proc is refused (OSError) instead of hanging the reader; a file over
+    `limit` bytes is a ValueError."""
+    if isinstance(path, BucketPath):
+        data = path.read_bytes()
+    else:
+        flags = os.O_RDONLY | os.O_NOFOLLOW | os.O_NONBLOCK | getattr(os, "O_CLOEXEC", 0)
+        handle = os.open(path, flags)
+        try:
+            if not stat.S_ISREG(os.fstat(handle).st_mode):
+                raise OSError(errno.EINVAL, "not a regular file", str(path))
+            with os.fdopen(handle, "rb", closefd=False) as f:
+                data = f.read(limit + 1)
+        finally:
+            os.close(handle)
+    if len(data) > limit:
+        raise ValueError(f"{path}: over {limit} bytes, larger than the store ever writes it")
+    return data
 
 
 def check_bucket(root: BucketPath) -> None:

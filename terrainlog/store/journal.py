@@ -36,17 +36,19 @@ nothing needs syncing, and the lock is a lease object (files.Lease).
 from __future__ import annotations
 
 import json
+import re
 import uuid
 from dataclasses import dataclass, field
 from pathlib import Path
 from types import TracebackType
 from typing import TYPE_CHECKING, Any
+from urllib.parse import unquote
 
 import pyarrow as pa
 
 from terrainlog.errors import StoreError
-from terrainlog.store.damage import Fault, StoreDamageError
-from terrainlog.store.files import StorePath, relative, write_atomic
+from terrainlog.store.damage import Fault, StoreDamageError, parquet_input
+from terrainlog.store.files import StorePath, confined, read_small, relative, write_atomic
 from terrainlog.store.objects import hash_file
 from terrainlog.store.tables import Table
 
@@ -57,12 +59,22 @@ __all__ = [
     "JOURNAL_FORMAT",
     "Append",
     "Transaction",
+    "invalid",
     "journal_entries",
+    "journal_fault",
+    "quarantine",
+    "quarantine_fault",
+    "quarantined",
     "read_journal",
     "recover_journal",
 ]
 
 JOURNAL_FORMAT = 2
+QUARANTINE = "quarantine"  # journal/quarantine/: entries never to be applied
+_TXN = re.compile(r"[0-9a-f]{32}")
+_SHA256 = re.compile(r"[0-9a-f]{64}")
+_TABLE = re.compile(r"tables/[a-z][a-z0-9_]*")
+_COLUMN = re.compile(r"[a-z_][a-z0-9_]*")
 
 
 @dataclass
@@ -130,8 +142,9 @@ class Transaction:
                     self.store.objects.place(self.objects[sha], sha)
                 if placed:
                     self.store.sync()  # their bytes and folders, in one call
-                for step in self.appends:
-                    step.table.append(step.rows, self.description, txn=self.txn)
+                for number, step in enumerate(self.appends, 1):
+                    tag = f"{self.txn}/{number}/{len(self.appends)}"  # the step, for recovery
+                    step.table.append(step.rows, self.description, txn=tag)
             except BaseException:
                 recover_journal(self.store, journal)
                 raise
@@ -179,10 +192,35 @@ def journal_entries(root: StorePath) -> list[StorePath]:
     return sorted(found, key=str)
 
 
+def quarantined(root: StorePath) -> list[StorePath]:
+    """The journal entries moved aside (journal/quarantine/) for a person to look at."""
+    folder = root / "journal" / QUARANTINE
+    found: list[StorePath] = list(folder.iterdir()) if folder.is_dir() else []
+    return sorted(found, key=str)
+
+
+def quarantine(path: StorePath) -> StorePath:
+    """Move the journal entry at `path` into journal/quarantine/, where recovery never
+    looks; returns where it now lies."""
+    folder = path.parent / QUARANTINE
+    target = folder / path.name
+    if isinstance(path, Path) and isinstance(target, Path):
+        folder.mkdir(exist_ok=True)
+        path.replace(target)
+        return target
+    write_atomic(target, path.read_bytes())  # S3: a copy, then the original goes
+    path.unlink(missing_ok=True)
+    return target
+
+
 def read_journal(path: StorePath) -> dict[str, Any]:
-    """A journal entry in the current form (older ingest journals are translated)."""
+    """A journal entry in the current form (older ingest journals are translated), checked
+    to be one the store could have written: a `journal-corrupt` StoreDamageError when it does
+    not read, `journal-invalid` when it names anything outside the store or not of the kind
+    it claims (an object that is not a sha256, a table that is not one of the store's, a key
+    that is not a column name)."""
     try:
-        entry = json.loads(path.read_text())
+        entry = json.loads(read_small(path))
         if not isinstance(entry, dict):
             raise ValueError("not an object")
         if "appends" not in entry:  # format 1: one ingest commit
@@ -205,18 +243,81 @@ def read_journal(path: StorePath) -> dict[str, Any]:
                 "mid-commit: check with `terrainlog store verify`, then remove the file",
             )
         ) from exc
+    problem = _entry_problem(path, entry)
+    if problem is not None:
+        raise StoreDamageError.of(invalid(path, problem))
     return entry
+
+
+def invalid(path: StorePath, problem: str) -> Fault:
+    """The fault of a journal entry the store did not write (or not for what it names)."""
+    return Fault(
+        "journal-invalid",
+        path,
+        f"a journal entry the store cannot have written: {problem}; it is never applied "
+        "(moved to journal/quarantine/): look at it, then remove it",
+    )
+
+
+def quarantine_fault(path: StorePath) -> Fault:
+    """The fault of an entry lying in journal/quarantine/."""
+    return Fault(
+        "journal-quarantined",
+        path,
+        "a journal entry set aside unapplied (it named things outside the store or not its "
+        "own transaction's); look at it, then remove it",
+    )
+
+
+def _entry_problem(path: StorePath, entry: dict[str, Any]) -> str | None:
+    """Why `entry` (read from `path`) is not one of the store's own journal entries, or None."""
+    root = path.parent.parent
+    if entry.get("format") not in (1, JOURNAL_FORMAT):
+        return f"format {entry.get('format')!r}"
+    if entry["format"] == JOURNAL_FORMAT:
+        txn = entry.get("txn")
+        if not isinstance(txn, str) or not _TXN.fullmatch(txn) or path.name != f"{txn}.json":
+            return f"transaction id {txn!r} is not the file's name ({path.name})"
+        if not isinstance(entry.get("description"), str):
+            return "no description"
+    for sha in entry["placed"]:
+        if not isinstance(sha, str) or not _SHA256.fullmatch(sha):
+            return f"placed object {str(sha)[:80]!r} is not a sha256 (objects are named by one)"
+    if not isinstance(entry["appends"], list):
+        return "its appends are not a list"
+    for step in entry["appends"]:
+        table, key, values = step.get("table"), step.get("key"), step.get("values")
+        try:
+            folder = confined(root, table, top=("tables",))
+        except ValueError as exc:
+            return f"append to {str(table)[:80]!r}: {exc}"
+        if not isinstance(table, str) or not _TABLE.fullmatch(table):
+            return f"append to {table[:80]!r}, which is not one of the store's tables"
+        if folder.exists() and not folder.is_dir():
+            return f"append to {table!r}, which is not a table folder"
+        if not isinstance(key, str) or not _COLUMN.fullmatch(key):
+            return f"key {str(key)[:80]!r} of {table} is not a column name"
+        if not isinstance(values, list) or not all(isinstance(v, str) for v in values):
+            return f"the keys of {table} are not a list of strings"
+    return None
 
 
 def recover_journal(store: Store, path: StorePath) -> str:
     """Finish or undo the transaction of the journal at `path` (the caller holds the lock);
-    returns "forward" or "back"."""
-    entry = read_journal(path)
+    returns "forward" or "back".
+
+    An entry is only rolled back as far as the store's own record bears it out: every row
+    it would delete must have been added by a commit tagged with its transaction (the keys
+    of a transaction are new to their table when it commits, so none of them was there
+    before), no commit of the transaction may add keys the entry does not name, and none may
+    say the transaction's last step landed. An entry that fails is `journal-invalid`: it is
+    left unapplied (the caller quarantines it)."""
+    entry, evidence = _plan(store, path)
     appends = entry["appends"]
-    done = bool(appends) and _landed(store, appends[-1])
-    if not done:
-        for step in reversed(appends):
-            _undo(store, step, entry)
+    done = evidence is None
+    if evidence is not None:
+        for step, (present, _tagged, _last) in reversed(list(zip(appends, evidence, strict=True))):
+            _undo(store, step, entry, present)
         referenced = store.referenced_objects()
         for sha in entry["placed"]:
             if sha not in referenced:
@@ -225,17 +326,119 @@ def recover_journal(store: Store, path: StorePath) -> str:
     return "forward" if done else "back"
 
 
+def journal_fault(store: Store, path: StorePath) -> Fault | None:
+    """What recovery would refuse in the journal entry at `path` (`journal-corrupt`,
+    `journal-invalid`), found without applying anything (for `store verify`); None when
+    recovery could finish or undo it."""
+    try:
+        _plan(store, path)
+    except StoreDamageError as exc:
+        if exc.code.startswith("journal-"):
+            return Fault(exc.code, exc.path, exc.problem)
+    return None  # (a damaged table it names: the table's own checks report that)
+
+
+Evidence = list[tuple[set[str], set[str], bool]]
+
+
+def _plan(store: Store, path: StorePath) -> tuple[dict[str, Any], Evidence | None]:
+    """The entry at `path` and, when its transaction did not land, the evidence its
+    roll-back rests on, checked (a `journal-invalid` StoreDamageError when the tables do
+    not bear it out); None for a transaction that landed (roll forward)."""
+    entry = read_journal(path)
+    appends = entry["appends"]
+    if appends and _landed(store, appends[-1]):
+        return entry, None
+    evidence = [_evidence(store, step, entry) for step in appends]
+    problem = _rollback_problem(entry, evidence)
+    if problem is not None:
+        raise StoreDamageError.of(invalid(path, problem))
+    return entry, evidence
+
+
 def _landed(store: Store, step: dict[str, Any]) -> bool:
     wanted = {str(v) for v in step["values"]}
     return wanted <= key_values(store.root / step["table"], step["key"])
 
 
-def _undo(store: Store, step: dict[str, Any], entry: dict[str, Any]) -> None:
+def _evidence(
+    store: Store, step: dict[str, Any], entry: dict[str, Any]
+) -> tuple[set[str], set[str], bool]:
+    """For one append of `entry`: its keys present in the table, the keys the commits tagged
+    with the entry's transaction added, and whether one of them says it was the last step."""
     path = store.root / step["table"]
-    present = sorted({str(v) for v in step["values"]} & key_values(path, step["key"]))
+    present = {str(v) for v in step["values"]} & key_values(path, step["key"])
+    tagged, last = _tagged_keys(path, str(entry["txn"]), step["key"]) if present else (set(), False)
+    return present, tagged, last
+
+
+def _rollback_problem(entry: dict[str, Any], evidence: Evidence) -> str | None:
+    for step, (present, tagged, last) in zip(entry["appends"], evidence, strict=True):
+        foreign = present - tagged
+        if foreign:
+            return (
+                f"{step['table']} holds {len(foreign)} of the rows it would delete "
+                f"({step['key']} {sorted(foreign)[0]}), yet no commit of transaction "
+                f"{entry['txn']} added them"
+            )
+        if tagged - {str(v) for v in step["values"]}:
+            return f"transaction {entry['txn']} added rows to {step['table']} it does not name"
+        if last:
+            return f"the commits of transaction {entry['txn']} say its last step landed"
+    return None
+
+
+def _tagged_keys(table: StorePath, txn: str, key: str) -> tuple[set[str], bool]:
+    """The values of `key` in the data files added by commits of `table` tagged with
+    transaction `txn` (`terrainlog.txn` `<txn>/<step>/<steps>`, or `<txn>` alone from
+    before steps were tagged), and whether one of those commits was the transaction's last
+    step."""
+    log = table / "_delta_log"
+    keys: set[str] = set()
+    last = False
+    commits: list[StorePath] = list(log.glob("*.json")) if log.is_dir() else []
+    for commit in sorted(commits, key=str):
+        try:
+            lines = [json.loads(line) for line in commit.read_text().splitlines() if line.strip()]
+        except (OSError, UnicodeDecodeError, ValueError):
+            continue  # a damaged commit: the table's own checks name it
+        infos = [a["commitInfo"] for a in lines if isinstance(a, dict) and "commitInfo" in a]
+        info: Any = infos[0] if infos else {}
+        tag = str(info.get("terrainlog.txn", "")) if isinstance(info, dict) else ""
+        name, _, steps = tag.partition("/")
+        if name != txn:
+            continue
+        step, _, count = steps.partition("/")
+        last = last or (bool(step) and step == count)
+        for action in lines:
+            add = action.get("add") if isinstance(action, dict) else None
+            if isinstance(add, dict) and isinstance(add.get("path"), str):
+                try:
+                    keys |= _file_values(confined(table, unquote(add["path"])), key)
+                except ValueError:
+                    continue
+    return keys, last
+
+
+def _file_values(path: StorePath, column: str) -> set[str]:
+    """The values of `column` in one data file (none where it does not read or lacks it)."""
+    import pyarrow.parquet as pq
+
+    try:
+        parquet = pq.ParquetFile(parquet_input(path))
+        if column not in parquet.schema_arrow.names:
+            return set()
+        values = parquet.read(columns=[column]).column(column).to_pylist()
+    except Exception:  # a damaged or missing data file: the table's own checks name it
+        return set()
+    return {str(v) for v in values if v is not None}
+
+
+def _undo(store: Store, step: dict[str, Any], entry: dict[str, Any], present: set[str]) -> None:
+    path = store.root / step["table"]
     note = f"roll back {entry['description']} ({entry['txn']})"
     if present:
-        Table(path, pa.schema([])).delete(step["key"], present, note)
+        Table(path, pa.schema([])).delete(step["key"], sorted(present), note)
     if entry["format"] == 1 and step["table"] == "tables/logs":
         store.drop_segments_of([str(v) for v in step["values"]], note)
 

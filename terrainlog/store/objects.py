@@ -8,6 +8,7 @@ import errno
 import fcntl
 import hashlib
 import os
+import re
 import shutil
 import uuid
 from pathlib import Path
@@ -26,6 +27,7 @@ __all__ = [
 ]
 
 CHUNK = 1 << 20
+_SHA256 = re.compile(r"[0-9a-f]{64}")
 FICLONE = 0x40049409  # linux/fs.h: share the extents of a file (btrfs, xfs, bcachefs)
 
 
@@ -139,6 +141,18 @@ class ObjectStore:
         self.root = root / "objects" / "sha256"
 
     def path_of(self, sha256: str) -> StorePath:
+        """Where object `sha256` lies; a name that is not a sha256 (read from a row or a
+        journal entry someone planted: `../..`, an absolute path) is a `path-outside`
+        StoreDamageError, so that it can never lead outside objects/."""
+        if not isinstance(sha256, str) or not _SHA256.fullmatch(sha256):
+            raise StoreDamageError.of(
+                Fault(
+                    "path-outside",
+                    self.root,
+                    f"an object named {str(sha256)[:80]!r}, which is not a sha256 "
+                    "(objects are named by theirs)",
+                )
+            )
         return self.root / sha256[:2] / sha256[2:]
 
     def has(self, sha256: str) -> bool:
@@ -168,7 +182,10 @@ class ObjectStore:
         return True
 
     def remove(self, sha256: str) -> None:
-        self.path_of(sha256).unlink(missing_ok=True)
+        path = self.path_of(sha256)
+        if isinstance(path, Path) and path.parent.is_symlink():
+            return  # objects/sha256/ab/ led elsewhere: never remove through it
+        path.unlink(missing_ok=True)
 
     def cached(self, sha256: str) -> Path | None:
         """The local copy of an S3 store's object, if one was made (None in a folder)."""

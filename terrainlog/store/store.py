@@ -46,6 +46,9 @@ from terrainlog.store.files import (
 from terrainlog.store.journal import (
     Transaction,
     journal_entries,
+    quarantine,
+    quarantine_fault,
+    quarantined,
     read_journal,
     recover_journal,
     write_synced,
@@ -137,19 +140,55 @@ class Store:
 
     def check(self) -> None:
         """Raise `StoreDamageError` for the first fault the cheap checks see: a corrupt
-        journal entry, a table whose log lost or garbled a commit or whose data files are
-        gone or resized."""
+        journal entry, one the store cannot have written (moved to journal/quarantine/
+        first, so that it is never applied) or one quarantined before, a table folder that
+        leads outside the store, a table whose log lost or garbled a commit or whose data
+        files are gone or resized."""
         for journal in journal_entries(self.root):
-            read_journal(journal)
+            try:
+                read_journal(journal)
+            except StoreDamageError as exc:
+                if exc.code == "journal-invalid":
+                    with self.lock():
+                        if journal.exists():
+                            quarantine(journal)
+                raise
+        for entry in quarantined(self.root):
+            raise StoreDamageError.of(quarantine_fault(entry))
+        raise_first(self.outside_faults())
         for table in self.table_paths():
             raise_first(scan_table(table).faults)
+
+    def outside_faults(self) -> list[Fault]:
+        """`path-outside` faults of the store's own folders (its tables, objects, journal,
+        staging and caches) where one is a symbolic link: a write or a removal through it
+        would land outside the store."""
+        if not isinstance(self.root, Path):
+            return []  # S3 keys are names, not links
+        folders = [self.root / name for name in (*SKELETON, "cache", "ui")]
+        folders += [self.root / "objects" / "sha256", self.root / "cache" / "columnar"]
+        tables = self.root / "tables"
+        if tables.is_dir() and not tables.is_symlink():
+            folders += list(tables.iterdir())
+        return [
+            Fault(
+                "path-outside",
+                folder,
+                f"a symbolic link (to {folder.readlink()}) where the store keeps its own "
+                "folder: it would lead reads and writes outside the store",
+            )
+            for folder in folders
+            if folder.is_symlink()
+        ]
 
     def table_paths(self) -> list[StorePath]:
         """Every table folder of the store (the store's own and those other modules add)."""
         tables = self.root / "tables"
         if isinstance(tables, BucketPath):
             return sorted((p for p in tables.iterdir() if p.is_dir()), key=str)
-        return sorted(p for p in tables.iterdir() if p.is_dir()) if tables.is_dir() else []
+        if not tables.is_dir() or tables.is_symlink():
+            return []
+        return sorted(p for p in tables.iterdir() if p.is_dir() and not p.is_symlink())
 
     @contextmanager
     def lock(self) -> Iterator[None]:
@@ -199,11 +238,15 @@ class Store:
     def recover(self, *, strict: bool = True) -> None:
         """Undo what a killed writer left: stale staging folders and unfinished commits. A
         journal entry that does not read is an error, or, unless `strict`, left for
-        `store verify` to report."""
+        `store verify` to report; one the store cannot have written, or whose roll-back the
+        tables do not bear out, is moved to journal/quarantine/ unapplied (and an error
+        when `strict`)."""
         with self.lock():
             staging = self.local_root / "tmp"
             for folder in staging.iterdir() if staging.is_dir() else []:
-                if _abandoned(folder):
+                if folder.is_symlink():  # not a writer's: never followed, only removed
+                    folder.unlink()
+                elif _abandoned(folder):
                     shutil.rmtree(folder, ignore_errors=True)
             for torn in self.columnar_root.glob(".*.tmp"):
                 if time.time() - torn.stat().st_mtime > CACHE_TMP_AGE_S:  # a dead builder's
@@ -213,7 +256,9 @@ class Store:
             for journal in journal_entries(self.root):
                 try:
                     recover_journal(self, journal)
-                except StoreDamageError:
+                except StoreDamageError as exc:
+                    if exc.code == "journal-invalid" and journal.exists():
+                        quarantine(journal)  # never applied, by this or any later open
                     if strict:
                         raise
 

@@ -7,8 +7,13 @@ The codes:
 |---|---|
 | `store-meta-corrupt` | `terrainlog-store.json` does not read or names no format |
 | `journal-corrupt` | a journal entry does not read (recovery cannot tell what to undo) |
+| `journal-invalid` | an entry the store cannot have written (paths outside it, rows not its own) |
+| `journal-quarantined` | an entry set aside in journal/quarantine/, waiting for a person |
+| `path-outside` | a store folder is a symbolic link, or an object is named by no sha256 |
 | `writer-leftover` | staging or journal files a writer left (recovery had not run) |
-| `table-commit-missing` | a table version's commit file is gone (also the newest ones) |
+| `table-commit-missing` | a version's commit file is gone (also the newest, by mark or seal) |
+| `table-head-corrupt` | a head mark or its seal is not what the store writes |
+| `table-head-mismatch` | the commit a head seal names is not the one that was made (replaced) |
 | `table-commit-corrupt` | a commit file is empty, junk or truncated |
 | `table-checkpoint-corrupt` | a checkpoint parquet does not read |
 | `table-file-missing` | a data file a version names is gone |
@@ -23,10 +28,14 @@ The codes:
 | `label-duplicate` | label event ids repeated |
 | `label-orphan` | label events pointing at no segment |
 | `cache-corrupt` | a derived cache (cache/columnar/, cache/datasets/): torn, stale, or of nothing |
+| `taxonomy-corrupt` | `taxonomy.yaml` does not load (not UTF-8, unsafe YAML, not a taxonomy) |
+| `claims-corrupt` | something under ui/claims/ that is not a claim file of the label UI |
 """
 
 from __future__ import annotations
 
+import re
+from collections.abc import Callable
 from dataclasses import dataclass
 from datetime import UTC, datetime
 from pathlib import Path
@@ -38,14 +47,24 @@ from terrainlog.errors import TerrainlogError
 from terrainlog.normalized.cache import cache_problems, load_cache
 from terrainlog.store.damage import Fault, StoreDamageError, scan_table
 from terrainlog.store.files import BucketPath, StorePath, delta_location, store_location
-from terrainlog.store.journal import journal_entries, read_journal
+from terrainlog.store.journal import (
+    QUARANTINE,
+    journal_entries,
+    journal_fault,
+    quarantine_fault,
+    quarantined,
+)
 from terrainlog.store.objects import hash_file
 from terrainlog.store.store import Store, read_marker
 
 __all__ = ["Fault", "TableChange", "history", "verify", "verify_root"]
 
+_SHA256 = re.compile(r"[0-9a-f]{64}")
 
-def verify_root(root: str | StorePath, *, deep: bool = True) -> tuple[Store | None, list[Fault]]:
+
+def verify_root(
+    root: str | StorePath, *, deep: bool = True, on_step: Callable[[int, int], None] | None = None
+) -> tuple[Store | None, list[Fault]]:
     """Open the store at `root` (a folder or an s3:// URI) without refusing damage, and list
     every fault; the store is None when its marker does not read (nothing else can be
     trusted then)."""
@@ -54,14 +73,13 @@ def verify_root(root: str | StorePath, *, deep: bool = True) -> tuple[Store | No
         read_marker(root)
     except StoreDamageError as exc:
         return None, [Fault(exc.code, exc.path, exc.problem)]
-    try:
-        store = Store.open(root, check=False)
-    except StoreDamageError:
-        store = Store(root)  # recovery met the damage: report the store as it lies
-    return store, verify(store, deep=deep)
+    store = Store(root)  # not `open`: verify is read-only, it never recovers nor applies
+    return store, verify(store, deep=deep, on_step=on_step)
 
 
-def verify(store: Store, *, deep: bool = True) -> list[Fault]:
+def verify(
+    store: Store, *, deep: bool = True, on_step: Callable[[int, int], None] | None = None
+) -> list[Fault]:
     """Every fault of the store, one each; an empty list means the store is whole.
 
     Reads every version's commit of every table and checks them against the data files
@@ -70,29 +88,40 @@ def verify(store: Store, *, deep: bool = True) -> list[Fault]:
     with their CRCs and hold the log their row names), that no object is left without a row,
     that every segment lies inside an existing log, that every label event points at an
     existing segment, that ids are unique, and that no writer left staging or journal files.
+    `on_step` is told (checks done, checks in all): one per table, then objects, rows, caches.
     """
+    step = on_step or (lambda _done, _total: None)
+    tables = store.table_paths()
+    total = len(tables) + 3
     faults = _check_marker(store)
+    faults += store.outside_faults()
     faults += _check_journals(store)
     damaged: set[StorePath] = set()
-    for table in store.table_paths():
+    for number, table in enumerate(tables, 1):
         found = scan_table(table, deep=True).faults if deep else scan_table(table).faults
         faults += found
         if found:
             damaged.add(table)
+        step(number, total)
     logs = _rows(store, "logs", damaged, faults)
     if logs is not None:
         faults += _check_objects(store, logs, deep, damaged)
+    step(len(tables) + 1, total)
     segments = _rows(store, "segments", damaged, faults)
     if logs is not None and segments is not None:
         faults += _check_segments(segments, logs)
     labels = _rows(store, "labels", damaged, faults)
     if segments is not None and labels is not None:
         faults += _check_labels(labels, segments)
+    step(len(tables) + 2, total)
     faults += _check_caches(store, deep)
     faults += _check_index_caches(store)
+    faults += _check_taxonomy(store)
+    faults += _check_claims(store)
     for folder in ("tmp", "journal"):
         where = store.root / folder
         leftovers = sorted(p.name for p in where.iterdir()) if where.is_dir() else []
+        leftovers = [name for name in leftovers if not (folder == "journal" and name == QUARANTINE)]
         if leftovers:
             faults.append(
                 Fault(
@@ -101,6 +130,7 @@ def verify(store: Store, *, deep: bool = True) -> list[Fault]:
                     f"{folder}/: left behind by a writer: {', '.join(leftovers)}",
                 )
             )
+    step(total, total)
     return faults
 
 
@@ -129,6 +159,11 @@ def _check_caches(store: Store, deep: bool) -> list[Fault]:
         if folder.name.startswith("."):
             continue  # a cache being written (recovery removes an abandoned one)
         sha = folder.name
+        if not _SHA256.fullmatch(sha) or folder.is_symlink() or not folder.is_dir():
+            faults.append(
+                Fault("cache-corrupt", folder, "not a columnar cache folder (named by no sha256)")
+            )
+            continue
         if store.remote and store.objects.cached(sha) is None:
             continue  # the caches of S3 stores are shared: this one may be of another store
         source = _local_object(store, sha)
@@ -158,13 +193,38 @@ def _check_marker(store: Store) -> list[Fault]:
 
 
 def _check_journals(store: Store) -> list[Fault]:
-    faults = []
-    for journal in journal_entries(store.root):
-        try:
-            read_journal(journal)
-        except StoreDamageError as exc:
-            faults.append(Fault(exc.code, exc.path, exc.problem))
-    return faults
+    """Entries recovery would refuse (read and checked against the tables, never applied),
+    and those set aside in journal/quarantine/."""
+    faults = [f for j in journal_entries(store.root) if (f := journal_fault(store, j))]
+    return faults + [quarantine_fault(entry) for entry in quarantined(store.root)]
+
+
+def _check_taxonomy(store: Store) -> list[Fault]:
+    from terrainlog.labels.taxonomy import TAXONOMY_FILE, TaxonomyError, load_taxonomy
+
+    path = store.root / TAXONOMY_FILE
+    if not (path.is_file() or (isinstance(path, Path) and path.is_symlink())):
+        return []  # the builtin default serves
+    try:
+        load_taxonomy(path)
+    except TaxonomyError as exc:
+        return [
+            Fault(
+                "taxonomy-corrupt",
+                path,
+                f"the store's taxonomy does not load: {exc.field}: {exc.problem}",
+            )
+        ]
+    return []
+
+
+def _check_claims(store: Store) -> list[Fault]:
+    from terrainlog.label_ui.claims import claim_problems
+
+    return [
+        Fault("claims-corrupt", path, f"not a claim of the label UI: {problem}; remove it")
+        for path, problem in claim_problems(store.root)
+    ]
 
 
 def _rows(

@@ -340,6 +340,10 @@ def test_a_log_gone_with_its_head_mark_still_leaves_its_data_files(root: Path) -
     table = root / "tables" / "segments"
     shutil.rmtree(table / "_delta_log")
     (table / "_terrainlog_head").unlink()
+    (table / "_terrainlog_seal").unlink()
+    assert scan_table(table).faults == []  # young data files without a log: a write in flight
+    for data in table.glob("*.parquet"):  # an hour later they are a log that is gone
+        os.utime(data, (data.stat().st_atime - 3600, data.stat().st_mtime - 3600))
     (fault,) = scan_table(table).faults
     assert fault.code == "table-commit-missing" and "3 data files remain" in fault
 
@@ -372,7 +376,7 @@ def test_verify_json_names_code_path_and_message(
 
     empty_commit(root)
     assert main(["store", "verify", "--json", "--store", str(root)]) == 1
-    (fault,) = [json.loads(line) for line in capsys.readouterr().out.splitlines()]
+    (fault,) = json.loads(capsys.readouterr().out)["faults"]
     assert fault["code"] == "table-commit-corrupt"
     assert fault["path"] == str(commit(root, "labels", 2))
     assert "empty" in fault["message"]

@@ -25,6 +25,7 @@ import numpy.typing as npt
 from mcap.reader import McapReader, NonSeekingReader, make_reader
 from mcap.records import Channel as McapChannel
 from mcap.records import Schema as McapSchema
+from mcap.stream_reader import StreamReader
 from rosbags.highlevel import AnyReader
 from rosbags.interfaces import Connection
 from rosbags.typesys import Stores, get_types_from_idl, get_types_from_msg, get_typestore
@@ -441,7 +442,13 @@ def _mcap_index(reader: McapReader, f: IO[bytes]) -> _McapIndex:
     if summary is not None and summary.channels:
         stats = summary.statistics
         counts = dict(stats.channel_message_counts) if stats is not None else None
-        return _McapIndex(dict(summary.schemas), dict(summary.channels), counts)
+        known = dict(summary.schemas)
+        partial = any(c.schema_id and c.schema_id not in known for c in summary.channels.values())
+        if partial:  # the summary may repeat the channels but not the schemas: in the data
+            known.update(_data_schemas(f))
+        # mcap's seeking reader looks schemas up in the summary: without them, read front
+        # to back as for a file without a summary
+        return _McapIndex(known, dict(summary.channels), counts, scanned=partial)
     # The summary is optional, and need not repeat the channels: scan the file once instead.
     schemas: dict[int, McapSchema] = {}
     channels: dict[int, McapChannel] = {}
@@ -453,6 +460,16 @@ def _mcap_index(reader: McapReader, f: IO[bytes]) -> _McapIndex:
             schemas[schema.id] = schema
         found[ch.id] = found.get(ch.id, 0) + 1
     return _McapIndex(schemas, channels, found, scanned=True)
+
+
+def _data_schemas(f: IO[bytes]) -> dict[int, McapSchema]:
+    """Every schema record of the data section (inside chunks too), by id."""
+    f.seek(0)
+    found: dict[int, McapSchema] = {}
+    for record in StreamReader(f, emit_chunks=False, validate_crcs=True).records:
+        if isinstance(record, McapSchema):
+            found.setdefault(record.id, record)
+    return found
 
 
 def _iter_mcap(
@@ -495,9 +512,15 @@ class _McapDecoders:
             )
         name = self.msgtype(ch)
         if not name:
+            problem = (
+                f"its schema (id {ch.schema_id}) is in neither the summary nor the data"
+                if ch.schema_id
+                else "its channel names no schema (id 0)"
+            )
             raise SourceError(
                 self.path,
-                f"topic {ch.topic}: {encoding} messages without a schema cannot be decoded",
+                f"topic {ch.topic}: {encoding} messages without a schema cannot be decoded: "
+                f"{problem}",
             )
         store = self.stores[ros]
         self._register(store, self.index.schemas[ch.schema_id], name, ch.topic)
