@@ -209,7 +209,8 @@ def claim_problems(store_root: StorePath) -> list[tuple[StorePath, str]]:
     lock file and a writer's temporary file (`.<name>.<pid>.<thread>`) are the UI's own."""
     folder = claims_folder(store_root)
     found: list[tuple[StorePath, str]] = []
-    for path in sorted(folder.iterdir(), key=str) if folder.is_dir() else []:
+    entries: list[StorePath] = list(folder.iterdir()) if folder.is_dir() else []
+    for path in sorted(entries, key=str):
         if path.name == ".lock" or (path.name.startswith(".") and ".json." in path.name):
             continue
         if isinstance(path, Path) and (path.is_symlink() or not path.is_file()):
