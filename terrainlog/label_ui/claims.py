@@ -34,6 +34,7 @@ from collections.abc import Iterable, Iterator
 from dataclasses import dataclass
 from pathlib import Path
 
+from terrainlog.label_ui.watch import ACTIVITY
 from terrainlog.store.files import BucketPath, StorePath, read_small, store_location
 
 __all__ = ["LEASE_S", "SETTLE_S", "Claim", "ClaimBook", "claim_problems", "claims_folder"]
@@ -72,7 +73,8 @@ class ClaimBook:
     def _locked(self) -> Iterator[None]:
         assert isinstance(self.folder, Path)
         with self._mutex, (self.folder / ".lock").open("a") as handle:
-            fcntl.flock(handle, fcntl.LOCK_EX)
+            with ACTIVITY.busy("waiting for the claims lock"):
+                fcntl.flock(handle, fcntl.LOCK_EX)
             try:
                 yield
             finally:
