@@ -18,6 +18,7 @@ from terrainlog import __version__
 from terrainlog.cli import (
     ablation,
     dataset,
+    export,
     ingest,
     jobs,
     label,
@@ -49,6 +50,7 @@ COMMAND_MODULES: tuple[ModuleType, ...] = (
     store,
     profile,
     simulate,
+    export,
 )
 
 EXIT_BROKEN_PIPE = 141  # what a shell reports for a process ended by SIGPIPE

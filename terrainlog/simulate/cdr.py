@@ -92,7 +92,8 @@ class Encoder:
     `fixed` gives the values that never change (frame id, names, covariances); `varying`
     names the numeric fields that `encode` fills, as `(path, type)` with a ROS base type.
     A sequence field given in `fixed` as a list of length n may have its elements varied as
-    `path[i]`.
+    `path[i]`. One-byte fields (bool, uint8, …) are placed by serialising the message once
+    more with that field set to 1: the one byte that changes is its place.
     """
 
     def __init__(
@@ -108,6 +109,10 @@ class Encoder:
         sentinels: list[bytes] = []
         for i, (path, typ) in enumerate(varying):
             size = np.dtype(DTYPES[typ]).itemsize
+            if size == 1:
+                probe[path] = 0
+                sentinels.append(b"")
+                continue
             raw = _sentinel(i, size)
             sentinels.append(raw)
             value = np.frombuffer(raw, dtype=DTYPES[typ])[0].item()
@@ -122,8 +127,8 @@ class Encoder:
         names, formats, offsets = [], [], []
         template = bytearray(data)
         for i, ((path, typ), raw) in enumerate(zip(varying, sentinels, strict=True)):
-            at = data.find(raw)
-            if at < 0 or data.find(raw, at + 1) >= 0:
+            at = self._byte_of(store, msgtype, probe, path, data) if not raw else data.find(raw)
+            if at < 0 or (raw and data.find(raw, at + 1) >= 0):
                 raise ValueError(f"{msgtype}: cannot place field {path} in the serialised form")
             template[at : at + len(raw)] = bytes(len(raw))
             names.append(f"f{i}")
@@ -134,6 +139,17 @@ class Encoder:
         self.dtype = np.dtype(
             {"names": names, "formats": formats, "offsets": offsets, "itemsize": self.size}
         )
+
+    @staticmethod
+    def _byte_of(store: Typestore, msgtype: str, probe: Values, path: str, data: bytes) -> int:
+        """Where a one-byte field lies: the only byte that changes when it is set to 1."""
+        other = bytes(
+            store.serialize_cdr(build_message(store, msgtype, {**probe, path: 1}), msgtype)
+        )
+        changed = [k for k, (a, b) in enumerate(zip(data, other, strict=False)) if a != b]
+        if len(other) != len(data) or len(changed) != 1:
+            return -1
+        return changed[0]
 
     def encode(self, columns: Mapping[str, npt.ArrayLike], count: int) -> npt.NDArray[np.uint8]:
         """`count` messages, as one flat byte array (message i at [i*size, (i+1)*size))."""
