@@ -29,6 +29,7 @@ def register(commands: Subcommands) -> None:
         help="sizes only: do not re-hash objects or read normalised files",
     )
     add_command(actions, _history, name="log", store=True, json="one JSON object per version")
+    add_command(actions, _optimize, store=True, json="one JSON object per table")
 
 
 def _verify(args: argparse.Namespace) -> int:
@@ -86,5 +87,28 @@ def _history(args: argparse.Namespace) -> int:
         print(
             f"{change.time:%Y-%m-%d %H:%M:%S}  {change.table}@{change.version}  "
             f"{change.operation}{added}  {change.description}"
+        )
+    return 0
+
+
+def _optimize(args: argparse.Namespace) -> int:
+    """compact small table files, write checkpoints, remove unreferenced files
+
+    For every table: rewrite its small data files into a few (Delta's optimize.compact), write
+    a checkpoint, and remove the data files no version within the retention
+    ($TERRAINLOG_RETENTION_HOURS, default 168) names, keeping those of every version a
+    dataset or retrain record pins. Safe while other writers and the label UI run.
+    """
+    from terrainlog.store.maintenance import optimize_store
+
+    for done in optimize_store(open_store(args)):
+        if args.json:
+            print(json.dumps(done.as_dict()))
+            continue
+        print(
+            f"{done.table}: {done.files_before} -> {done.files_after} files "
+            f"({done.files_compacted} compacted into {done.files_added}), version "
+            f"{done.version_before} -> {done.version_after}, {done.files_removed} removed, "
+            f"{done.seconds:.2f} s"
         )
     return 0

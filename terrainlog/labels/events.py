@@ -6,6 +6,13 @@ numeric terrain attributes. The current label of a segment is decided by a rule 
 events (`terrainlog.labels.current`). Appends are optimistic Delta commits: a commit that
 loses a race with another writer is retried with jittered backoff, so writers in several
 processes all land.
+
+What an append checks costs the same however long the table's history: the segment ids it
+names are looked up in key maps kept per process and extended by the data files added since
+(`Table.key_map`, `Table.keys`), the taxonomy is read again only when its file changed, and
+the commit goes through the labels `Table`'s own handle, whose damage checks look only at
+the commits made since (`damage.scan_since`). After each commit the table's maintenance runs
+when it is due (`store.maintenance.maintain_if_due`: small files compacted, a checkpoint).
 """
 
 from __future__ import annotations
@@ -23,14 +30,13 @@ from typing import Any
 
 import pyarrow as pa
 import pyarrow.compute as pc
-from deltalake import CommitProperties, DeltaTable, write_deltalake
-from deltalake.exceptions import CommitFailedError, DeltaError
+from deltalake.exceptions import CommitFailedError
 
 from terrainlog.errors import TerrainlogError
 from terrainlog.labels.current import resolve
 from terrainlog.labels.taxonomy import Taxonomy, ensure_taxonomy, store_taxonomy
 from terrainlog.store import Store
-from terrainlog.store.tables import LABELS_SCHEMA, Table
+from terrainlog.store.tables import LABELS_SCHEMA
 
 __all__ = [
     "MAX_ATTEMPTS",
@@ -44,6 +50,7 @@ __all__ = [
     "event_problems",
     "event_rows",
     "known_segment_ids",
+    "known_segments",
     "label_counts",
     "label_history",
     "labels_outside",
@@ -59,7 +66,6 @@ MAX_BACKOFF_S = 1.0
 _SEGMENT_FIELDS = ["segment_id", "log_id", "kind", "member", "start_ns", "end_ns"]
 
 _last_time = datetime.min.replace(tzinfo=UTC)
-_TABLES: dict[str, DeltaTable] = {}
 
 
 class LabelError(TerrainlogError):
@@ -116,25 +122,22 @@ def append_events(
 
 
 def known_segment_ids(store: Store) -> set[str]:
-    """Ids of the segments of the logs in the store (as `Store.segments_table`, reading only
-    the id columns)."""
-    segments = _columns(store.segments, ["segment_id", "log_id"])
-    logs = set(_columns(store.logs, ["log_id"]).column("log_id").to_pylist())
-    return {
-        str(segment)
-        for segment, log in zip(
-            segments.column("segment_id").to_pylist(),
-            segments.column("log_id").to_pylist(),
-            strict=True,
-        )
-        if log in logs
-    }
+    """Ids of the segments of the logs in the store (as `Store.segments_table`), from the key
+    maps kept per process (no table read once they are made)."""
+    owners = store.segments.key_map("segment_id", "log_id")
+    logs = store.logs.keys("log_id")
+    return {segment for segment, log in owners.items() if log in logs}
 
 
-def _columns(table: Table, columns: list[str]) -> pa.Table:
-    if not table.exists():
-        return table.schema.empty_table().select(columns)
-    return table.read(columns=columns)
+def known_segments(store: Store, ids: Sequence[str]) -> set[str]:
+    """Those of `ids` that are segments of logs in the store: a look-up per id in the key
+    maps kept per process (`known_segment_ids` without building the whole set)."""
+    wanted = {i for i in ids if i}
+    if not wanted:
+        return set()
+    owners = store.segments.key_map("segment_id", "log_id")
+    logs = store.logs.keys("log_id")
+    return {i for i in wanted if owners.get(i) in logs}
 
 
 def check_events(
@@ -146,7 +149,9 @@ def check_events(
     """Every problem of `events`, each once, with the names of the events it concerns
     (default: 'event N')."""
     names = names or [f"event {i + 1}" for i in range(len(events))]
-    segments = known_segment_ids(store)
+    segments = known_segments(
+        store, [e.segment_id for e in events if isinstance(e.segment_id, str)]
+    )
     present = _present_event_ids(store, [e.event_id for e in events if e.event_id])
     concerned: dict[str, list[str]] = {}
     seen: set[str] = set()
@@ -246,36 +251,15 @@ def commit_events(
 
 
 def _write(store: Store, data: pa.Table, description: str) -> None:
-    write_deltalake(
-        _target(store),
-        data,
-        mode="append",
-        storage_options=store.labels.storage_options,
-        commit_properties=CommitProperties(
-            custom_metadata={"terrainlog.operation": description},
-            max_commit_retries=DELTA_RETRIES,
-        ),
-    )
-    store.labels.note_head()  # so that a later loss of this commit is noticed
+    """One commit through the labels `Table` (its handle, its incremental damage checks, its
+    head mark), then the table's maintenance where it is due."""
+    from terrainlog.store.maintenance import maintain_if_due
 
-
-def _target(store: Store) -> str | DeltaTable:
-    """The labels table to append to: loaded once per process and brought up to date before
-    each commit (a full load per commit costs twice as much), or its path while it does not
-    exist yet."""
-    path = store.labels.uri
-    table = _TABLES.get(path)
-    if not store.labels.exists():
-        _TABLES.pop(path, None)
-        return path
-    if table is not None:
-        try:
-            table.update_incremental()
-            return table
-        except DeltaError:
-            pass
-    table = _TABLES[path] = store.labels.delta()
-    return table
+    if store.labels.exists():
+        store.labels.commit(data, description, retries=DELTA_RETRIES)
+    else:
+        store.labels.append(data.to_pylist(), description)
+    maintain_if_due(store, store.labels)
 
 
 def _backoff(attempt: int) -> float:
@@ -285,8 +269,7 @@ def _backoff(attempt: int) -> float:
 def _present_event_ids(store: Store, ids: Sequence[str]) -> set[str]:
     if not ids:
         return set()
-    table = _columns(store.labels, ["event_id"])
-    return set(ids) & {str(v) for v in table.column("event_id").to_pylist()}
+    return set(ids) & store.labels.keys("event_id")
 
 
 def event_rows(events: Sequence[LabelEvent]) -> list[dict[str, Any]]:

@@ -41,13 +41,16 @@ __all__ = [
     "TableScan",
     "note_head",
     "parquet_input",
+    "probe_newest",
     "raise_first",
     "read_head",
     "scan_newest",
+    "scan_since",
     "scan_table",
 ]
 
 HEAD_MARK = "_terrainlog_head"
+LAST_CHECKPOINT = "_last_checkpoint"
 SEAL = "_terrainlog_seal"  # {"version": N, "commit_sha256": …}: the mark's second copy
 MARK = re.compile(rb"\d{1,19}\n?")
 SHA256 = re.compile(r"[0-9a-f]{64}")
@@ -124,6 +127,7 @@ class TableScan:
     records: dict[str, int | None] = field(default_factory=dict)  # data file -> row count
     history: set[str] = field(default_factory=set)  # every data file any version named
     deletion_vectors: bool = False  # a live file has rows hidden by a deletion vector
+    vacuumed: set[str] = field(default_factory=set)  # removed before a vacuum: may be gone
 
 
 @dataclass(frozen=True)
@@ -132,6 +136,7 @@ class _Commit:
     removes: list[str]
     problem: str | None
     vectors: frozenset[str] = frozenset()  # added files that carry a deletion vector
+    vacuum: bool = False  # a vacuum's end: files removed before it may be gone
 
 
 _COMMITS: dict[tuple[str, int, int | str], _Commit] = {}
@@ -245,15 +250,67 @@ def scan_newest(table: StorePath) -> int | None:
     return max(versions, default=None)
 
 
+def commit_file(table: StorePath, version: int) -> StorePath:
+    """Where version `version` of the table at `table` has its commit."""
+    return table / "_delta_log" / f"{version:020d}.json"
+
+
+def probe_newest(table: StorePath, known: int) -> int:
+    """The newest version of a table whose version `known` is there, found by looking for
+    the commit files after it one by one (a stat, or on S3 a HEAD, each; no listing)."""
+    version = known
+    while commit_file(table, version + 1).is_file():
+        version += 1
+    return version
+
+
+def last_checkpoint(table: StorePath) -> int | None:
+    """The version of the newest checkpoint `_delta_log/_last_checkpoint` names (None where
+    it names none or does not read)."""
+    try:
+        version = json.loads((table / "_delta_log" / LAST_CHECKPOINT).read_text()).get("version")
+    except (OSError, UnicodeDecodeError, ValueError, AttributeError):
+        return None
+    return version if isinstance(version, int) and version >= 0 else None
+
+
+def _probed_log(
+    table: StorePath, head: int | None, upto: int | None
+) -> dict[str, StorePath] | None:
+    """The log's files a cheap scan needs, without listing the log: the newest checkpoint
+    (by `_last_checkpoint`) and the commits after it, looked for one by one up to where
+    they end. None where that may not be the whole story (no head mark, no checkpoint
+    named, its file absent, a read of a version before it, or the commits end before the
+    head mark): the caller lists the log then, which names the fault exactly."""
+    base = last_checkpoint(table) if head is not None else None
+    if head is None or base is None or (upto is not None and upto < base):
+        return None
+    checkpoint = table / "_delta_log" / f"{base:020d}.checkpoint.parquet"
+    if not checkpoint.is_file():
+        return None
+    newest = probe_newest(table, base)
+    if newest < head:
+        return None
+    entries = {checkpoint.name: checkpoint}
+    for version in range(base + 1, newest + 1):
+        path = commit_file(table, version)
+        entries[path.name] = path
+    return entries
+
+
 def scan_table(table: StorePath, *, deep: bool = False, upto: int | None = None) -> TableScan:
-    """Check the log of the Delta table at `table` against its data files (see the module)."""
+    """Check the log of the Delta table at `table` against its data files (see the module).
+
+    Where `_last_checkpoint` names a checkpoint, the cheap scan does not list the log: it
+    reads the commits after that checkpoint, looked for one by one (`_probed_log`)."""
     scan = TableScan()
     head = read_head(table)  # before the listing: a mark is only moved after its commit lands
     log = table / "_delta_log"
     scan.faults, sealed = _head_faults(table, log)
     head = max((v for v in (head, sealed) if v is not None), default=None)
+    probed = None if deep else _probed_log(table, head, upto)
     try:
-        entries: dict[str, StorePath] = {p.name: p for p in log.iterdir()}
+        entries: dict[str, StorePath] = probed or {p.name: p for p in log.iterdir()}
         names = list(entries)
     except FileNotFoundError:
         entries = {}
@@ -299,6 +356,7 @@ def scan_table(table: StorePath, *, deep: bool = False, upto: int | None = None)
     base = None if deep else max((c for c in checkpoints if c <= last), default=None)
     first = 0 if base is None else base + 1
     vectors: set[str] = set()
+    removed: set[str] = set()  # files removed from the live set since the last vacuum
     if base is not None:
         vectors = _load_checkpoint(log / f"{base:020d}.checkpoint.parquet", scan)
     for version in range(first, last + 1):
@@ -319,13 +377,70 @@ def scan_table(table: StorePath, *, deep: bool = False, upto: int | None = None)
         for path in commit.removes:  # first: a file given a deletion vector is both
             scan.live.pop(path, None)
             vectors.discard(path)
+            removed.add(path)
         for path, size, records in commit.adds:
             scan.live[path] = size
             scan.records[path] = records
             scan.history.add(path)
+            removed.discard(path)
         vectors |= commit.vectors
+        if commit.vacuum:  # store/maintenance.py: what no kept version named was removed
+            scan.vacuumed |= removed
+            removed = set()
     scan.deletion_vectors = bool(vectors)
     _check_files(table, scan, deep)
+    return scan
+
+
+def scan_since(table: StorePath, previous: TableScan) -> TableScan:
+    """The cheap scan of the newest version, brought up from `previous`, a clean cheap scan
+    of the same table at an earlier moment: only the commits after `previous.newest` are
+    looked for (one by one, no listing) and read, and only the data files they add are
+    sized. Anything in doubt (faults before, a damaged head mark or seal, the previous
+    newest commit gone, the commits ending before the head mark, a garbled commit, a
+    deletion vector) makes it a whole `scan_table`, which names the fault. `previous` is
+    taken over: its file maps are extended in place."""
+    known = previous.newest
+    if previous.faults or known is None or previous.deletion_vectors:
+        return scan_table(table)
+    head = read_head(table)  # before looking for commits, as in scan_table
+    faults, sealed = _head_faults(table, table / "_delta_log")
+    head = max((v for v in (head, sealed) if v is not None), default=None)
+    if faults or not commit_file(table, known).is_file():
+        return scan_table(table)
+    newest = probe_newest(table, known)
+    if head is not None and newest < head:
+        return scan_table(table)
+    scan = TableScan(
+        newest=newest, live=previous.live, records=previous.records, history=previous.history
+    )
+    added: dict[str, int | None] = {}
+    for version in range(known + 1, newest + 1):
+        commit = _read_commit(commit_file(table, version))
+        if commit.problem is not None or commit.vectors:
+            return scan_table(table)
+        for path in commit.removes:
+            scan.live.pop(path, None)
+            added.pop(path, None)
+        for path, size, records in commit.adds:
+            scan.live[path] = added[path] = size
+            scan.records[path] = records
+            scan.history.add(path)
+    for name, size in sorted(added.items()):
+        try:
+            actual = (table / name).stat().st_size
+        except FileNotFoundError:
+            scan.faults.append(
+                Fault("table-file-missing", table / name, "a data file the table names is gone")
+            )
+            continue
+        except OSError as exc:
+            scan.faults.append(Fault("table-file-missing", table / name, f"cannot read: {exc}"))
+            continue
+        if size is not None and actual != size:
+            scan.faults.append(
+                Fault("table-file-corrupt", table / name, f"{actual} bytes, its commit says {size}")
+            )
     return scan
 
 
@@ -358,6 +473,7 @@ def _parse_commit(path: StorePath) -> _Commit:
     adds: list[tuple[str, int | None, int | None]] = []
     removes: list[str] = []
     vectors: set[str] = set()
+    vacuum = False
     lines = [line for line in text.splitlines() if line.strip()]
     if not lines:
         return _Commit([], [], "the commit file is empty (its rows would silently vanish)")
@@ -377,7 +493,9 @@ def _parse_commit(path: StorePath) -> _Commit:
                 vectors.add(unquote(body["path"]))
         elif kind == "remove":
             removes.append(unquote(body["path"]))
-    return _Commit(adds, removes, None, frozenset(vectors))
+        elif kind == "commitInfo" and isinstance(body, dict):
+            vacuum = vacuum or body.get("operation") == "VACUUM END"
+    return _Commit(adds, removes, None, frozenset(vectors), vacuum)
 
 
 def _records(add: dict[str, Any]) -> int | None:
@@ -429,7 +547,7 @@ def _checkpoint_adds(path: StorePath) -> list[tuple[str, int | None, bool]]:
 
 
 def _check_files(table: StorePath, scan: TableScan, deep: bool) -> None:
-    listed = _listed_sizes(table)
+    listed = _listed_sizes(table, [*scan.live, *(scan.history if deep else ())])
     for name, size in sorted(scan.live.items()):
         path = table / name
         try:
@@ -449,7 +567,7 @@ def _check_files(table: StorePath, scan: TableScan, deep: bool) -> None:
         elif deep:
             _check_parquet(path, scan.records.get(name), scan)
     if deep:
-        for name in sorted(scan.history - set(scan.live)):
+        for name in sorted(scan.history - set(scan.live) - scan.vacuumed):
             if not (name in listed if listed is not None else (table / name).is_file()):
                 scan.faults.append(
                     Fault(
@@ -460,12 +578,15 @@ def _check_files(table: StorePath, scan: TableScan, deep: bool) -> None:
                 )
 
 
-def _listed_sizes(table: StorePath) -> dict[str, int] | None:
+def _listed_sizes(table: StorePath, names: list[str]) -> dict[str, int] | None:
     """Every file of an S3 table with its size, from one listing (None for a folder, whose
     files are stat'ed one by one)."""
     if not isinstance(table, BucketPath):
         return None
-    return {str(p.relative_to(table)): p.stat().st_size for p in table.rglob("*")}
+    # The table's own level only (not its log, which grows by a file a commit), where every
+    # data file lies in it (a table without partitions, as all of the store's are).
+    files = table.iterdir() if all("/" not in n for n in names) else table.rglob("*")
+    return {str(p.relative_to(table)): p.stat().st_size for p in files if p.is_file()}
 
 
 def parquet_input(path: StorePath) -> Any:

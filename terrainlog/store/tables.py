@@ -2,9 +2,17 @@
 
 Each `Table` keeps one deltalake handle at the newest version and brings it up to date by
 reading only the commits it has not seen (`update_incremental`), instead of loading the whole
-log for every append, read and version check. The values of a key column (`Table.keys`,
-what commits check new rows against) come from the table's live data files, kept per process
-and extended by the files added since: a data file never changes once written.
+log for every append, read and version check; the handle is loaded afresh every
+`HANDLE_REFRESH` commits (a deltalake handle that went through many commits makes each
+further commit slower, one loaded from the newest checkpoint does not). The values of a key
+column (`Table.keys`, what commits check new rows against) come from the table's live data
+files, kept per process and extended by the files added since: a data file never changes
+once written.
+
+The damage checks before each append and read (`Table.check`) start from the table's last
+clean scan in this process and look only at what came since (`damage.scan_since`): the
+commit files after the version it knew, stat'ed one by one by name, never a listing of the
+log, and the data files they add.
 """
 
 from __future__ import annotations
@@ -26,7 +34,7 @@ from terrainlog.store.damage import (
     parquet_input,
     raise_first,
     read_head,
-    scan_newest,
+    scan_since,
     scan_table,
 )
 from terrainlog.store.files import StorePath, delta_location
@@ -34,6 +42,7 @@ from terrainlog.store.files import StorePath, delta_location
 __all__ = ["LABELS_SCHEMA", "LOGS_SCHEMA", "RUNS_SCHEMA", "SEGMENTS_SCHEMA", "Table"]
 
 APPEND_ATTEMPTS = 12  # commits lost to concurrent writers before an append gives up
+HANDLE_REFRESH = 64  # commits through one deltalake handle before it is loaded afresh
 
 LOGS_SCHEMA = pa.schema(
     [
@@ -154,7 +163,10 @@ class Table:
         self.uri, self.storage_options = delta_location(path)
         self._handle: DeltaTable | None = None  # at the newest version this Table saw
         self._handle_origin: tuple[int, int | str] | None = None  # of its first commit
+        self._handle_base = 0  # the version the handle was loaded at
         self._handle_lock = threading.RLock()  # one thread at a time uses the handle
+        self._scan: TableScan | None = None  # the last clean cheap scan of the newest version
+        self._scan_origin: tuple[int, int | str] | None = None
 
     def delta(self, version: int | None = None) -> DeltaTable:
         """The deltalake table (at `version`, default the newest), opened with the store's
@@ -169,12 +181,18 @@ class Table:
         any error inside the block."""
         with self._handle_lock:
             handle = self._handle
-            newest = scan_newest(self.path)
-            origin = self._origin()
+            newest = self.scan().newest
+            origin = self._scan_origin
             stale = handle is None or origin != self._handle_origin or newest is None
             with self._guard("read"):
-                if stale or handle is None or handle.version() > (newest or 0):
+                if (
+                    stale
+                    or handle is None
+                    or handle.version() > (newest or 0)
+                    or (newest or 0) - self._handle_base >= HANDLE_REFRESH
+                ):
                     handle = self.delta()
+                    self._handle_base = int(handle.version())
                 else:
                     handle.update_incremental()
             self._handle, self._handle_origin = handle, origin
@@ -183,6 +201,22 @@ class Table:
             except BaseException:
                 self._handle = None
                 raise
+
+    def scan(self) -> TableScan:
+        """The cheap damage scan of the newest version (`damage.scan_table`), brought up from
+        this Table's last clean one by what was committed since (`damage.scan_since`); a
+        table made again at the same place is scanned whole."""
+        with self._handle_lock:
+            origin = self._origin()
+            previous, self._scan = self._scan, None  # scan_since takes the old one over
+            if previous is None or origin != self._scan_origin:
+                scan = scan_table(self.path)
+            else:
+                scan = scan_since(self.path, previous)
+            self._scan_origin = origin
+            if not scan.faults and scan.newest is not None:
+                self._scan = scan
+            return scan
 
     def _origin(self) -> tuple[int, int | str] | None:
         """What tells this table's first commit file from one of a table made again at the
@@ -199,12 +233,25 @@ class Table:
         commit), after the same damage checks as `read`."""
         if not self.exists():
             return frozenset()
-        scan = scan_table(self.path)
+        scan = self.scan()
         raise_first(scan.faults)
         if scan.deletion_vectors:  # rows hidden by a vector: only deltalake knows which
             table = self.read(columns=[column])
             return frozenset(str(v) for v in table.column(column).to_pylist() if v is not None)
         return _live_keys(self.path, scan, column)
+
+    def key_map(self, key: str, value: str) -> dict[str, str]:
+        """Each value of the key column `key` with the value of column `value` in its row,
+        at the newest version, kept per process like `keys` (the caller must not change
+        it)."""
+        if not self.exists():
+            return {}
+        scan = self.scan()
+        raise_first(scan.faults)
+        if scan.deletion_vectors:
+            table = self.read(columns=[key, value])
+            return _pairs(table, key, value)
+        return _live_map(self.path, scan, key, value)
 
     def exists(self) -> bool:
         """Whether the table has a commit (a table whose log is damaged exists too)."""
@@ -219,13 +266,16 @@ class Table:
         """Move the table's head mark to the newest version in its log: writers that commit
         with deltalake directly (not through `append`) call it after each commit, so that a
         later loss of that commit is noticed."""
-        newest = scan_newest(self.path)
+        newest = self.scan().newest
         if newest is not None:
             note_head(self.path, newest)
 
     def check(self, version: int | None = None) -> None:
         """Raise `StoreDamageError` for the first fault a read of `version` would meet."""
-        raise_first(scan_table(self.path, upto=version).faults)
+        if version is None:
+            raise_first(self.scan().faults)
+        else:
+            raise_first(scan_table(self.path, upto=version).faults)
 
     def append(self, rows: list[dict[str, Any]], description: str, *, txn: str = "") -> int:
         """Append rows in one commit, retrying when another writer took the version first;
@@ -238,22 +288,34 @@ class Table:
         self.check()  # never write onto a damaged log (a lost head would be re-made)
         for attempt in range(APPEND_ATTEMPTS):
             try:
-                with self._newest() as handle:
-                    with self._guard("append to"):
-                        stored = set(handle.schema().to_arrow().names)
-                    write_deltalake(
-                        handle,
-                        data,
-                        mode="append",
-                        schema_mode=None if set(self.schema.names) <= stored else "merge",
-                        commit_properties=_commit_properties(description, txn),
-                    )
-                    version = int(handle.version())  # the handle moved to its own commit
-                break
+                return self.commit(data, description, txn=txn)
             except CommitFailedError:
                 if attempt == APPEND_ATTEMPTS - 1:
                     raise
                 time.sleep(min(1.0, 0.02 * 2**attempt) * (0.5 + random.random()))
+        raise AssertionError("unreachable")
+
+    def commit(
+        self, data: pa.Table, description: str, *, txn: str = "", retries: int | None = None
+    ) -> int:
+        """One commit of `data` onto the newest version of an existing table, after the
+        damage checks of what changed since this Table last looked; moves the head mark and
+        returns the new version. A commit lost to another writer (deltalake's own `retries`
+        spent) raises `CommitFailedError`: nothing landed, the caller may try again."""
+        with self._newest() as handle:
+            if self._scan is None:  # the scan _newest made found faults: never write then
+                raise_first(self.scan().faults)
+            with self._guard("append to"):
+                stored = set(handle.schema().to_arrow().names)
+            write_deltalake(
+                handle,
+                data,
+                mode="append",
+                schema_mode=None if set(self.schema.names) <= stored else "merge",
+                commit_properties=_commit_properties(description, txn, retries),
+                post_commithook_properties=_post_commit(),
+            )
+            version = int(handle.version())  # the handle moved to its own commit
         note_head(self.path, version)
         return version
 
@@ -265,6 +327,7 @@ class Table:
             storage_options=self.storage_options,
             mode="append",
             commit_properties=_commit_properties(description, txn),
+            post_commithook_properties=_post_commit(),
         )
         with self._guard("read"), self._newest() as handle:
             version = int(handle.version())
@@ -294,7 +357,9 @@ class Table:
         quoted = ", ".join("'" + v.replace("'", "''") + "'" for v in values)
         with self._guard("delete from"), self._newest() as table:
             table.delete(
-                f"{column} IN ({quoted})", commit_properties=_commit_properties(description, txn)
+                f"{column} IN ({quoted})",
+                commit_properties=_commit_properties(description, txn),
+                post_commithook_properties=_post_commit(),
             )
             version = int(table.version())
         note_head(self.path, version)
@@ -353,6 +418,49 @@ def _live_keys(table: StorePath, scan: TableScan, column: str) -> frozenset[str]
     return frozen
 
 
+# The same for (key, value) column pairs: key -> value over the live files.
+_TABLE_MAPS: dict[tuple[str, str, str], tuple[frozenset[str], dict[str, str]]] = {}
+
+
+def _live_map(table: StorePath, scan: TableScan, key: str, value: str) -> dict[str, str]:
+    """`key` -> `value` over the live data files of `scan`, extended like `_live_keys`."""
+    live = frozenset(scan.live)
+    last = _TABLE_MAPS.get((str(table), key, value))
+    if last is not None and last[0] == live:
+        return last[1]
+    if last is not None and last[0] <= live:
+        pairs, new = dict(last[1]), live - last[0]
+    else:
+        pairs, new = {}, live
+    for name in sorted(new):
+        pairs.update(_file_pairs(table / name, key, value))
+    _TABLE_MAPS[(str(table), key, value)] = (live, pairs)
+    return pairs
+
+
+def _file_pairs(path: StorePath, key: str, value: str) -> dict[str, str]:
+    import pyarrow.parquet as pq
+
+    try:
+        parquet = pq.ParquetFile(parquet_input(path))
+        if not {key, value} <= set(parquet.schema_arrow.names):
+            return {}
+        table = parquet.read(columns=[key, value])
+    except Exception as exc:  # any failure to read it is the fault
+        raise StoreDamageError(
+            "table-file-corrupt", path, f"does not read as parquet: {exc}"
+        ) from exc
+    return _pairs(table, key, value)
+
+
+def _pairs(table: pa.Table, key: str, value: str) -> dict[str, str]:
+    return {
+        str(k): str(v)
+        for k, v in zip(table.column(key).to_pylist(), table.column(value).to_pylist(), strict=True)
+        if k is not None and v is not None
+    }
+
+
 def _file_keys(path: StorePath, column: str) -> set[str]:
     """The values of `column` in one data file (none where the file predates the column)."""
     import pyarrow.parquet as pq
@@ -377,10 +485,22 @@ def _with_new_columns(data: pa.Table, schema: pa.Schema) -> pa.Table:
     return data
 
 
-def _commit_properties(description: str, txn: str = "") -> Any:
+def _commit_properties(description: str, txn: str = "", retries: int | None = None) -> Any:
     from deltalake import CommitProperties
 
     meta = {"terrainlog.operation": description}
     if txn:
         meta["terrainlog.txn"] = txn
-    return CommitProperties(custom_metadata=meta)
+    if retries is None:
+        return CommitProperties(custom_metadata=meta)
+    return CommitProperties(custom_metadata=meta, max_commit_retries=retries)
+
+
+def _post_commit() -> Any:
+    """What deltalake does after each of the store's commits: a checkpoint every 100 versions
+    (its default), never the removal of old commit files (`cleanup_expired_logs`): a
+    version a dataset pins must stay readable however old (store/maintenance.py removes
+    only data files, and keeps those of pinned versions)."""
+    from deltalake import PostCommitHookProperties
+
+    return PostCommitHookProperties(create_checkpoint=True, cleanup_expired_logs=False)
