@@ -143,11 +143,13 @@ _COMMITS: dict[tuple[str, int, int | str], _Commit] = {}
 
 
 def read_head(table: StorePath) -> int | None:
-    """The newest version terrainlog committed to `table`, or None when it never noted one."""
+    """The newest version terrainlog committed to `table`, or None when it never noted one
+    (or the mark is not what the store writes: `scan_table` names that)."""
     try:
-        return int((table / HEAD_MARK).read_text().strip())
+        text = read_small(table / HEAD_MARK, 64)
     except (OSError, ValueError):
         return None
+    return int(text) if MARK.fullmatch(text) else None
 
 
 def note_head(table: StorePath, version: int) -> None:
