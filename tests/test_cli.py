@@ -192,7 +192,7 @@ def test_train_list_and_pipelines_name_every_registered_pipeline(
         for param in pipeline_params(name):
             assert f"    {param}: " in full
     assert main(["pipelines", "--json"]) == 0
-    described = json.loads(capsys.readouterr().out)
+    described = [json.loads(line) for line in capsys.readouterr().out.splitlines()]
     assert [p["name"] for p in described] == pipeline_names()
     assert main(["pipelines", "no-such-pipeline"]) == 1
     assert "unknown pipeline 'no-such-pipeline'" in capsys.readouterr().err

@@ -2,8 +2,10 @@
 
 Each module in `COMMAND_MODULES` registers its parsers (`register(commands)`) and attaches a
 handler to each; `main` parses, runs the handler and turns a `TerrainlogError` into
-`terrainlog: error: ...` with exit code 1. A closed output pipe (`terrainlog logs | head`)
-ends the command quietly.
+`terrainlog: error: ...` with exit code 1. Any other failure of a running command (a full
+disk, a crash in a library) is one line too, `terrainlog: error: unexpected TYPE: ...`,
+exit 1 (TERRAINLOG_DEBUG=1 shows its traceback instead). A closed output pipe
+(`terrainlog logs | head`) ends the command quietly.
 """
 
 from __future__ import annotations
@@ -89,4 +91,16 @@ def _run(argv: Sequence[str] | None) -> int:
     except KeyboardInterrupt:
         print("terrainlog: interrupted", file=sys.stderr)
         return 130
+    except BrokenPipeError:
+        raise
+    except Exception as exc:
+        if os.environ.get("TERRAINLOG_DEBUG"):
+            raise
+        first = (str(exc).strip().splitlines() or [""])[0]
+        print(
+            f"terrainlog: error: unexpected {type(exc).__name__}: {first} "
+            "(TERRAINLOG_DEBUG=1 shows the traceback)",
+            file=sys.stderr,
+        )
+        return 1
     return code

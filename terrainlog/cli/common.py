@@ -31,8 +31,10 @@ __all__ = [
     "find_log",
     "format_rows",
     "key_values",
+    "log_ids_arg",
     "open_store",
     "param_arg",
+    "print_json",
     "print_json_lines",
     "print_rows",
     "segment_text",
@@ -125,7 +127,8 @@ def open_store(args: argparse.Namespace) -> Any:
 
 
 def find_log(store: Any, ref: str) -> dict[str, Any]:
-    """The one log whose id starts with `ref` or whose name is `ref`."""
+    """The one log whose name is `ref`, else whose id starts with `ref`: how every command
+    that takes a LOG resolves it (`log_ids_arg` for several)."""
     rows = store.logs_table().to_pylist()
     hits = [r for r in rows if r["name"] == ref] or [r for r in rows if r["log_id"].startswith(ref)]
     if len(hits) != 1:
@@ -136,6 +139,12 @@ def find_log(store: Any, ref: str) -> dict[str, Any]:
         )
     found: dict[str, Any] = hits[0]
     return found
+
+
+def log_ids_arg(store: Any, refs: Iterable[str]) -> list[str]:
+    """The full log ids of LOG arguments (log names or id prefixes, as `find_log` takes
+    them); each must name exactly one log."""
+    return [str(find_log(store, ref)["log_id"]) for ref in refs]
 
 
 def key_values(items: Iterable[str], option: str = "--param") -> dict[str, str]:
@@ -171,7 +180,12 @@ def segment_text(row: Mapping[str, Any]) -> str:
     return f"{row['segment_id']:16}  {row['log_id']:16}  {row['kind']:7} {row['member'] or '-':8}"
 
 
+def print_json(document: Any) -> None:
+    """One JSON document (the result of a command; timestamps and other objects as strings)."""
+    print(json.dumps(document, default=str))
+
+
 def print_json_lines(rows: Iterable[Any]) -> None:
-    """One JSON object per line (timestamps and other objects as strings)."""
+    """One JSON object per line, for listings (timestamps and other objects as strings)."""
     for row in rows:
         print(json.dumps(row, default=str))

@@ -18,6 +18,7 @@ from terrainlog.cli.common import (
     open_store,
     print_rows,
 )
+from terrainlog.cli.progress import Progress, add_progress_arg
 from terrainlog.segment.spec import KINDS
 
 __all__ = ["register", "version_json"]
@@ -66,7 +67,7 @@ def register(commands: Subcommands) -> None:
     diff.add_argument("old", metavar="NAME@A")
     diff.add_argument("new", metavar="NAME@B")
     diff.add_argument("--examples", type=int, default=5, help="examples of each change")
-    tag = add_command(actions, _tag, store=True)
+    tag = add_command(actions, _tag, store=True, json="print the tag's move as JSON")
     tag.add_argument("ref", metavar="NAME@N")
     tag.add_argument("tag", metavar="TAG")
 
@@ -112,6 +113,7 @@ def _create_parser(actions: Subcommands) -> None:
         help="segment (default: one label per segment) or step (a label per time step, from "
         "the source's per-row labels where it has them; for the per-step pipelines)",
     )
+    add_progress_arg(create)
 
 
 def _create(args: argparse.Namespace) -> int:
@@ -136,9 +138,16 @@ def _create(args: argparse.Namespace) -> int:
         dtype=args.dtype,
         targets=args.targets,
     )
-    outcome = create_dataset(
-        open_store(args), args.name, spec, resample=args.resample, fit_folds=args.folds is None
-    )
+    store = open_store(args)
+    with Progress(args, "phase") as bar:
+        outcome = create_dataset(
+            store,
+            args.name,
+            spec,
+            resample=args.resample,
+            fit_folds=args.folds is None,
+            on_step=bar.step,
+        )
     version = outcome.version
     if args.json:
         shown = {"created": outcome.created, "notes": list(outcome.notes), **version_json(version)}
@@ -275,6 +284,9 @@ def _tag(args: argparse.Namespace) -> int:
     from terrainlog.datasets.catalog import Catalog
 
     move = Catalog(open_store(args)).tag(args.ref, args.tag)
+    if args.json:
+        print(json.dumps(vars(move)))
+        return 0
     if move.previous == move.version:
         print(f"{move.name}@{move.tag} already is {move.name}@{move.version}")
     elif move.previous is None:

@@ -9,6 +9,7 @@ from pathlib import Path
 from typing import Any
 
 from terrainlog.cli.common import Subcommands, add_command, print_rows
+from terrainlog.cli.progress import Progress, add_progress_arg
 from terrainlog.engine.cli import add_engine_args, engine_from_args
 from terrainlog.errors import SourceError
 
@@ -42,7 +43,7 @@ def register(commands: Subcommands) -> None:
         help="fail a log whose source labels (its terrain, per-row labels) are not in the "
         "store's taxonomy, instead of adding them to it with a warning",
     )
-    parser.add_argument("--no-progress", action="store_true", help="no progress bar")
+    add_progress_arg(parser)
 
 
 def _ingest(args: argparse.Namespace) -> int:
@@ -56,8 +57,6 @@ def _ingest(args: argparse.Namespace) -> int:
     failed; the others are still ingested. With --engine ray every log is a Ray task (on the
     cluster at --address, else a local Ray instance) and this process commits.
     """
-    from tqdm import tqdm
-
     from terrainlog.ingest import LogOutcome, discover, ingest, unmatched_files
     from terrainlog.ingest.run import choose_jobs
     from terrainlog.profiles import load_profile
@@ -86,7 +85,7 @@ def _ingest(args: argparse.Namespace) -> int:
     # that another ingest, started at the same moment, is writing into.
     engine = engine_from_args(args, jobs=choose_jobs(found, args.jobs))
     store = Store.open(args.store, create=True)
-    bar = tqdm(total=len(found), unit="log", disable=args.no_progress or args.json, file=sys.stderr)
+    bar = Progress(args, "log").start(len(found))
     try:
         outcomes = failed + ingest(
             store,

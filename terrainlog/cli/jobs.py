@@ -4,7 +4,6 @@ from __future__ import annotations
 
 import argparse
 import json
-import sys
 from pathlib import Path
 from typing import Any
 
@@ -12,11 +11,14 @@ from terrainlog.cli.common import (
     Subcommands,
     add_command,
     key_values,
+    log_ids_arg,
     open_store,
     param_arg,
+    print_json,
     print_json_lines,
     print_rows,
 )
+from terrainlog.cli.progress import Progress, add_progress_arg
 from terrainlog.engine.base import describe_engine
 from terrainlog.engine.cli import add_engine_args, engine_from_args
 
@@ -24,22 +26,25 @@ __all__ = ["register"]
 
 
 def register(commands: Subcommands) -> None:
-    pipes = add_command(commands, _pipelines, json="print the pipelines as JSON")
+    pipes = add_command(commands, _pipelines, json="one JSON object per pipeline")
     pipes.add_argument(
         "names", nargs="*", metavar="PIPELINE", help="describe these in full (default: list all)"
     )
     _train_parser(commands)
-    evaluate = add_command(commands, _evaluate, store=True)
+    evaluate = add_command(commands, _evaluate, store=True, json="print the comparison as JSON")
     evaluate.add_argument("runs", nargs="+", metavar="RUN")
-    report = add_command(commands, _report, store=True)
+    report = add_command(commands, _report, store=True, json="print the files written as JSON")
     report.add_argument("runs", nargs="+", metavar="RUN")
     report.add_argument("--out", type=Path, default=Path("report"), help="output folder")
     runs = add_command(commands, _runs, store=True, json="one JSON object per run")
     runs.add_argument("--dataset", help="only runs on this dataset (NAME or NAME@N)")
     runs.add_argument("--pipeline", help="only runs of this pipeline")
-    predict = add_command(commands, _predict, store=True)
+    predict = add_command(commands, _predict, store=True, json="print the outcome as JSON")
     predict.add_argument("--run", required=True)
-    predict.add_argument("logs", nargs="*", metavar="LOG")
+    predict.add_argument(
+        "logs", nargs="*", metavar="LOG", help="log names or id prefixes (default: every log)"
+    )
+    add_progress_arg(predict)
 
 
 class _ListPipelines(argparse.Action):
@@ -70,20 +75,16 @@ def _train_parser(commands: Subcommands) -> None:
         "not scored, and the run and its report name them",
     )
     add_engine_args(train, "the folds, the final fit and CMA-ES candidates run")
+    add_progress_arg(train)
 
 
 def _print_pipelines(names: list[str], *, as_json: bool) -> None:
     """One line per pipeline; in full (channels, confidence, parameters) those `names`."""
-    from terrainlog.models.registry import (
-        describe_pipeline,
-        describe_pipelines,
-        pipelines_json,
-        pipelines_text,
-    )
+    from terrainlog.models.registry import describe_pipeline, describe_pipelines, pipelines_text
 
     infos = [describe_pipeline(n) for n in names] if names else describe_pipelines()
     if as_json:
-        print(pipelines_json(infos))
+        print_json_lines(info.as_json() for info in infos)
     elif names:
         print(pipelines_text(infos))
     else:
@@ -162,6 +163,7 @@ def _train(args: argparse.Namespace) -> int:
 
     store = open_store(args)
     engine = engine_from_args(args)
+    bar = Progress(args, "fit")
     try:
         result = train(
             store,
@@ -170,10 +172,12 @@ def _train(args: argparse.Namespace) -> int:
             key_values(args.param),
             seed=args.seed,
             allow_untestable=args.allow_untestable,
-            progress=_say,
+            progress=bar.say,
             engine=engine if args.engine != "local" else None,
+            on_step=bar.step,
         )
     finally:
+        bar.close()
         engine.close()
     summary = {
         "run_id": result.run_id,
@@ -193,10 +197,6 @@ def _train(args: argparse.Namespace) -> int:
     return 0
 
 
-def _say(step: str) -> None:
-    print(f"  {step}", file=sys.stderr)
-
-
 def _evaluate(args: argparse.Namespace) -> int:
     """re-score runs and compare them
 
@@ -207,8 +207,44 @@ def _evaluate(args: argparse.Namespace) -> int:
     """
     from terrainlog.jobs.report import compare, load_runs
 
-    print(compare(load_runs(open_store(args), args.runs)))
+    runs = load_runs(open_store(args), args.runs)
+    text = compare(runs)  # refuses runs that do not compare
+    if args.json:
+        print_json(_comparison_json(runs))
+    else:
+        print(text)
     return 0
+
+
+def _comparison_json(runs: list[Any]) -> dict[str, Any]:
+    """`evaluate --json`: the runs' re-scored metrics, one object per run."""
+    import numpy as np
+
+    out = []
+    for r in runs:
+        accs = [f.accuracy for f in r.folds]
+        out.append(
+            {
+                "run_id": r.run_id,
+                "dataset": r.dataset,
+                "pipeline": r.row["pipeline"],
+                "accuracy": r.metrics.accuracy,
+                "macro_f1": r.metrics.macro_f1,
+                "fold_accuracy_mean": float(np.mean(accs)) if accs else None,
+                "fold_accuracy_sd": float(np.std(accs)) if accs else None,
+                "fit_seconds": r.row["fit_seconds"],
+                "fit_cpu_seconds": getattr(r, "fit_cpu_seconds", None),
+                "step_accuracy": None if r.steps is None else r.steps.accuracy,
+                "scored": r.scored,
+                "unscored": r.unscored,
+                "untestable": list(r.untestable),
+                "left_out_invalid": r.left_out_invalid,
+                "engine": r.engine,
+                "metrics": r.metrics.as_json(),
+            }
+        )
+    datasets = list(dict.fromkeys(r.dataset for r in runs))
+    return {"datasets": datasets, "split": runs[0].row["split"], "runs": out}
 
 
 def _report(args: argparse.Namespace) -> int:
@@ -222,7 +258,10 @@ def _report(args: argparse.Namespace) -> int:
 
     store = open_store(args)
     html_path, md_path = write_report(store, load_runs(store, args.runs), args.out)
-    print(f"wrote {html_path} and {md_path}")
+    if args.json:
+        print_json({"html": str(html_path), "markdown": str(md_path), "runs": args.runs})
+    else:
+        print(f"wrote {html_path} and {md_path}")
     return 0
 
 
@@ -236,6 +275,17 @@ def _predict(args: argparse.Namespace) -> int:
     """
     from terrainlog.jobs.predict import predict
 
-    count = predict(open_store(args), args.run, args.logs or None, progress=_say)
-    print(f"{count} segments labelled by run {args.run}")
+    store = open_store(args)
+    with Progress(args, "phase") as bar:
+        count = predict(
+            store,
+            args.run,
+            log_ids_arg(store, args.logs) or None,
+            progress=bar.say,
+            on_step=bar.step,
+        )
+    if args.json:
+        print_json({"run": args.run, "labelled": count})
+    else:
+        print(f"{count} segments labelled by run {args.run}")
     return 0

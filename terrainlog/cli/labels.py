@@ -12,7 +12,9 @@ from terrainlog.cli.common import (
     add_command,
     add_group,
     author_name,
+    find_log,
     open_store,
+    print_json,
     print_json_lines,
     segment_text,
     store_location_arg,
@@ -45,7 +47,7 @@ def register(commands: Subcommands) -> None:
         terrain taxonomy (<store>/taxonomy.yaml, the builtin default where absent). The current
         label of a segment is its latest event under a rule.""",
     )
-    add = add_command(actions, _add, store=True)
+    add = add_command(actions, _add, store=True, json="print the outcome as JSON")
     add.add_argument("label", help="terrain name (see `terrainlog labels taxonomy`)")
     add.add_argument("segment_ids", nargs="+", metavar="SEGMENT_ID")
     _author_args(add)
@@ -57,14 +59,19 @@ def register(commands: Subcommands) -> None:
         metavar="NAME=VALUE",
         help="a terrain attribute of the taxonomy, e.g. softness=0.4 (repeatable)",
     )
-    clear = add_command(actions, _clear, store=True)
+    clear = add_command(actions, _clear, store=True, json="print the outcome as JSON")
     clear.add_argument("segment_ids", nargs="+", metavar="SEGMENT_ID")
     _author_args(clear)
     _exchange_parsers(actions)
-    listing = add_command(actions, _list, store=True, json="one JSON object per segment")
+    listing = add_command(
+        actions,
+        _list,
+        store=True,
+        json="one JSON object per segment (with --counts: per terrain)",
+    )
     listing.add_argument("--rule", choices=RULES, default="latest", help=RULE_HELP)
     listing.add_argument("--kind", choices=list(KINDS))
-    listing.add_argument("--log", help="only this log (id prefix)")
+    listing.add_argument("--log", help="only this log (its name or an id prefix)")
     listing.add_argument("--counts", action="store_true", help="segments per terrain and class")
     history = add_command(actions, _history, store=True, json="one JSON object per event")
     history.add_argument("segment_id")
@@ -82,12 +89,12 @@ def _author_args(parser: argparse.ArgumentParser) -> None:
 
 
 def _exchange_parsers(actions: Subcommands) -> None:
-    imp = add_command(actions, _import, store=True)
+    imp = add_command(actions, _import, store=True, json="print the outcome as JSON")
     imp.add_argument("file", type=Path, metavar="FILE", help="a .csv or .parquet file")
     imp.add_argument("--author", help="author of rows without one (default: login name)")
     imp.add_argument("--origin", default="human", help="origin of rows without one")
     imp.add_argument("--dry-run", action="store_true", help="check the file, append nothing")
-    exp = add_command(actions, _export, store=True)
+    exp = add_command(actions, _export, store=True, json="print the outcome as JSON")
     exp.add_argument("--output", "-o", type=Path, required=True, metavar="FILE")
     exp.add_argument("--format", choices=["csv", "parquet"], help="default: from the suffix")
     exp.add_argument("--rule", choices=RULES, help=RULE_HELP)
@@ -153,6 +160,17 @@ def _append(args: argparse.Namespace, label: str | None, extra: dict[str, Any]) 
         names=[f"segment {seg}" for seg in args.segment_ids],
         description=f"labels {args.labels_command}",
     )
+    if args.json:
+        print_json(
+            {
+                "appended": len(appended.event_ids),
+                "label": label,
+                "author": author,
+                "origin": args.origin,
+                "event_ids": list(appended.event_ids),
+            }
+        )
+        return 0
     print(
         f"{len(appended.event_ids)} label events appended: {label or 'cleared'} "
         f"(author {author}, origin {args.origin})"
@@ -194,6 +212,16 @@ def _import(args: argparse.Namespace) -> int:
         origin=args.origin,
         dry_run=args.dry_run,
     )
+    if args.json:
+        print_json(
+            {
+                "file": str(args.file),
+                "dry_run": args.dry_run,
+                "events": done.events,
+                "cleared": done.cleared,
+            }
+        )
+        return 0
     verb = "would append" if args.dry_run else "appended"
     print(f"{args.file}: {verb} {done.events} label events ({done.cleared} clearing)")
     return 0
@@ -218,6 +246,16 @@ def _export(args: argparse.Namespace) -> int:
         all_events=args.all_events,
     )
     what = "label events" if args.all_events else f"current labels (rule {args.rule or 'latest'})"
+    if args.json:
+        print_json(
+            {
+                "output": str(args.output),
+                "rows": rows,
+                "all_events": args.all_events,
+                "rule": None if args.all_events else args.rule or "latest",
+            }
+        )
+        return 0
     print(f"{args.output}: {rows} {what}")
     return 0
 
@@ -231,13 +269,15 @@ def _list(args: argparse.Namespace) -> int:
 
     from terrainlog.labels.events import current_labels, label_counts
 
-    current = current_labels(open_store(args), args.rule)
+    store = open_store(args)
+    log_id = None if args.log is None else find_log(store, args.log)["log_id"]
+    current = current_labels(store, args.rule)
     if args.kind:
         current = current.filter(pc.equal(current.column("kind"), args.kind))
-    if args.log:
-        current = current.filter(pc.starts_with(current.column("log_id"), args.log))
+    if log_id is not None:
+        current = current.filter(pc.equal(current.column("log_id"), log_id))
     if args.counts:
-        return _print_counts(label_counts(current), current)
+        return _print_counts(label_counts(current), current, as_json=args.json)
     rows = current.to_pylist()
     if args.json:
         print_json_lines(rows)
@@ -249,10 +289,16 @@ def _list(args: argparse.Namespace) -> int:
     return 0
 
 
-def _print_counts(counts: list[tuple[str, int]], current: pa.Table) -> int:
+def _print_counts(counts: list[tuple[str, int]], current: pa.Table, *, as_json: bool) -> int:
     classes = dict(
         zip(current.column("label").to_pylist(), current.column("class").to_pylist(), strict=True)
     )
+    if as_json:
+        print_json_lines(
+            {"label": label, "class": classes.get(label), "segments": count}
+            for label, count in counts
+        )
+        return 0
     width = max([len(label) for label, _ in counts] + [5])
     for label, count in counts:
         print(f"{label:{width}}  {classes.get(label) or '-':14} {count}")

@@ -3,12 +3,14 @@
 from __future__ import annotations
 
 import argparse
+from typing import Any
 
 from terrainlog.cli.common import (
     Subcommands,
     add_command,
     find_log,
     open_store,
+    print_json,
     print_json_lines,
     print_rows,
 )
@@ -31,7 +33,7 @@ LOG_COLUMNS = (
 
 def register(commands: Subcommands) -> None:
     add_command(commands, _logs, store=True, json="one JSON object per log")
-    show = add_command(commands, _show, store=True)
+    show = add_command(commands, _show, store=True, json="print the log as one JSON document")
     show.add_argument("log_id", metavar="LOG", help="log id (a unique prefix is enough) or name")
 
 
@@ -76,6 +78,9 @@ def _show(args: argparse.Namespace) -> int:
     store = open_store(args)
     row = find_log(store, args.log_id)
     with store.open_log(row) as log:
+        if args.json:
+            print_json(_log_json(row, log))
+            return 0
         print(f"log {row['log_id']}  {row['name']}  ({row['source_kind']}: {row['source_path']})")
         print(
             f"clock: {log.sample_count} samples at {log.rate_hz:g} Hz from {log.clock_start_ns} ns"
@@ -94,3 +99,29 @@ def _show(args: argparse.Namespace) -> int:
         for w in row["warnings"] or []:
             print(f"  warning: {w}")
     return 0
+
+
+def _log_json(row: dict[str, Any], log: Any) -> dict[str, Any]:
+    """`show --json`: what `show` prints, as one document."""
+    info = log.resample_info()
+    channels = {
+        name: {
+            "method": ch.method,
+            "gaps_ns": info.get("gaps_ns", {}).get(name, []),
+            "valid_samples": info.get("valid_samples", {}).get(name, 0),
+            "fields": [{"name": f, "unit": u} for f, u in zip(ch.fields, ch.units, strict=True)],
+        }
+        for name, ch in log.channels.items()
+    }
+    return {
+        "log_id": row["log_id"],
+        "name": row["name"],
+        "source_kind": row["source_kind"],
+        "source_path": row["source_path"],
+        "sample_count": log.sample_count,
+        "rate_hz": log.rate_hz,
+        "clock_start_ns": log.clock_start_ns,
+        "meta": dict(row.get("meta") or []),
+        "channels": channels,
+        "warnings": list(row["warnings"] or []),
+    }

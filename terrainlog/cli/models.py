@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import argparse
 import json
+from typing import Any
 
 from terrainlog.cli.common import (
     Subcommands,
@@ -11,6 +12,7 @@ from terrainlog.cli.common import (
     add_group,
     author_name,
     open_store,
+    print_json,
     print_rows,
 )
 
@@ -29,11 +31,14 @@ def register(commands: Subcommands) -> None:
     add_command(actions, _list, store=True, json="one JSON object per model")
     show = add_command(actions, _show, store=True, json="print the events and records as JSON")
     show.add_argument("name", metavar="NAME")
-    promote = add_command(actions, _promote, store=True)
+    promote = add_command(actions, _promote, store=True, json="print the event as JSON")
     promote.add_argument("name", metavar="NAME")
     promote.add_argument("run", metavar="RUN")
+    promote.add_argument(
+        "--create", action="store_true", help="start model NAME if no model has that name yet"
+    )
     _change_options(promote)
-    rollback = add_command(actions, _rollback, store=True)
+    rollback = add_command(actions, _rollback, store=True, json="print the event as JSON")
     rollback.add_argument("name", metavar="NAME")
     rollback.add_argument("--to", metavar="RUN", help="this run (default: the one before)")
     _change_options(rollback)
@@ -81,15 +86,24 @@ def _list(args: argparse.Namespace) -> int:
 
 
 def _show(args: argparse.Namespace) -> int:
-    """show a model's history: its events and its retrains"""
+    """show a model's history: its events and its retrains
+
+    The model's events (promotions, refreshes, rollbacks), its retrain records, and the
+    versions of its datasets that no record names: made by a retrain that failed (or was cut
+    off before its record), or by hand.
+    """
     from terrainlog.retrain.models import model_history
 
-    events, records = model_history(open_store(args), args.name)
+    store = open_store(args)
+    events, records = model_history(store, args.name)
+    unrecorded = _unrecorded_versions(store, records)
     if args.json:
         for e in events:
             print(json.dumps({"type": "event", **e.__dict__}, default=str))
         for r in records:
             print(json.dumps({"type": "retrain", **r}, default=str))
+        for ref in unrecorded:
+            print(json.dumps({"type": "unrecorded_dataset", "dataset": ref}))
         return 0
     print(f"model {args.name}: {len(events)} events, {len(records)} retrains")
     rows = [("seq", "time", "action", "run", "previous", "by", "reason")]
@@ -121,7 +135,27 @@ def _show(args: argparse.Namespace) -> int:
             )
         )
     print_rows(rows)
+    if unrecorded:
+        print(
+            f"\ndataset versions no retrain record names (a retrain that failed or was cut "
+            f"off made them, or a `dataset create`): {', '.join(unrecorded)}"
+        )
     return 0
+
+
+def _unrecorded_versions(store: Any, records: list[dict[str, Any]]) -> list[str]:
+    """The versions of the datasets the model's retrains used that none of its records
+    names, oldest first."""
+    from terrainlog.datasets.catalog import Catalog
+
+    named = {r["dataset"] for r in records}
+    catalog = Catalog(store)
+    return [
+        v.ref
+        for name in sorted({ref.partition("@")[0] for ref in named})
+        for v in catalog.versions_of(name)
+        if v.ref not in named
+    ]
 
 
 def _scored(run: str | None, score: float | None) -> str:
@@ -143,7 +177,11 @@ def _promote(args: argparse.Namespace) -> int:
         reason=args.reason,
         author=author_name(args.author),
         wait=args.wait,
+        create=args.create,
     )
+    if args.json:
+        print_json(event.__dict__)
+        return 0
     print(f"model {event.name}: run {event.run_id} is current (was {event.previous_run or 'none'})")
     return 0
 
@@ -160,6 +198,9 @@ def _rollback(args: argparse.Namespace) -> int:
         author=author_name(args.author),
         wait=args.wait,
     )
+    if args.json:
+        print_json(event.__dict__)
+        return 0
     print(
         f"model {event.name}: rolled back to run {event.run_id} "
         f"(was {event.previous_run or 'none'})"

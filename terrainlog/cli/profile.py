@@ -1,10 +1,16 @@
-"""`terrainlog profile list|check|reference`: the robot profiles."""
+"""`terrainlog profile list|show|check|reference`: the robot profiles."""
 
 from __future__ import annotations
 
 import argparse
 
-from terrainlog.cli.common import Subcommands, add_command, add_group
+from terrainlog.cli.common import (
+    Subcommands,
+    add_command,
+    add_group,
+    print_json,
+    print_json_lines,
+)
 
 __all__ = ["register"]
 
@@ -15,12 +21,14 @@ def register(commands: Subcommands) -> None:
         "profile",
         """robot profiles
 
-        List the builtin robot profiles or check a profile file. The format is described in
-        docs/profiles.md.""",
+        List the builtin robot profiles, print one, or check a profile file. The format is
+        described in docs/profiles.md.""",
     )
-    check = add_command(actions, _check)
+    check = add_command(actions, _check, json="print the result as JSON")
     check.add_argument("file", help="profile YAML file or builtin name")
-    add_command(actions, _list)
+    add_command(actions, _list, json="one JSON object per profile")
+    show = add_command(actions, _show, json="print the profile's keys as one JSON document")
+    show.add_argument("name", metavar="NAME", help="builtin profile name or YAML file")
     add_command(actions, _reference)
 
 
@@ -31,9 +39,37 @@ def _list(args: argparse.Namespace) -> int:
     """
     from terrainlog.profiles import builtin_profiles, load_profile
 
-    for name in builtin_profiles():
-        p = load_profile(name)
+    profiles = [(name, load_profile(name)) for name in builtin_profiles()]
+    if args.json:
+        print_json_lines(
+            {"name": name, "format": p.format, "robot": p.robot, "description": p.description}
+            for name, p in profiles
+        )
+        return 0
+    for name, p in profiles:
         print(f"{name}  ({p.format}, robot {p.robot}): {p.description}")
+    return 0
+
+
+def _show(args: argparse.Namespace) -> int:
+    """print a profile
+
+    Print a builtin profile's YAML, comments and all (each is a full example to copy from),
+    or a profile file's, once it validates; with --json its keys as one JSON document.
+    """
+    from pathlib import Path
+
+    import yaml
+
+    from terrainlog.profiles import builtin_profiles, load_profile
+
+    load_profile(args.name)  # refuses a profile that does not validate, naming every problem
+    path = builtin_profiles().get(args.name, Path(args.name))
+    text = path.read_text(encoding="utf-8")
+    if args.json:
+        print_json(yaml.safe_load(text))
+    else:
+        print(text, end="" if text.endswith("\n") else "\n")
     return 0
 
 
@@ -57,6 +93,18 @@ def _check(args: argparse.Namespace) -> int:
     from terrainlog.profiles import load_profile
 
     p = load_profile(args.file)
+    if args.json:
+        print_json(
+            {
+                "file": args.file,
+                "valid": True,
+                "name": p.name,
+                "format": p.format,
+                "robot": p.robot,
+                "channels": list(p.channels),
+            }
+        )
+        return 0
     print(
         f"{args.file}: valid profile {p.name} ({p.format}, robot {p.robot}); "
         f"channels: {', '.join(p.channels)}"

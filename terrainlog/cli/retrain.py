@@ -11,6 +11,7 @@ from pathlib import Path
 from typing import Any
 
 from terrainlog.cli.common import Subcommands, add_command, open_store
+from terrainlog.cli.progress import Progress, add_progress_arg
 
 __all__ = ["register"]
 
@@ -41,11 +42,15 @@ def register(commands: Subcommands) -> None:
         help="wait this long for a running retrain of the store (default 0: exit at once)",
     )
     parser.add_argument("--cycles", type=int, help=argparse.SUPPRESS)  # tests: stop after N
+    add_progress_arg(parser)  # a bar for one retrain; --every logs its cycles instead
 
 
-def _log(text: str) -> None:
+def _log(text: str, bar: Progress | None = None) -> None:
     stamp = datetime.now(UTC).strftime("%Y-%m-%dT%H:%M:%SZ")
-    print(f"{stamp} retrain: {text}", file=sys.stderr, flush=True)
+    if bar is not None:
+        bar.say(f"{stamp} retrain: {text}")
+    else:
+        print(f"{stamp} retrain: {text}", file=sys.stderr, flush=True)
 
 
 def _print(outcome: Any, as_json: bool) -> None:
@@ -78,7 +83,15 @@ def _retrain(args: argparse.Namespace) -> int:
 
     if args.every is None:
         config = load_config(args.config)
-        outcome = retrain(open_store(args), config, wait=args.wait, progress=_log)
+        store = open_store(args)
+        with Progress(args, "step") as bar:
+            outcome = retrain(
+                store,
+                config,
+                wait=args.wait,
+                progress=lambda text: _log(text, bar),
+                on_step=bar.step,
+            )
         _print(outcome, args.json)
         return 0
     interval = parse_interval(args.every)

@@ -13,11 +13,13 @@ from terrainlog.cli.common import (
     add_command,
     find_log,
     key_values,
+    log_ids_arg,
     open_store,
     param_arg,
     print_json_lines,
     segment_text,
 )
+from terrainlog.cli.progress import Progress, add_progress_arg
 from terrainlog.segment.spec import KINDS
 
 __all__ = ["kinds_help", "register"]
@@ -54,9 +56,10 @@ def register(commands: Subcommands) -> None:
         "--log",
         action="append",
         default=[],
-        metavar="LOG_ID",
-        help="only these logs (an id prefix is enough; repeatable)",
+        metavar="LOG",
+        help="only these logs (a name or an id prefix; repeatable)",
     )
+    add_progress_arg(seg)
     segs = add_command(commands, _segments, store=True, json="one JSON object per segment")
     segs.add_argument("--kind", choices=list(KINDS))
     segs.add_argument("--log", help="only this log (id prefix or name)")
@@ -76,7 +79,9 @@ def _segment(args: argparse.Namespace) -> int:
     raw: dict[str, Any] = {"kind": args.kind}
     raw.update(parse_params(key_values(args.param)))
     spec = parse_spec(raw, "--param")
-    outcomes = segment_stored(open_store(args), spec, args.log or None)
+    store = open_store(args)
+    with Progress(args, "log") as bar:
+        outcomes = segment_stored(store, spec, log_ids_arg(store, args.log) or None, bar.step)
     if args.json:
         print(json.dumps([{k: v for k, v in vars(o).items() if k != "rows"} for o in outcomes]))
     for o in outcomes:

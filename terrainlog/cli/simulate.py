@@ -5,7 +5,7 @@ from __future__ import annotations
 import argparse
 from pathlib import Path
 
-from terrainlog.cli.common import Subcommands, add_command
+from terrainlog.cli.common import Subcommands, add_command, print_json
 from terrainlog.simulate.gait import ROBOTS
 
 __all__ = ["register"]
@@ -14,7 +14,7 @@ STORAGES = ("mcap", "sqlite3")
 
 
 def register(commands: Subcommands) -> None:
-    sim = add_command(commands, _simulate)
+    sim = add_command(commands, _simulate, json="print the files written as JSON")
     sim.add_argument("out", type=Path, help="output folder")
     sim.add_argument("--robot", choices=list(ROBOTS), default="hexapod")
     sim.add_argument("--duration", type=float, default=60.0, help="simulated seconds")
@@ -51,6 +51,17 @@ def _simulate(args: argparse.Namespace) -> int:
         storage=args.storage,
         terrains=args.terrains.split(",") if args.terrains else None,
     )
+    if args.json:
+        print_json(
+            {
+                "robot": args.robot,
+                "bag": str(log.bag),
+                "truth": str(log.truth),
+                "stances": str(log.stances),
+                "profile": log.profile,
+            }
+        )
+        return 0
     print(f"SYNTHETIC {args.robot} log: {log.bag}")
     print(f"truth: {', '.join(str(p) for p in (log.truth, log.stances))}")
     print(f"ingest with: terrainlog ingest {log.bag} --profile {log.profile}")

@@ -7,7 +7,8 @@ import json
 import sys
 from typing import Any
 
-from terrainlog.cli.common import Subcommands, add_command, add_group, open_store
+from terrainlog.cli.common import Subcommands, add_command, add_group, open_store, print_json
+from terrainlog.cli.progress import Progress, add_progress_arg
 
 __all__ = ["register"]
 
@@ -21,8 +22,13 @@ def register(commands: Subcommands) -> None:
         Verify the store or show how its tables grew.""",
     )
     verify = add_command(
-        actions, _verify, store=True, json="one JSON object per fault (code, path, message)"
+        actions,
+        _verify,
+        store=True,
+        json="print the result as one JSON document: the faults (code, path, message) and "
+        "the row counts",
     )
+    add_progress_arg(verify)
     verify.add_argument(
         "--quick",
         action="store_true",
@@ -39,37 +45,52 @@ def _verify(args: argparse.Namespace) -> int:
     that every object a table names is present with the right bytes and is the log its row
     names, every normalised file reads with its CRCs, no object is orphaned, every segment
     lies inside its log and every label event points at a segment; check the store's marker
-    and journal. Each fault is printed as `FAULT <code>: <file>: <message>`; exits 1 if
-    there is any.
+    and journal. Each fault is printed as `FAULT <code>: <file>: <message>`, then one line
+    `STORE: N faults (row counts)`; exits 1 if there is any fault.
     """
     from terrainlog.store import Store
     from terrainlog.store.verify import verify_root
 
     if not Store.exists(args.store):
         open_store(args)  # raises: not a store
-    store, faults = verify_root(args.store, deep=not args.quick)
-    for fault in faults:
-        if args.json:
-            print(json.dumps({"code": fault.code, "path": fault.path, "message": fault.message}))
-        else:
-            print(f"FAULT {fault.line(args.store)}", file=sys.stderr)
+    with Progress(args, "check") as bar:
+        store, faults = verify_root(args.store, deep=not args.quick, on_step=bar.step)
+    rows = _row_counts(store) if store is not None else None
     if args.json:
+        print_json(
+            {
+                "store": str(args.store),
+                "faults": [
+                    {"code": f.code, "path": str(f.path), "message": f.message} for f in faults
+                ],
+                "rows": rows,
+            }
+        )
         return 1 if faults else 0
-    counts = _row_counts(store) if store is not None else "the store's marker does not read"
+    for fault in faults:
+        print(f"FAULT {fault.line(args.store)}", file=sys.stderr)
+    counts = (
+        ", ".join(
+            f"{n} {name}" if n is not None else f"{name} unreadable" for name, n in rows.items()
+        )
+        if rows is not None
+        else "the store's marker does not read"
+    )
     print(f"{args.store}: {len(faults)} faults ({counts})")
     return 1 if faults else 0
 
 
-def _row_counts(store: Any) -> str:
+def _row_counts(store: Any) -> dict[str, int | None]:
+    """Rows of the logs, segments and labels tables (None: the table does not read)."""
     from terrainlog.store import StoreDamageError
 
-    parts = []
+    counts: dict[str, int | None] = {}
     for name in ("logs", "segments", "labels"):
         try:
-            parts.append(f"{getattr(store, name).read(columns=None).num_rows} {name}")
+            counts[name] = getattr(store, name).read(columns=None).num_rows
         except StoreDamageError:
-            parts.append(f"{name} unreadable")
-    return ", ".join(parts)
+            counts[name] = None
+    return counts
 
 
 def _history(args: argparse.Namespace) -> int:

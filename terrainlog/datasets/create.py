@@ -7,6 +7,7 @@ returns that version.
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from dataclasses import dataclass, replace
 from datetime import UTC, datetime
 from typing import Any
@@ -73,6 +74,7 @@ def create_dataset(
     *,
     resample: str = LINEAR,
     fit_folds: bool = False,
+    on_step: Callable[[int, int], None] | None = None,
 ) -> Created:
     """Record a new version of dataset `name` as `spec` selects it from the store now.
 
@@ -81,11 +83,14 @@ def create_dataset(
     and pads the shorter ones with a NaN tail to the longest (or to `spec.length`, which no
     segment may exceed), recorded as the version's resample mode `pad`. With `fit_folds`
     (no --folds given), fewer groups than `spec.folds` give one fold per group, and the
-    result's `notes` say so."""
+    result's `notes` say so. `on_step` is told (phases done, 3) as the index is built, its
+    channels resolved and the version recorded."""
+    step = on_step or (lambda _done, _total: None)
     check_name(name)
     _check_spec_values(spec, resample)
     versions = current_versions(store)
     index = build_index(read_tables(store, versions), spec, fit_folds=fit_folds)
+    step(1, 3)
     if index.frame.empty:
         raise DatasetError(
             f"dataset {name}: no segments left of {index.candidates} {spec.kind} segments "
@@ -93,6 +98,7 @@ def create_dataset(
         )
     channels, channel_names = resolve_channels(store, index.frame, spec.channels)
     length, resample = resolve_length(index.frame, spec.kind, spec.length, resample)
+    step(2, 3)
     if spec.targets == "step" and resample == LINEAR:
         raise DatasetError(
             f"dataset {name}: step targets need segments of one length (each step keeps its "
@@ -133,7 +139,9 @@ def create_dataset(
             class_groups=class_groups(index.frame, spec.split_by),
         )
 
-    return Created(catalog.add(name, make), created=True, notes=notes)
+    added = catalog.add(name, make)
+    step(3, 3)
+    return Created(added, created=True, notes=notes)
 
 
 def _folds_notes(index: DatasetIndex, spec: DatasetSpec) -> tuple[str, ...]:

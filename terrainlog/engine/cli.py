@@ -22,8 +22,22 @@ def make_engine(name: str, address: str | None = None, *, jobs: int = 1) -> Engi
     if name == "ray":
         from terrainlog.engine.ray_engine import RayEngine
 
-        return RayEngine(address)
+        try:
+            return RayEngine(address)
+        except EngineError:
+            raise
+        except (Exception, SystemExit) as exc:  # Ray's own start-up failures, of any type
+            where = f"the Ray cluster at {address}" if address else "a local Ray instance"
+            raise EngineError(
+                f"--engine ray: could not start or join {where}: {_one_line(exc)}"
+            ) from exc
     raise EngineError(f"unknown engine {name!r}; expected one of: {', '.join(ENGINES)}")
+
+
+def _one_line(exc: BaseException) -> str:
+    """An exception as one line: its type and the first line of its message."""
+    text = str(exc).strip().splitlines()
+    return f"{type(exc).__name__}: {text[0]}" if text else type(exc).__name__
 
 
 def add_engine_args(parser: argparse.ArgumentParser, what: str) -> None:

@@ -116,11 +116,12 @@ def predict(
     author: str = "terrainlog predict",
     *,
     progress: Callable[[str], None] | None = None,
+    on_step: Callable[[int, int], None] | None = None,
 ) -> int:
     """`predict_segments`, returning the number of segments labelled; the segments left out
     for invalid samples or their length and the logs left out for lacking channels are told
     to `progress`."""
-    done = predict_segments(store, run_id, log_ids, author)
+    done = predict_segments(store, run_id, log_ids, author, on_step=on_step)
     if done.left_out_invalid and progress:
         progress(f"{done.left_out_invalid} segments with invalid samples left out")
     if done.left_out_logs and progress:
@@ -137,6 +138,7 @@ def predict_segments(
     author: str = "terrainlog predict",
     *,
     segment_ids: set[str] | None = None,
+    on_step: Callable[[int, int], None] | None = None,
 ) -> Predicted:
     """Label every segment of the run's kind in `log_ids` (default: every log with the
     model's channels), or only those of `segment_ids`.
@@ -145,8 +147,10 @@ def predict_segments(
     labels table as events of origin `model:<run id>` with the model's confidence in [0, 1]
     (see `SegmentClassifier.predict_confidence`), which the labelling UI can show as
     suggestions and sort by. Segments with invalid samples are left out, as train leaves them
-    out, and counted.
+    out, and counted. `on_step` is told (phases done, 4) as the segments are chosen, read,
+    predicted and appended.
     """
+    step = on_step or (lambda _done, _total: None)
     from terrainlog.datasets import load_index
     from terrainlog.datasets.arrays import Layout
     from terrainlog.labels.events import LabelEvent, append_events
@@ -158,6 +162,7 @@ def predict_segments(
     channels = {name.split("/", 1)[0] for name in info.channel_names}
     logs, skipped = _logs_of(store, log_ids, channels)
     frame = _segments_of(store, info.spec.kind, params, logs, segment_ids)
+    step(1, 4)
     if frame.empty:
         return Predicted(0, 0, skipped)
     model = _model_of(store, run)
@@ -165,9 +170,11 @@ def predict_segments(
     frame, too_long = _fitting(frame, info)
     X, valid = _arrays(store, frame, layout, info.resample)
     whole = np.flatnonzero(valid.all(axis=1))
+    step(2, 4)
     if len(whole) == 0:
         return Predicted(0, len(frame), skipped, too_long)
     predicted, confidence = model.predict_confidence(X[whole])
+    step(3, 4)
     classes = run["classes"]
     taxonomy = ensure_taxonomy(store)
     attributes, taxonomy = estimated_attributes(model, X[whole], taxonomy)
@@ -190,6 +197,7 @@ def predict_segments(
         )
     ]
     append_events(store, events, taxonomy=taxonomy, description=f"predict with run {run['run_id']}")
+    step(4, 4)
     return Predicted(len(events), len(frame) - len(whole), skipped, too_long)
 
 

@@ -416,6 +416,8 @@ def _cross_validate(
     untestable: list[Untestable],
     engine: Engine,
     say: Callable[[str], None],
+    *,
+    on_step: Callable[[int, int], None] | None = None,
 ) -> tuple[_OutOfFold, Any]:
     """The outer folds and the final fit as tasks of `engine`; the out-of-fold predictions
     put together in fold order, and the final model."""
@@ -434,6 +436,8 @@ def _cross_validate(
     for _, result in engine.map(fit_fold, tasks, (job,)):
         say("final model on every fold" if result.fold is None else f"fold {result.fold}")
         results[result.fold] = result
+        if on_step:
+            on_step(len(results), len(tasks))
     for fold in tasks[:-1]:
         _score_fold(out, results[fold], job, classes, untestable)
     return out, results[None].model
@@ -478,6 +482,7 @@ def train(
     allow_untestable: bool = False,
     progress: Callable[[str], None] | None = None,
     engine: Engine | None = None,
+    on_step: Callable[[int, int], None] | None = None,
 ) -> RunResult:
     """Cross-validate on the dataset's folds, then fit on everything and record the run.
 
@@ -486,7 +491,8 @@ def train(
     predicted but not scored, and the run records them as untestable. The folds and the
     final fit are tasks of `engine` (default: one after the other in this process); an
     engine given is also the one searches inside a fit use (CMA-ES candidates). Each fold is
-    seeded from `seed` and its number, so every engine gives the same metrics.
+    seeded from `seed` and its number, so every engine gives the same metrics. `on_step`
+    is told (fits done, fits in all) as each fold's fit and the final one finish.
     """
     from terrainlog.datasets import load_dataset
     from terrainlog.models.registry import make_pipeline
@@ -521,7 +527,7 @@ def train(
     )
     runner = engine or LocalEngine(1)
     with using(engine) if engine is not None else contextlib.nullcontext():
-        oof, final = _cross_validate(job, dataset.classes, untestable, runner, say)
+        oof, final = _cross_validate(job, dataset.classes, untestable, runner, say, on_step=on_step)
         described = runner.describe()
     y, steps = job.y, job.steps
     pooled = score(y[oof.scored], oof.predicted[oof.scored], dataset.classes)

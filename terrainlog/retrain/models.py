@@ -47,10 +47,10 @@ def models_summary(store: Store) -> list[ModelSummary]:
     return out
 
 
-def _known(tables: RetrainTables, name: str) -> None:
+def _known(tables: RetrainTables, name: str, hint: str = "") -> None:
     if name not in tables.names():
         known = ", ".join(tables.names()) or "none yet (run `terrainlog retrain`)"
-        raise ModelError(f"{tables.store.root}: no model named {name!r}; models: {known}")
+        raise ModelError(f"{tables.store.root}: no model named {name!r}; models: {known}{hint}")
 
 
 def model_history(store: Store, name: str) -> tuple[list[ModelEvent], list[dict[str, Any]]]:
@@ -61,11 +61,21 @@ def model_history(store: Store, name: str) -> tuple[list[ModelEvent], list[dict[
 
 
 def promote_run(
-    store: Store, name: str, run_id: str, *, reason: str, author: str, wait: float = 0.0
+    store: Store,
+    name: str,
+    run_id: str,
+    *,
+    reason: str,
+    author: str,
+    wait: float = 0.0,
+    create: bool = False,
 ) -> ModelEvent:
-    """Make run `run_id` the current model `name` by hand (a new name is allowed)."""
+    """Make run `run_id` the current model `name` by hand; a name no model has yet is
+    refused unless `create` (a mistyped name would start a model of its own)."""
     tables = RetrainTables(store)
     with retrain_lock(store.root, f"models promote {name}", wait=wait):
+        if not create:
+            _known(tables, name, f" (give --create to start a model named {name!r})")
         run = tables.run_row(run_id)
         return _append(
             tables,

@@ -95,18 +95,24 @@ class Outcome:
 
 
 def retrain(
-    store: Store, config: RetrainConfig, *, wait: float = 0.0, progress: Say | None = None
+    store: Store,
+    config: RetrainConfig,
+    *,
+    wait: float = 0.0,
+    progress: Say | None = None,
+    on_step: Callable[[int, int], None] | None = None,
 ) -> Outcome:
     """Retrain model `config.name` if its inputs moved (see the module's docstring).
 
     One retrain at a time per store (`retrain.lock`; `wait` seconds for a running one, then
     `RetrainBusyError`). A failure runs the config's on_failure hook and raises `RetrainError`
-    (the current model stays); a promotion runs on_promotion.
+    (the current model stays); a promotion runs on_promotion. `on_step` is told (steps
+    done, steps in all): the dataset version, each candidate trained, the commit, the rest.
     """
     say = progress or (lambda _text: None)
     started = time.perf_counter()
     with retrain_lock(store.root, f"retrain {config.name}", wait=wait):
-        job = _Retrain(store, config, say)
+        job = _Retrain(store, config, say, on_step)
         try:
             outcome = job.run()
         except Exception as exc:
@@ -115,6 +121,11 @@ def retrain(
                 f"its record {job.committed} landed and the next retrain finishes it"
                 if job.committed
                 else "the current model is unchanged"
+                + (
+                    f" (dataset {job.version_ref} was recorded; no retrain record names it)"
+                    if job.version_ref
+                    else ""
+                )
             )
             run_hook(config.hooks.on_failure, {"event": "failure", "error": why}, config, say)
             raise RetrainError(message) from exc
@@ -186,7 +197,16 @@ class _Decision:
 
 
 class _Retrain:
-    def __init__(self, store: Store, config: RetrainConfig, say: Say) -> None:
+    def __init__(
+        self,
+        store: Store,
+        config: RetrainConfig,
+        say: Say,
+        on_step: Callable[[int, int], None] | None = None,
+    ) -> None:
+        self.on_step = on_step
+        self.steps = (0, 0)  # done, in all
+        self.version_ref: str | None = None  # the dataset version this retrain recorded
         self.store = store
         self.config = config
         self.say = say
@@ -247,15 +267,18 @@ class _Retrain:
         from terrainlog.datasets.create import create_dataset
 
         retrain_id = new_id()
+        self.steps = (0, len(self.config.candidates) + 3)
         made = create_dataset(self.store, self.config.dataset_name, self.config.spec)
         version = made.version
+        self.version_ref = version.ref if made.created else None
+        self._step()
         state = "new version" if made.created else "unchanged version"
         self.say(f"dataset {version.ref}: {state}, {version.counts['segments']} segments")
         champion_event = self.tables.current(self.config.name)
         champion_run = (
             self.tables.run_row(champion_event.run_id) if champion_event is not None else None
         )
-        scored = [self._train(version, c) for c in self.config.candidates]
+        scored = [self._step(self._train(version, c)) for c in self.config.candidates]
         champion = self._champion_on(version, champion_run, scored)
         decision = self._decide(version.ref, champion_run, champion, scored)
         self.say(f"decision: {decision.decision}: {decision.reason}")
@@ -263,7 +286,18 @@ class _Retrain:
             retrain_id, version=version, champion_run=champion_run, decision=decision, scored=scored
         )
         self._commit(record, champion_run, decision)
-        return self._finish(record, resumed=False)
+        self._step()
+        outcome = self._finish(record, resumed=False)
+        self._step()
+        return outcome
+
+    def _step(self, passed: Any = None) -> Any:
+        """One step of the work done (told to `on_step`); returns `passed`."""
+        done, total = self.steps[0] + 1, self.steps[1]
+        self.steps = (done, max(done, total))
+        if self.on_step:
+            self.on_step(*self.steps)
+        return passed
 
     def _train(self, version: Any, candidate: Candidate) -> _Scored:
         from terrainlog.jobs.train import train
@@ -575,5 +609,10 @@ def _run_id(item: _Scored | None) -> str | None:
 
 
 def _all_failed(scored: list[_Scored]) -> str:
-    errors = "; ".join(f"{s.candidate.describe()}: {s.error}" for s in scored if s.error)
+    """Why no candidate trained: each distinct cause once, after the candidates it failed."""
+    causes: dict[str, list[str]] = {}
+    for s in scored:
+        if s.error:
+            causes.setdefault(s.error, []).append(s.candidate.describe())
+    errors = "; ".join(f"{', '.join(names)}: {error}" for error, names in causes.items())
     return f"no candidate trained ({errors or 'no candidates'})"

@@ -7,6 +7,7 @@ never rewritten, so their hashes (and everything that points at them) stay valid
 from __future__ import annotations
 
 import json
+from collections.abc import Callable
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -43,9 +44,13 @@ def _signals(log: NormalizedLog, spec: SegmentSpec) -> ArraySignals:
 
 
 def segment_stored(
-    store: Store, spec: SegmentSpec, log_ids: list[str] | None = None
+    store: Store,
+    spec: SegmentSpec,
+    log_ids: list[str] | None = None,
+    on_step: Callable[[int, int], None] | None = None,
 ) -> list[SegmentOutcome]:
-    """Segment every log (or those named) with `spec` and append the new segments."""
+    """Segment every log (or those named) with `spec` and append the new segments;
+    `on_step` is told (logs done, logs in all) as each log is cut."""
     rows = store.logs_table().to_pylist()
     if log_ids:
         unknown = [i for i in log_ids if not any(r["log_id"].startswith(i) for r in rows)]
@@ -77,6 +82,8 @@ def segment_stored(
         except (SegmentationError, TerrainlogError) as exc:
             outcome.error = f"{row['name']} ({row['log_id']}): {exc}"
         outcomes.append(outcome)
+        if on_step:
+            on_step(len(outcomes), len(rows))
     before = store.segment_ids()
     fresh = [r.as_row() for o in outcomes for r in o.rows]
     store.add_segments(fresh, f"segment {spec.kind} on {len(outcomes)} logs")

@@ -76,7 +76,7 @@ def test_evaluate_compares_versions_of_the_same_windows(
 
 def test_pipelines_json_lists_every_pipeline(capsys: pytest.CaptureFixture[str]) -> None:
     assert main(["pipelines", "--json"]) == 0
-    raw = json.loads(capsys.readouterr().out)
+    raw = [json.loads(line) for line in capsys.readouterr().out.splitlines()]
     assert [p["name"] for p in raw] == pipeline_names()
     assert all(p["confidence"] and all(q["doc"] for q in p["params"]) for p in raw)
 

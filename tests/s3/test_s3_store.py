@@ -211,7 +211,7 @@ def test_store_verify_on_an_s3_store(s3_store: str, capsys: pytest.CaptureFixtur
     assert isinstance(root, BucketPath)
     _damage(root, "object-missing")
     assert main(["store", "verify", "--store", s3_store, "--json"]) == 1
-    faults = [json.loads(line) for line in capsys.readouterr().out.splitlines()]
+    faults = json.loads(capsys.readouterr().out)["faults"]
     assert [f["code"] for f in faults] == ["object-missing"]
     assert main(["store", "verify", "--store", s3_store]) == 1
     err = capsys.readouterr().err
