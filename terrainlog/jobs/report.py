@@ -24,7 +24,16 @@ from terrainlog.errors import TerrainlogError
 from terrainlog.evaluation import Metrics, score
 from terrainlog.store import Store, hash_file
 
-__all__ = ["SPLIT_COLUMNS", "StoredRun", "check_comparable", "compare", "load_runs", "write_report"]
+__all__ = [
+    "SPLIT_COLUMNS",
+    "StoredRun",
+    "check_comparable",
+    "compare",
+    "confusion_svg",
+    "load_runs",
+    "text_width",
+    "write_report",
+]
 
 SPLIT_COLUMNS = ("segment_id", "label", "fold")  # what must agree for runs to compare
 
@@ -270,20 +279,42 @@ def _notes(runs: list[StoredRun]) -> list[str]:
     return notes
 
 
-def _confusion_svg(m: Metrics, cell: int = 44) -> str:
-    """The confusion matrix as an SVG heat map (rows: true class, columns: predicted)."""
+FONT_PX = 11  # the confusion matrix's text size
+CAPTION = "true ↓ / predicted →"
+# Advance widths of sans-serif glyphs in em, generous (DejaVu Sans, the widest common
+# sans-serif, and Liberation/Arial fit inside them): a label's estimated width is never less
+# than the browser draws, so the margins made from it always hold it.
+_NARROW, _WIDE = set("fijlrtI.,:;!|'()[] "), set("mwMW@%")
+
+
+def text_width(text: str, size: float = FONT_PX) -> float:
+    """A generous estimate of `text`'s width in pixels at font size `size`."""
+    em = sum(
+        0.42 if c in _NARROW else 1.0 if c in _WIDE else 0.8 if c.isupper() else 0.66 for c in text
+    )
+    return em * size
+
+
+def confusion_svg(m: Metrics, cell: int = 44) -> str:
+    """The confusion matrix as an SVG heat map (rows: true class, columns: predicted). The
+    margins are sized from the longest class name: row names right-aligned on the left,
+    column names rotated 45 degrees above, the last one's tail inside the right edge."""
     k = len(m.classes)
-    pad = 110
-    size = pad + cell * k + 10
+    longest = max((text_width(label) for label in m.classes), default=0.0)
+    slant = longest * 0.7072 + FONT_PX  # a 45-degree name's height and width, and its glyphs
+    left = int(max(longest, text_width(CAPTION)) + 12)
+    top = int(max(slant, 2 * FONT_PX) + 24)  # the caption's line above the names
+    width = int(max(left + cell * k + 10, left + cell * (k - 0.5) + slant + 6))
+    height = top + cell * k + 10
     peak = max(max(row) for row in m.confusion) or 1
     parts = [
-        f'<svg xmlns="http://www.w3.org/2000/svg" width="{size}" height="{size}" '
-        'font-family="sans-serif" font-size="11">'
+        f'<svg xmlns="http://www.w3.org/2000/svg" width="{width}" height="{height}" '
+        f'font-family="sans-serif" font-size="{FONT_PX}" class="confusion">'
     ]
     for i, row in enumerate(m.confusion):
         for j, value in enumerate(row):
             shade = int(255 - 200 * value / peak)
-            x, y = pad + j * cell, pad + i * cell
+            x, y = left + j * cell, top + i * cell
             ink = "#fff" if value > peak / 2 else "#000"
             parts.append(
                 f'<rect x="{x}" y="{y}" width="{cell}" height="{cell}" '
@@ -294,14 +325,14 @@ def _confusion_svg(m: Metrics, cell: int = 44) -> str:
     for i, label in enumerate(m.classes):
         name = html.escape(label)
         parts.append(
-            f'<text x="{pad - 4}" y="{pad + i * cell + cell / 2 + 4}" '
+            f'<text x="{left - 4}" y="{top + i * cell + cell / 2 + 4}" '
             f'text-anchor="end">{name}</text>'
         )
         parts.append(
-            f'<text transform="translate({pad + i * cell + cell / 2},{pad - 4}) '
+            f'<text transform="translate({left + i * cell + cell / 2},{top - 4}) '
             f'rotate(-45)">{name}</text>'
         )
-    parts.append('<text x="4" y="14">true ↓ / predicted →</text></svg>')
+    parts.append(f'<text x="4" y="{FONT_PX + 3}">{CAPTION}</text></svg>')
     return "".join(parts)
 
 
@@ -448,7 +479,7 @@ def write_report(store: Store, runs: list[StoredRun], out: Path) -> tuple[Path, 
             f"{html.escape(r.fit_text)}; accuracy {r.metrics.accuracy:.3f}, macro-F1 "
             f"{r.metrics.macro_f1:.3f}{html.escape(r.metrics.macro_scope())} (pooled over "
             f"out-of-fold predictions of {r.scored} segments)</p>{left_out_html}"
-            f"<table border=1 cellpadding=3>{cells}</table>{_confusion_svg(r.metrics)}{plots}"
+            f"<table border=1 cellpadding=3>{cells}</table>{confusion_svg(r.metrics)}{plots}"
         )
         md += [
             "",
