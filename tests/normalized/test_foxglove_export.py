@@ -246,3 +246,32 @@ def test_foxglove_s_own_ros2_decoder_reads_every_message(
         reader = make_reader(f, decoder_factories=[decoder.DecoderFactory()])
         got = Counter(ch.topic for _s, ch, _m, _d in reader.iter_decoded_messages())
     assert got == Counter({t: len(v) for t, v in read_back(path).items()})
+
+
+def test_field_names_any_robot_uses_become_paths_that_decode() -> None:
+    """Joint names with capitals, dashes or a leading digit, a field that is also a prefix of
+    another, fields named like the header: unique lower-case paths, each value at its own."""
+    import re
+
+    from rosbags.typesys import Stores, get_types_from_msg, get_typestore
+
+    from terrainlog.export.foxglove import _ChannelType, ros2msg_text
+
+    names = ["FL_hip-Joint.position", "2nd.velocity", "a", "a.b", "header", "valid", "x__y."]
+    store = get_typestore(Stores.ROS2_HUMBLE)
+    typ = _ChannelType(store, "joints", names)
+    assert len(set(typ.paths)) == len(names)
+    for path in typ.paths:
+        assert all(re.fullmatch(r"[a-z][a-z0-9]*(_[a-z0-9]+)*", p) for p in path.split(".")), path
+    assert typ.paths[0] == "fl_hip_joint.position"
+    text = ros2msg_text(store, typ.msgtype)
+    fresh = get_typestore(Stores.EMPTY)
+    fresh.register(get_types_from_msg(text, typ.msgtype))  # the schema alone defines it
+    values = np.arange(2 * len(names), dtype=np.float64).reshape(len(names), 2)
+    stamps = np.array([5_000_000_001, 5_010_000_001], dtype=np.int64)
+    datas = typ.encode(stamps, values, np.array([1, 0], dtype=np.uint8))
+    for k, data in enumerate(datas):
+        msg = fresh.deserialize_cdr(data, typ.msgtype)
+        assert (msg.header.stamp.sec, msg.header.stamp.nanosec) == (5, 10_000_000 * k + 1)
+        assert msg.valid is (k == 0)
+        assert [get(msg, p) for p in typ.paths] == values[:, k].tolist()
