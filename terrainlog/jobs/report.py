@@ -252,8 +252,8 @@ def compare(runs: list[StoredRun]) -> str:
             "pipelines label every step; others give each step their segment's class)"
         )
     lines.append(
-        "fit s: wall seconds of the folds' fits, summed (they grow with the machine's load); "
-        "cpu s: their CPU seconds (- : not recorded)"
+        "fit s / cpu s: the folds' fits in wall / CPU seconds (wall grows with load; -: not "
+        "recorded)"
     )
     return "\n".join(lines + _notes(runs))
 

@@ -81,7 +81,7 @@ def test_one_run_of_a_class_from_create_to_report(
     values = shown[2].split()
     assert values[0] == run_id and values[-2:] == [found[3], found[4]]
     assert f"{run_id}: macro-F1 over 2 of 3 classes (snow not scored)" in shown
-    assert any(s.startswith("fit s: wall seconds") for s in shown)
+    assert "fit s / cpu s: the folds' fits in wall / CPU seconds" in shown[3]
 
     assert _cli("report", run_id, "--out", tmp_path / "r", "--store", root) == 0
     capsys.readouterr()
