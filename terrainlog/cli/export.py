@@ -3,12 +3,19 @@
 from __future__ import annotations
 
 import argparse
-import json
 import sys
 from datetime import UTC, datetime
 from pathlib import Path
 
-from terrainlog.cli.common import Subcommands, add_command, add_group, find_log, open_store
+from terrainlog.cli.common import (
+    Subcommands,
+    add_command,
+    add_group,
+    find_log,
+    open_store,
+    print_json,
+)
+from terrainlog.cli.progress import Progress, add_progress_arg
 from terrainlog.errors import TerrainlogError
 
 __all__ = ["register"]
@@ -37,6 +44,7 @@ def register(commands: Subcommands) -> None:
     )
     fox.add_argument("--channels", help="comma-separated channels (default: every channel)")
     fox.add_argument("--force", action="store_true", help="overwrite the output file")
+    add_progress_arg(fox)
 
 
 def _start_ns(text: str | None) -> int | None:
@@ -76,9 +84,16 @@ def _foxglove(args: argparse.Namespace) -> int:
     store = open_store(args)
     row = find_log(store, args.log)
     channels = [c for c in args.channels.split(",") if c] if args.channels else None
-    result = export_foxglove(
-        store, row, args.output, start_ns=start_ns, channels=channels, overwrite=args.force
-    )
+    with Progress(args, "samples", desc="export") as bar:
+        result = export_foxglove(
+            store,
+            row,
+            args.output,
+            start_ns=start_ns,
+            channels=channels,
+            overwrite=args.force,
+            progress=bar.step,
+        )
     if args.json:
         doc = {
             "path": str(result.path),
@@ -90,7 +105,7 @@ def _foxglove(args: argparse.Namespace) -> int:
             "messages": result.messages,
             "fields": result.fields,
         }
-        print(json.dumps(doc, sort_keys=True))
+        print_json(doc)
         return 0
     topics = len(result.messages)
     print(

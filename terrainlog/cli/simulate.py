@@ -26,13 +26,20 @@ def register(commands: Subcommands) -> None:
     sim.add_argument("--noise", type=float, default=1.0, help="noise scale; 0: exact signals")
     sim.add_argument("--seed", type=int, default=0)
     sim.add_argument("--storage", choices=STORAGES, default="mcap")
+    sim.add_argument(
+        "--no-source-labels",
+        action="store_true",
+        help="leave out the /terrain topic (segments then ingest unlabelled)",
+    )
 
 
 def _simulate(args: argparse.Namespace) -> int:
     """write a SYNTHETIC legged-robot log (a real ROS 2 bag) with its ground truth
 
     Write a synthetic hexapod or quadruped log as a ROS 2 bag, with the true stance phases
-    and terrain of every sample beside it (<name>.truth.parquet, <name>.stances.parquet). For
+    and terrain of every sample beside it (<name>.truth.parquet, <name>.stances.parquet). The
+    bag carries the terrain under the body too (/terrain, std_msgs/String per sample), which
+    the profiles ingest as source labels: every segment gets its terrain and purity. For
     tests and demos: no accuracy claim rests on it alone. Ingest it with --profile
     sim-hexapod or sim-quadruped.
     """
@@ -50,6 +57,7 @@ def _simulate(args: argparse.Namespace) -> int:
         seed=args.seed,
         storage=args.storage,
         terrains=args.terrains.split(",") if args.terrains else None,
+        source_labels=not args.no_source_labels,
     )
     if args.json:
         print_json(

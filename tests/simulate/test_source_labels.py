@@ -93,9 +93,13 @@ def test_source_labels_are_the_truth_at_every_sample(chain: tuple[Path, str]) ->
 
 def test_without_source_labels_the_bag_has_no_terrain_topic(tmp_path: Path) -> None:
     log = simulate(tmp_path, duration_s=3.0, seed=2, source_labels=False)
-    with AnyReader([log.bag]) as reader:
-        assert "/terrain" not in {c.topic for c in reader.connections}
     assert "/terrain" not in log.messages and not log.source_labels
+    argv = ["simulate", str(tmp_path), "--duration", "3", "--seed", "2", "--no-source-labels"]
+    assert main([*argv, "--robot", "quadruped"]) == 0
+    quadruped = tmp_path / "sim-quadruped-3s-seed2"
+    for bag in (log.bag, quadruped):
+        with AnyReader([bag]) as reader:
+            assert "/terrain" not in {c.topic for c in reader.connections}
     store = tmp_path / "store"
     argv = ["ingest", str(log.bag), "--profile", log.profile, "--store", str(store)]
     assert main([*argv, "--no-progress", "--jobs", "1"]) == 0
