@@ -226,15 +226,23 @@ def _load(path: StorePath, _inode: int | str, _mtime_ns: int, _size: int) -> Tax
 def store_taxonomy(store: Store) -> Taxonomy:
     """The store's taxonomy, or the builtin default where the store has none yet."""
     path = taxonomy_path(store)
-    return load_taxonomy(path) if path.is_file() else builtin_taxonomy()
+    return load_taxonomy(path) if _present(path) else builtin_taxonomy()
 
 
 def ensure_taxonomy(store: Store) -> Taxonomy:
     """The store's taxonomy, writing the builtin default into the store where it has none."""
     path = taxonomy_path(store)
-    if not path.is_file():
+    if not _present(path):
         _place(path, BUILTIN_TAXONOMY.read_text(), replace=False)
     return load_taxonomy(path)
+
+
+def _present(path: StorePath) -> bool:
+    """Whether the store has a taxonomy file: something there that is not one (a FIFO, a
+    link) is not taken for none, it is read and refused."""
+    if isinstance(path, Path):
+        return path.is_symlink() or path.exists()
+    return path.is_file()
 
 
 def install_taxonomy(store: Store, source: str | Path) -> Taxonomy:
