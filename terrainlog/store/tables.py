@@ -193,7 +193,7 @@ class Table:
                 ):
                     handle = self.delta()
                     self._handle_base = int(handle.version())
-                else:
+                elif handle.version() != newest:  # another writer committed since
                     handle.update_incremental()
             self._handle, self._handle_origin = handle, origin
             try:
