@@ -52,9 +52,7 @@ class Progress:
         if self.bar is None and self.enabled:
             from tqdm import tqdm
 
-            self.bar = tqdm(
-                total=total, unit=self.unit, desc=self.desc, file=sys.stderr, dynamic_ncols=True
-            )
+            self.bar = tqdm(total=total, unit=self.unit, desc=self.desc, file=sys.stderr)
         return self.bar
 
     def start(self, total: int | None = None) -> Progress:

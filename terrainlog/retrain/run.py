@@ -612,7 +612,8 @@ def _all_failed(scored: list[_Scored]) -> str:
     """Why no candidate trained: each distinct cause once, after the candidates it failed."""
     causes: dict[str, list[str]] = {}
     for s in scored:
-        if s.error:
-            causes.setdefault(s.error, []).append(s.candidate.describe())
+        names = causes.setdefault(s.error, []) if s.error else []
+        if s.error and s.candidate.describe() not in names:
+            names.append(s.candidate.describe())
     errors = "; ".join(f"{', '.join(names)}: {error}" for error, names in causes.items())
     return f"no candidate trained ({errors or 'no candidates'})"
