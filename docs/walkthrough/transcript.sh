@@ -23,7 +23,7 @@ r terrainlog labels list --counts
 r terrainlog dataset create imu-loo --segments window --split meta.operator
 r terrainlog dataset create imu-loo --segments window --split meta.operator --folds 3
 r terrainlog dataset show imu-loo@1
-r "terrainlog pipelines | grep -A3 -E '^(alof-adaboost|minirocket|quant)\$'"
+r "terrainlog pipelines alof-adaboost minirocket quant | grep -A3 -E '^(alof-adaboost|minirocket|quant)\$'"
 r "terrainlog train --dataset imu-loo@1 --pipeline alof-adaboost | tee /tmp/imu-walk/train-a.txt"
 r "terrainlog train --dataset imu-loo@1 --pipeline minirocket | tee /tmp/imu-walk/train-b.txt"
 A="$(sed -n 's/^run \([0-9a-f]*\):.*/\1/p' /tmp/imu-walk/train-a.txt) $(sed -n 's/^run \([0-9a-f]*\):.*/\1/p' /tmp/imu-walk/train-b.txt)"
