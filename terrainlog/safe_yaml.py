@@ -149,6 +149,8 @@ def load_yaml(text: str) -> Any:
         raise
     except yaml.YAMLError as exc:
         raise YamlError(_describe(exc)) from exc
+    except (ValueError, OverflowError, TypeError) as exc:  # e.g. an int of 5,000 digits
+        raise YamlError(f"a value cannot be read: {' '.join(str(exc).split())}") from exc
     except RecursionError as exc:  # a cycle of aliases the composer let through
         raise YamlError(f"nested more than {MAX_DEPTH} levels deep") from exc
     finally:

@@ -44,7 +44,7 @@ def _rosbag2_files(folder: Path) -> list[Path]:
     bag, so they neither change its log id nor travel into the store.
     """
     meta = folder / "metadata.yaml"
-    if _special(meta) is not None:  # never read: prepare names it
+    if _special(meta) is not None or not meta.exists():  # never read: prepare names it
         return sorted(p for p in folder.iterdir() if not p.is_dir())
     try:
         info = yaml.safe_load(meta.read_text())["rosbag2_bagfile_information"]
@@ -58,8 +58,8 @@ def _rosbag2_files(folder: Path) -> list[Path]:
 
 
 def _bag_kind(path: Path) -> SourceKind | None:
-    if path.is_dir():
-        return "rosbag2" if (path / "metadata.yaml").is_file() else None
+    if path.is_dir():  # a metadata.yaml of any kind (a FIFO too) makes a rosbag2 folder
+        return "rosbag2" if _is_entry(path / "metadata.yaml") else None
     if path.suffix == ".bag":
         return "ros1"
     if path.suffix in (".db3", ".mcap") and (path.parent / "metadata.yaml").is_file():
@@ -79,11 +79,11 @@ def _discover_bags(paths: list[Path]) -> list[SourceLog]:
             inner = sorted(
                 p
                 for p in path.rglob("*")
-                if (p.is_dir() and (p / "metadata.yaml").is_file())
+                if (p.is_dir() and _is_entry(p / "metadata.yaml"))
                 or (
                     (p.is_file() or _is_entry(p))
                     and p.suffix in (".bag", ".mcap")
-                    and not (p.parent / "metadata.yaml").is_file()
+                    and not _is_entry(p.parent / "metadata.yaml")
                 )
             )
             if not inner:

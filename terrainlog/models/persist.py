@@ -253,7 +253,10 @@ def _read(source: Path) -> bytes:
     """The file's bytes, after checking that it is a regular file (not a FIFO, a device or a
     link into /proc, /sys or /dev, which could block or never end) of at most MAX_MODEL_BYTES."""
     try:
-        real = source.resolve()
+        try:
+            real = source.resolve()
+        except RuntimeError:  # a loop of links (Python 3.11; later ones raise OSError)
+            raise ModelFileError(f"{source}: a loop of links, not a model file") from None
         if any(real == root or root in real.parents for root in _SPECIAL_ROOTS):
             raise ModelFileError(f"{source}: resolves to {real}, not a model file")
         st = source.stat()

@@ -99,7 +99,8 @@ def parse_params(pairs: dict[str, str], where: str = "--param") -> dict[str, Any
         try:
             out[key] = load_yaml(text)
         except YamlError as exc:
-            raise SpecError(f"{where} {key}", f"cannot read the value {text!r}: {exc}") from None
+            shown = text if len(text) <= 40 else text[:37] + "..."
+            raise SpecError(f"{where} {key}", f"cannot read the value {shown!r}: {exc}") from None
     return out
 
 
