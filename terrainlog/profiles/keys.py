@@ -456,8 +456,8 @@ A robot profile is a UTF-8 YAML file that maps one robot's source logs onto terr
 canonical channels. `terrainlog profile check FILE` validates it and lists every problem at
 once, each as `FILE: FIELD: PROBLEM`; `terrainlog profile reference` prints this page.
 Numbers must be finite: `.nan` and `.inf` are refused
-everywhere. Builtin profiles (`terrainlog profile list`) are full examples. Upper-case parts of
-a path (ROLE, CHANNEL, FIELD) are names you choose.
+everywhere. Builtin profiles (`terrainlog profile list`) are full examples; `terrainlog profile
+show NAME` prints one. Upper-case parts of a path (ROLE, CHANNEL, FIELD) are names you choose.
 """
 
 _EXAMPLE = """\
