@@ -106,7 +106,9 @@ def test_a_day_of_single_commits_leaves_a_bounded_labels_table(
     assert verify(fresh, deep=True) == []
 
 
-def test_store_optimize_json_and_the_journal(root: Path, capsys: pytest.CaptureFixture[str]) -> None:
+def test_store_optimize_json_and_the_journal(
+    root: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
     store = Store.open(root)
     single_appends(store, window_ids(store), 5, ("ice",))
     assert main(["store", "optimize", "--json", "--store", str(root)]) == 0
