@@ -20,7 +20,8 @@ import pytest
 from access_support import RawClient, human_events, make_store, serve_app
 from ui_support import wait_for
 
-from terrainlog.label_ui.app import ClientView, LabelApp, wait_for_clients
+from terrainlog.label_ui.app import RENEW_S, ClientView, LabelApp, wait_for_clients
+from terrainlog.label_ui.claims import ClaimBook
 from terrainlog.label_ui.watch import ACTIVITY
 
 
@@ -144,3 +145,21 @@ def test_a_view_whose_lock_stays_busy_never_holds_up_the_others(
     holder.join(timeout=10)
     wait_for(lambda: "reviewed by people: 2 of" in ann.progress.content, what="ann told later")
     assert sorted(e["label"] for e in human_events(store)) == ["ice", "mud"]
+
+
+def test_a_page_whose_claim_another_took_meanwhile_says_so(
+    two_views: tuple[LabelApp, list[ClientView]], store: Path
+) -> None:
+    """A server stalled past the lease (its claims lapsed) finds, at its next renewal, that
+    a page of another server took its page's segment: the page says who has it, instead of
+    two people labelling one segment unawares."""
+    app, (ann, _bob) = two_views
+    segment = ann.current
+    assert segment is not None and ann.claimed == segment
+    app.claims.release(segment, ann.holder, settle_s=0)  # as if its lease had lapsed
+    other = ClaimBook(store)
+    assert other.take(segment, "another-server/1", "zoe") is not None
+    wait_for(lambda: ann.held_by == "zoe", timeout_s=RENEW_S * 3, what="the renewal saw it")
+    assert "zoe has this segment open on another page" in ann.info.content
+    assert ann.claimed is None
+    assert other.holder_of(segment).holder == "another-server/1"  # type: ignore[union-attr]
