@@ -8,14 +8,14 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Literal
 
-import yaml
-
 from terrainlog.errors import SourceError
 from terrainlog.profiles import Profile
+from terrainlog.safe_yaml import load_yaml
 
 __all__ = ["SourceLog", "check_regular", "discover", "unmatched_files"]
 
 SourceKind = Literal["csv", "ros1", "rosbag2", "mcap"]
+MAX_METADATA_BYTES = 16 << 20  # a rosbag2 metadata.yaml lists files; more is not one
 
 
 @dataclass(frozen=True)
@@ -47,9 +47,13 @@ def _rosbag2_files(folder: Path) -> list[Path]:
     if _special(meta) is not None or not meta.exists():  # never read: prepare names it
         return sorted(p for p in folder.iterdir() if not p.is_dir())
     try:
-        info = yaml.safe_load(meta.read_text())["rosbag2_bagfile_information"]
+        with meta.open("rb") as f:
+            text = f.read(MAX_METADATA_BYTES + 1)
+        if len(text) > MAX_METADATA_BYTES:
+            raise ValueError("too large for a metadata.yaml")
+        info = load_yaml(text.decode())["rosbag2_bagfile_information"]  # no alias bombs
         names = [Path(str(n)).name for n in info["relative_file_paths"]]
-    except (OSError, UnicodeDecodeError, yaml.YAMLError, KeyError, TypeError):  # the reader says
+    except (OSError, ValueError, KeyError, TypeError):  # the reader says what is wrong
         return sorted(p for p in folder.iterdir() if p.is_file())
     listed = [folder / n for n in names if (folder / n).is_file()]
     if len(listed) != len(names):  # a file is missing: let the reader say which

@@ -73,6 +73,8 @@ def test_yaml_within_a_budget(tmp_path: Path) -> None:
     assert "key 'name' given twice in one mapping (first on line 4)" in top
     deep = outcomes["profile-duplicate-deep"][1]
     assert "line 19: key 'required' given twice in one mapping (first on line 18)" in deep
+    bag = outcomes["rosbag2-metadata-laughs"]
+    assert bag[0] == "error" and "metadata.yaml: not valid YAML: line 1" in bag[1]
     assert outcomes["profile-python-tag"][0] == "error"
     assert "a value cannot be read" in outcomes["profile-huge-int"][1]
     assert outcomes["param-'[1'"] == (

@@ -188,6 +188,17 @@ def yaml_cases(work: Path) -> Iterator[Case]:
             parse_spec({"kind": "patch", **parse_params({"length_m": text[:20_000]})})
 
         yield f"param-{name}", param
+
+    def laughing_bag() -> None:
+        from bags import write_rosbag2
+
+        bag = write_rosbag2(work / "laughing_bag", "mcap")
+        (bag / "metadata.yaml").write_text(
+            (bag / "metadata.yaml").read_text() + _laughs(9, 9).replace("a0:", "x0:", 1)
+        )
+        _ingest([bag], "ros2-generic", work / "laughing-store")
+
+    yield "rosbag2-metadata-laughs", laughing_bag
     for text in ("[1", "{a: [1, 2", "&a [*a]", "*x", "!!python/name:os.system", "'", "- - -"):
         yield f"param-{text!r}", lambda text=text: _param(text)
 

@@ -37,6 +37,7 @@ from terrainlog.ingest.readers.base import ReadResult
 from terrainlog.ingest.series import RawSeries, SeriesBuilder
 from terrainlog.ingest.sources import SourceLog
 from terrainlog.profiles import ChannelSpec, FieldSpec, Profile
+from terrainlog.safe_yaml import YamlError, load_yaml
 
 __all__ = ["read_bag_log"]
 
@@ -340,7 +341,7 @@ def _check_metadata_text(log: SourceLog) -> None:
         return
     data = meta.read_bytes()
     try:
-        data.decode("utf-8")
+        text = data.decode("utf-8")
     except UnicodeDecodeError as exc:
         line = data[: exc.start].count(b"\n") + 1
         raise SourceError(
@@ -348,6 +349,10 @@ def _check_metadata_text(log: SourceLog) -> None:
             f"not UTF-8 text: byte 0x{data[exc.start]:02x} on line {line} cannot be decoded, "
             "so the bag's metadata cannot be read (`ros2 bag reindex` on its folder rewrites it)",
         ) from exc
+    try:  # before rosbags reads it: its YAML loader would expand an alias bomb
+        load_yaml(text)
+    except YamlError as exc:
+        raise SourceError(meta, f"not valid YAML: {exc}") from exc
 
 
 def _check_not_empty(log: SourceLog) -> None:
