@@ -4,9 +4,9 @@ from __future__ import annotations
 
 import argparse
 import json
-import sys
 
 from terrainlog.cli.common import Subcommands, add_command, key_values, open_store
+from terrainlog.cli.progress import Progress, add_progress_arg
 
 __all__ = ["register"]
 
@@ -46,6 +46,7 @@ def register(commands: Subcommands) -> None:
         action="store_true",
         help="leave unscored, in each fold, the segments of classes its training part lacks",
     )
+    add_progress_arg(parser)
 
 
 def _pipeline_params(items: list[str], pipelines: list[str]) -> dict[str, dict[str, str]]:
@@ -74,15 +75,18 @@ def _ablation(args: argparse.Namespace) -> int:
     from terrainlog.jobs.ablation import parse_group, run_ablation
 
     pipelines = [p.strip() for p in args.pipelines.split(",") if p.strip()]
-    table = run_ablation(
-        open_store(args),
-        args.dataset,
-        pipelines,
-        [parse_group(text) for text in args.group],
-        params=_pipeline_params(args.param, pipelines),
-        seed=args.seed,
-        allow_untestable=args.allow_untestable,
-        progress=lambda text: print(text, file=sys.stderr),
-    )
+    store = open_store(args)
+    with Progress(args, "cell") as bar:
+        table = run_ablation(
+            store,
+            args.dataset,
+            pipelines,
+            [parse_group(text) for text in args.group],
+            params=_pipeline_params(args.param, pipelines),
+            seed=args.seed,
+            allow_untestable=args.allow_untestable,
+            progress=bar.say,
+            on_step=bar.step,
+        )
     print(json.dumps(table.as_json(), indent=2) if args.json else table.text())
     return 0

@@ -172,7 +172,7 @@ def _train(args: argparse.Namespace) -> int:
             key_values(args.param),
             seed=args.seed,
             allow_untestable=args.allow_untestable,
-            progress=bar.say,
+            progress=lambda step: bar.say(f"  {step}"),
             engine=engine if args.engine != "local" else None,
             on_step=bar.step,
         )
@@ -233,7 +233,7 @@ def _comparison_json(runs: list[Any]) -> dict[str, Any]:
                 "fold_accuracy_mean": float(np.mean(accs)) if accs else None,
                 "fold_accuracy_sd": float(np.std(accs)) if accs else None,
                 "fit_seconds": r.row["fit_seconds"],
-                "fit_cpu_seconds": getattr(r, "fit_cpu_seconds", None),
+                "fit_cpu_seconds": r.fit_cpu_seconds,
                 "step_accuracy": None if r.steps is None else r.steps.accuracy,
                 "scored": r.scored,
                 "unscored": r.unscored,
@@ -281,7 +281,7 @@ def _predict(args: argparse.Namespace) -> int:
             store,
             args.run,
             log_ids_arg(store, args.logs) or None,
-            progress=bar.say,
+            progress=lambda step: bar.say(f"  {step}"),
             on_step=bar.step,
         )
     if args.json:

@@ -107,7 +107,7 @@ def _taxonomy_parser(actions: Subcommands) -> None:
     which.add_argument("--check", type=Path, metavar="FILE", help="validate a taxonomy file")
     which.add_argument("--set", type=Path, metavar="FILE", help="check, then install FILE")
     edits = tax.add_subparsers(dest="taxonomy_command", metavar="[ACTION]")
-    add = add_command(edits, _taxonomy_add, name="add")
+    add = add_command(edits, _taxonomy_add, name="add", json="print the edit as JSON")
     add.add_argument("names", nargs="+", metavar="NAME", help="terrain names, e.g. dirt_road")
     add.add_argument("--class", dest="terrain_class", metavar="CLASS", help="the terrains' class")
     listing = add_command(edits, _taxonomy_list, name="list", json="print as JSON")
@@ -417,6 +417,17 @@ def _taxonomy_add(args: argparse.Namespace) -> int:
     store = open_store(args)
     edit = add_terrains(store, args.names, terrain_class=args.terrain_class)
     classes = {name: t.terrain_class for name, t in store_taxonomy(store).terrains.items()}
+    if args.json:
+        print_json(
+            {
+                "path": str(edit.path),
+                "added": dict(edit.added),
+                "moved": dict(edit.moved),
+                "present": {name: classes[name] for name in edit.present},
+                "changed": edit.changed,
+            }
+        )
+        return 0
     for name, terrain_class in edit.added.items():
         print(f"added {name} ({terrain_class})")
     for name, terrain_class in edit.moved.items():

@@ -142,8 +142,10 @@ def run_ablation(
     seed: int = 0,
     allow_untestable: bool = False,
     progress: Callable[[str], None] | None = None,
+    on_step: Callable[[int, int], None] | None = None,
 ) -> AblationTable:
-    """Every pipeline on every group's rows of `dataset_ref`, cross-validated on its folds."""
+    """Every pipeline on every group's rows of `dataset_ref`, cross-validated on its folds;
+    `on_step` is told (cells done, cells in all) as each group and pipeline is scored."""
     from terrainlog.datasets import load_dataset
     from terrainlog.jobs.train import _folds_text, _whole_segments, check_trainable
 
@@ -175,6 +177,8 @@ def run_ablation(
             table.cells.append(
                 _cell(view, keep, group=group.name, pipeline=pipeline, params=settings, seed=seed)
             )
+            if on_step:
+                on_step(len(table.cells), len(groups) * len(pipelines))
     return table
 
 

@@ -88,6 +88,7 @@ WRITERS = {
     ("labels", "add"),
     ("labels", "clear"),
     ("labels", "import"),
+    ("labels", "taxonomy", "add"),
     ("models", "show"),
     ("models", "promote"),
     ("models", "rollback"),
@@ -148,7 +149,7 @@ def test_every_command_with_json_is_tested() -> None:
     for words in [("show",), ("profile", "list"), ("evaluate",), ("store", "verify")]:
         assert words in with_json
     without = {w for w, has in leaves.items() if not has}
-    assert without <= {("label",), ("profile", "reference"), ("labels", "taxonomy", "add")}, without
+    assert without <= {("label",), ("profile", "reference")}, without
 
 
 def test_show_json_and_counts_json_agree_with_the_text(
@@ -217,3 +218,7 @@ def test_writers_json_on_a_copy(
     assert promoted["name"] == "m" and promoted["run_id"] == store["run"]
     shown = _run(["models", "show", "m", *s], LINES, capsys)
     assert [row["type"] for row in shown] == ["event"]
+    terrains = _run(["labels", "taxonomy", "add", "peat_bog", "--class", "deformable", *s], DOC, capsys)
+    assert terrains["added"] == {"peat_bog": "deformable"} and terrains["changed"] is True
+    again = _run(["labels", "taxonomy", "add", "peat_bog", *s], DOC, capsys)
+    assert again["present"] == {"peat_bog": "deformable"} and again["changed"] is False

@@ -27,6 +27,7 @@ LONG_COMMANDS = [
     ["store", "verify"],
     ["predict"],
     ["segment"],
+    ["ablation"],
 ]
 
 
