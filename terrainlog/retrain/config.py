@@ -36,10 +36,9 @@ from dataclasses import asdict, dataclass, field
 from pathlib import Path
 from typing import Any
 
-import yaml
-
 from terrainlog.datasets.model import DatasetSpec
 from terrainlog.errors import TerrainlogError
+from terrainlog.safe_yaml import YamlError, load_yaml
 
 __all__ = [
     "METRICS",
@@ -152,11 +151,13 @@ def load_config(path: Path) -> RetrainConfig:
     """Read and check `path`; every problem is a `ConfigError` naming the file."""
     path = Path(path)
     try:
-        raw = yaml.safe_load(path.read_text())
+        raw = load_yaml(path.read_text())  # within a budget: no alias bombs, no duplicate keys
     except OSError as exc:
         raise ConfigError(f"{path}: cannot read the retrain config ({exc.strerror})") from exc
-    except yaml.YAMLError as exc:
-        raise ConfigError(f"{path}: not valid YAML ({exc})".replace("\n", " ")) from exc
+    except UnicodeDecodeError as exc:
+        raise ConfigError(f"{path}: not UTF-8 text ({exc.reason} at byte {exc.start})") from exc
+    except YamlError as exc:
+        raise ConfigError(f"{path}: not valid YAML ({exc})") from exc
     return parse_config(raw, source=str(path), base=path.parent)
 
 

@@ -73,6 +73,8 @@ def test_yaml_within_a_budget(tmp_path: Path) -> None:
     assert "key 'name' given twice in one mapping (first on line 4)" in top
     deep = outcomes["profile-duplicate-deep"][1]
     assert "line 19: key 'required' given twice in one mapping (first on line 18)" in deep
+    config = outcomes["retrain-config-laughs"]
+    assert config[0] == "error" and "retrain.yaml: not valid YAML (line 1: its aliases" in config[1]
     bag = outcomes["rosbag2-metadata-laughs"]
     assert bag[0] == "error" and "metadata.yaml: not valid YAML: line 1" in bag[1]
     assert outcomes["profile-python-tag"][0] == "error"

@@ -199,6 +199,15 @@ def yaml_cases(work: Path) -> Iterator[Case]:
         _ingest([bag], "ros2-generic", work / "laughing-store")
 
     yield "rosbag2-metadata-laughs", laughing_bag
+
+    def laughing_retrain_config() -> None:
+        from terrainlog.retrain.config import load_config
+
+        path = work / "retrain.yaml"
+        path.write_text(_laughs(9, 9))
+        load_config(path)
+
+    yield "retrain-config-laughs", laughing_retrain_config
     for text in ("[1", "{a: [1, 2", "&a [*a]", "*x", "!!python/name:os.system", "'", "- - -"):
         yield f"param-{text!r}", lambda text=text: _param(text)
 
