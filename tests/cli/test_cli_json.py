@@ -218,7 +218,29 @@ def test_writers_json_on_a_copy(
     assert promoted["name"] == "m" and promoted["run_id"] == store["run"]
     shown = _run(["models", "show", "m", *s], LINES, capsys)
     assert [row["type"] for row in shown] == ["event"]
-    terrains = _run(["labels", "taxonomy", "add", "peat_bog", "--class", "deformable", *s], DOC, capsys)
+    terrains = _run(
+        ["labels", "taxonomy", "add", "peat_bog", "--class", "deformable", *s], DOC, capsys
+    )
     assert terrains["added"] == {"peat_bog": "deformable"} and terrains["changed"] is True
     again = _run(["labels", "taxonomy", "add", "peat_bog", *s], DOC, capsys)
     assert again["present"] == {"peat_bog": "deformable"} and again["changed"] is False
+
+
+def test_an_unexpected_failure_is_one_line(
+    store: dict[str, str],
+    tmp_path: Path,
+    capsys: pytest.CaptureFixture[str],
+    monkeypatch: pytest.MonkeyPatch,
+) -> None:
+    """A failure no command foresaw (here: a report folder under a regular file) is one line
+    and exit 1; TERRAINLOG_DEBUG=1 lets its traceback through instead."""
+    blocker = tmp_path / "a-file"
+    blocker.write_text("")
+    argv = ["report", store["run"], "--out", str(blocker / "report"), "--store", store["root"]]
+    monkeypatch.delenv("TERRAINLOG_DEBUG", raising=False)
+    assert main(argv) == 1
+    (line,) = capsys.readouterr().err.splitlines()
+    assert line.startswith("terrainlog: error: unexpected ") and str(blocker) in line
+    monkeypatch.setenv("TERRAINLOG_DEBUG", "1")
+    with pytest.raises(OSError):
+        main(argv)
