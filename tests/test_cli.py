@@ -44,6 +44,8 @@ SUBCOMMANDS = [
     ["profile"],
     ["profile", "check"],
     ["profile", "list"],
+    ["profile", "show"],
+    ["models", "promote"],
 ]
 
 
