@@ -104,14 +104,17 @@ def test_two_logs_columnar_caches_swapped_are_not_served(tmp_path: Path) -> None
     assert verify_root(root)[1] == []
 
 
-def test_a_columnar_cache_of_the_right_size_and_manifest_but_other_bytes(root: Path) -> None:
-    """A columns.bin whose every byte count fits (one log's cache copied under another's
-    manifest where both have the same size would too): the digest is of the bytes."""
+def test_one_value_changed_in_a_columnar_cache_is_not_served(root: Path) -> None:
+    """One float of each log's wheels channel made another: sizes and manifests unchanged."""
+    import json
+
     expected = truth(root)
-    data = columns(root)[1]
-    raw = bytearray(data.read_bytes())
-    raw[-9] ^= 0xFF  # one flipped bit pattern in the last values
-    data.write_bytes(bytes(raw))
+    for data in columns(root):
+        entry = json.loads((data.parent / "manifest.json").read_text())["channels"]["wheels"]
+        at = int(entry["values_at"]) + 8 * (int(entry["samples"]) // 2)  # a value mid-log
+        raw = bytearray(data.read_bytes())
+        raw[at : at + 8] = np.float64(123.456).tobytes()
+        data.write_bytes(bytes(raw))
     same(load_dataset(root, "w", arrays_cache=False), expected)
 
 
