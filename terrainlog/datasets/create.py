@@ -149,6 +149,11 @@ def _folds_notes(index: DatasetIndex, spec: DatasetSpec) -> tuple[str, ...]:
     if index.folds == spec.folds:
         return ()
     one, many = group_noun(spec.split_by)
+    if index.folds == 1:
+        return (
+            f"1 fold: --split {spec.split_by} gives one {one}; `terrainlog train` needs at "
+            f"least two {many} for out-of-fold scores",
+        )
     return (
         f"{index.folds} folds, one per {one}: --split {spec.split_by} gives {index.folds} "
         f"{many}, fewer than the default {spec.folds} folds (--folds N chooses)",

@@ -37,8 +37,9 @@ DEFAULT_FOLDS = 5  # `dataset create` without --folds (fewer when there are fewe
 
 def fitted_folds(groups: int, folds: int = DEFAULT_FOLDS) -> int:
     """The folds of a split that asked for none: `folds`, or one per group when there are
-    fewer groups (at least two; with one group the request stays an error naming it)."""
-    return groups if 2 <= groups < folds else folds
+    fewer groups (one group gives one fold: a version to look at or to train on, which
+    `train` cannot score run-wise until a second group comes)."""
+    return groups if 1 <= groups < folds else folds
 
 
 def assign_folds(groups: Sequence[str], labels: Sequence[str], folds: int, seed: int) -> I64:

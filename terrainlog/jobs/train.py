@@ -202,6 +202,11 @@ def check_trainable(
             f"dataset {dataset.ref} has one class ({only}) with whole segments"
             "; a classifier needs at least two"
         )
+    if len(set(folds.tolist())) < 2:
+        raise TrainError(
+            f"dataset {dataset.ref} has one fold: out-of-fold scores need at least two groups "
+            "of its split: add runs and make a new version"
+        )
     for fold in sorted(set(folds.tolist())):
         in_train = {dataset.classes[i] for i in set(y[folds != fold].tolist())}
         if len(in_train) < 2:

@@ -14,6 +14,7 @@ import pytest
 from conftest import ingest_cli
 from dataset_helpers import dataset_cli
 
+from terrainlog.cli import main
 from terrainlog.datasets import Catalog, load_dataset
 from terrainlog.datasets.folds import fitted_folds
 from terrainlog.store import Store
@@ -129,4 +130,18 @@ def test_explicit_folds_beyond_the_groups_stay_an_error(
 def test_default_folds_by_run_are_unchanged_with_enough_groups() -> None:
     assert fitted_folds(8) == 5 and fitted_folds(5) == 5
     assert fitted_folds(4) == 4 and fitted_folds(2) == 2
-    assert fitted_folds(1) == 5  # one group: no split can test it, the error says so
+    assert fitted_folds(1) == 1  # one group: one fold (a version to look at), train refuses it
+
+
+def test_one_group_makes_one_fold_that_train_refuses_saying_why(
+    root: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    argv = ["create", "alice", "--segments", "window", "--split", "meta.user"]
+    assert dataset_cli(*argv, "--filter", "meta.user == 'alice'", "--store", root) == 0
+    out = capsys.readouterr().out
+    assert "2 labels, 1 groups in 1 folds" in out
+    assert "note: 1 fold: --split meta.user gives one user" in out
+    train = ["train", "--dataset", "alice@1", "--pipeline", "alof-adaboost", "--store", str(root)]
+    assert main([*train, "--no-progress"]) == 1
+    err = capsys.readouterr().err
+    assert "dataset alice@1 has one fold: out-of-fold scores need at least two groups" in err

@@ -39,9 +39,9 @@ def chain(tmp_path_factory: pytest.TempPathFactory) -> tuple[Path, str]:
     script = (
         f"{tl} simulate OUT --robot hexapod --duration {DURATION_S} --seed 1"
         f" && {tl} ingest {bag} --profile sim-hexapod --store S --no-progress"
-        # --folds 1: one log is one run, and one run cannot fill more folds
+        # no --folds: one log is one run, which gets one fold and a note saying so
         f" && {tl} dataset create c --segments contact --filter param.rule==force_threshold"
-        " --length 69 --folds 1 --store S"
+        " --length 69 --store S"
     )
     done = subprocess.run(
         ["bash", "-c", script], check=False, cwd=work, capture_output=True, text=True, timeout=300
@@ -54,7 +54,8 @@ def test_the_chain_gives_labelled_contact_segments(chain: tuple[Path, str]) -> N
     work, out = chain
     created = [line for line in out.splitlines() if line.startswith("created c@1")]
     assert created, out
-    assert "0 unlabelled left out" in created[0]
+    assert "0 unlabelled left out" in created[0] and "1 groups in 1 folds" in created[0]
+    assert "note: 1 fold: --split run gives one run; `terrainlog train` needs at least two " in out
     count = int(created[0].split(": ")[1].split()[0])
     segments = Store.open(work / "S").segments_table().to_pandas()
     force = segments[(segments.kind == "contact") & segments.params.str.contains("force_thr")]
