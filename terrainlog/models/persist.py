@@ -260,7 +260,7 @@ def _read(source: Path) -> bytes:
         if any(real == root or root in real.parents for root in _SPECIAL_ROOTS):
             raise ModelFileError(f"{source}: resolves to {real}, not a model file")
         st = source.stat()
-        if not stat.S_ISREG(st.st_mode):
+        if not (stat.S_ISREG(st.st_mode) or stat.S_ISDIR(st.st_mode)):  # a folder: open says
             raise ModelFileError(f"{source}: not a regular file (a FIFO or a device?)")
         if st.st_size > MAX_MODEL_BYTES:
             raise ModelFileError(
