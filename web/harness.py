@@ -86,7 +86,7 @@ class LabelServer:
     def __init__(self, store: Path, *args: str, port: int | None = None) -> None:
         self.store = store
         self.args = args
-        self.port = port or free_port()
+        self.port = port or 0  # 0: the server takes a free port, read from what it prints
         self.url = f"http://127.0.0.1:{self.port}"  # until start() reads the printed one
         self.process: subprocess.Popen[str] | None = None
         self.output: list[str] = []
@@ -106,6 +106,7 @@ class LabelServer:
             self.output.append(line)
             if line.startswith("terrainlog label:") and " at http" in line:
                 self.url = line.rsplit(" at ", 1)[1].strip()  # with its token, if any
+                self.port = int(self.url.split("://", 1)[1].split("/", 1)[0].rsplit(":", 1)[1])
                 return self
         raise RuntimeError("terrainlog label did not start:\n" + "".join(self.output))
 
