@@ -117,7 +117,9 @@ while sys.stdin.readline().strip() == "go":
 
 def main() -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("--sizes", default="1,10,100", help="store sizes, in x (default 1,10,100)")
+    parser.add_argument(
+        "--sizes", default="1,10,100", help="store sizes, in x (default 1,10,100; none: no growth)"
+    )
     parser.add_argument("--logs-per-x", type=int, default=6)
     parser.add_argument("--sims-per-x", type=float, default=0.1)
     parser.add_argument("--events-per-x", type=int, default=200)
@@ -129,7 +131,7 @@ def main() -> int:
     parser.add_argument("--appends", type=int, default=1000)
     parser.add_argument("--skip-retrain", action="store_true")
     args = parser.parse_args()
-    sizes = sorted({int(s) for s in args.sizes.split(",")})
+    sizes = sorted({int(s) for s in args.sizes.split(",") if s.strip() not in ("", "none")})
     scratch = Path(tempfile.mkdtemp(prefix="store-growth-", dir=args.tmp))
     results: dict[str, Any] = {
         "machine": machine(),
@@ -138,10 +140,11 @@ def main() -> int:
     try:
         if args.baseline_tree is not None:
             results["appends"] = compare_appends(args.baseline_tree, args.appends, scratch)
-        results["sizes"] = grow(args, sizes, scratch)
+        results["sizes"] = grow(args, sizes, scratch) if sizes else {}
     finally:
         shutil.rmtree(scratch, ignore_errors=True)
-    report(results, sizes)
+    if sizes:
+        report(results, sizes)
     write_json("store_growth", results)
     return 0
 
@@ -172,6 +175,7 @@ def compare_appends(tree: Path, count: int, scratch: Path) -> dict[str, Any]:
         workers[name] = subprocess.Popen(
             [sys.executable, "-c", APPENDS, str(sample), str(target), "100"],
             env=env,
+            cwd=scratch,  # not the repository: `python -c` puts the working folder first
             stdin=subprocess.PIPE,
             stdout=subprocess.PIPE,
             text=True,
