@@ -41,7 +41,7 @@ def _variants() -> dict[str, dict[str, Any]]:
         out[f"chunked-{compression.name.lower()}-noschemas"] = {
             "compression": compression,
             "repeat_schemas": False,
-            "chunk_size": 4096,  # many chunks, each naming the schemas of its channels
+            "chunk_size": 4096,  # many chunks
         }
     out["chunked-noindex-noschemas"] = {"index_types": IndexType.NONE, "repeat_schemas": False}
     out["nosummaryoffsets-noschemas"] = {"use_summary_offsets": False, "repeat_schemas": False}
