@@ -130,8 +130,8 @@ IMPLAUSIBLE = 1e15  # |value| in SI units beyond any robot's quantity (1e300 is 
 
 
 def _check_overlap(cleaned: list[CleanSeries], path: Path) -> None:
-    """The sources of one log must share some time: an IMU file and a wheel file that do not
-    overlap (two recordings paired by name) would make one long log of two halves, each
+    """The source files of one log must share some time: an IMU file and a wheel file that do
+    not overlap (two recordings paired by name) would make one long log of two halves, each
     channel invalid where the other is valid."""
     spans: dict[str, tuple[int, int]] = {}
     for series in cleaned:
@@ -268,7 +268,8 @@ def normalise(
     if not cleaned:
         raise SourceError(path, "no channel has any usable sample")
     cleaned = _without_single_samples(cleaned, profile, path, warnings)
-    _check_overlap(cleaned, path)
+    if profile.format == "csv":  # a bag is one recording; a CSV log pairs files by name
+        _check_overlap(cleaned, path)
     try:
         clock = choose_clock(cleaned, profile.rate_hz)
     except ValueError as exc:
