@@ -53,6 +53,7 @@ __all__ = [
 ]
 
 CACHE_FORMAT = 1  # bump it whenever arrays.read_segments would cut or resample differently
+CHECK_READS = True  # bench/cache_check.py turns the check off to time what it costs
 SUFFIX = ".x"
 MAX_BYTES = 1 << 30  # X and valid together; a larger version is read from the columnar caches
 _ALIGN = 64
@@ -147,10 +148,11 @@ def read_arrays(path: Path, derived_from: dict[str, Any]) -> Arrays | None:
             for array in (values, valid):
                 if f.readinto(array.data.cast("B")) != array.nbytes:
                     return None
-                crc = zlib.crc32(array.data.cast("B"), crc)
+                if CHECK_READS:
+                    crc = zlib.crc32(array.data.cast("B"), crc)
     except OSError:
         return None
-    if crc != header.data_crc32:
+    if CHECK_READS and crc != header.data_crc32:
         return None  # bytes changed since they were written: not served, made again
     return values, valid
 

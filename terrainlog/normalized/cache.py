@@ -51,6 +51,7 @@ __all__ = [
 ]
 
 CACHE_FORMAT = 3  # 3: the data's CRC-32 is checked on every load
+CHECK_READS = True  # bench/cache_check.py turns the check off to time what it costs
 MANIFEST = "manifest.json"
 DATA = "columns.bin"
 CHUNK = 1 << 20
@@ -166,7 +167,9 @@ def load_cache(folder: Path, source: Path, sha256: str) -> CachedLog | None:
         if manifest is None or not _matches(manifest, source, sha256):
             return None
         mapped = _map(folder / DATA, int(manifest["data"]["bytes"]))
-        if mapped is None or _crc32(mapped, sha256) != int(manifest["data"]["crc32"]):
+        if mapped is None:
+            return None
+        if CHECK_READS and _crc32(mapped, sha256) != int(manifest["data"]["crc32"]):
             return None
         channels = {}
         for name, entry in manifest["channels"].items():
