@@ -303,7 +303,16 @@ def _check_objects(
     faults = []
     wanted, complete = _wanted_objects(store, logs, damaged)
     stored = _stored_objects(store)
-    for sha, (owner, size) in sorted(wanted.items()):
+    for sha, (owner, size) in sorted(wanted.items(), key=lambda item: str(item[0])):
+        if not _SHA256.fullmatch(str(sha)):
+            faults.append(
+                Fault(
+                    "path-outside",
+                    store.objects.root,
+                    f"{owner} names object {str(sha)[:80]!r}, which is not a sha256",
+                )
+            )
+            continue
         path = store.objects.path_of(sha)
         if sha not in stored:
             faults.append(
@@ -347,9 +356,9 @@ def _check_readable(
     faults = []
     for row in logs:
         sha = row["object_sha256"]
-        path = store.objects.path_of(sha)
         if sha not in stored or stored[sha][1] != row["object_bytes"]:
             continue  # reported already
+        path = store.objects.path_of(sha)
         if store.remote and store.objects.cached(sha) is None:
             continue  # its bytes did not hash to its name: reported already
         try:
