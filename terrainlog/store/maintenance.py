@@ -227,14 +227,25 @@ def optimize_table(
             delta.create_checkpoint()
             checkpoint = int(delta.version())
         kept = [v for v in pins if v <= int(delta.version())]
-        removed = delta.vacuum(
+        keep = kept or None
+        # A vacuum commits (twice) even with nothing to remove, and names the files the
+        # log removed whether or not an earlier vacuum deleted them: look first.
+        doomed = delta.vacuum(
             retention_hours=_hours(hours),
-            dry_run=False,
+            dry_run=True,
             enforce_retention_duration=False,
-            keep_versions=kept or None,
-            post_commithook_properties=_no_log_cleanup(),
-            commit_properties=_properties(f"vacuum {table.path.name}"),
+            keep_versions=keep,
         )
+        removed = [name for name in doomed if (table.path / name).is_file()]
+        if removed:
+            delta.vacuum(
+                retention_hours=_hours(hours),
+                dry_run=False,
+                enforce_retention_duration=False,
+                keep_versions=keep,
+                post_commithook_properties=_no_log_cleanup(),
+                commit_properties=_properties(f"vacuum {table.path.name}"),
+            )
         delta.update_incremental()
         after = int(delta.version())
         files_after = len(delta.file_uris())

@@ -120,6 +120,9 @@ def test_store_optimize_json_and_the_journal(
     assert not list((root / "journal").glob("*.json"))  # the run's entry is gone
     assert main(["store", "optimize", "--store", str(root)]) == 0
     assert "tables/labels" in capsys.readouterr().out
+    optimize_store(Store.open(root), retention_hours=0)  # the compacted files go
+    again = optimize_store(Store.open(root), retention_hours=0)  # nothing left to do
+    assert all(r.version_after == r.version_before for r in again)  # not even a commit
 
 
 def test_pinned_versions_come_from_every_version_column(root: Path) -> None:
