@@ -17,7 +17,8 @@ import pytest
 from terrainlog.normalized import NormalizedLog
 from terrainlog.store import Store
 
-pytest_plugins = ["model_fixtures"]  # tests/models' session fixtures (one conftest per suite)
+# tests/models' session fixtures and the session's Ray instance (one conftest per suite)
+pytest_plugins = ["model_fixtures", "ray_fixtures"]
 
 REPO = Path(__file__).resolve().parents[1]
 SAMPLE = REPO / "data" / "sample" / "borealtc"

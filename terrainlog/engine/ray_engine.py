@@ -12,21 +12,30 @@ Tune would want a driver of its own).
 
 from __future__ import annotations
 
+import contextlib
+import importlib
+import math
 import os
 import socket
 import tempfile
+import time
 from collections.abc import Callable, Iterator, Sequence
 from typing import Any, TypeVar
 
 from terrainlog.engine.base import Engine, EngineError, using
 
-__all__ = ["INSTALL_HINT", "RayEngine", "import_ray"]
+__all__ = ["INSTALL_HINT", "START_WAIT_ENV", "RayEngine", "import_ray", "start_wait_s"]
 
 T = TypeVar("T")
 R = TypeVar("R")
 
 INSTALL_HINT = "pip install 'terrainlog[ray]'"
 MAX_RETRIES = 3
+# How long a local instance may take to start (docs/scaling.md): Ray's own waits (30 s for
+# the raylet to register, about 15 s for its agents) are too short for a loaded machine.
+START_WAIT_ENV = "TERRAINLOG_RAY_START_WAIT_S"
+START_WAIT_S = 300.0
+LAST_TRY_S = 30.0  # no new start with less than this left of the wait
 
 
 def import_ray() -> Any:
@@ -78,8 +87,12 @@ class RayEngine(Engine):
         options: dict[str, Any] = {"address": address, "log_to_driver": False}
         if address is None:
             options |= {"num_cpus": num_cpus, "include_dashboard": False}
+        wait_s = start_wait_s()
         try:
-            self.ray.init(**options)
+            if address is None:
+                _start_local(self.ray, options, wait_s)
+            else:
+                self.ray.init(**options)
         except (ConnectionError, RuntimeError, ValueError) as exc:
             where = f"at {address}" if address else "on this machine"
             raise EngineError(f"cannot start or reach a Ray cluster {where}: {exc}") from exc
@@ -137,6 +150,77 @@ class RayEngine(Engine):
         if self.started and self.ray.is_initialized():
             self.ray.shutdown()
         self.started = False
+
+
+def start_wait_s() -> float:
+    """The seconds a local Ray instance may take to start: $TERRAINLOG_RAY_START_WAIT_S, else
+    START_WAIT_S."""
+    text = os.environ.get(START_WAIT_ENV, "").strip()
+    if not text:
+        return START_WAIT_S
+    try:
+        value = float(text)
+    except ValueError:
+        value = math.nan
+    if not (math.isfinite(value) and value > 0):
+        raise EngineError(f"{START_WAIT_ENV}={text!r}: expected a number of seconds above 0")
+    return value
+
+
+def _start_local(ray: Any, options: dict[str, Any], wait_s: float) -> None:
+    """`ray.init(**options)` starting a local instance, given `wait_s` in all. Ray's waits
+    that read the environment get `wait_s` (set where not set already; the processes Ray
+    starts inherit them). Two do not in Ray 2.61 (the driver's 30 s for the raylet to
+    register, the raylet's 15 s for its agents' ports): a start that times out on them is
+    cleaned up and made again while the wait lasts."""
+    whole = str(max(int(wait_s), 1))
+    for key, value in {
+        "RAY_raylet_start_wait_time_s": whole,
+        "RAY_gcs_server_port_wait_time_s": whole,
+        "RAY_agent_register_timeout_ms": str(int(wait_s * 1000)),
+        "RAY_worker_register_timeout_seconds": whole,
+    }.items():
+        os.environ.setdefault(key, value)
+    deadline = time.monotonic() + wait_s
+    tries = 0
+    while True:
+        tries += 1
+        before = _children()
+        try:
+            ray.init(**options)
+            return
+        except Exception as exc:
+            if not _timed_out(exc):
+                raise
+            _stop_new_children(before)
+            if time.monotonic() + LAST_TRY_S > deadline:
+                raise RuntimeError(
+                    f"{exc} ({tries} start(s) in {wait_s:g} s; a loaded machine may need "
+                    f"longer: set {START_WAIT_ENV})"
+                ) from exc
+
+
+def _timed_out(exc: BaseException) -> bool:
+    return isinstance(exc, TimeoutError) or "timed out" in str(exc).lower()
+
+
+def _children() -> set[int]:
+    psutil = importlib.import_module("psutil")  # Ray ships it (ray/thirdparty_files)
+    return {p.pid for p in psutil.Process().children(recursive=True)}
+
+
+def _stop_new_children(before: set[int]) -> None:
+    """End the processes a failed start left running: this process's children (and theirs)
+    that were not there before it."""
+    psutil = importlib.import_module("psutil")
+    left = [p for p in psutil.Process().children(recursive=True) if p.pid not in before]
+    for process in left:
+        with contextlib.suppress(psutil.Error):
+            process.terminate()
+    _, alive = psutil.wait_procs(left, timeout=10)
+    for process in alive:
+        with contextlib.suppress(psutil.Error):
+            process.kill()
 
 
 def _check_reachable(address: str, timeout_s: float = 5.0) -> None:

@@ -1,8 +1,11 @@
-"""`--engine ray` against the local engine on one local Ray instance (two CPUs, no dashboard)
-started once for the module: ingest of the bundled BorealTC sample (rows, objects, hashes,
-segments) into a folder and into a bucket of moto's S3 server, a train's metrics, predictions
-and engine record (on a folder and on the bucket), a CMA-ES search, a worker killed
-mid-ingest and retried, the CLI flags and the message when Ray is missing."""
+"""`--engine ray` against the local engine on the session's one local Ray instance (two CPUs,
+no dashboard; `ray_engine` of tests/ray_fixtures.py): ingest of the bundled BorealTC sample
+(rows, objects, hashes, segments) into a folder and into a bucket of moto's S3 server, a
+train's metrics, predictions and engine record (on a folder and on the bucket), a CMA-ES
+search, a worker killed mid-ingest and retried, the CLI flags, the message when Ray is
+missing and the start wait.
+Between engines labels and metrics are equal and confidences within CONFIDENCE_TOLERANCE: a
+Ray worker's BLAS runs one thread, so its sums may round differently (1.5e-6 seen)."""
 
 from __future__ import annotations
 
@@ -35,17 +38,19 @@ ray = pytest.importorskip("ray")
 
 from terrainlog.engine.ray_engine import RayEngine  # noqa: E402
 
+ray.cloudpickle.register_pickle_by_value(sys.modules[__name__])  # workers lack tests/
+
 PROFILE = "husky-borealtc"
 KILLED_LOG = "SNOW/00"
+CONFIDENCE_TOLERANCE = 1e-5  # docs/scaling.md: labels equal, confidences within 1e-5
 
 
-@pytest.fixture(scope="module")
-def ray_engine() -> Iterator[RayEngine]:
-    """The module's Ray instance; every RayEngine made while it runs joins it."""
-    ray.cloudpickle.register_pickle_by_value(sys.modules[__name__])  # workers lack tests/
-    engine = RayEngine(num_cpus=2)
-    yield engine
-    engine.close()
+def _same_predictions(a: list[dict[str, Any]], b: list[dict[str, Any]]) -> None:
+    """Two predictions tables: every column equal but `confidence`, within the tolerance."""
+    assert len(a) == len(b) > 0
+    assert [{**r, "confidence": None} for r in a] == [{**r, "confidence": None} for r in b]
+    confidences = [np.array([r["confidence"] for r in rows], dtype=float) for rows in (a, b)]
+    np.testing.assert_allclose(*confidences, rtol=0, atol=CONFIDENCE_TOLERANCE)
 
 
 def _ingest(root: Path, engine: Engine | None) -> Store:
@@ -141,7 +146,7 @@ def _check_train_on_a_bucket(in_bucket: Store, capsys: pytest.CaptureFixture[str
         pq.read_table(in_bucket.objects.fetch(r["predictions_sha256"])).to_pylist()
         for r in (on_ray, here)
     ]
-    assert predictions[0] == predictions[1]
+    _same_predictions(*predictions)
     assert verify(in_bucket) == []  # the models and predictions objects are in the bucket
 
 
@@ -219,20 +224,24 @@ def test_train_on_ray_equals_local(
         "nodes": 1,
     }
     assert local_metrics.pop("engine") == {"name": "local", "address": "local", "workers": 1}
+    for metrics in (remote_metrics, local_metrics):  # CPU time, like wall time, differs
+        assert metrics.pop("fit_cpu_seconds") >= 0
     assert remote_metrics == local_metrics
     assert json.loads(remote["fold_metrics"]) == json.loads(runs[local.run_id]["fold_metrics"])
     predictions = [
         pq.read_table(local_store.objects.fetch(r["predictions_sha256"])).to_pylist()
         for r in (runs[local.run_id], remote)
     ]
-    assert predictions[0] == predictions[1]
-    # the final models (their files carry a write time) predict the same, confidences too
+    _same_predictions(*predictions)
+    # the final models (their files carry a write time) predict the same labels, and
+    # confidences within the tolerance
     dataset = load_dataset(local_store, ref)
-    finals = [
+    (labels, confidence), (remote_labels, remote_confidence) = (
         load_model(local_store.objects.fetch(sha), sha).predict_confidence(dataset.X)
         for sha in (local.model_sha256, remote["model_sha256"])
-    ]
-    assert all(np.array_equal(a, b) for a, b in zip(finals[0], finals[1], strict=True))
+    )
+    assert np.array_equal(labels, remote_labels) and len(labels) == len(dataset)
+    np.testing.assert_allclose(confidence, remote_confidence, rtol=0, atol=CONFIDENCE_TOLERANCE)
     _check_engines_shown(local_store, remote["run_id"], local.run_id, tmp_path, capsys)
 
 
@@ -249,7 +258,8 @@ def _check_engines_shown(
     markdown = (out / "report.md").read_text()
     assert f"## Run {on_ray}" in markdown
     sections = markdown.split("## Run ")[1:]
-    engines = {s.split(":")[0]: s.split("engine: ")[1].splitlines()[0] for s in sections}
+    said = {s.split(":")[0]: s.split("engine: ")[1].splitlines()[0] for s in sections}
+    engines = {run: line.split(";")[0] for run, line in said.items()}  # then the fit times
     assert engines == {on_ray: "ray (local instance), 2 workers", here: "local, 1 worker"}
     assert "engine ray (local instance), 2 workers" in (out / "report.html").read_text()
 
@@ -361,3 +371,74 @@ def test_an_address_where_no_cluster_listens_is_named() -> None:
         port = probe.getsockname()[1]  # free once closed
     with pytest.raises(EngineError, match=f"--address 127.0.0.1:{port}: no Ray cluster"):
         _check_reachable(f"127.0.0.1:{port}")
+
+
+def test_the_start_wait_is_read_from_the_environment(monkeypatch: pytest.MonkeyPatch) -> None:
+    from terrainlog.engine import EngineError
+    from terrainlog.engine.ray_engine import START_WAIT_ENV, START_WAIT_S, start_wait_s
+
+    monkeypatch.delenv(START_WAIT_ENV, raising=False)
+    assert start_wait_s() == START_WAIT_S == 300
+    monkeypatch.setenv(START_WAIT_ENV, " 90.5 ")
+    assert start_wait_s() == 90.5
+    for bad in ("soon", "0", "-5", "nan", "inf"):
+        monkeypatch.setenv(START_WAIT_ENV, bad)
+        with pytest.raises(EngineError, match=f"^{START_WAIT_ENV}='{bad}': expected a number"):
+            start_wait_s()
+
+
+def test_a_bad_start_wait_is_one_line_before_ray_starts(tmp_path: Path) -> None:
+    root = tmp_path / "store"
+    args = [str(SAMPLE / "ASPHALT"), "--profile", PROFILE, "--store", str(root), "--engine", "ray"]
+    done = subprocess.run(
+        [sys.executable, "-m", "terrainlog", "ingest", *args],
+        capture_output=True,
+        text=True,
+        env=os.environ | {"TERRAINLOG_RAY_START_WAIT_S": "a while"},
+        check=False,
+        timeout=120,
+    )
+    assert done.returncode == 1, done.stderr
+    assert done.stderr.strip().splitlines() == [
+        "terrainlog: error: TERRAINLOG_RAY_START_WAIT_S='a while': expected a number of "
+        "seconds above 0"
+    ]
+    assert not root.exists()
+
+
+class SlowStartingRay:
+    """Stands in for `ray` where a real one cannot be made to time out at will: its first
+    `init` starts a real child process (as Ray starts its raylet) and then times out with
+    Ray's message; the next one succeeds."""
+
+    def __init__(self) -> None:
+        self.started: list[subprocess.Popen[bytes]] = []
+
+    def init(self, **options: Any) -> None:
+        if not self.started:
+            self.started.append(
+                subprocess.Popen([sys.executable, "-c", "import time; time.sleep(60)"])
+            )
+            raise Exception("The current node timed out during startup. This could happen ...")
+
+
+def test_a_start_that_times_out_is_cleaned_up_and_made_again(
+    monkeypatch: pytest.MonkeyPatch,
+) -> None:
+    from terrainlog.engine.ray_engine import _start_local
+
+    waits = ("raylet_start_wait_time_s", "gcs_server_port_wait_time_s", "agent_register_timeout_ms")
+    for name in waits:
+        monkeypatch.delenv(f"RAY_{name}", raising=False)  # restored after the test
+    monkeypatch.setenv("RAY_worker_register_timeout_seconds", "77")  # set by hand: kept
+    slow = SlowStartingRay()
+    _start_local(slow, {"num_cpus": 2}, wait_s=120)
+    [left] = slow.started
+    assert left.wait(timeout=15) is not None  # the failed start's process was ended
+    given = {k.removeprefix("RAY_"): v for k, v in os.environ.items() if k.startswith("RAY_")}
+    assert {k: given[k] for k in (*waits, "worker_register_timeout_seconds")} == {
+        "raylet_start_wait_time_s": "120",
+        "gcs_server_port_wait_time_s": "120",
+        "agent_register_timeout_ms": "120000",
+        "worker_register_timeout_seconds": "77",
+    }
