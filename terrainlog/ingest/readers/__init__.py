@@ -4,7 +4,6 @@ from __future__ import annotations
 
 from pathlib import Path
 
-from terrainlog.ingest.readers.bag import read_bag_log
 from terrainlog.ingest.readers.base import ReadResult
 from terrainlog.ingest.readers.csv import read_csv_log
 from terrainlog.ingest.sources import SourceLog
@@ -17,4 +16,7 @@ def read_log(log: SourceLog, profile: Profile, spill_dir: Path) -> ReadResult:
     """Read one source log into raw channel series, with the reader its kind needs."""
     if log.kind == "csv":
         return read_csv_log(log, profile, spill_dir)
+    # Imported for the first bag: rosbags' readers are not needed to ingest CSV files.
+    from terrainlog.ingest.readers.bag import read_bag_log
+
     return read_bag_log(log, profile, spill_dir)
