@@ -131,6 +131,9 @@ def start_moto(env: dict[str, str]) -> tuple[subprocess.Popen[bytes], str]:
         AWS_ENDPOINT_URL=endpoint,
         TERRAINLOG_S3_LEASE_S="5",
     )
+    os.environ.pop("AWS_PROFILE", None)
+    env.pop("AWS_PROFILE", None)
+    os.environ.update({k: v for k, v in env.items() if k.startswith(("AWS_", "TERRAINLOG_S3"))})
     import boto3
 
     bucket = f"soak-{uuid.uuid4().hex[:12]}"
@@ -276,7 +279,10 @@ def table_files(store: str, env: dict[str, str]) -> dict[str, dict[str, int]]:
         for key in keys:
             table, rest = key[len(prefix) + 8 :].split("/", 1)
             entry = counts.setdefault(table, {"data": 0, "log": 0})
-            entry["log" if rest.startswith("_delta_log/") else "data"] += 1
+            if rest.startswith("_delta_log/"):
+                entry["log"] += 1
+            elif rest.endswith(".parquet"):
+                entry["data"] += 1
         return counts
     for table in sorted((Path(store) / "tables").iterdir()):
         data = sum(1 for p in table.rglob("*.parquet") if "_delta_log" not in p.parts)
