@@ -41,6 +41,7 @@ from terrainlog.datasets.arrays import Layout
 from terrainlog.datasets.index_cache import cache_key, datasets_cache_root
 from terrainlog.datasets.model import DatasetVersion
 from terrainlog.store import Store, StoreDamageError
+from terrainlog.store.files import open_regular
 
 __all__ = [
     "MAX_BYTES",
@@ -134,7 +135,7 @@ def read_arrays(path: Path, derived_from: dict[str, Any]) -> Arrays | None:
     """X and valid from the file at `path` when it holds the arrays of `derived_from` and has
     the size its header gives; None otherwise (missing, torn, stale or of other cuts)."""
     try:
-        with path.open("rb") as f:
+        with open_regular(path) as f:
             header = _read_header(f)
             if header is None or header.derived_from != derived_from:
                 return None
@@ -238,7 +239,7 @@ def arrays_problems(store: Store, path: Path, cuts: pa.Table | None) -> list[str
     """What is wrong with the cached arrays at `path` (empty: whole), their hash included;
     `cuts`: the version's checked index where known (its table), to check the cuts too."""
     try:
-        with path.open("rb") as f:
+        with open_regular(path) as f:
             header = _read_header(f)
             if header is None:
                 return ["its header does not read"]

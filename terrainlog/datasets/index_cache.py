@@ -31,6 +31,7 @@ import pyarrow as pa
 from terrainlog.datasets.index import HASH_HEADER, DatasetIndex, split_sha256
 from terrainlog.datasets.model import DatasetVersion
 from terrainlog.store import Store
+from terrainlog.store.files import open_regular
 
 __all__ = [
     "CachedIndex",
@@ -90,7 +91,8 @@ def cache_path(store: Store, info: DatasetVersion) -> Path:
 def _payload(path: Path) -> bytes | None:
     """The file's Arrow bytes when its leading digest matches them; None otherwise."""
     try:
-        raw = path.read_bytes()
+        with open_regular(path) as f:  # a link or a FIFO planted there is no cache
+            raw = f.read()
     except OSError:
         return None
     digest, payload = raw[:_DIGEST], raw[_DIGEST + 1 :]

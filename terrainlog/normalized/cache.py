@@ -39,7 +39,7 @@ from typing import Any
 import numpy as np
 import numpy.typing as npt
 
-from terrainlog.store.files import read_small
+from terrainlog.store.files import open_regular, read_small
 
 __all__ = [
     "CACHE_FORMAT",
@@ -82,7 +82,7 @@ def _crc32(data: Any, sha256: str) -> int:
 
 def _file_crc32(path: Path, sha256: str) -> int:
     value = zlib.crc32(sha256.encode())
-    with path.open("rb") as f:
+    with open_regular(path) as f:
         while block := f.read(CHUNK):
             value = zlib.crc32(block, value)
     return value
@@ -90,7 +90,7 @@ def _file_crc32(path: Path, sha256: str) -> int:
 
 def _sha256(path: Path) -> str:
     digest = hashlib.sha256()
-    with path.open("rb") as f:
+    with open_regular(path) as f:
         while block := f.read(CHUNK):
             digest.update(block)
     return digest.hexdigest()
@@ -188,7 +188,7 @@ def load_cache(folder: Path, source: Path, sha256: str) -> CachedLog | None:
 def _map(path: Path, size: int) -> npt.NDArray[np.uint8] | None:
     """The file's bytes, mapped read-only (unmapped once no view of them is left); None when
     the file is empty or has another size than `size`."""
-    with path.open("rb") as f:
+    with open_regular(path) as f:
         if size == 0 or os.fstat(f.fileno()).st_size != size:
             return None
         mapped = mmap.mmap(f.fileno(), 0, access=mmap.ACCESS_READ)

@@ -48,6 +48,7 @@ __all__ = [
     "delta_location",
     "is_remote",
     "local_cache",
+    "open_regular",
     "read_small",
     "relative",
     "remove_tree",
@@ -486,18 +487,27 @@ def read_small(path: StorePath, limit: int = SMALL_LIMIT) -> bytes:
     if isinstance(path, BucketPath):
         data = path.read_bytes()
     else:
-        flags = os.O_RDONLY | os.O_NOFOLLOW | os.O_NONBLOCK | getattr(os, "O_CLOEXEC", 0)
-        handle = os.open(path, flags)
-        try:
-            if not stat.S_ISREG(os.fstat(handle).st_mode):
-                raise OSError(errno.EINVAL, "not a regular file", str(path))
-            with os.fdopen(handle, "rb", closefd=False) as f:
-                data = f.read(limit + 1)
-        finally:
-            os.close(handle)
+        with open_regular(path) as f:
+            data = f.read(limit + 1)
     if len(data) > limit:
         raise ValueError(f"{path}: over {limit} bytes, larger than the store ever writes it")
     return data
+
+
+def open_regular(path: Path) -> io.BufferedReader:
+    """`path` opened for reading if it is a regular file: without following a symbolic link
+    at its end and without blocking (a FIFO, a device, a link to /proc or /sys is an
+    OSError, never a wait). For the store's own files (caches above all) that another
+    process or person could have replaced."""
+    flags = os.O_RDONLY | os.O_NOFOLLOW | os.O_NONBLOCK | getattr(os, "O_CLOEXEC", 0)
+    handle = os.open(path, flags)
+    try:
+        if not stat.S_ISREG(os.fstat(handle).st_mode):
+            raise OSError(errno.EINVAL, "not a regular file", str(path))
+        return os.fdopen(handle, "rb")
+    except BaseException:
+        os.close(handle)
+        raise
 
 
 def check_bucket(root: BucketPath) -> None:

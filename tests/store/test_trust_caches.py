@@ -130,3 +130,25 @@ def test_flipped_bytes_in_the_arrays_cache_are_not_served(root: Path) -> None:
     same(load_dataset(root, "w"), expected)
     assert cache_faults(root) == []  # written again by that load
     same(load_dataset(root, "w"), expected)  # and served
+
+
+def test_fifos_and_links_in_place_of_caches_are_not_read(root: Path) -> None:
+    """A FIFO would block a reader forever, a link to /proc would be read as a cache."""
+    import os
+
+    expected = truth(root)
+    store = Store.open(root)
+    arrays = arrays_path(store, Catalog(store).resolve("w"))
+    arrays.unlink()
+    os.mkfifo(arrays)
+    index = arrays.with_suffix(".arrow")
+    index.unlink()
+    index.symlink_to("/proc/self/status")
+    first, second = columns(root)[:2]
+    first.unlink()
+    os.mkfifo(first)
+    second.unlink()
+    second.symlink_to("/proc/self/status")
+    assert "cache-corrupt" in cache_faults(root)
+    same(load_dataset(root, "w"), expected)
+    same(load_dataset(root, "w", arrays_cache=False), expected)
