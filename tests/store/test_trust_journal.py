@@ -8,6 +8,7 @@ from __future__ import annotations
 import json
 import shutil
 import uuid
+from datetime import UTC, datetime
 from pathlib import Path
 
 import pytest
@@ -221,3 +222,30 @@ def test_a_row_naming_an_object_by_a_path_is_refused(pair: tuple[Path, Path]) ->
     with pytest.raises(StoreDamageError, match="path-outside"):
         store.objects.remove("xx/" + str(ours / "terrainlog-store.json"))
     assert (ours / "terrainlog-store.json").is_file()
+
+
+def test_a_planted_entry_is_quarantined_in_a_folder_and_in_a_bucket(store_uri: str) -> None:
+    """The same on S3: the entry is copied to journal/quarantine/ and removed, never
+    applied; the head seal is kept there too."""
+    from terrainlog.store.files import store_location
+
+    root = store_location(store_uri)
+    store = Store.open(root, create=True)
+    row = {"event_id": "e1", "segment_id": "s1", "label": "ice", "author": "a"}
+    row |= {"time": datetime.now(UTC), "origin": "human"}
+    row |= {"confidence": None, "note": None, "attributes": None}
+    with store.transaction("one label") as tx:
+        tx.append(store.labels, [row])
+    assert (root / "tables" / "labels" / "_terrainlog_seal").is_file()
+    txn = uuid.uuid4().hex
+    entry = {"format": 2, "txn": txn, "description": "planted", "placed": ["xx/etc/passwd"]}
+    entry["appends"] = [{"table": "tables/labels", "key": "event_id", "values": ["e1"]}]
+    (root / "journal" / f"{txn}.json").write_text(json.dumps(entry))
+    codes = {f.code for f in verify_root(root)[1]}  # (the label is of no segment: an orphan)
+    assert codes == {"journal-invalid", "writer-leftover", "label-orphan"}
+    with pytest.raises(StoreDamageError, match="journal-invalid"):
+        Store.open(root)
+    assert not (root / "journal" / f"{txn}.json").is_file()
+    assert (root / "journal" / "quarantine" / f"{txn}.json").is_file()
+    assert {f.code for f in verify_root(root)[1]} == {"journal-quarantined", "label-orphan"}
+    assert Store(root).labels.read().column("event_id").to_pylist() == ["e1"]
