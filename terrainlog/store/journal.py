@@ -156,7 +156,7 @@ class Transaction:
 
     def _refuse_present_keys(self) -> None:
         for step in self.appends:
-            present = set(step.keys()) & step.table.keys(step.key)
+            present = step.table.present(step.key, step.keys())
             if present:
                 raise StoreError(
                     f"{step.table.path}: {len(present)} rows of this {self.description!r} are "

@@ -371,7 +371,7 @@ class Store:
         commit point.
         """
         with self.lock():
-            present = self.log_ids()
+            present = self.logs.present("log_id", [s.row["log_id"] for s in staged])
             fresh = list({s.row["log_id"]: s for s in staged}.values())  # a log found twice
             fresh = [s for s in fresh if s.row["log_id"] not in present]
             if not fresh:
@@ -408,7 +408,7 @@ class Store:
         derived from the segment and label, so a retried commit adds none twice)."""
         if not rows:
             return 0
-        present = self.segment_ids()
+        present = self.segments.present("segment_id", [r["segment_id"] for r in rows])
         unique = list({r["segment_id"]: r for r in rows if r["segment_id"] not in present}.values())
         tx.append(self.segments, unique, key="segment_id")
         now = datetime.now(UTC)
@@ -428,7 +428,7 @@ class Store:
             if seg.get("label")
         ]
         if events:
-            have = self.labels.keys("event_id")
+            have = self.labels.present("event_id", [e["event_id"] for e in events])
             events = [e for e in events if e["event_id"] not in have]
         tx.append(self.labels, events, key="event_id")
         return len(unique)

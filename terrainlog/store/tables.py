@@ -7,7 +7,9 @@ log for every append, read and version check; the handle is loaded afresh every
 further commit slower, one loaded from the newest checkpoint does not). The values of a key
 column (`Table.keys`, what commits check new rows against) come from the table's live data
 files, kept per process and extended by the files added since: a data file never changes
-once written.
+once written. `Table.present` (which of some ids a table holds: what a commit asks) keeps the
+column in Arrow the same way and looks the ids up there, never making a Python set of every
+key of a large table.
 
 The damage checks before each append and read (`Table.check`) start from the table's last
 clean scan in this process and look only at what came since (`damage.scan_since`): the
@@ -20,11 +22,12 @@ from __future__ import annotations
 import random
 import threading
 import time
-from collections.abc import Iterator
+from collections.abc import Iterable, Iterator
 from contextlib import contextmanager
 from typing import Any
 
 import pyarrow as pa
+import pyarrow.compute as pc
 from deltalake import DeltaTable, write_deltalake
 
 from terrainlog.store.damage import (
@@ -240,6 +243,23 @@ class Table:
             return frozenset(str(v) for v in table.column(column).to_pylist() if v is not None)
         return _live_keys(self.path, scan, column)
 
+    def present(self, column: str, values: Iterable[str]) -> set[str]:
+        """Those of `values` that the key column `column` holds at the newest version:
+        `set(values) & keys(column)`, after the same checks, without making the whole key
+        set in Python (what a commit into a large store asks). The column's values stay in
+        Arrow, kept per process and extended by the files added since, like `keys`."""
+        wanted = set(values)
+        if not wanted or not self.exists():
+            return set()
+        scan = self.scan()
+        raise_first(scan.faults)
+        known = _TABLE_KEYS.get((str(self.path), column))
+        if scan.deletion_vectors or (known is not None and known[0] == frozenset(scan.live)):
+            return wanted & self.keys(column)  # a vector: deltalake's read; else made already
+        stored = _live_column(self.path, scan, column)
+        hits = pc.is_in(stored, value_set=pa.array(sorted(wanted), pa.string()))
+        return {str(v) for v in pc.filter(stored, hits).to_pylist()}
+
     def key_map(self, key: str, value: str) -> dict[str, str]:
         """Each value of the key column `key` with the value of column `value` in its row,
         at the newest version, kept per process like `keys` (the caller must not change
@@ -416,6 +436,44 @@ def _live_keys(table: StorePath, scan: TableScan, column: str) -> frozenset[str]
     frozen = frozenset(keys)
     _TABLE_KEYS[(str(table), column)] = (live, frozen)
     return frozen
+
+
+# The values of a key column as Arrow strings per (table, column), with the live data files
+# they came from (`Table.present`).
+_TABLE_COLUMNS: dict[tuple[str, str], tuple[frozenset[str], pa.ChunkedArray]] = {}
+
+
+def _live_column(table: StorePath, scan: TableScan, column: str) -> pa.ChunkedArray:
+    """The values of `column` in the live data files of `scan`, read only for the files
+    added since the last call (as `_live_keys`: a file lost reads the table again whole)."""
+    live = frozenset(scan.live)
+    last = _TABLE_COLUMNS.get((str(table), column))
+    if last is not None and last[0] == live:
+        return last[1]
+    if last is not None and last[0] <= live:
+        chunks, new = list(last[1].chunks), live - last[0]
+    else:
+        chunks, new = [], live
+    chunks += [_file_column(table / name, column) for name in sorted(new)]
+    values = pa.chunked_array(chunks, pa.string())
+    _TABLE_COLUMNS[(str(table), column)] = (live, values)
+    return values
+
+
+def _file_column(path: StorePath, column: str) -> pa.Array:
+    """`column` of one data file as strings (empty where the file predates the column)."""
+    import pyarrow.parquet as pq
+
+    try:
+        parquet = pq.ParquetFile(parquet_input(path))
+        if column not in parquet.schema_arrow.names:
+            return pa.array([], pa.string())
+        values = parquet.read(columns=[column]).column(column)
+        return values.cast(pa.string()).combine_chunks()
+    except Exception as exc:  # any failure to read it is the fault
+        raise StoreDamageError(
+            "table-file-corrupt", path, f"does not read as parquet: {exc}"
+        ) from exc
 
 
 # The same for (key, value) column pairs: key -> value over the live files.
