@@ -218,7 +218,12 @@ def _head_faults(table: StorePath, log: StorePath) -> tuple[list[Fault], int | N
     except OSError as exc:
         faults.append(Fault("table-commit-corrupt", commit, f"cannot read: {exc}"))
         return faults, sealed
-    if actual != digest and _read_commit(commit).problem is None:  # else: corrupt, named so
+    if actual == digest:
+        return faults, sealed
+    problem = _read_commit(commit).problem
+    if problem is not None:  # emptied or garbled since it was sealed: named as such
+        faults.append(Fault("table-commit-corrupt", commit, problem))
+    else:
         faults.append(
             Fault(
                 "table-head-mismatch",
@@ -374,7 +379,9 @@ def scan_table(table: StorePath, *, deep: bool = False, upto: int | None = None)
             continue
         commit = _read_commit(entries.get(name) or log / name)
         if commit.problem is not None:
-            scan.faults.append(Fault("table-commit-corrupt", log / name, commit.problem))
+            fault = Fault("table-commit-corrupt", log / name, commit.problem)
+            if not any(f.code == fault.code and f.path == fault.path for f in scan.faults):
+                scan.faults.append(fault)  # (the seal's check may have named it already)
             continue
         for path in commit.removes:  # first: a file given a deletion vector is both
             scan.live.pop(path, None)
