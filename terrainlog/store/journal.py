@@ -220,7 +220,13 @@ def read_journal(path: StorePath) -> dict[str, Any]:
     it claims (an object that is not a sha256, a table that is not one of the store's, a key
     that is not a column name)."""
     try:
-        entry = json.loads(read_small(path))
+        raw = read_small(path)
+    except FileNotFoundError:
+        raise  # its transaction finished meanwhile: nothing to read, nothing wrong
+    except (OSError, ValueError) as exc:
+        raise StoreDamageError.of(_unreadable(path, exc)) from exc
+    try:
+        entry = json.loads(raw)
         if not isinstance(entry, dict):
             raise ValueError("not an object")
         if "appends" not in entry:  # format 1: one ingest commit
@@ -234,19 +240,21 @@ def read_journal(path: StorePath) -> dict[str, Any]:
         for step in entry["appends"]:
             _ = (str(step["table"]), str(step["key"]), [str(v) for v in step["values"]])
         _ = [str(s) for s in entry["placed"]]
-    except (OSError, UnicodeDecodeError, ValueError, KeyError, TypeError) as exc:
-        raise StoreDamageError.of(
-            Fault(
-                "journal-corrupt",
-                path,
-                f"a journal entry that does not read ({exc}); a writer may have been cut off "
-                "mid-commit: check with `terrainlog store verify`, then remove the file",
-            )
-        ) from exc
+    except (UnicodeDecodeError, ValueError, KeyError, TypeError) as exc:
+        raise StoreDamageError.of(_unreadable(path, exc)) from exc
     problem = _entry_problem(path, entry)
     if problem is not None:
         raise StoreDamageError.of(invalid(path, problem))
     return entry
+
+
+def _unreadable(path: StorePath, exc: BaseException) -> Fault:
+    return Fault(
+        "journal-corrupt",
+        path,
+        f"a journal entry that does not read ({exc}); a writer may have been cut off "
+        "mid-commit: check with `terrainlog store verify`, then remove the file",
+    )
 
 
 def invalid(path: StorePath, problem: str) -> Fault:
@@ -332,6 +340,8 @@ def journal_fault(store: Store, path: StorePath) -> Fault | None:
     recovery could finish or undo it."""
     try:
         _plan(store, path)
+    except FileNotFoundError:
+        return None  # finished meanwhile
     except StoreDamageError as exc:
         if exc.code.startswith("journal-"):
             return Fault(exc.code, exc.path, exc.problem)

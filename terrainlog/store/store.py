@@ -147,6 +147,8 @@ class Store:
         for journal in journal_entries(self.root):
             try:
                 read_journal(journal)
+            except FileNotFoundError:
+                continue  # a writer's transaction finished since the listing
             except StoreDamageError as exc:
                 if exc.code == "journal-invalid":
                     with self.lock():
@@ -256,6 +258,8 @@ class Store:
             for journal in journal_entries(self.root):
                 try:
                     recover_journal(self, journal)
+                except FileNotFoundError:
+                    continue  # removed since the listing (by its own writer, in this process)
                 except StoreDamageError as exc:
                     if exc.code == "journal-invalid" and journal.exists():
                         quarantine(journal)  # never applied, by this or any later open

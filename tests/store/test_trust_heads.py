@@ -155,3 +155,40 @@ def test_a_reader_polling_tables_whose_first_commits_are_written_never_raises(
     assert polls > 10
     assert verify_root(root)[1] == []
     print(f"{polls} polls, {seen_in_flight} saw a first commit in flight")
+
+
+TRANSACTIONS = """
+import sys
+from datetime import UTC, datetime
+from pathlib import Path
+from terrainlog.store import Store
+
+store = Store.open(Path(sys.argv[1]))
+for n in range(int(sys.argv[2])):
+    row = {"event_id": f"t{n}", "segment_id": "s", "label": "ice", "author": "a",
+           "time": datetime.now(UTC), "origin": "human", "confidence": None, "note": None,
+           "attributes": None}
+    with store.transaction(f"label {n}") as tx:
+        tx.append(store.labels, [row])
+"""
+
+
+def test_a_reader_polling_while_transactions_come_and_go_never_raises(tmp_path: Path) -> None:
+    """A journal entry listed by a reader and removed by its writer before the reader reads
+    it is a transaction that finished, not a corrupt entry."""
+    root = tmp_path / "store"
+    Store.open(root, create=True)
+    writer = subprocess.Popen(
+        [sys.executable, "-c", TRANSACTIONS, str(root), "40"],
+        env={**os.environ, "PYTHONPATH": str(REPO)},
+        stderr=subprocess.PIPE,
+    )
+    polls = 0
+    deadline = time.monotonic() + 120
+    while writer.poll() is None and time.monotonic() < deadline:
+        Store.open(root).labels.read()  # never raises
+        polls += 1
+    _out, err = writer.communicate(timeout=60)
+    assert writer.returncode == 0, err
+    assert polls > 5
+    assert Store.open(root).labels.read().num_rows == 40
