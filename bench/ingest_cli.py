@@ -11,8 +11,8 @@ the normalised output's message bytes with the mcap writer.
     ratio = CLI wall seconds / floor seconds        (goal: at most 2, at 1x and at Nx)
 
 `--baseline-tree DIR` runs the same CLI with the terrainlog package found in DIR (for example
-`git archive REV terrainlog schemas | tar -x -C DIR`) beside this tree, in turn, on the same
-stores. Figures are printed, never asserted.
+`git archive REV terrainlog schemas | tar -x -C DIR`) beside this tree (or the package in
+`--tree DIR`), in turn, on the same stores. Figures are printed, never asserted.
 
     python bench/ingest_cli.py --store-size 10 --repeat 2                # quick
     python bench/ingest_cli.py --store-size 100 --grown /var/tmp/g100    # kept for the next run
@@ -135,11 +135,25 @@ def clone(grown: Path, target: Path) -> None:
 # --------------------------------------------------------------------------- timing
 
 
-def cli(argv: list[str], tree: Path | None = None) -> subprocess.CompletedProcess[str]:
-    """`python -m terrainlog ARGV` in a fresh process (with the package of `tree` first)."""
+PYCACHE: dict[str, Path] = {}  # where the children keep their bytecode (set by main)
+
+
+def child_env(tree: Path | None) -> dict[str, str]:
+    """The environment of a timed child: the package of `tree` first on the path, and the
+    bytecode of every module cached under the scratch folder (as an installed package has
+    it), even where PYTHONDONTWRITEBYTECODE is set; nothing is written into the trees."""
     env = dict(os.environ)
+    env.pop("PYTHONDONTWRITEBYTECODE", None)
+    if "prefix" in PYCACHE:
+        env["PYTHONPYCACHEPREFIX"] = str(PYCACHE["prefix"] / (tree.name if tree else "tree"))
     if tree is not None:
         env["PYTHONPATH"] = str(tree)
+    return env
+
+
+def cli(argv: list[str], tree: Path | None = None) -> subprocess.CompletedProcess[str]:
+    """`python -m terrainlog ARGV` in a fresh process (with the package of `tree` first)."""
+    env = child_env(tree)
     return subprocess.run(
         [sys.executable, "-m", "terrainlog", *argv, "--no-progress"],
         capture_output=True,
@@ -169,18 +183,14 @@ def timed_ingest(borealtc: Path, store: Path, tree: Path | None) -> dict[str, An
 
 
 def startup(tree: Path | None, code: str) -> float:
-    env = dict(os.environ)
-    if tree is not None:
-        env["PYTHONPATH"] = str(tree)
+    env = child_env(tree)
     t0 = time.perf_counter()
     subprocess.run([sys.executable, "-c", code], check=True, env=env, cwd=tempfile.gettempdir())
     return time.perf_counter() - t0
 
 
 def package_of(tree: Path | None) -> str:
-    env = dict(os.environ)
-    if tree is not None:
-        env["PYTHONPATH"] = str(tree)
+    env = child_env(tree)
     return subprocess.run(
         [sys.executable, "-c", "import terrainlog; print(terrainlog.__file__)"],
         capture_output=True,
@@ -231,6 +241,9 @@ def main() -> int:
         "--grown", type=Path, default=None, help="keep the grown store here (reused if there)"
     )
     parser.add_argument("--baseline-tree", type=Path, default=None)
+    parser.add_argument(
+        "--tree", type=Path, default=None, help="the package of DIR as 'this tree' (default: ours)"
+    )
     args = parser.parse_args()
     root: Path = args.borealtc.resolve()
     if not root.is_dir():
@@ -239,9 +252,11 @@ def main() -> int:
     from terrainlog.profiles import load_profile
 
     files = sorted(p for log in discover([root], load_profile(PROFILE)) for p in log.files())
-    trees: dict[str, Path | None] = {"this tree": None}
+    trees: dict[str, Path | None] = {"this tree": args.tree.resolve() if args.tree else None}
     if args.baseline_tree is not None:
         trees = {"baseline": args.baseline_tree.resolve(), **trees}
+    scratch = Path(tempfile.mkdtemp(prefix="ingest-cli-", dir=args.tmp))
+    PYCACHE["prefix"] = scratch / "pycache"
     result: dict[str, Any] = {
         "machine": machine(),
         "args": {k: str(v) for k, v in vars(args).items()},
@@ -250,7 +265,6 @@ def main() -> int:
     }
     for name, where in result["packages"].items():
         print(f"{name}: {where}")
-    scratch = Path(tempfile.mkdtemp(prefix="ingest-cli-", dir=args.tmp))
     try:
         grown = args.grown or scratch / "grown"
         note = grown.parent / f"{grown.name}.bench.json"
@@ -285,6 +299,9 @@ def measure(  # noqa: PLR0917
     """Every (tree, store) ingest and the floor once per repeat, in turn, so that the load
     of the machine weighs on each alike."""
     runs: dict[str, Any] = {"floor": [], "start-up": {}}
+    for tree in trees.values():  # untimed: bytecode written, the sources in the page cache
+        cli(["ingest", str(root), "--profile", PROFILE, "--store", str(scratch / "warm")], tree)
+        shutil.rmtree(scratch / "warm")
     objects: list[str] = []
     for rep in range(args.repeat):
         for tree_name, tree in trees.items():
