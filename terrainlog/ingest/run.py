@@ -375,6 +375,24 @@ class _Committer:
         self._pool = ThreadPoolExecutor(max_workers=1, thread_name_prefix="terrainlog-commit")
         self._running: Future[list[str]] | None = None
         self._batch: list[StagedLog] = []
+        self._warmed = False
+
+    def warm(self) -> None:
+        """Once, when the first log is staged: read the key columns that the first commit
+        looks its ids up in (`Table.present`) in the commit thread, beside the reading of
+        the next logs; in a large store that is most of a first commit's work."""
+        if not self._warmed and self._running is None:
+            self._warmed = True
+            self._running = self._pool.submit(self._warm)
+
+    def _warm(self) -> list[str]:
+        keys = {"logs": "log_id", "segments": "segment_id", "labels": "event_id"}
+        try:
+            for name, column in keys.items():
+                getattr(self.store, name).present(column, [""])
+        except Exception:  # the commit reads them again, and that error is the one to see
+            pass
+        return []
 
     def idle(self) -> bool:
         """Whether no batch is committing (one that finished is collected by `submit`)."""
@@ -467,6 +485,7 @@ def ingest(
         if staged is not None and not _admit(store, outcome, staged, strict_labels):
             staged = None
         if staged is not None:
+            committer.warm()
             staged_at[staged.row["log_id"]] = outcome.path
             pending.append(staged)
             if len(pending) >= COMMIT_EVERY and (
