@@ -17,6 +17,9 @@ class TerrainlogError(Exception):
     """Base class of every error terrainlog raises on purpose."""
 
 
+FILE_FIELD = "(file)"  # a ProfileError's field when the problem is the file itself
+
+
 class ProfileError(TerrainlogError):
     """A robot profile is malformed: names the file, the field and what was expected."""
 
@@ -24,7 +27,8 @@ class ProfileError(TerrainlogError):
         self.path = str(path)
         self.field = field
         self.problem = problem
-        super().__init__(f"{self.path}: {field}: {problem}")
+        where = "" if field == FILE_FIELD else f"{field}: "  # the file is named already
+        super().__init__(f"{self.path}: {where}{problem}")
 
 
 class SourceError(TerrainlogError):

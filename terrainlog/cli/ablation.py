@@ -3,9 +3,8 @@
 from __future__ import annotations
 
 import argparse
-import json
 
-from terrainlog.cli.common import Subcommands, add_command, key_values, open_store
+from terrainlog.cli.common import Subcommands, add_command, json_text, key_values, open_store
 from terrainlog.cli.progress import Progress, add_progress_arg
 
 __all__ = ["register"]
@@ -88,5 +87,5 @@ def _ablation(args: argparse.Namespace) -> int:
             progress=bar.say,
             on_step=bar.step,
         )
-    print(json.dumps(table.as_json(), indent=2) if args.json else table.text())
+    print(json_text(table.as_json(), indent=2) if args.json else table.text())
     return 0

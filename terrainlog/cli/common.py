@@ -30,10 +30,13 @@ __all__ = [
     "author_name",
     "find_log",
     "format_rows",
+    "json_text",
+    "json_value",
     "key_values",
     "log_ids_arg",
     "open_store",
     "param_arg",
+    "plural",
     "print_json",
     "print_json_lines",
     "print_rows",
@@ -180,12 +183,32 @@ def segment_text(row: Mapping[str, Any]) -> str:
     return f"{row['segment_id']:16}  {row['log_id']:16}  {row['kind']:7} {row['member'] or '-':8}"
 
 
-def print_json(document: Any) -> None:
-    """One JSON document (the result of a command; timestamps and other objects as strings)."""
-    print(json.dumps(document, default=str))
+def json_value(value: Any) -> Any:
+    """What JSON cannot hold as it is, as every `--json` output writes it: a timestamp (a
+    datetime, a date, a pandas Timestamp: anything with `isoformat`) as ISO 8601 text with
+    its "T", a path or any other object as its text."""
+    isoformat = getattr(value, "isoformat", None)
+    if callable(isoformat):
+        return str(isoformat())
+    return str(value)
+
+
+def json_text(document: Any, *, indent: int | None = None) -> str:
+    """`document` as the JSON text of every `--json` output (see `json_value`)."""
+    return json.dumps(document, default=json_value, indent=indent)
+
+
+def print_json(document: Any, *, indent: int | None = None) -> None:
+    """One JSON document (the result of a command; timestamps in ISO 8601)."""
+    print(json_text(document, indent=indent))
 
 
 def print_json_lines(rows: Iterable[Any]) -> None:
-    """One JSON object per line, for listings (timestamps and other objects as strings)."""
+    """One JSON object per line, for listings (timestamps in ISO 8601)."""
     for row in rows:
-        print(json.dumps(row, default=str))
+        print(json_text(row))
+
+
+def plural(count: int, noun: str, many: str | None = None) -> str:
+    """`1 run`, `2 runs` (`many`: the plural where it is not noun + "s")."""
+    return f"{count} {noun if count == 1 else (many or noun + 's')}"

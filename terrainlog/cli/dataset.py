@@ -7,7 +7,6 @@ Only argparse is imported at module level; the work is imported when a command r
 from __future__ import annotations
 
 import argparse
-import json
 import sys
 from typing import Any
 
@@ -16,6 +15,8 @@ from terrainlog.cli.common import (
     add_command,
     add_group,
     open_store,
+    plural,
+    print_json,
     print_rows,
 )
 from terrainlog.cli.progress import Progress, add_progress_arg
@@ -151,14 +152,15 @@ def _create(args: argparse.Namespace) -> int:
     version = outcome.version
     if args.json:
         shown = {"created": outcome.created, "notes": list(outcome.notes), **version_json(version)}
-        print(json.dumps(shown, default=str))
+        print_json(shown)
         return 0
     counts = version.counts
     state = "created" if outcome.created else "unchanged: the newest version is already"
     print(
         f"{state} {version.ref}: {counts['segments']} {version.spec.kind} segments, "
-        f"{len(counts['classes'])} labels, {counts['groups']} groups in {version.spec.folds} "
-        f"folds ({counts['candidates']} candidates, {counts['filtered_out']} filtered out, "
+        f"{plural(len(counts['classes']), 'label')}, {plural(counts['groups'], 'group')} in "
+        f"{plural(version.spec.folds, 'fold')} ({counts['candidates']} candidates, "
+        f"{counts['filtered_out']} filtered out, "
         f"{counts['unlabelled']} unlabelled left out)"
     )
     print(f"index sha256 {version.index_sha256}")
@@ -190,7 +192,7 @@ def _list(args: argparse.Namespace) -> int:
     if args.json:
         for v in versions:
             named = sorted(t for t, n in tags.get(v.name, {}).items() if n == v.version)
-            print(json.dumps({**version_json(v), "tags": named}, default=str))
+            print_json({**version_json(v), "tags": named})
         return 0
     head = ("dataset", "kind", "segments", "labels", "groups", "folds", "created", "tags")
     rows = [head]
@@ -233,7 +235,7 @@ def _show(args: argparse.Namespace) -> int:
         t for t, n in catalog.tags().get(version.name, {}).items() if n == version.version
     )
     if args.json:
-        print(json.dumps({**version_json(version), "tags": tags}, default=str))
+        print_json({**version_json(version), "tags": tags})
         return 0
     for line in describe(version, tags):
         print(line)
@@ -252,7 +254,7 @@ def _diff(args: argparse.Namespace) -> int:
 
     result = diff_datasets(open_store(args), args.old, args.new, examples=args.examples)
     if args.json:
-        print(json.dumps(result.as_json(), default=str))
+        print_json(result.as_json())
         return 0
     print(f"{result.old.ref} -> {result.new.ref}")
     for key, (old, new) in result.spec_changes.items():
@@ -285,7 +287,7 @@ def _tag(args: argparse.Namespace) -> int:
 
     move = Catalog(open_store(args)).tag(args.ref, args.tag)
     if args.json:
-        print(json.dumps(vars(move)))
+        print_json(vars(move))
         return 0
     if move.previous == move.version:
         print(f"{move.name}@{move.tag} already is {move.name}@{move.version}")

@@ -3,12 +3,11 @@
 from __future__ import annotations
 
 import argparse
-import json
 import sys
 from pathlib import Path
 from typing import Any
 
-from terrainlog.cli.common import Subcommands, add_command, print_rows
+from terrainlog.cli.common import Subcommands, add_command, print_json, print_rows
 from terrainlog.cli.progress import Progress, add_progress_arg
 from terrainlog.engine.cli import add_engine_args, engine_from_args
 from terrainlog.errors import SourceError
@@ -104,7 +103,7 @@ def _ingest(args: argparse.Namespace) -> int:
 
 def _report(args: argparse.Namespace, outcomes: list[Any]) -> int:
     if args.json:
-        print(json.dumps([o.as_json() for o in outcomes], indent=1))
+        print_json([o.as_json() for o in outcomes], indent=1)
     else:
         _print_summary(outcomes)
     return 1 if any(o.status == "failed" for o in outcomes) else 0

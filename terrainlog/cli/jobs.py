@@ -10,10 +10,12 @@ from typing import Any
 from terrainlog.cli.common import (
     Subcommands,
     add_command,
+    json_text,
     key_values,
     log_ids_arg,
     open_store,
     param_arg,
+    plural,
     print_json,
     print_json_lines,
     print_rows,
@@ -145,7 +147,7 @@ def _runs(args: argparse.Namespace) -> int:
             )
         )
     print_rows(table)
-    print(f"{len(rows)} runs")
+    print(plural(len(rows), "run"))
     return 0
 
 
@@ -190,10 +192,9 @@ def _train(args: argparse.Namespace) -> int:
         "macro_f1_classes": list(result.metrics.averaged),
         "untestable": [u.as_json() for u in result.untestable],
         "left_out_invalid": result.left_out_invalid,
-        "engine": args.engine,
-        "engine_record": result.engine,
+        "engine": result.engine,  # the record, as `runs` and `evaluate` give it
     }
-    print(json.dumps(summary) if args.json else result_line(result))
+    print(json_text(summary) if args.json else result_line(result))
     return 0
 
 
@@ -217,8 +218,11 @@ def _evaluate(args: argparse.Namespace) -> int:
 
 
 def _comparison_json(runs: list[Any]) -> dict[str, Any]:
-    """`evaluate --json`: the runs' re-scored metrics, one object per run."""
+    """`evaluate --json`: the runs' re-scored metrics, one object per run (`untestable` and
+    `engine` as `train --json` gives them: the recorded objects)."""
     import numpy as np
+
+    from terrainlog.jobs.train import run_engine
 
     out = []
     for r in runs:
@@ -237,9 +241,9 @@ def _comparison_json(runs: list[Any]) -> dict[str, Any]:
                 "step_accuracy": None if r.steps is None else r.steps.accuracy,
                 "scored": r.scored,
                 "unscored": r.unscored,
-                "untestable": list(r.untestable),
+                "untestable": json.loads(r.row["metrics"]).get("untestable", []),
                 "left_out_invalid": r.left_out_invalid,
-                "engine": r.engine,
+                "engine": run_engine(r.row),
                 "metrics": r.metrics.as_json(),
             }
         )

@@ -102,7 +102,12 @@ def _exchange_parsers(actions: Subcommands) -> None:
 
 
 def _taxonomy_parser(actions: Subcommands) -> None:
-    tax = add_command(actions, _taxonomy, store=True)
+    tax = add_command(
+        actions,
+        _taxonomy,
+        store=True,
+        json="print the result of --check or --set (else the taxonomy, as `list --json`) as JSON",
+    )
     which = tax.add_mutually_exclusive_group()
     which.add_argument("--check", type=Path, metavar="FILE", help="validate a taxonomy file")
     which.add_argument("--set", type=Path, metavar="FILE", help="check, then install FILE")
@@ -341,11 +346,25 @@ def _taxonomy(args: argparse.Namespace) -> int:
 
     if args.check or args.set:
         taxonomy = load_taxonomy(args.check or args.set)
-        print(f"{taxonomy.path}: valid taxonomy {_summary(taxonomy)}")
+        if not args.json:
+            print(f"{taxonomy.path}: valid taxonomy {_summary(taxonomy)}")
         _check_store_labels(args, taxonomy)
-        if args.set:
-            _install(args)
+        installed = _install(args) if args.set else None
+        if args.json:
+            print_json(
+                {
+                    "path": str(taxonomy.path),
+                    "valid": True,
+                    "name": taxonomy.name,
+                    "classes": sorted(taxonomy.classes),
+                    "terrains": {n: t.terrain_class for n, t in sorted(taxonomy.terrains.items())},
+                    "attributes": sorted(taxonomy.attributes),
+                    "installed": installed,
+                }
+            )
         return 0
+    if args.json:
+        return _taxonomy_list(args)
     return _print_taxonomy(args)
 
 
@@ -365,11 +384,14 @@ def _check_store_labels(args: argparse.Namespace, taxonomy: Taxonomy) -> None:
         )
 
 
-def _install(args: argparse.Namespace) -> None:
+def _install(args: argparse.Namespace) -> str:
+    """Install --set FILE as the store's taxonomy; returns where it now is."""
     from terrainlog.labels.taxonomy import install_taxonomy
 
     taxonomy = install_taxonomy(open_store(args), args.set)
-    print(f"{taxonomy.path}: now the store's taxonomy")
+    if not args.json:
+        print(f"{taxonomy.path}: now the store's taxonomy")
+    return str(taxonomy.path)
 
 
 def _summary(taxonomy: Taxonomy) -> str:
@@ -392,12 +414,11 @@ def _taxonomy_list(args: argparse.Namespace) -> int:
     Terrains by class and the terrain attributes with units and ranges, from
     <store>/taxonomy.yaml or the builtin default where the store has none.
     """
-    import json
 
     from terrainlog.labels.taxonomy import taxonomy_json
 
     if args.json:
-        print(json.dumps(taxonomy_json(open_store(args)), indent=2))
+        print_json(taxonomy_json(open_store(args)), indent=2)
         return 0
     return _print_taxonomy(args)
 

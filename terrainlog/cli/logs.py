@@ -10,6 +10,7 @@ from terrainlog.cli.common import (
     add_command,
     find_log,
     open_store,
+    plural,
     print_json,
     print_json_lines,
     print_rows,
@@ -65,7 +66,7 @@ def _logs(args: argparse.Namespace) -> int:
         for r in rows
     ]
     print_rows(lines)
-    print(f"{len(rows)} logs")
+    print(plural(len(rows), "log"))
     return 0
 
 

@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 import argparse
-import json
 from typing import Any
 
 from terrainlog.cli.common import (
@@ -12,7 +11,9 @@ from terrainlog.cli.common import (
     add_group,
     author_name,
     open_store,
+    plural,
     print_json,
+    print_json_lines,
     print_rows,
 )
 
@@ -58,8 +59,7 @@ def _list(args: argparse.Namespace) -> int:
 
     summaries = models_summary(open_store(args))
     if args.json:
-        for s in summaries:
-            print(json.dumps(s.as_json()))
+        print_json_lines(s.as_json() for s in summaries)
         return 0
     if not summaries:
         print("no models yet: `terrainlog retrain --config retrain.yaml` makes one")
@@ -92,20 +92,41 @@ def _show(args: argparse.Namespace) -> int:
     versions of its datasets that no record names: made by a retrain that failed (or was cut
     off before its record), or by hand.
     """
-    from terrainlog.retrain.models import model_history
+    from terrainlog.retrain.models import model_failures, model_history
 
     store = open_store(args)
     events, records = model_history(store, args.name)
-    unrecorded = _unrecorded_versions(store, records)
+    failures = model_failures(store, args.name)
+    unrecorded = _unrecorded_versions(store, args.name, records, failures)
     if args.json:
-        for e in events:
-            print(json.dumps({"type": "event", **e.__dict__}, default=str))
-        for r in records:
-            print(json.dumps({"type": "retrain", **r}, default=str))
-        for ref in unrecorded:
-            print(json.dumps({"type": "unrecorded_dataset", "dataset": ref}))
+        print_json_lines(
+            [
+                *({"type": "event", **e.__dict__} for e in events),
+                *({"type": "retrain", **r} for r in records),
+                *({"type": "failure", **f} for f in failures),
+                *({"type": "unrecorded_dataset", "dataset": ref} for ref in unrecorded),
+            ]
+        )
         return 0
-    print(f"model {args.name}: {len(events)} events, {len(records)} retrains")
+    print(
+        f"model {args.name}: {plural(len(events), 'event')}, {plural(len(records), 'retrain')}"
+        + (f", {plural(len(failures), 'failed retrain')}" if failures else "")
+    )
+    if events:
+        _print_events(events)
+    if records:
+        _print_records(records)
+    for f in failures:
+        print(f"\nfailed {f['time'].strftime('%Y-%m-%d %H:%M:%S')} on {f['dataset']}: {f['error']}")
+    if unrecorded:
+        print(
+            f"\ndataset versions no retrain record names (a retrain that failed or was cut "
+            f"off made them, or a `dataset create`): {', '.join(unrecorded)}"
+        )
+    return 0
+
+
+def _print_events(events: list[Any]) -> None:
     rows = [("seq", "time", "action", "run", "previous", "by", "reason")]
     for e in events:
         rows.append(
@@ -120,6 +141,9 @@ def _show(args: argparse.Namespace) -> int:
             )
         )
     print_rows(rows)
+
+
+def _print_records(records: list[dict[str, Any]]) -> None:
     print()
     rows = [("retrain", "finished", "dataset", "decision", "champion", "challenger", "current")]
     for r in records:
@@ -135,24 +159,22 @@ def _show(args: argparse.Namespace) -> int:
             )
         )
     print_rows(rows)
-    if unrecorded:
-        print(
-            f"\ndataset versions no retrain record names (a retrain that failed or was cut "
-            f"off made them, or a `dataset create`): {', '.join(unrecorded)}"
-        )
-    return 0
 
 
-def _unrecorded_versions(store: Any, records: list[dict[str, Any]]) -> list[str]:
-    """The versions of the datasets the model's retrains used that none of its records
-    names, oldest first."""
+def _unrecorded_versions(
+    store: Any, model: str, records: list[dict[str, Any]], failures: list[dict[str, Any]]
+) -> list[str]:
+    """The versions that none of the model's records names, oldest first, of the datasets
+    its retrains used or failed on, and of the dataset named as the model (a retrain's
+    default, which a retrain cut off before its record or its failure leaves)."""
     from terrainlog.datasets.catalog import Catalog
 
     named = {r["dataset"] for r in records}
+    used = named | {f["dataset"] for f in failures if f["dataset"]}
     catalog = Catalog(store)
     return [
         v.ref
-        for name in sorted({ref.partition("@")[0] for ref in named})
+        for name in sorted({ref.partition("@")[0] for ref in used} | {model})
         for v in catalog.versions_of(name)
         if v.ref not in named
     ]

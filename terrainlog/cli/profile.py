@@ -88,11 +88,26 @@ def _reference(args: argparse.Namespace) -> int:
 def _check(args: argparse.Namespace) -> int:
     """validate a profile file
 
-    Validate a robot profile; exits 1 naming every field that is wrong.
+    Validate a robot profile; exits 1 naming every field that is wrong (with --json: a
+    document with valid false and the problems, on stdout).
     """
+    from terrainlog.errors import ProfileError
     from terrainlog.profiles import load_profile
 
-    p = load_profile(args.file)
+    try:
+        p = load_profile(args.file)
+    except ProfileError as exc:
+        if not args.json:
+            raise
+        problems = getattr(exc, "problems", None) or [exc]
+        print_json(
+            {
+                "file": args.file,
+                "valid": False,
+                "problems": [{"field": q.field, "problem": q.problem} for q in problems],
+            }
+        )
+        return 1
     if args.json:
         print_json(
             {

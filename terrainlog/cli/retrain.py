@@ -3,14 +3,13 @@
 from __future__ import annotations
 
 import argparse
-import json
 import os
 import sys
 from datetime import UTC, datetime
 from pathlib import Path
 from typing import Any
 
-from terrainlog.cli.common import Subcommands, add_command, open_store
+from terrainlog.cli.common import Subcommands, add_command, json_text, open_store
 from terrainlog.cli.progress import Progress, add_progress_arg
 
 __all__ = ["register"]
@@ -55,7 +54,7 @@ def _log(text: str, bar: Progress | None = None) -> None:
 
 def _print(outcome: Any, as_json: bool) -> None:
     if as_json:
-        print(json.dumps(outcome.as_json()), flush=True)
+        print(json_text(outcome.as_json()), flush=True)
         return
     print(outcome.message)
     if outcome.did_work:

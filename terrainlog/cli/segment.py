@@ -4,7 +4,6 @@ from __future__ import annotations
 
 import argparse
 import dataclasses
-import json
 import sys
 from typing import Any
 
@@ -16,6 +15,8 @@ from terrainlog.cli.common import (
     log_ids_arg,
     open_store,
     param_arg,
+    plural,
+    print_json,
     print_json_lines,
     segment_text,
 )
@@ -83,7 +84,7 @@ def _segment(args: argparse.Namespace) -> int:
     with Progress(args, "log") as bar:
         outcomes = segment_stored(store, spec, log_ids_arg(store, args.log) or None, bar.step)
     if args.json:
-        print(json.dumps([{k: v for k, v in vars(o).items() if k != "rows"} for o in outcomes]))
+        print_json([{k: v for k, v in vars(o).items() if k != "rows"} for o in outcomes])
     for o in outcomes:
         if o.error:
             print(f"FAILED {o.error}", file=sys.stderr)
@@ -117,5 +118,5 @@ def _segments(args: argparse.Namespace) -> int:
         label = r["label"] or "-"
         purity = "" if r["purity"] is None else f" ({r['purity']:.2f})"
         print(f"{segment_text(r)} {r['start_index']:>8}-{r['end_index']:<8} {label}{purity}")
-    print(f"{len(rows)} segments")
+    print(plural(len(rows), "segment"))
     return 0

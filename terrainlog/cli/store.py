@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 import argparse
-import json
 import sys
 from typing import Any
 
@@ -102,7 +101,7 @@ def _history(args: argparse.Namespace) -> int:
 
     for change in history(open_store(args)):
         if args.json:
-            print(json.dumps({**vars(change), "time": change.time.isoformat()}))
+            print_json(vars(change))
             continue
         added = "" if change.rows_added is None else f" +{change.rows_added} rows"
         print(
@@ -122,10 +121,12 @@ def _optimize(args: argparse.Namespace) -> int:
     """
     from terrainlog.store.maintenance import optimize_store
 
-    for done in optimize_store(open_store(args)):
-        if args.json:
-            print(json.dumps(done.as_dict()))
-            continue
+    store = open_store(args)
+    results = optimize_store(store)
+    if args.json:  # an action: one document, the tables in it
+        print_json({"store": str(store.root), "tables": [d.as_dict() for d in results]})
+        return 0
+    for done in results:
         print(
             f"{done.table}: {done.files_before} -> {done.files_after} files "
             f"({done.files_compacted} compacted into {done.files_added}), version "

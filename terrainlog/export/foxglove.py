@@ -535,6 +535,12 @@ def export_foxglove(
     from terrainlog.labels.current import resolve
     from terrainlog.labels.events import read_events
 
+    has = list(row.get("channels") or ())
+    unknown = [c for c in channels or () if c not in has]
+    if unknown:  # named as the user named the log, not by its stored object's path
+        raise TerrainlogError(
+            f"log {row['name']}: no channel {unknown[0]}; it has {', '.join(has) or 'none'}"
+        )
     if out.exists() and not overwrite:
         raise TerrainlogError(f"{out}: exists already; pass --force to overwrite it")
     if not out.parent.is_dir():

@@ -6,8 +6,7 @@ rule, what to do after a promotion, where reports go, and the hooks.
       segments: window
       filters: ["purity>=0.9"]
       labels: latest
-      split: run
-      folds: 5
+      split: run                  # folds left out: 5, or one per group when there are fewer
       channels: [imu, wheels]
     candidates:
       - pipeline: minirocket
@@ -23,8 +22,10 @@ rule, what to do after a promotion, where reports go, and the hooks.
       on_promotion: "notify.sh promoted"
       on_failure: "notify.sh failed"
 
-`config_sha256` hashes what decides the outcome (name, dataset, candidates, promotion,
-allow_untestable): a change there is work for the next retrain even when no table moved.
+Without `dataset.folds` the folds are fitted as `dataset create` fits them when --folds is
+left out: 5, or one per group when there are fewer (the retrain says so). `config_sha256`
+hashes what decides the outcome (name, dataset, candidates, promotion, allow_untestable): a
+change there is work for the next retrain even when no table moved.
 """
 
 from __future__ import annotations
@@ -36,6 +37,7 @@ from dataclasses import asdict, dataclass, field
 from pathlib import Path
 from typing import Any
 
+from terrainlog.datasets.folds import DEFAULT_FOLDS
 from terrainlog.datasets.model import DatasetSpec
 from terrainlog.errors import TerrainlogError
 from terrainlog.safe_yaml import YamlError, load_yaml
@@ -127,6 +129,7 @@ class RetrainConfig:
     hooks: Hooks = field(default_factory=Hooks)
     allow_untestable: bool = False
     source: str = "<config>"
+    fit_folds: bool = False  # no dataset.folds: 5, or one fold per group when there are fewer
 
     def sha256(self) -> str:
         """The hash of what decides a retrain's outcome (not reports, hooks or predict)."""
@@ -138,6 +141,8 @@ class RetrainConfig:
             "promotion": asdict(self.promotion),
             "allow_untestable": self.allow_untestable,
         }
+        if self.fit_folds:  # only then: the hash of a config that gives its folds stays put
+            decisive["fit_folds"] = True
         text = json.dumps(decisive, sort_keys=True, default=list)
         return hashlib.sha256(text.encode()).hexdigest()
 
@@ -186,6 +191,7 @@ def parse_config(raw: Any, *, source: str = "<config>", base: Path | None = None
         hooks=_hooks(source, raw.get("hooks") or {}),
         allow_untestable=_bool(source, "allow_untestable", raw.get("allow_untestable", False)),
         source=source,
+        fit_folds="folds" not in dataset,
     )
 
 
@@ -243,7 +249,7 @@ def _spec(source: str, dataset: dict[str, Any]) -> DatasetSpec:
         filters=(filters,) if isinstance(filters, str) else _strings(source, "filters", filters),
         label_rule=str(dataset.get("labels", "latest")),
         split_by=str(dataset.get("split", "run")),
-        folds=_int(source, "dataset.folds", dataset.get("folds", 5)),
+        folds=_int(source, "dataset.folds", dataset.get("folds", DEFAULT_FOLDS)),
         seed=_int(source, "dataset.seed", dataset.get("seed", 0)),
         channels=_strings(source, "dataset.channels", dataset.get("channels", [])),
         length=None if length is None else _int(source, "dataset.length", length),

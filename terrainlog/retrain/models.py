@@ -11,7 +11,14 @@ from terrainlog.retrain.lock import retrain_lock
 from terrainlog.retrain.records import ModelError, ModelEvent, RetrainTables, event_row
 from terrainlog.store import Store
 
-__all__ = ["ModelSummary", "model_history", "models_summary", "promote_run", "rollback"]
+__all__ = [
+    "ModelSummary",
+    "model_failures",
+    "model_history",
+    "models_summary",
+    "promote_run",
+    "rollback",
+]
 
 
 @dataclass(frozen=True)
@@ -58,6 +65,11 @@ def model_history(store: Store, name: str) -> tuple[list[ModelEvent], list[dict[
     tables = RetrainTables(store)
     _known(tables, name)
     return tables.events_of(name), tables.records_of(name)
+
+
+def model_failures(store: Store, name: str) -> list[dict[str, Any]]:
+    """The model's failed retrains that recorded a dataset version, oldest first."""
+    return RetrainTables(store).failures_of(name)
 
 
 def promote_run(

@@ -1,4 +1,4 @@
-"""What retraining keeps in the store: three append-only Delta tables.
+"""What retraining keeps in the store: four append-only Delta tables.
 
 - `tables/retrain_records`: one row per retrain that did work: the dataset version, every
   candidate's run and score, the champion's score on the same folds, the decision and why.
@@ -7,6 +7,9 @@
   is its newest event's run; nothing is ever rewritten.
 - `tables/retrain_cursor`: per model name, the table versions and index hash the last retrain
   saw, and its config hash: a retrain whose inputs are still those has nothing to do.
+- `tables/retrain_failures`: one row per retrain that failed: when, why, and the dataset
+  version it recorded before failing (if any), so `models show` names that version even
+  when the model has no record or event yet.
 
 Rows are written through `Store.transaction` by the retrain loop (a kill leaves before or
 after); `models promote` and `models rollback` append one event each.
@@ -28,12 +31,14 @@ from terrainlog.store import Store, Table
 __all__ = [
     "CURSOR_SCHEMA",
     "EVENTS_SCHEMA",
+    "FAILURES_SCHEMA",
     "RECORDS_SCHEMA",
     "Cursor",
     "ModelError",
     "ModelEvent",
     "RetrainTables",
     "event_row",
+    "failure_row",
     "new_id",
     "run_score",
 ]
@@ -98,6 +103,18 @@ CURSOR_SCHEMA = pa.schema(
 )
 
 
+FAILURES_SCHEMA = pa.schema(
+    [
+        pa.field("failure_id", pa.string(), nullable=False),
+        pa.field("name", pa.string(), nullable=False),
+        pa.field("time", _TIME, nullable=False),
+        pa.field("config_sha256", pa.string(), nullable=False),
+        pa.field("dataset", pa.string(), nullable=True),  # NAME@N it recorded, or null
+        pa.field("error", pa.string(), nullable=False),
+    ]
+)
+
+
 class ModelError(TerrainlogError):
     """A models request that cannot be met (unknown name or run, nothing to roll back to)."""
 
@@ -154,8 +171,19 @@ def event_row(
     }
 
 
+def failure_row(name: str, config_sha: str, dataset: str | None, error: str) -> dict[str, Any]:
+    return {
+        "failure_id": new_id(),
+        "name": name,
+        "time": datetime.now(UTC),
+        "config_sha256": config_sha,
+        "dataset": dataset,
+        "error": error,
+    }
+
+
 class RetrainTables:
-    """The three retrain tables of one store, and what they say."""
+    """The four retrain tables of one store, and what they say."""
 
     def __init__(self, store: Store) -> None:
         self.store = store
@@ -163,6 +191,7 @@ class RetrainTables:
         self.records = Table(tables / "retrain_records", RECORDS_SCHEMA)
         self.events = Table(tables / "model_events", EVENTS_SCHEMA)
         self.cursor = Table(tables / "retrain_cursor", CURSOR_SCHEMA)
+        self.failures = Table(tables / "retrain_failures", FAILURES_SCHEMA)
 
     def events_of(self, name: str | None = None) -> list[ModelEvent]:
         rows = self.events.read().to_pylist()
@@ -171,7 +200,15 @@ class RetrainTables:
         return sorted(chosen, key=lambda e: (e.name, e.seq))
 
     def names(self) -> list[str]:
-        return sorted({e.name for e in self.events_of()} | {r["name"] for r in self.records_of()})
+        """Every model name an event, a record or a failed retrain has."""
+        named = {e.name for e in self.events_of()} | {r["name"] for r in self.records_of()}
+        return sorted(named | {f["name"] for f in self.failures_of()})
+
+    def failures_of(self, name: str | None = None) -> list[dict[str, Any]]:
+        """The failed retrains of model `name` (of all models: None), oldest first."""
+        rows = self.failures.read().to_pylist()
+        chosen = [r for r in rows if name is None or r["name"] == name]
+        return sorted(chosen, key=lambda r: r["time"])
 
     def current(self, name: str) -> ModelEvent | None:
         """The newest event of model `name` (its run is the current model), or None."""

@@ -43,6 +43,7 @@ from terrainlog.retrain.records import (
     Cursor,
     RetrainTables,
     event_row,
+    failure_row,
     new_id,
     run_score,
 )
@@ -54,6 +55,14 @@ Say = Callable[[str], None]
 CHANGED = ("first", "promoted", "refreshed")  # decisions that change the current model
 PROMOTED = ("first", "promoted")
 HOOK_TIMEOUT_S = 60
+_CONFIG_TERMS = (  # (an option of dataset create or train, the retrain config's key), in order
+    ("pass --allow-untestable", "set allow_untestable: true in the retrain config"),
+    ("--allow-untestable", "allow_untestable: true"),
+    ("--folds N", "dataset.folds: N"),
+    ("use --folds ", "use dataset.folds: "),
+    ("--folds", "dataset.folds"),
+    ("--split ", "split: "),
+)
 
 
 class RetrainError(TerrainlogError):
@@ -68,6 +77,7 @@ class Outcome:
     did_work: bool
     message: str
     decision: str | None = None
+    reason: str | None = None  # why the decision, or why there was nothing to do
     retrain_id: str | None = None
     dataset: str | None = None
     current_run: str | None = None
@@ -76,6 +86,7 @@ class Outcome:
     report: Path | None = None
     predicted: int = 0
     seconds: float = 0.0
+    notes: list[str] = field(default_factory=list)  # what was chosen (fitted folds)
 
     def as_json(self) -> dict[str, Any]:
         return {
@@ -83,6 +94,7 @@ class Outcome:
             "did_work": self.did_work,
             "message": self.message,
             "decision": self.decision,
+            "reason": self.reason,
             "retrain_id": self.retrain_id,
             "dataset": self.dataset,
             "current_run": self.current_run,
@@ -91,6 +103,7 @@ class Outcome:
             "report": str(self.report) if self.report else None,
             "predicted": self.predicted,
             "seconds": round(self.seconds, 3),
+            "notes": self.notes,
         }
 
 
@@ -116,17 +129,24 @@ def retrain(
         try:
             outcome = job.run()
         except Exception as exc:
-            why = str(exc) if isinstance(exc, TerrainlogError) else f"{type(exc).__name__}: {exc}"
+            why = (
+                _config_terms(str(exc))
+                if isinstance(exc, TerrainlogError)
+                else f"{type(exc).__name__}: {exc}"
+            )
             message = f"retrain of {config.name} failed: {why}; " + (
                 f"its record {job.committed} landed and the next retrain finishes it"
                 if job.committed
                 else "the current model is unchanged"
                 + (
-                    f" (dataset {job.version_ref} was recorded; no retrain record names it)"
+                    f" (dataset {job.version_ref} was recorded; no retrain record names it, "
+                    f"`models show {config.name}` lists it)"
                     if job.version_ref
                     else ""
                 )
             )
+            if job.version_ref and not job.committed:  # else the store is as it was
+                job.record_failure(why, say)
             run_hook(config.hooks.on_failure, {"event": "failure", "error": why}, config, say)
             raise RetrainError(message) from exc
     outcome.seconds = time.perf_counter() - started
@@ -207,6 +227,7 @@ class _Retrain:
         self.on_step = on_step
         self.steps = (0, 0)  # done, in all
         self.version_ref: str | None = None  # the dataset version this retrain recorded
+        self.notes: list[str] = []  # the dataset's notes (folds fitted to the groups)
         self.store = store
         self.config = config
         self.say = say
@@ -214,6 +235,17 @@ class _Retrain:
         self.sha = config.sha256()
         self.started_at = datetime.now(UTC)
         self.committed: str | None = None  # the retrain id, once its record landed
+
+    def record_failure(self, why: str, say: Say) -> None:
+        """Append this failed retrain, which recorded a dataset version, to
+        `retrain_failures` (one append: a kill leaves the row or none), so `models show`
+        names that version even for a model with no record yet; a failure to
+        write it is told to `say`, never raised over the retrain's own error."""
+        row = failure_row(self.config.name, self.sha, self.version_ref, why)
+        try:
+            self.tables.failures.append([row], f"retrain {self.config.name} failed")
+        except Exception as exc:  # the retrain's own error is the one to raise
+            say(f"warning: the failed retrain was not recorded: {type(exc).__name__}: {exc}")
 
     def run(self) -> Outcome:
         from terrainlog.datasets.index import build_index, current_versions, read_tables
@@ -226,7 +258,9 @@ class _Retrain:
         if cursor is not None and same_config and cursor.versions == now:
             return self._nothing(f"no table moved since retrain {cursor.retrain_id}", now)
         self.say(f"inputs: logs v{now[0]}, segments v{now[1]}, labels v{now[2]}")
-        index = build_index(read_tables(self.store, versions), self.config.spec)
+        index = build_index(
+            read_tables(self.store, versions), self.config.spec, fit_folds=self.config.fit_folds
+        )
         if cursor is not None and same_config and cursor.index_sha256 == index.sha256:
             return self._nothing(
                 f"the tables moved since retrain {cursor.retrain_id} but "
@@ -248,6 +282,7 @@ class _Retrain:
             did_work=False,
             message=f"nothing to do: {why} (logs v{now[0]}, segments v{now[1]}, labels "
             f"v{now[2]}); current model: {current.run_id if current else 'none'}",
+            reason=why,
             current_run=current.run_id if current else None,
         )
 
@@ -268,12 +303,20 @@ class _Retrain:
 
         retrain_id = new_id()
         self.steps = (0, len(self.config.candidates) + 3)
-        made = create_dataset(self.store, self.config.dataset_name, self.config.spec)
+        made = create_dataset(
+            self.store,
+            self.config.dataset_name,
+            self.config.spec,
+            fit_folds=self.config.fit_folds,
+        )
         version = made.version
         self.version_ref = version.ref if made.created else None
+        self.notes = [_config_terms(note) for note in made.notes]
         self._step()
         state = "new version" if made.created else "unchanged version"
         self.say(f"dataset {version.ref}: {state}, {version.counts['segments']} segments")
+        for note in self.notes:
+            self.say(f"note: {note}")
         champion_event = self.tables.current(self.config.name)
         champion_run = (
             self.tables.run_row(champion_event.run_id) if champion_event is not None else None
@@ -319,8 +362,9 @@ class _Retrain:
                 progress=lambda step: self.say(f"  {step}"),
             )
         except TerrainlogError as exc:
-            self.say(f"{candidate.describe()} failed: {exc}")
-            return _Scored(candidate, None, None, error=str(exc))
+            error = _config_terms(str(exc))  # the config's key, not train's option
+            self.say(f"{candidate.describe()} failed: {error}")
+            return _Scored(candidate, None, None, error=error)
         run = self.tables.run_row(result.run_id)
         score = run_score(run, metric)
         self.say(f"{candidate.describe()}: run {result.run_id}, {metric} {score:.3f}")
@@ -518,6 +562,7 @@ class _Retrain:
             message=f"{prefix}retrain {record['retrain_id']} on {record['dataset']}: "
             f"{record['decision']}: {record['reason']}",
             decision=record["decision"],
+            reason=record["reason"],
             retrain_id=record["retrain_id"],
             dataset=record["dataset"],
             current_run=current,
@@ -525,6 +570,7 @@ class _Retrain:
             candidates=candidates,
             report=folder,
             predicted=predicted,
+            notes=self.notes,
         )
 
     def _suggest(self, run_id: str) -> int:
@@ -568,7 +614,8 @@ class _Retrain:
         now = (versions.logs, versions.segments, versions.labels)
         seen = used
         if now != used:
-            index = build_index(read_tables(self.store, versions), self.config.spec)
+            tables = read_tables(self.store, versions)
+            index = build_index(tables, self.config.spec, fit_folds=self.config.fit_folds)
             seen = now if index.sha256 == record["dataset_sha256"] else used
         cursor = Cursor(record["retrain_id"], self.sha, seen, record["dataset_sha256"])
         row = self.tables.cursor_row(self.config.name, record["retrain_id"], self.sha, cursor)
@@ -606,6 +653,14 @@ def _best(items: list[_Scored]) -> _Scored | None:
 
 def _run_id(item: _Scored | None) -> str | None:
     return str(item.run["run_id"]) if item is not None and item.run is not None else None
+
+
+def _config_terms(text: str) -> str:
+    """A message of `dataset create` or `train` in the retrain config's terms: its keys
+    where the message names the command's options."""
+    for option, key in _CONFIG_TERMS:
+        text = text.replace(option, key)
+    return text
 
 
 def _all_failed(scored: list[_Scored]) -> str:

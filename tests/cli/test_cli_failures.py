@@ -5,6 +5,7 @@ log names as well as id prefixes."""
 
 from __future__ import annotations
 
+import json
 import os
 import shutil
 import socket
@@ -129,11 +130,37 @@ def test_promote_create_and_a_failed_retrain(
     assert "alof-adaboost(n_estimators=5), alof-adaboost(n_estimators=8): " in line
     assert line.count("which its training part lacks") == 1, line  # the cause, once
     assert "dataset terrain@2 was recorded; no retrain record names it" in line
+    # the retrain's fix is its config key, not train's option
+    assert "set allow_untestable: true in the retrain config" in line
+    assert "--allow-untestable" not in line
     assert main(["models", "show", "terrain", *s]) == 0
     shown = capsys.readouterr().out
     assert "dataset versions no retrain record names" in shown and "terrain@2" in shown
     assert main(["models", "show", "terrain", "--json", *s]) == 0
     assert '{"type": "unrecorded_dataset", "dataset": "terrain@2"}' in capsys.readouterr().out
+
+    # a model promoted by hand (`--create`), then its first retrain fails; and a name whose
+    # very first retrain fails: `models show` names the version each recorded
+    assert main(["models", "promote", "typo", run.run_id, "--create", *s]) == 0
+    capsys.readouterr()
+    for name in ("typo", "fresh"):
+        config = yaml.safe_load(failing.read_text()) | {"name": name}
+        (tmp_path / f"{name}.yaml").write_text(yaml.safe_dump(config))
+        assert main(["retrain", "--config", str(tmp_path / f"{name}.yaml"), *s]) == 1
+        line = capsys.readouterr().err.splitlines()[-1]
+        assert f"dataset {name}@1 was recorded" in line and f"`models show {name}`" in line
+        assert main(["models", "show", name, *s]) == 0
+        shown = capsys.readouterr().out
+        assert "failed retrain" in shown and f"on {name}@1: no candidate trained" in shown
+        assert "retrain  finished" not in shown  # no empty table of retrains
+        assert shown.rstrip().endswith(f"a `dataset create`): {name}@1"), shown
+        assert main(["models", "show", name, "--json", *s]) == 0
+        rows = [json.loads(r) for r in capsys.readouterr().out.splitlines()]
+        (failure,) = [r for r in rows if r["type"] == "failure"]
+        assert failure["dataset"] == f"{name}@1" and "T" in failure["time"]
+        assert {"type": "unrecorded_dataset", "dataset": f"{name}@1"} in rows
+    assert main(["models", "show", "fresh", *s]) == 0
+    assert capsys.readouterr().out.startswith("model fresh: 0 events, 0 retrains, 1 failed")
 
 
 def test_log_names_work_wherever_a_log_is_named(

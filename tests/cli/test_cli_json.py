@@ -14,6 +14,8 @@ import pytest
 from conftest import SAMPLE, ingest_cli
 
 from terrainlog.cli import build_parser, main
+from terrainlog.cli.common import json_text
+from terrainlog.labels.taxonomy import BUILTIN_TAXONOMY
 
 LINES, DOC = "lines", "document"
 
@@ -76,6 +78,7 @@ CASES: list[tuple[tuple[str, ...], list[str], str]] = [
     (("profile", "list"), [], LINES),
     (("profile", "show"), ["husky-borealtc"], DOC),
     (("profile", "check"), ["husky-borealtc"], DOC),
+    (("labels", "taxonomy"), ["--check", "{taxonomy}", "--store", "{root}"], DOC),
 ]
 
 # Commands that change the store (or run long): run in the tests below, on copies.
@@ -107,6 +110,7 @@ def _fill(args: list[str], store: dict[str, str], tmp: Path) -> list[str]:
         r["segment_id"] for r in Store.open(store["root"]).segments_table().to_pylist()
     )[0]
     values = {"root": store["root"], "run": store["run"], "tmp": str(tmp), "segment": segment}
+    values["taxonomy"] = str(BUILTIN_TAXONOMY)
     return [a.format(**values) for a in args]
 
 
@@ -186,6 +190,48 @@ def test_evaluate_json_matches_the_run(
     assert run["run_id"] == store["run"] and run["dataset"] == "w@1"
     assert 0.0 <= run["accuracy"] <= 1.0 and run["pipeline"] == "alof-adaboost"
     assert result["datasets"] == ["w@1"]
+    # one shape per key across commands: the engine's record, the untestable parts' objects
+    (listed,) = _run(["runs", "--store", store["root"]], LINES, capsys)
+    assert run["engine"] == listed["engine"] == {"name": "local", "address": "local", "workers": 1}
+    assert run["untestable"] == [] == json.loads(listed["metrics"]).get("untestable", [])
+
+
+def test_every_timestamp_is_iso_8601(
+    store: dict[str, str], tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    """One encoder for every --json output: datetimes with their "T", paths as text."""
+    from datetime import UTC, date, datetime
+
+    when = datetime(2026, 12, 23, 23, 44, 25, 245678, tzinfo=UTC)
+    assert json.loads(json_text({"t": when, "d": date(2026, 1, 2), "p": tmp_path})) == {
+        "t": "2026-12-23T23:44:25.245678+00:00",
+        "d": "2026-01-02",
+        "p": str(tmp_path),
+    }
+    s = ["--store", store["root"]]
+    (run,) = _run(["runs", *s], LINES, capsys)
+    segment = _fill(["{segment}"], store, tmp_path)[0]
+    events = _run(["labels", "history", segment, *s], LINES, capsys)
+    versions = _run(["store", "log", *s], LINES, capsys)
+    stamps = [run["created_at"], *(e["time"] for e in events), *(v["time"] for v in versions)]
+    assert stamps and all("T" in t and " " not in t for t in stamps), stamps
+    assert all(datetime.fromisoformat(t).tzinfo is not None for t in stamps)
+
+
+def test_profile_check_json_says_invalid_on_stdout(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    broken = tmp_path / "broken.yaml"
+    broken.write_text("name: x\nformat: nope\nrobot: 3\n")
+    result = _run(["profile", "check", str(broken)], DOC, capsys, code=1)
+    assert result["valid"] is False and result["file"] == str(broken)
+    assert result["problems"] and all({"field", "problem"} == set(p) for p in result["problems"])
+    missing = _run(["profile", "check", str(tmp_path / "nope.yaml")], DOC, capsys, code=1)
+    (problem,) = missing["problems"]
+    assert problem["problem"].startswith("no such profile")
+    assert main(["profile", "check", str(tmp_path / "nope.yaml")]) == 1
+    (line,) = capsys.readouterr().err.splitlines()
+    assert line.startswith(f"terrainlog: error: {tmp_path / 'nope.yaml'}: no such profile")
 
 
 def test_writers_json_on_a_copy(
@@ -216,6 +262,7 @@ def test_writers_json_on_a_copy(
     assert imported["dry_run"] is True and imported["events"] > 0
     promoted = _run(["models", "promote", "m", store["run"], "--create", *s], DOC, capsys)
     assert promoted["name"] == "m" and promoted["run_id"] == store["run"]
+    assert "T" in promoted["time"] and " " not in promoted["time"]
     shown = _run(["models", "show", "m", *s], LINES, capsys)
     assert [row["type"] for row in shown] == ["event"]
     terrains = _run(
@@ -224,6 +271,14 @@ def test_writers_json_on_a_copy(
     assert terrains["added"] == {"peat_bog": "deformable"} and terrains["changed"] is True
     again = _run(["labels", "taxonomy", "add", "peat_bog", *s], DOC, capsys)
     assert again["present"] == {"peat_bog": "deformable"} and again["changed"] is False
+    installed = _run(["labels", "taxonomy", "--set", terrains["path"], *s], DOC, capsys)
+    assert installed["valid"] is True and installed["terrains"]["peat_bog"] == "deformable"
+    assert installed["installed"] == terrains["path"]
+    # train --json: the engine and the untestable parts in the shapes evaluate gives
+    train = ["train", "--dataset", "w@1", "--pipeline", "alof-adaboost", "--param"]
+    trained = _run([*train, "n_estimators=3", *s, "--no-progress"], DOC, capsys)
+    assert trained["engine"] == {"name": "local", "address": "local", "workers": 1}
+    assert trained["untestable"] == [] and "engine_record" not in trained
 
 
 def test_an_unexpected_failure_is_one_line(

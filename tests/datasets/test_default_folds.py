@@ -139,7 +139,7 @@ def test_one_group_makes_one_fold_that_train_refuses_saying_why(
     argv = ["create", "alice", "--segments", "window", "--split", "meta.user"]
     assert dataset_cli(*argv, "--filter", "meta.user == 'alice'", "--store", root) == 0
     out = capsys.readouterr().out
-    assert "2 labels, 1 groups in 1 folds" in out
+    assert "2 labels, 1 group in 1 fold" in out
     assert "note: 1 fold: --split meta.user gives one user" in out
     train = ["train", "--dataset", "alice@1", "--pipeline", "alof-adaboost", "--store", str(root)]
     assert main([*train, "--no-progress"]) == 1

@@ -137,7 +137,7 @@ def _check_train_on_a_bucket(in_bucket: Store, capsys: pytest.CaptureFixture[str
     capsys.readouterr()
     assert main(["train", *args]) == 0
     summary = json.loads(capsys.readouterr().out.splitlines()[-1])
-    assert summary["engine_record"]["name"] == "ray"
+    assert summary["engine"]["name"] == "ray"
     runs = {r["run_id"]: r for r in in_bucket.runs.read().to_pylist()}
     on_ray, here = runs[summary["run_id"]], runs[local.run_id]
     assert len(local.fold_metrics) == 2
@@ -211,7 +211,7 @@ def test_train_on_ray_equals_local(
     args += ["--param", "n_estimators=5", "--seed", "3", "--json"]
     assert main(["train", *args, "--engine", "ray"]) == 0
     summary = json.loads(capsys.readouterr().out.splitlines()[-1])
-    assert summary["engine"] == "ray" and summary["macro_f1"] == local.metrics.macro_f1
+    assert summary["engine"]["name"] == "ray" and summary["macro_f1"] == local.metrics.macro_f1
     runs = {r["run_id"]: r for r in local_store.runs.read().to_pylist()}
     remote = runs[summary["run_id"]]
     assert len(local.fold_metrics) == 2

@@ -118,7 +118,7 @@ def test_special_files_are_refused_wherever_they_lie(tmp_path: Path) -> None:
     assert "metadata.yaml: lies in /proc" in outcomes["rosbag2-metadata-/proc/kmsg"][1]
     assert "m.skops: resolves to /dev/zero, not a model file" in outcomes["model-/dev/zero"][1]
     assert "m.skops: not a regular file" in outcomes["model-fifo"][1]
-    assert "p.yaml: (file): not a regular file" in outcomes["profile-/proc/self/status"][1]
+    assert "p.yaml: not a regular file" in outcomes["profile-/proc/self/status"][1]
 
 
 # --- the CLI, as the red-team drove it ---------------------------------------------------------

@@ -80,7 +80,7 @@ def test_runs_lists_the_run_with_its_scores(
     (line,) = [row for row in out if row.startswith(run_id)]
     assert "nosnow@1" in line and "alof-adaboost" in line
     assert "local, 1 worker " in line  # the engine the folds ran on
-    assert out[-1] == "1 runs"
+    assert out[-1] == "1 run"
     assert main(["runs", "--store", str(store.root), "--pipeline", "minirocket"]) == 0
     assert (
         capsys.readouterr().out.strip()

@@ -7,6 +7,7 @@ import json
 from pathlib import Path
 
 import pytest
+import yaml
 from conftest import snapshot
 from retrain_helpers import (
     BAD,
@@ -19,6 +20,7 @@ from retrain_helpers import (
 )
 
 from terrainlog.cli import main
+from terrainlog.datasets.catalog import Catalog
 from terrainlog.retrain import ConfigError, RetrainTables, load_config, retrain
 from terrainlog.retrain.lock import LOCK_NAME
 from terrainlog.store import Store
@@ -177,7 +179,7 @@ def test_manual_promotion_is_an_event(store: Path, tmp_path: Path, capsys) -> No
     capsys.readouterr()
     assert main(["models", "show", "terrain", "--store", str(store)]) == 0
     shown = capsys.readouterr().out
-    assert "model terrain: 2 events, 1 retrains" in shown and "field test" in shown
+    assert "model terrain: 2 events, 1 retrain\n" in shown and "field test" in shown
 
 
 def test_models_errors_name_the_problem(store: Path, capsys) -> None:  # type: ignore[no-untyped-def]
@@ -244,3 +246,33 @@ def test_a_promotion_runs_its_hook(store: Path, tmp_path: Path) -> None:
     hook = f'echo "$TERRAINLOG_RETRAIN_DECISION $TERRAINLOG_RETRAIN_RUN" > {marker}'
     out = _retrain(store, write_config(tmp_path / "a.yaml", [GOOD], hooks={"on_promotion": hook}))
     assert marker.read_text().split() == ["first", out["current_run"]]
+
+
+def test_a_config_without_folds_fits_them_to_the_groups(
+    store: Path, tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    """No `dataset.folds` and 4 runs: 4 folds (one per run) and a note, as `dataset create`
+    without --folds gives, not the error of 4 groups that cannot fill 5 folds."""
+    config = write_config(tmp_path / "retrain.yaml", [GOOD])
+    raw = yaml.safe_load(config.read_text())
+    del raw["dataset"]["folds"]
+    raw["dataset"]["filters"] = ["terrain in {asphalt, ice}"]
+    raw["predict"] = False
+    config.write_text(yaml.safe_dump(raw))
+    assert (
+        load_config(config).fit_folds
+        and not load_config(write_config(tmp_path / "given.yaml", [GOOD])).fit_folds
+    )
+    assert main(["retrain", "--config", str(config), "--store", str(store), "--json"]) == 0
+    captured = capsys.readouterr()
+    out = json.loads(captured.out)
+    assert out["decision"] == "first" and out["reason"].startswith("no current model")
+    (note,) = out["notes"]
+    assert note.startswith("4 folds, one per run") and "dataset.folds: N" in note, note
+    assert "--folds" not in note and f"note: {note}" in captured.err
+    made = Catalog(Store.open(store)).resolve(out["dataset"])
+    assert made.spec.folds == 4 and made.counts["groups"] == 4
+    # nothing moved: nothing to do, with its reason in the JSON too
+    assert main(["retrain", "--config", str(config), "--store", str(store), "--json"]) == 0
+    again = json.loads(capsys.readouterr().out)
+    assert not again["did_work"] and again["reason"].startswith("no table moved")

@@ -54,7 +54,7 @@ def test_the_chain_gives_labelled_contact_segments(chain: tuple[Path, str]) -> N
     work, out = chain
     created = [line for line in out.splitlines() if line.startswith("created c@1")]
     assert created, out
-    assert "0 unlabelled left out" in created[0] and "1 groups in 1 folds" in created[0]
+    assert "0 unlabelled left out" in created[0] and "1 group in 1 fold" in created[0]
     assert "note: 1 fold: --split run gives one run; `terrainlog train` needs at least two " in out
     count = int(created[0].split(": ")[1].split()[0])
     segments = Store.open(work / "S").segments_table().to_pandas()

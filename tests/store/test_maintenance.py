@@ -112,7 +112,7 @@ def test_store_optimize_json_and_the_journal(
     store = Store.open(root)
     single_appends(store, window_ids(store), 5, ("ice",))
     assert main(["store", "optimize", "--json", "--store", str(root)]) == 0
-    rows = [json.loads(line) for line in capsys.readouterr().out.splitlines()]
+    rows = json.loads(capsys.readouterr().out)["tables"]  # one document (docs/cli.md)
     by_table = {r["table"]: r for r in rows}
     assert {"tables/labels", "tables/logs", "tables/segments"} <= set(by_table)
     assert by_table["tables/labels"]["files_compacted"] == 6
