@@ -371,6 +371,7 @@ class ClientView:
         self.opened_at = time.time()  # labels after this are skipped when moving on
         self.holder = f"{app.server_id}/{client.client_id}"
         self.claimed: str | None = None
+        self._claim_labelled_at = 0.0  # the time of this page's label on `claimed` (0: none)
         self.held_by: str | None = None  # the author of another page that holds `current`
 
     # ---------------------------------------------------------------- building the panels
@@ -711,7 +712,10 @@ class ClientView:
             candidate = ids[(at + k * delta) % count]
             if candidate == self.current and count > 1 and not stay:
                 continue
-            if candidate in others or self._done_since_open(candidate):
+            held = others.get(candidate)
+            if held is not None and not held.seen_by(self.app.queue.label_times.get(candidate)):
+                continue  # another page's, or lingering for a label not read here yet
+            if self._done_since_open(candidate):
                 continue
             if self.show(candidate, claim_or_skip=True):
                 return
@@ -810,14 +814,21 @@ class ClientView:
     def release_claim(self) -> None:
         if self.claimed is not None:
             with contextlib.suppress(OSError):
-                self.app.claims.release(self.claimed, self.holder)
-            self.claimed = None
+                self.app.claims.release(
+                    self.claimed, self.holder, labelled_at=self._claim_labelled_at
+                )
+            self.claimed, self._claim_labelled_at = None, 0.0
 
     def _claim(self, segment_id: str) -> bool:
         """Claim `segment_id` for this page; False (and `held_by` set) when another holds it."""
         if self.claimed != segment_id:
             self.release_claim()
-        taken = self.app.claims.take(segment_id, self.holder, self.author.value.strip())
+        taken = self.app.claims.take(
+            segment_id,
+            self.holder,
+            self.author.value.strip(),
+            label_time=self.app.queue.label_times.get(segment_id),
+        )
         if taken is None:
             other = self.app.claims.holder_of(segment_id)
             self.held_by = (other.author or "another page") if other else "another page"
@@ -1061,6 +1072,8 @@ class ClientView:
             self.history.pop()
         else:
             self.history.append(done)
+        if self.claimed in done.segment_ids:  # its claim lingers until others read this
+            self._claim_labelled_at = done.time.timestamp()
         stamp = done.time.astimezone().strftime("%H:%M:%S")
         self._say(f"Saved: {done.summary()} at {stamp} ({len(done.event_ids)} events in the store)")
         self.labels_changed()  # this view, under its own lock

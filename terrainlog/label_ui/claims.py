@@ -12,8 +12,11 @@ file, `<store>/ui/claims/<segment_id>.json`:
 - a lease: `LEASE_S` seconds, renewed by its server while the page shows the segment,
   released when the page moves on or disconnects, but left to linger `SETTLE_S` seconds
   more, so that every other server has polled the labels table (and seen a label just
-  saved on it) before its pages may be sent there; a killed server's claims lapse by
-  themselves;
+  saved on it) before its pages may be sent there; a claim released after its page
+  labelled the segment lingers a whole lease instead, marked with the label's time
+  (`labelled_at`), and keeps other servers' pages away until their queue has read that
+  label (a poll can take longer than `SETTLE_S` on a loaded machine or on S3: the soak
+  saw 10 s); a killed server's claims lapse by themselves;
 - on an S3 store the claims are objects under `<store>/ui/claims/` in the bucket, shared by
   servers on any machine; instead of the lock, each change is one conditional PUT (or
   DELETE) on the ETag the change was decided on (If-Match; If-None-Match for a new claim),
@@ -43,6 +46,7 @@ CLAIM_LIMIT = 1 << 16  # bytes: a claim is a line of JSON
 
 LEASE_S = 30.0
 SETTLE_S = 5.0  # many label-table polls (every 0.25 s), even on a loaded machine
+TIME_SLACK_S = 1e-3  # label times round-trip through the table in microseconds
 
 
 def claims_folder(store_root: str | StorePath) -> StorePath:
@@ -55,9 +59,19 @@ class Claim:
     holder: str
     author: str
     expires: float
+    labelled_at: float = 0.0  # the time of the label made under it (0: none)
 
     def live(self, now: float) -> bool:
         return self.expires > now
+
+    def seen_by(self, label_time: float | None) -> bool:
+        """True when a server whose queue has `label_time` for the segment has read the
+        label this claim lingers for (so the claim need not keep it away)."""
+        return (
+            bool(self.labelled_at)
+            and label_time is not None
+            and (label_time >= self.labelled_at - TIME_SLACK_S)
+        )
 
 
 class ClaimBook:
@@ -100,15 +114,18 @@ class ClaimBook:
             json.dump(claim.__dict__, handle)
         temporary.replace(path)
 
-    def take(self, segment_id: str, holder: str, author: str) -> Claim | None:
+    def take(
+        self, segment_id: str, holder: str, author: str, label_time: float | None = None
+    ) -> Claim | None:
         """Claim `segment_id` for `holder`; None when another holder's claim is live (that
-        claim is left as it is)."""
+        claim is left as it is), unless it only lingers for a label this server has read:
+        `label_time`, the time of the segment's latest label in the caller's queue."""
         if isinstance(self.folder, BucketPath):
-            return self._take_remote(segment_id, holder, author)
+            return self._take_remote(segment_id, holder, author, label_time)
         with self._locked():
             now = time.time()
             current = self._read(self._path(segment_id))
-            if current is not None and current.live(now) and current.holder != holder:
+            if _keeps_away(current, holder, now, label_time):
                 return None
             claim = Claim(segment_id, holder, author, now + self.lease_s)
             self._write(claim)
@@ -118,18 +135,30 @@ class ClaimBook:
         claim = self._read(self._path(segment_id))
         return claim if claim is not None and claim.live(time.time()) else None
 
-    def release(self, segment_id: str, holder: str, settle_s: float = SETTLE_S) -> None:
+    def release(
+        self,
+        segment_id: str,
+        holder: str,
+        settle_s: float = SETTLE_S,
+        labelled_at: float = 0.0,
+    ) -> None:
         """Let `holder`'s claim on `segment_id` lapse `settle_s` seconds from now (another
-        holder's claim stays as it is); with 0, drop it at once."""
+        holder's claim stays as it is); with 0, drop it at once. With `labelled_at` (the
+        time of a label the page made on it), it lingers a whole lease instead, marked
+        with that time, keeping other servers away until their queue has read the label
+        (a poll of the labels table can take longer than `settle_s` on a loaded machine
+        or an S3 store)."""
+        linger = max(settle_s, self.lease_s) if labelled_at and settle_s > 0 else settle_s
         if isinstance(self.folder, BucketPath):
-            self._release_remote(segment_id, holder, settle_s)
+            self._release_remote(segment_id, holder, linger, labelled_at)
             return
         with self._locked():
             current = self._read(self._path(segment_id))
             if current is None or current.holder != holder:
                 return
-            if settle_s > 0:
-                self._write(Claim(segment_id, holder, current.author, time.time() + settle_s))
+            if linger > 0:
+                lapse = Claim(segment_id, holder, current.author, time.time() + linger, labelled_at)
+                self._write(lapse)
             else:
                 with contextlib.suppress(FileNotFoundError):
                     self._path(segment_id).unlink()
@@ -170,26 +199,30 @@ class ClaimBook:
 
     # -- an S3 store's claims: conditional requests instead of the lock
 
-    def _take_remote(self, segment_id: str, holder: str, author: str) -> Claim | None:
+    def _take_remote(
+        self, segment_id: str, holder: str, author: str, label_time: float | None
+    ) -> Claim | None:
         path = self._path(segment_id)
         assert isinstance(path, BucketPath)
         current, etag = _read_tagged(path)
         now = time.time()
-        if current is not None and current.live(now) and current.holder != holder:
+        if _keeps_away(current, holder, now, label_time):
             return None
         claim = Claim(segment_id, holder, author, now + self.lease_s)
         body = json.dumps(claim.__dict__).encode()
         written = path.put(body, if_match=etag) if etag else path.put(body, if_absent=True)
         return claim if written is not None else None  # None: another server came first
 
-    def _release_remote(self, segment_id: str, holder: str, settle_s: float) -> None:
+    def _release_remote(
+        self, segment_id: str, holder: str, settle_s: float, labelled_at: float
+    ) -> None:
         path = self._path(segment_id)
         assert isinstance(path, BucketPath)
         current, etag = _read_tagged(path)
         if current is None or etag is None or current.holder != holder:
             return
         if settle_s > 0:
-            lapse = Claim(segment_id, holder, current.author, time.time() + settle_s)
+            lapse = Claim(segment_id, holder, current.author, time.time() + settle_s, labelled_at)
             path.put(json.dumps(lapse.__dict__).encode(), if_match=etag)
         else:
             path.unlink(missing_ok=True, if_match=etag)
@@ -230,6 +263,14 @@ def claim_problems(store_root: StorePath) -> list[tuple[StorePath, str]]:
     return found
 
 
+def _keeps_away(current: Claim | None, holder: str, now: float, label_time: float | None) -> bool:
+    """Whether `current` keeps `holder` off its segment: live, another's, and not merely
+    lingering for a label the taker's queue has read."""
+    if current is None or not current.live(now) or current.holder == holder:
+        return False
+    return not current.seen_by(label_time)
+
+
 def _parse(text: str) -> Claim | None:
     """The claim a claim file holds, or None when it is not one (nobody holds it)."""
     try:
@@ -239,6 +280,7 @@ def _parse(text: str) -> Claim | None:
             str(data["holder"]),
             str(data.get("author", "")),
             float(data["expires"]),
+            float(data.get("labelled_at", 0.0)),
         )
     except (ValueError, KeyError, TypeError):
         return None

@@ -137,3 +137,33 @@ def test_plots_keep_units_apart_and_put_the_defining_signal_first(store: Store) 
     assert legs[0].labels == ("x", "y", "z")  # the next leg's contact reuses the plot
     terrain = {"#{:02x}{:02x}{:02x}".format(*rgb) for rgb in PALETTE}
     assert not terrain & {c.lower() for c in SIGNAL_PALETTE}
+
+
+@pytest.mark.parametrize("where", ["folder", "s3"])
+def test_a_claim_released_after_a_label_keeps_other_servers_away_until_they_read_it(
+    where: str, request: pytest.FixtureRequest
+) -> None:
+    """A page of server one labels s1 (label time t) and moves on. Server two's queue has not
+    read that label yet (its poll of the labels table is slow: 10 s on S3 under load), so
+    the settle time alone would let it send bob to s1 once it passes. The lingering claim
+    keeps server two away until its queue holds a label of s1 at t or later."""
+    if where == "s3":
+        root: object = f"s3://{request.getfixturevalue('s3_bucket')}/store"
+    else:
+        root = request.getfixturevalue("store").root
+    one, two = ClaimBook(root), ClaimBook(root)  # type: ignore[arg-type]
+    t = time.time()
+    assert one.take("s1", "one/1", "ann") is not None
+    one.release("s1", "one/1", settle_s=0.2, labelled_at=t)
+    time.sleep(0.4)  # past the settle time
+    assert two.take("s1", "two/1", "bob") is None  # not read there yet: kept away
+    assert two.take("s1", "two/1", "bob", label_time=t - 5) is None  # an older label
+    lingering = two.holder_of("s1")
+    assert lingering is not None and lingering.labelled_at == pytest.approx(t)
+    assert lingering.seen_by(t) and not lingering.seen_by(None)
+    assert two.take("s1", "two/1", "bob", label_time=t) is not None  # read: may go there
+    # without a label the claim lapses after the settle time, as before
+    assert one.take("s2", "one/1", "ann") is not None
+    one.release("s2", "one/1", settle_s=0.2)
+    time.sleep(0.4)
+    assert two.take("s2", "two/1", "bob") is not None

@@ -23,7 +23,7 @@ from harness import (
 )
 from ui_support import BROWSER_TEST, segment_info, shown_segment, wait_for
 
-from terrainlog.label_ui.claims import SETTLE_S, ClaimBook
+from terrainlog.label_ui.claims import LEASE_S, SETTLE_S, ClaimBook
 from terrainlog.labels.events import read_events
 from terrainlog.store import Store
 
@@ -62,8 +62,16 @@ def test_two_labellers_on_two_servers_never_label_the_same_segment(
     assert len(by_ann) == 5 and len(by_bob) == 5
     assert not by_ann & by_bob
     # released on disconnect and stop, after lingering long enough for every server to see
-    # the labels just saved
-    wait_for(lambda: not ClaimBook(store).others("nobody"), SETTLE_S + 5, "claims lapse")
+    # the labels just saved: the claims of segments shown, not labelled, lapse after
+    # SETTLE_S; those of labelled segments linger up to a lease, marked with the label's time
+    wait_for(
+        lambda: all(c.labelled_at for c in ClaimBook(store).others("nobody").values()),
+        SETTLE_S + 5,
+        "claims of unlabelled segments lapse",
+    )
+    lingering = ClaimBook(store).others("nobody")
+    assert set(lingering) <= by_ann | by_bob
+    assert all(c.expires <= time.time() + LEASE_S for c in lingering.values())
 
 
 @pytest.mark.slow
