@@ -261,7 +261,7 @@ def grow(args: argparse.Namespace, sizes: list[int], scratch: Path) -> dict[int,
             flush=True,
         )
         measured[size] = measure(args, store, scratch, size, appends, retrain_config)
-        measured[size].update(logs=made_logs + made_sims, events=events)
+        measured[size].update({"logs in the store": made_logs + made_sims, "events": events})
     return measured
 
 
@@ -494,10 +494,10 @@ def pct(ordered: list[float], q: float) -> float:
 def report(results: dict[str, Any], sizes: list[int]) -> None:
     measured = results["sizes"]
     first, last = sizes[0], sizes[-1]
-    names = [k for k in measured[first] if k not in ("files", "logs", "events")]
+    names = [k for k in measured[first] if k not in ("files", "logs in the store", "events")]
     header = ["", *(f"{s}x" for s in sizes), f"{last}x/{first}x"]
     rows = [
-        ["logs in the store", *(str(measured[s]["logs"]) for s in sizes), ""],
+        ["logs in the store", *(str(measured[s]["logs in the store"]) for s in sizes), ""],
         ["label events", *(str(measured[s]["events"]) for s in sizes), ""],
     ]
     for name in names:

@@ -34,7 +34,9 @@ a reader that loaded a version just before a compaction may still be reading its
 
 Settings come from the environment: `TERRAINLOG_COMPACT_AT` (small files that make a
 compaction due, default 64; 0 turns the automatic runs off), `TERRAINLOG_SMALL_FILE_MB`
-(a data file under this counts as small, default 16), `TERRAINLOG_RETENTION_HOURS` (168).
+(a data file under this counts as small, default 4; compaction merges small files into
+files of about this size and leaves larger ones alone, so a run rewrites at most a few
+megabytes however large the table), `TERRAINLOG_RETENTION_HOURS` (168).
 """
 
 from __future__ import annotations
@@ -80,7 +82,7 @@ class Settings:
     """When maintenance runs by itself and what it keeps (see the module)."""
 
     compact_at: int = 64  # small live data files that make a compaction due (0: never)
-    small_file_bytes: int = 16 * 1024 * 1024  # a data file under this counts as small
+    small_file_bytes: int = 4 * 1024 * 1024  # a data file under this counts as small
     retention_hours: float = 168.0  # how long versions no dataset pins stay readable
 
     @classmethod
@@ -215,7 +217,7 @@ def optimize_table(
         compacted = added = 0
         if small > 1:
             metrics = delta.optimize.compact(
-                target_size=max(settings.small_file_bytes * 4, 64 * 2**20),
+                target_size=settings.small_file_bytes,  # larger files are left as they are
                 commit_properties=_properties(f"optimize {table.path.name}"),
                 post_commithook_properties=_no_log_cleanup(),
             )
