@@ -191,7 +191,10 @@ def test_bad_requests_fail_in_one_line_and_leave_files_alone(
     base = ["export", "foxglove", "ASPHALT/02", "--store", str(root)]
     cases = [
         ([*base, "-o", str(target)], "exists already"),
-        ([*base, "-o", str(target), "--force", "--channels", "imu,taxels"], "no channel taxels"),
+        (
+            [*base, "-o", str(target), "--force", "--channels", "imu,taxels"],
+            "log ASPHALT/02: no channel taxels; it has ",  # the log as named, not its object
+        ),
         ([*base, "-o", str(target), "--force", "--start", "yesterday"], "ISO 8601"),
         (["export", "foxglove", "NOPE", "-o", "x.mcap", "--store", str(root)], "NOPE"),
     ]
