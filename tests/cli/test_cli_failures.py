@@ -161,6 +161,12 @@ def test_promote_create_and_a_failed_retrain(
         assert {"type": "unrecorded_dataset", "dataset": f"{name}@1"} in rows
     assert main(["models", "show", "fresh", *s]) == 0
     assert capsys.readouterr().out.startswith("model fresh: 0 events, 0 retrains, 1 failed")
+    assert main(["models", "list", "--json", *s]) == 0
+    listed = {m["name"]: m for m in map(json.loads, capsys.readouterr().out.splitlines())}
+    assert listed["fresh"]["run_id"] is None and listed["fresh"]["retrains"] == 0
+    assert main(["models", "list", *s]) == 0
+    (fresh,) = [r for r in capsys.readouterr().out.splitlines() if r.startswith("fresh ")]
+    assert fresh.split()[1:3] == ["-", "-"]  # no current run, no pipeline
 
 
 def test_log_names_work_wherever_a_log_is_named(

@@ -237,8 +237,10 @@ def test_a_failed_retrain_keeps_the_model_and_runs_the_hook(store: Path, tmp_pat
     )
     assert main(["retrain", "--config", str(bad), "--store", str(store)]) == 1
     assert "wrench" in marker.read_text()
-    event = RetrainTables(Store.open(store)).current("terrain")
+    tables = RetrainTables(Store.open(store))
+    event = tables.current("terrain")
     assert event is not None and event.run_id == first["current_run"]
+    assert tables.failures_of("terrain") == []  # it recorded no version: nothing to keep
 
 
 def test_a_promotion_runs_its_hook(store: Path, tmp_path: Path) -> None:
