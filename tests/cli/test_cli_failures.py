@@ -167,6 +167,8 @@ def test_promote_create_and_a_failed_retrain(
     assert main(["models", "list", *s]) == 0
     (fresh,) = [r for r in capsys.readouterr().out.splitlines() if r.startswith("fresh ")]
     assert fresh.split()[1:3] == ["-", "-"]  # no current run, no pipeline
+    assert main(["store", "verify", "--no-progress", *s]) == 0  # the failures table is whole
+    capsys.readouterr()
 
 
 def test_log_names_work_wherever_a_log_is_named(
