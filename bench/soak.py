@@ -325,6 +325,11 @@ def check_events(store: str, labellers: list[Labeller], env: dict[str, str]) -> 
         }
     out["model_events"] = events.num_rows - len(human)
     out["segments_by_two"] = sorted(s for s, who in authors_of.items() if len(who) > 1)
+    out["events_on_segments_by_two"] = [
+        (e["segment_id"], e["author"], str(e["time"]))
+        for e in human
+        if e["segment_id"] in set(out["segments_by_two"])
+    ]
     return out
 
 

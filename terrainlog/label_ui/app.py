@@ -62,8 +62,8 @@ __all__ = [
 
 POLL_S = 0.25  # how often the labels table is re-read for other writers' events
 RENEW_S = 5.0  # how often this server renews its pages' claims (a lease is claims.LEASE_S)
-STOP_S = 1.2  # `LabelApp.stop` waits at most this long for its threads
-EXIT_S = 1.6  # `terrainlog label` has ended this long after SIGTERM, whatever its threads do
+STOP_S = 1.0  # `LabelApp.stop` waits at most this long for its threads
+EXIT_S = 1.2  # `terrainlog label` has ended this long after SIGTERM, whatever its threads do
 DELIVER_WAIT_S = 0.2  # the notifier waits this long for a busy view's lock, then goes on
 DEFAULT_CHANNELS = 2  # channels plotted when a log opens
 CONTROLS_PX = 400  # the control panel, docked left
