@@ -22,7 +22,7 @@ journal entry (`journal/<txn>.json`, no rows to append and no objects to place: 
 killed run only removes it; a compaction is one Delta commit, landed whole or not at all).
 Label writers do not take the store lock, and deltalake's optimistic commits keep them
 apart: a compaction only removes files, so an append beside it lands as usual, and a commit
-that lost the race is retried by its writer.
+that lost the race is retried by its writer (a compaction that lost it is tried again).
 
 Time travel: a version of a table stays readable (`Table.read(version=N)`, `DeltaTable(...,
 version=N)`) while the data files it names are there: for `Settings.retention_hours` (default
@@ -43,6 +43,7 @@ from __future__ import annotations
 
 import fcntl
 import os
+import random
 import re
 import time
 import warnings
@@ -73,6 +74,7 @@ __all__ = [
 ]
 
 MIN_RETENTION_HOURS = 1.0
+COMPACT_ATTEMPTS = 6  # compactions lost to concurrent commits before a run gives up
 _NO_SCHEMA = pa.schema([])  # of tables other modules own: maintenance only moves their head
 _VERSION_COLUMN = re.compile(r"([a-z][a-z0-9_]*)_version\Z")
 
@@ -216,11 +218,7 @@ def optimize_table(
         small = _small_count(delta, settings.small_file_bytes)
         compacted = added = 0
         if small > 1:
-            metrics = delta.optimize.compact(
-                target_size=settings.small_file_bytes,  # larger files are left as they are
-                commit_properties=_properties(f"optimize {table.path.name}"),
-                post_commithook_properties=_no_log_cleanup(),
-            )
+            metrics = _compact(delta, table, settings)
             compacted = int(metrics.get("numFilesRemoved", 0))
             added = int(metrics.get("numFilesAdded", 0))
         delta.update_incremental()
@@ -265,6 +263,30 @@ def optimize_table(
         pinned=kept,
         seconds=round(time.perf_counter() - started, 3),
     )
+
+
+def _compact(delta: Any, table: Table, settings: Settings) -> dict[str, Any]:
+    """`optimize.compact`, tried again on the newest version where label writers committed
+    in between and its commit lost the race (the rewritten files are then left for vacuum)."""
+    from deltalake.exceptions import CommitFailedError
+
+    for attempt in range(COMPACT_ATTEMPTS):
+        try:
+            metrics: dict[str, Any] = delta.optimize.compact(
+                target_size=settings.small_file_bytes,  # larger files are left as they are
+                commit_properties=_properties(f"optimize {table.path.name}"),
+                post_commithook_properties=_no_log_cleanup(),
+            )
+            return metrics
+        except CommitFailedError as exc:
+            if attempt == COMPACT_ATTEMPTS - 1:
+                raise StoreError(
+                    f"{table.path}: compaction lost {COMPACT_ATTEMPTS} commits in a row to "
+                    f"other writers ({exc}); nothing changed, run it again"
+                ) from exc
+            time.sleep(0.05 * 2**attempt * (0.5 + random.random()))
+            delta.update_incremental()
+    raise AssertionError("unreachable")
 
 
 def pinned_versions(store: Store) -> dict[str, set[int]]:
