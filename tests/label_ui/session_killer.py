@@ -47,8 +47,9 @@ def arm(step: int) -> None:
         write_synced(path, data)
 
     journal.write_synced = writing
-    for module in (tables, events):
-        module.write_deltalake = committing(module.write_deltalake, step)  # type: ignore[attr-defined]
+    for module in (tables, events):  # events writes through tables now; older, itself
+        if hasattr(module, "write_deltalake"):
+            module.write_deltalake = committing(module.write_deltalake, step)  # type: ignore[attr-defined]
 
 
 def committing(write: Any, step: int) -> Any:
