@@ -192,3 +192,37 @@ def test_a_reader_polling_while_transactions_come_and_go_never_raises(tmp_path: 
     assert writer.returncode == 0, err
     assert polls > 5
     assert Store.open(root).labels.read().num_rows == 40
+
+
+def _first_write_in_flight(root: Path, age_s: float) -> Path:
+    """A labels table caught as Delta leaves it mid-way through its first commit: a data
+    file written, no log yet (`age_s` old)."""
+    import pyarrow as pa
+    import pyarrow.parquet as pq
+
+    table = root / "tables" / "labels"
+    table.mkdir(parents=True)
+    data = table / "part-00000-in-flight-c000.snappy.parquet"
+    pq.write_table(pa.table({"event_id": ["e1"]}), data)
+    then = time.time() - age_s
+    os.utime(data, (then, then))
+    return data
+
+
+def test_a_first_commit_caught_between_its_data_file_and_its_log_is_not_damage(
+    tmp_path: Path,
+) -> None:
+    """Deterministically the moment item 7 of issue 24 met by chance: opening the store and
+    verifying it while the table's first data file exists without its commit."""
+    root = tmp_path / "store"
+    Store.open(root, create=True)
+    _first_write_in_flight(root, age_s=1.0)
+    Store.open(root)  # the reader goes on: raised table-commit-missing before
+    assert codes(root) == []
+
+
+def test_a_first_commit_whose_writer_died_long_ago_is_named(tmp_path: Path) -> None:
+    root = tmp_path / "store"
+    Store.open(root, create=True)
+    _first_write_in_flight(root, age_s=3600.0)
+    assert codes(root) == ["table-commit-missing"]
