@@ -33,6 +33,13 @@ def register(commands: Subcommands) -> None:
         action="store_true",
         help="sizes only: do not re-hash objects or read normalised files",
     )
+    verify.add_argument(
+        "--since-last",
+        action="store_true",
+        help="check only what was added since the last verify that found no fault (the "
+        "record in cache/verify/state.json; a whole check where it is missing or not "
+        "believed); damage to parts verified before is not found again",
+    )
     add_command(actions, _history, name="log", store=True, json="one JSON object per version")
     add_command(actions, _optimize, store=True, json="one JSON object per table")
 
@@ -49,23 +56,31 @@ def _verify(args: argparse.Namespace) -> int:
     """
     from terrainlog.store import Store
     from terrainlog.store.verify import verify_root
+    from terrainlog.store.verify_state import verify_and_record, verify_since_last
 
     if not Store.exists(args.store):
         open_store(args)  # raises: not a store
+    check: dict[str, str] | None = None
     with Progress(args, "check") as bar:
-        store, faults = verify_root(args.store, deep=not args.quick, on_step=bar.step)
+        store, faults = verify_root(args.store, deep=False, on_step=None, marker_only=True)
+        if store is not None and args.since_last:
+            done = verify_since_last(store, deep=not args.quick, on_step=bar.step)
+            faults, check = done.faults, {"mode": done.mode, "note": done.note}
+        elif store is not None:
+            faults = verify_and_record(store, deep=not args.quick, on_step=bar.step)
     rows = _row_counts(store) if store is not None else None
     if args.json:
-        print_json(
-            {
-                "store": str(args.store),
-                "faults": [
-                    {"code": f.code, "path": str(f.path), "message": f.message} for f in faults
-                ],
-                "rows": rows,
-            }
-        )
+        document: dict[str, Any] = {
+            "store": str(args.store),
+            "faults": [{"code": f.code, "path": str(f.path), "message": f.message} for f in faults],
+            "rows": rows,
+        }
+        if check is not None:
+            document["check"] = check
+        print_json(document)
         return 1 if faults else 0
+    if check is not None:
+        print(f"{check['mode']} check: {check['note']}", file=sys.stderr)
     for fault in faults:
         print(f"FAULT {fault.line(args.store)}", file=sys.stderr)
     counts = (

@@ -63,17 +63,23 @@ _SHA256 = re.compile(r"[0-9a-f]{64}")
 
 
 def verify_root(
-    root: str | StorePath, *, deep: bool = True, on_step: Callable[[int, int], None] | None = None
+    root: str | StorePath,
+    *,
+    deep: bool = True,
+    on_step: Callable[[int, int], None] | None = None,
+    marker_only: bool = False,
 ) -> tuple[Store | None, list[Fault]]:
     """Open the store at `root` (a folder or an s3:// URI) without refusing damage, and list
     every fault; the store is None when its marker does not read (nothing else can be
-    trusted then)."""
+    trusted then). `marker_only`: open it, check nothing else (the caller checks)."""
     root = store_location(root)
     try:
         read_marker(root)
     except StoreDamageError as exc:
         return None, [Fault(exc.code, exc.path, exc.problem)]
     store = Store(root)  # not `open`: verify is read-only, it never recovers nor applies
+    if marker_only:
+        return store, []
     return store, verify(store, deep=deep, on_step=on_step)
 
 
