@@ -4,7 +4,12 @@ A `SegmentQueue` holds one row per segment (log, kind, member, bounds, source la
 labels the UI shows beside it: the current label under the `latest` rule (human and source
 events, what training uses) and the latest model suggestion with its confidence. It orders
 and filters the rows for the UI, finds segments by id prefix, label or log (`search`), and
-counts progress. `refresh_labels` re-reads the labels table; nothing here writes.
+counts progress. `refresh_labels` reads what the labels table gained since it last looked
+(the rows of the data files added since, `Table.added`) and folds those events into the
+labels it holds (`LabelFold`): a poll costs what changed, not the history. A compaction's
+rewritten files hold events it knows already (folding an event twice changes nothing); where
+rows went missing (a delete, a table made again) it reads the table whole. Nothing here
+writes.
 
 A segment that took far longer than its kind usually takes in its log (`STANDING_FACTOR`
 times the median: a distance patch of a robot standing still, 43 s for 0.3 m) is "standing
@@ -25,7 +30,6 @@ import pyarrow as pa
 import pyarrow.compute as pc
 
 from terrainlog.errors import TerrainlogError
-from terrainlog.labels.current import resolve
 from terrainlog.store import Store
 
 __all__ = [
@@ -110,6 +114,7 @@ class SegmentQueue:
     conflicts: dict[str, list[tuple[str, str]]] = field(default_factory=dict)  # (author, label)
     cleared: set[str] = field(default_factory=set)  # a person cleared the label last
     labels_version: int | None = None
+    labels_read: tuple[int, int] = (0, 0)  # data files and rows the last refresh read
 
     @classmethod
     def open(
@@ -143,6 +148,8 @@ class SegmentQueue:
         self._position = {row.segment_id: i for i, row in enumerate(self.rows)}
         self.standing = _standing_still(self.rows)
         self._labels_read = False
+        self._fold = LabelFold()
+        self._label_files: frozenset[str] | None = None  # the labels files folded in
 
     def add(self, row: SegmentRow, after: str | None = None) -> None:
         """A new segment (a corrected contact), placed after `after` in the base order; one
@@ -164,22 +171,35 @@ class SegmentQueue:
         return self.rows[self._position[segment_id]]
 
     def refresh_labels(self, store: Store) -> bool:
-        """Re-read the labels table if it changed; True when it did."""
-        version = store.labels.version()
-        if version == self.labels_version and self._labels_read:
-            return False  # the same version; or still no labels table (None) after a read
-        events = store.labels.read(version)
-        current = resolve(events, "latest")
-        self.labels = _mapping(current, "label")
-        self.label_authors = _mapping(current, "author")
-        self.label_origins = _mapping(current, "origin")
-        self.label_times = _times(current)
-        self.suggestions, self.estimates = _suggestions(events)
-        self.conflicts = _conflicts(events)
-        self.cleared = _cleared(events)
-        self.labels_version = version
+        """Fold in the label events added since the last refresh; True when the labels
+        table changed (a new version)."""
+        added = store.labels.added(self._label_files)
+        files, rows = added.read, added.rows.num_rows
+        if added.whole or self._label_files is None:
+            self._rebuild(added.rows)
+        else:
+            touched = self._fold.fold(added.rows)
+            if added.removed and added.live_rows != len(self._fold.seen):
+                added = store.labels.added(None)  # rows went (a delete): the whole table
+                files, rows = files + added.read, rows + added.rows.num_rows
+                self._rebuild(added.rows)
+            else:
+                self._fold.apply(self, touched)
+        self.labels_read = (files, rows)
+        self._label_files = added.files
+        changed = added.version != self.labels_version or not self._labels_read
+        self.labels_version = added.version
         self._labels_read = True
-        return True
+        return changed
+
+    def _rebuild(self, events: pa.Table) -> None:
+        """The labels from `events`, the whole table, anew."""
+        self._fold = LabelFold()
+        touched = self._fold.fold(events)
+        self.labels, self.label_authors, self.label_origins = {}, {}, {}
+        self.label_times, self.suggestions, self.estimates = {}, {}, {}
+        self.conflicts, self.cleared = {}, set()
+        self._fold.apply(self, touched)
 
     def ordered(self, where: QueueFilter) -> list[str]:
         """Segment ids that pass `where`, in its order."""
@@ -261,6 +281,93 @@ class SegmentQueue:
 
     def source_labels(self) -> list[str]:
         return sorted({r.source_label or "(none)" for r in self.rows})
+
+
+_Decided = tuple[int, str, str | None, str, str]  # time (us), event id, label, author, origin
+_Model = tuple[int, str, str | None, float | None, str | None]  # …, label, confidence, attrs
+_Said = tuple[int, str, str | None]  # time (us), event id, label
+
+
+class LabelFold:
+    """The events that decide what the queue shows, per segment, folded in event by event:
+    the latest human or source event (the `latest` rule), the latest model event, and each
+    person's latest event (disagreements); latest by time, then event id, as
+    `labels.current.resolve`. Folding an event again changes nothing."""
+
+    def __init__(self) -> None:
+        self.seen: set[str] = set()  # event ids folded in
+        self.decided: dict[str, _Decided] = {}
+        self.model: dict[str, _Model] = {}
+        self.people: dict[str, dict[str, _Said]] = {}
+
+    def fold(self, events: pa.Table) -> set[str]:
+        """Fold in `events` (rows of the labels table); the segments whose events came."""
+        if events.num_rows == 0:
+            return set()
+        times = pc.cast(pc.cast(events.column("time"), pa.timestamp("us")), pa.int64())
+        columns = [
+            events.column(c).to_pylist()
+            for c in ("event_id", "segment_id", "label", "author", "origin", "confidence")
+        ]
+        attributes = events.column("attributes").to_pylist()
+        touched = set()
+        for i, (event, segment, label, author, origin, confidence) in enumerate(
+            zip(*columns, strict=True)
+        ):
+            if event in self.seen:
+                continue
+            self.seen.add(event)
+            touched.add(segment)
+            stamp = (times[i].as_py(), event)
+            if origin in ("human", "source"):
+                best = self.decided.get(segment)
+                if best is None or stamp > best[:2]:
+                    self.decided[segment] = (*stamp, label, author, origin)
+            elif origin.startswith("model:"):
+                guess = self.model.get(segment)
+                if guess is None or stamp > guess[:2]:
+                    self.model[segment] = (*stamp, label, confidence, attributes[i])
+            if origin == "human":
+                said = self.people.setdefault(segment, {})
+                if author not in said or stamp > said[author][:2]:
+                    said[author] = (*stamp, label)
+        return touched
+
+    def apply(self, queue: SegmentQueue, segments: set[str]) -> None:
+        """Set what `queue` shows for `segments` from the events folded in."""
+        for segment in segments:
+            decided = self.decided.get(segment)
+            if decided is not None and decided[2] is not None:
+                queue.labels[segment], queue.label_authors[segment] = decided[2], decided[3]
+                queue.label_origins[segment] = decided[4]
+                queue.label_times[segment] = decided[0] / 1e6
+            else:
+                for held in (queue.labels, queue.label_authors, queue.label_origins):
+                    held.pop(segment, None)
+                queue.label_times.pop(segment, None)
+            if decided is not None and decided[2] is None and decided[4] == "human":
+                queue.cleared.add(segment)
+            else:
+                queue.cleared.discard(segment)
+            guess = self.model.get(segment)
+            if guess is not None and guess[2] is not None:
+                confidence = np.nan if guess[3] is None else float(guess[3])
+                queue.suggestions[segment] = (guess[2], confidence)
+                if guess[4]:
+                    queue.estimates[segment] = {
+                        k: float(v) for k, v in json.loads(guess[4]).items()
+                    }
+                else:
+                    queue.estimates.pop(segment, None)
+            else:
+                queue.suggestions.pop(segment, None)
+                queue.estimates.pop(segment, None)
+            said = self.people.get(segment, {})
+            pairs = [(a, s[2]) for a, s in sorted(said.items()) if s[2] is not None]
+            if len({label for _a, label in pairs}) > 1:
+                queue.conflicts[segment] = [(a, str(label)) for a, label in pairs]
+            else:
+                queue.conflicts.pop(segment, None)
 
 
 def detector_of(kind: str, params: str) -> str:
@@ -347,82 +454,3 @@ def _rows(segments: pa.Table, names: dict[str, str]) -> list[SegmentRow]:
         )
         for i in range(segments.num_rows)
     ]
-
-
-def _mapping(table: pa.Table, column: str) -> dict[str, str]:
-    return dict(
-        zip(table.column("segment_id").to_pylist(), table.column(column).to_pylist(), strict=True)
-    )
-
-
-def _suggestions(
-    events: pa.Table,
-) -> tuple[dict[str, tuple[str, float]], dict[str, dict[str, float]]]:
-    """The latest model event of each segment: (label, confidence; NaN when not given), and
-    the attributes it estimated (`terrainlog predict` with a model that estimates them), by
-    segment, for the segments it estimated any."""
-    models = events.filter(pc.starts_with(events.column("origin"), "model:"))
-    latest = resolve(models, "any")
-    ids = latest.column("segment_id").to_pylist()
-    confidence = [
-        np.nan if c is None else float(c) for c in latest.column("confidence").to_pylist()
-    ]
-    suggestions = {
-        s: (label, c)
-        for s, label, c in zip(ids, latest.column("label").to_pylist(), confidence, strict=True)
-    }
-    estimates: dict[str, dict[str, float]] = {}
-    if "attributes" in latest.column_names:
-        for segment, text in zip(ids, latest.column("attributes").to_pylist(), strict=True):
-            if text:
-                estimates[segment] = {k: float(v) for k, v in json.loads(text).items()}
-    return suggestions, estimates
-
-
-def _times(current: pa.Table) -> dict[str, float]:
-    if current.num_rows == 0:
-        return {}
-    seconds = pc.divide(
-        pc.cast(pc.cast(current.column("time"), pa.timestamp("us")), pa.int64()), 1e6
-    )
-    return dict(zip(current.column("segment_id").to_pylist(), seconds.to_pylist(), strict=True))
-
-
-def _human(events: pa.Table) -> pa.Table:
-    return events.filter(pc.equal(events.column("origin"), "human"))
-
-
-def _conflicts(events: pa.Table) -> dict[str, list[tuple[str, str]]]:
-    """Segments whose people's latest labels differ: [(author, label)] by author."""
-    human = _human(events).select(["segment_id", "author", "label", "time", "event_id"])
-    latest: dict[tuple[str, str], tuple[Any, str, str | None]] = {}
-    for row in human.to_pylist():
-        key = (row["segment_id"], row["author"])
-        stamp = (row["time"], row["event_id"])
-        if key not in latest or stamp > latest[key][:2]:
-            latest[key] = (row["time"], row["event_id"], row["label"])
-    by_segment: dict[str, list[tuple[str, str]]] = {}
-    for (segment, author), (_t, _e, label) in sorted(latest.items()):
-        if label is not None:
-            by_segment.setdefault(segment, []).append((author, label))
-    return {s: pairs for s, pairs in by_segment.items() if len({lb for _a, lb in pairs}) > 1}
-
-
-def _cleared(events: pa.Table) -> set[str]:
-    """Segments whose deciding event (latest rule) is a person clearing the label: a
-    rejected or replaced contact, reviewed and out of the work left."""
-    admitted = events.filter(pc.is_in(events.column("origin"), pa.array(["human", "source"])))
-    if admitted.num_rows == 0:
-        return set()
-    order = admitted.sort_by(
-        [("segment_id", "ascending"), ("time", "descending"), ("event_id", "descending")]
-    )
-    decided: dict[str, tuple[str | None, str]] = {}
-    for segment, label, origin in zip(
-        order.column("segment_id").to_pylist(),
-        order.column("label").to_pylist(),
-        order.column("origin").to_pylist(),
-        strict=True,
-    ):
-        decided.setdefault(segment, (label, origin))
-    return {s for s, (label, origin) in decided.items() if label is None and origin == "human"}

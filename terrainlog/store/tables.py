@@ -24,6 +24,7 @@ import threading
 import time
 from collections.abc import Iterable, Iterator
 from contextlib import contextmanager
+from dataclasses import dataclass
 from typing import Any
 
 import pyarrow as pa
@@ -42,7 +43,7 @@ from terrainlog.store.damage import (
 )
 from terrainlog.store.files import StorePath, delta_location
 
-__all__ = ["LABELS_SCHEMA", "LOGS_SCHEMA", "RUNS_SCHEMA", "SEGMENTS_SCHEMA", "Table"]
+__all__ = ["LABELS_SCHEMA", "LOGS_SCHEMA", "RUNS_SCHEMA", "SEGMENTS_SCHEMA", "Added", "Table"]
 
 APPEND_ATTEMPTS = 12  # commits lost to concurrent writers before an append gives up
 HANDLE_REFRESH = 64  # commits through one deltalake handle before it is loaded afresh
@@ -149,6 +150,19 @@ RUNS_SCHEMA = pa.schema(
         pa.field("terrainlog_version", pa.string(), nullable=False),
     ]
 )
+
+
+@dataclass(frozen=True)
+class Added:
+    """What `Table.added` read: the rows of the data files added since a set of files."""
+
+    version: int | None  # the version `files` are the live data files of (None: no table)
+    files: frozenset[str]  # the live data files at `version`
+    rows: pa.Table  # those of the files read (of every live file where `whole`)
+    read: int  # data files read
+    whole: bool  # `rows` is the whole table (no `since`, or rows hidden by deletion vectors)
+    removed: frozenset[str]  # files of `since` no longer live (a compaction, a delete)
+    live_rows: int | None  # rows of `files` as their commits count them (None: one did not)
 
 
 class Table:
@@ -272,6 +286,29 @@ class Table:
             table = self.read(columns=[key, value])
             return _pairs(table, key, value)
         return _live_map(self.path, scan, key, value)
+
+    def added(self, since: frozenset[str] | None = None) -> Added:
+        """The rows of the live data files that are not in `since` (the `files` of an earlier
+        `Added`): what commits since then added, read file by file, never the whole table
+        (a data file never changes once written). Without `since`, or where a deletion
+        vector hides rows, the whole table. Files a compaction rewrote come back as added
+        (their rows are rows known already) and the files they replaced as `removed`."""
+        if not self.exists():
+            return Added(None, frozenset(), self.schema.empty_table(), 0, True, frozenset(), 0)
+        with self._handle_lock:  # the scan's file maps are extended in place by the next one
+            scan = self.scan()
+            raise_first(scan.faults)
+            files = frozenset(scan.live)
+            counts = [scan.records.get(name) for name in files]
+            version, vectors = scan.newest, scan.deletion_vectors
+        live_rows = None if None in counts else sum(c for c in counts if c is not None)
+        if vectors:
+            return Added(version, files, self.read(version), len(files), True, frozenset(), None)
+        new = files if since is None else files - since
+        rows = [_file_rows(self.path / name, self.schema) for name in sorted(new)]
+        table = pa.concat_tables(rows) if rows else self.schema.empty_table()
+        removed = frozenset() if since is None else since - files
+        return Added(version, files, table, len(new), since is None, removed, live_rows)
 
     def exists(self) -> bool:
         """Whether the table has a commit (a table whose log is damaged exists too)."""
@@ -458,6 +495,21 @@ def _live_column(table: StorePath, scan: TableScan, column: str) -> pa.ChunkedAr
     values = pa.chunked_array(chunks, pa.string())
     _TABLE_COLUMNS[(str(table), column)] = (live, values)
     return values
+
+
+def _file_rows(path: StorePath, schema: pa.Schema) -> pa.Table:
+    """One data file's rows in `schema` (columns added after it was written read as null)."""
+    import pyarrow.parquet as pq
+
+    try:
+        parquet = pq.ParquetFile(parquet_input(path))
+        stored = [n for n in schema.names if n in parquet.schema_arrow.names]
+        data = _with_new_columns(parquet.read(columns=stored), schema)
+        return data.select(schema.names).cast(schema)
+    except Exception as exc:  # any failure to read it is the fault
+        raise StoreDamageError(
+            "table-file-corrupt", path, f"does not read as parquet: {exc}"
+        ) from exc
 
 
 def _file_column(path: StorePath, column: str) -> pa.Array:
