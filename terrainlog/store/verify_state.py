@@ -30,6 +30,7 @@ from terrainlog.store import verify as full
 from terrainlog.store.damage import (
     SHA256,
     Fault,
+    StoreDamageError,
     TableScan,
     _check_parquet,
     _head_faults,
@@ -96,10 +97,14 @@ def verify_and_record(
 ) -> list[Fault]:
     """The whole check (`verify`); where it is deep and finds no fault, the record of it
     (the tables' versions and the objects taken before the check: never past what it read)."""
-    tables = _table_state(store) if deep and not store.remote else {}
-    objects = store.referenced_objects() if deep and not store.remote else set()
+    record = deep and not store.remote
+    try:
+        tables = _table_state(store) if record else {}
+        objects = store.referenced_objects() if record else set()
+    except (StoreDamageError, OSError):
+        record = False  # the check names the damage; nothing is recorded
     faults = full.verify(store, deep=deep, on_step=on_step)
-    if not faults and deep:
+    if not faults and record:
         record_state(store, objects, tables)
     return faults
 
@@ -181,7 +186,10 @@ def verify_since_last(
         for sha, (path, _size) in sorted(stored.items())
         if sha not in objects
     ]
-    faults += _check_new_rows(store, new_rows)
+    try:
+        faults += _check_new_rows(store, new_rows)
+    except StoreDamageError as exc:
+        faults.append(Fault(exc.code, exc.path, exc.problem))
     step(len(paths) + 1, len(paths) + 2)
     faults += full._check_taxonomy(store)
     faults += full._check_claims(store)
@@ -275,7 +283,10 @@ def _check_table(
             faults += probe.faults
             continue
         checked.files_read.append(str(path))
-        rows += pq.ParquetFile(path).read().to_pylist()
+        try:
+            rows += pq.ParquetFile(path).read().to_pylist()
+        except Exception as exc:  # any failure to read it is the fault (as in damage.py)
+            faults.append(Fault("table-file-corrupt", path, f"does not read as parquet: {exc}"))
     now = None
     if newest is not None and newest >= 0:
         sha = hashlib.sha256(commit_file(table, newest).read_bytes()).hexdigest()
