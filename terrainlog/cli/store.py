@@ -52,7 +52,10 @@ def _verify(args: argparse.Namespace) -> int:
     names, every normalised file reads with its CRCs, no object is orphaned, every segment
     lies inside its log and every label event points at a segment; check the store's marker
     and journal. Each fault is printed as `FAULT <code>: <file>: <message>`, then one line
-    `STORE: N faults (row counts)`; exits 1 if there is any fault.
+    `STORE: N faults (row counts)`; exits 1 if there is any fault. A whole check that finds
+    no fault records how far it got (cache/verify/state.json); `--since-last` then checks only
+    what was added since (and the whole store where that record is missing or does not match
+    the tables, saying so).
     """
     from terrainlog.store import Store
     from terrainlog.store.verify import verify_root

@@ -88,8 +88,11 @@ def record_state(store: Store, objects: set[str], tables: dict[str, dict[str, An
         return
     body = {"format": FORMAT, "tables": tables, "objects": sorted(objects)}
     path = store.root / STATE
-    Path(str(path)).parent.mkdir(parents=True, exist_ok=True)
-    write_atomic(path, json.dumps({**body, "digest": _digest(body)}).encode())
+    try:
+        Path(str(path)).parent.mkdir(parents=True, exist_ok=True)
+        write_atomic(path, json.dumps({**body, "digest": _digest(body)}).encode())
+    except OSError:
+        pass  # a store this user may only read: the next --since-last is a whole check
 
 
 def verify_and_record(
