@@ -8,6 +8,7 @@ import json
 from pathlib import Path
 from typing import Any
 
+import pyarrow.parquet as pq
 import pytest
 from conftest import ingest_cli, read_store_logs
 
@@ -133,16 +134,27 @@ def test_only_the_new_parts_are_read(
         hashed.append(path)
         return real(path)
 
+    opened: list[str] = []
+
+    class Counting(pq.ParquetFile):  # the real reader, counting what it opens
+        def __init__(self, source: Any, *args: Any, **kwargs: Any) -> None:
+            opened.append(str(source))
+            super().__init__(source, *args, **kwargs)
+
     monkeypatch.setattr(verify_state, "hash_file", counting)
+    monkeypatch.setattr(pq, "ParquetFile", Counting)
     done = verify_since_last(Store(root))
     assert done.mode == "incremental" and done.faults == []
     labels = [f for f in done.files_read if "/labels/" in f]
     assert len(labels) == len(done.files_read) == 3  # one data file per new label commit
     assert not set(done.files_read) & old_files
+    assert opened and set(opened) <= set(done.files_read), opened  # no old data file opened
     assert hashed == [] and done.objects_hashed == []
     _ingest(root, sample_dir / "MIXED")
+    opened.clear()
     done = verify_since_last(Store(root))
     assert done.mode == "incremental" and done.faults == []
     assert done.objects_hashed and not set(done.objects_hashed) & old_objects
     assert len(hashed) == len(done.objects_hashed)
     assert not set(done.files_read) & old_files
+    assert set(opened) <= set(done.files_read), opened
