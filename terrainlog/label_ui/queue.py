@@ -267,9 +267,8 @@ class SegmentQueue:
 
     def progress(self) -> tuple[int, int, list[tuple[str, int]]]:
         """(labelled, total, [(label, count)] by count) over the whole queue."""
-        counts = Counter(
-            self.labels[r.segment_id] for r in self.rows if r.segment_id in self.labels
-        )
+        shown = (self.labels.get(r.segment_id) for r in self.rows)  # (a poll may pop one)
+        counts = Counter(label for label in shown if label is not None)
         labelled = sum(counts.values())
         return labelled, len(self.rows), sorted(counts.items(), key=lambda kv: (-kv[1], kv[0]))
 
