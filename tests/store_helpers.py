@@ -26,9 +26,10 @@ def ingest_into(root: Path, *sources: Path, profile: str = "husky-borealtc") -> 
     return store
 
 
-def run_cli(*args: str) -> subprocess.CompletedProcess[str]:
-    """`python -m terrainlog ARGS` in a fresh process, its output captured."""
-    env = {**os.environ, "PYTHONPATH": str(REPO)}
+def run_cli(*args: str, env: dict[str, str] | None = None) -> subprocess.CompletedProcess[str]:
+    """`python -m terrainlog ARGS` in a fresh process, its output captured; `env` adds to
+    its environment."""
+    env = {**os.environ, "PYTHONPATH": str(REPO), **(env or {})}
     return subprocess.run(
         [sys.executable, "-m", "terrainlog", *args],
         check=False,

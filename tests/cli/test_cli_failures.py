@@ -6,17 +6,14 @@ log names as well as id prefixes."""
 from __future__ import annotations
 
 import json
-import os
 import shutil
 import socket
-import subprocess
-import sys
 from pathlib import Path
 
 import pytest
 import yaml
 from conftest import SAMPLE, ingest_cli
-from store_helpers import REPO, run_cli
+from store_helpers import run_cli
 
 from terrainlog.cli import main
 
@@ -32,10 +29,10 @@ def test_a_ray_instance_that_cannot_start_is_one_line(tmp_path: Path) -> None:
     pytest.importorskip("ray")
     blocker = tmp_path / "a-file"
     blocker.write_text("not a folder")
-    done = run_cli_env(
-        {"RAY_TMPDIR": str(blocker / "ray")},
+    done = run_cli(
         "ingest", str(SAMPLE / "ICE"), "--profile", "husky-borealtc",
         "--store", str(tmp_path / "store"), "--engine", "ray", "--no-progress",
+        env={"RAY_TMPDIR": str(blocker / "ray")},
     )  # fmt: skip
     assert done.returncode == 1
     line = _one_line_error(done.stderr)
@@ -55,20 +52,6 @@ def test_a_closed_loopback_port_is_one_line(tmp_path: Path) -> None:
     assert done.returncode == 1
     assert f"--address 127.0.0.1:{port}: no Ray cluster answers there" in _one_line_error(
         done.stderr
-    )
-
-
-def run_cli_env(extra: dict[str, str], *args: str) -> subprocess.CompletedProcess[str]:
-    """`python -m terrainlog ARGS` in a fresh process with `extra` in its environment."""
-    env = {**os.environ, "PYTHONPATH": str(REPO), **extra}
-    return subprocess.run(
-        [sys.executable, "-m", "terrainlog", *args],
-        check=False,
-        capture_output=True,
-        text=True,
-        timeout=120,
-        env=env,
-        cwd=REPO,
     )
 
 
