@@ -22,10 +22,10 @@ from __future__ import annotations
 import random
 import threading
 import time
-from collections.abc import Iterable, Iterator
+from collections.abc import Callable, Iterable, Iterator
 from contextlib import contextmanager
 from dataclasses import dataclass
-from typing import Any
+from typing import Any, TypeVar
 
 import pyarrow as pa
 import pyarrow.compute as pc
@@ -452,115 +452,107 @@ def _read_columns(table: DeltaTable, names: list[str]) -> pa.Table:
     return table.to_pyarrow_table(columns=[n for n in names if n in stored], engine="datafusion")
 
 
-# The last key set made per (table, column), with the live data files it came from.
+# What was made from a table's live data files, per (table, what), with the files it came
+# from: key sets (`keys`), key columns in Arrow (`present`) and key -> value maps (`key_map`).
 _TABLE_KEYS: dict[tuple[str, str], tuple[frozenset[str], frozenset[str]]] = {}
+_TABLE_COLUMNS: dict[tuple[str, str], tuple[frozenset[str], pa.ChunkedArray]] = {}
+_TABLE_MAPS: dict[tuple[str, str, str], tuple[frozenset[str], dict[str, str]]] = {}
+
+
+_K = TypeVar("_K")
+_V = TypeVar("_V")
+
+
+def _grown(
+    cache: dict[_K, tuple[frozenset[str], _V]],
+    key: _K,
+    scan: TableScan,
+    empty: _V,
+    add: Callable[[_V, list[str]], _V],
+) -> _V:
+    """What `add` made from the live data files of `scan`: the last one made for `key`
+    extended by the files added since (a table only appended to never rereads a file; one
+    that lost a file, by a delete, a roll-back or a compaction, is read again whole).
+    `add` returns a new value and leaves the one it is given as it is."""
+    live = frozenset(scan.live)
+    last = cache.get(key)
+    if last is not None and last[0] == live:
+        return last[1]
+    if last is not None and last[0] <= live:
+        base, new = last[1], live - last[0]
+    else:
+        base, new = empty, live
+    value = add(base, sorted(new))
+    cache[key] = (live, value)
+    return value
 
 
 def _live_keys(table: StorePath, scan: TableScan, column: str) -> frozenset[str]:
-    """The values of `column` in the live data files of `scan`: the last set made for this
-    table plus the files added since (a table only appended to never rereads a file; one
-    that lost a file, by a delete or a roll-back, is read again whole)."""
-    live = frozenset(scan.live)
-    last = _TABLE_KEYS.get((str(table), column))
-    if last is not None and last[0] == live:
-        return last[1]
-    if last is not None and last[0] <= live:
-        keys, new = set(last[1]), live - last[0]
-    else:
-        keys, new = set(), live
-    for name in new:
-        keys |= _file_keys(table / name, column)
-    frozen = frozenset(keys)
-    _TABLE_KEYS[(str(table), column)] = (live, frozen)
-    return frozen
+    """The values of `column` in the live data files of `scan`."""
 
+    def add(keys: frozenset[str], names: list[str]) -> frozenset[str]:
+        return keys.union(*(_file_keys(table / name, column) for name in names))
 
-# The values of a key column as Arrow strings per (table, column), with the live data files
-# they came from (`Table.present`).
-_TABLE_COLUMNS: dict[tuple[str, str], tuple[frozenset[str], pa.ChunkedArray]] = {}
+    return _grown(_TABLE_KEYS, (str(table), column), scan, frozenset(), add)
 
 
 def _live_column(table: StorePath, scan: TableScan, column: str) -> pa.ChunkedArray:
-    """The values of `column` in the live data files of `scan`, read only for the files
-    added since the last call (as `_live_keys`: a file lost reads the table again whole)."""
-    live = frozenset(scan.live)
-    last = _TABLE_COLUMNS.get((str(table), column))
-    if last is not None and last[0] == live:
-        return last[1]
-    if last is not None and last[0] <= live:
-        chunks, new = list(last[1].chunks), live - last[0]
-    else:
-        chunks, new = [], live
-    chunks += [_file_column(table / name, column) for name in sorted(new)]
-    values = pa.chunked_array(chunks, pa.string())
-    _TABLE_COLUMNS[(str(table), column)] = (live, values)
-    return values
+    """The values of `column` in the live data files of `scan`, as Arrow strings."""
+
+    def add(values: pa.ChunkedArray, names: list[str]) -> pa.ChunkedArray:
+        chunks = [*values.chunks, *(_file_column(table / name, column) for name in names)]
+        return pa.chunked_array(chunks, pa.string())
+
+    empty = pa.chunked_array([], pa.string())
+    return _grown(_TABLE_COLUMNS, (str(table), column), scan, empty, add)
+
+
+def _live_map(table: StorePath, scan: TableScan, key: str, value: str) -> dict[str, str]:
+    """`key` -> `value` over the live data files of `scan`."""
+
+    def add(pairs: dict[str, str], names: list[str]) -> dict[str, str]:
+        grown = dict(pairs)
+        for name in names:
+            grown.update(_file_pairs(table / name, key, value))
+        return grown
+
+    return _grown(_TABLE_MAPS, (str(table), key, value), scan, {}, add)
+
+
+def _read_file(path: StorePath, columns: list[str]) -> pa.Table:
+    """Those of `columns` one data file has (a file written before a column was added lacks
+    it); a file that does not read is the fault `table-file-corrupt`."""
+    import pyarrow.parquet as pq
+
+    try:
+        parquet = pq.ParquetFile(parquet_input(path))
+        stored = [n for n in columns if n in parquet.schema_arrow.names]
+        return parquet.read(columns=stored)
+    except Exception as exc:  # any failure to read it is the fault
+        raise StoreDamageError(
+            "table-file-corrupt", path, f"does not read as parquet: {exc}"
+        ) from exc
 
 
 def _file_rows(path: StorePath, schema: pa.Schema) -> pa.Table:
     """One data file's rows in `schema` (columns added after it was written read as null)."""
-    import pyarrow.parquet as pq
-
-    try:
-        parquet = pq.ParquetFile(parquet_input(path))
-        stored = [n for n in schema.names if n in parquet.schema_arrow.names]
-        data = _with_new_columns(parquet.read(columns=stored), schema)
-        return data.select(schema.names).cast(schema)
-    except Exception as exc:  # any failure to read it is the fault
-        raise StoreDamageError(
-            "table-file-corrupt", path, f"does not read as parquet: {exc}"
-        ) from exc
+    data = _read_file(path, schema.names)
+    return _with_new_columns(data, schema).select(schema.names).cast(schema)
 
 
 def _file_column(path: StorePath, column: str) -> pa.Array:
     """`column` of one data file as strings (empty where the file predates the column)."""
-    import pyarrow.parquet as pq
-
-    try:
-        parquet = pq.ParquetFile(parquet_input(path))
-        if column not in parquet.schema_arrow.names:
-            return pa.array([], pa.string())
-        values = parquet.read(columns=[column]).column(column)
-        return values.cast(pa.string()).combine_chunks()
-    except Exception as exc:  # any failure to read it is the fault
-        raise StoreDamageError(
-            "table-file-corrupt", path, f"does not read as parquet: {exc}"
-        ) from exc
-
-
-# The same for (key, value) column pairs: key -> value over the live files.
-_TABLE_MAPS: dict[tuple[str, str, str], tuple[frozenset[str], dict[str, str]]] = {}
-
-
-def _live_map(table: StorePath, scan: TableScan, key: str, value: str) -> dict[str, str]:
-    """`key` -> `value` over the live data files of `scan`, extended like `_live_keys`."""
-    live = frozenset(scan.live)
-    last = _TABLE_MAPS.get((str(table), key, value))
-    if last is not None and last[0] == live:
-        return last[1]
-    if last is not None and last[0] <= live:
-        pairs, new = dict(last[1]), live - last[0]
-    else:
-        pairs, new = {}, live
-    for name in sorted(new):
-        pairs.update(_file_pairs(table / name, key, value))
-    _TABLE_MAPS[(str(table), key, value)] = (live, pairs)
-    return pairs
+    data = _read_file(path, [column])
+    if column not in data.column_names:
+        return pa.array([], pa.string())
+    return data.column(column).cast(pa.string()).combine_chunks()
 
 
 def _file_pairs(path: StorePath, key: str, value: str) -> dict[str, str]:
-    import pyarrow.parquet as pq
-
-    try:
-        parquet = pq.ParquetFile(parquet_input(path))
-        if not {key, value} <= set(parquet.schema_arrow.names):
-            return {}
-        table = parquet.read(columns=[key, value])
-    except Exception as exc:  # any failure to read it is the fault
-        raise StoreDamageError(
-            "table-file-corrupt", path, f"does not read as parquet: {exc}"
-        ) from exc
-    return _pairs(table, key, value)
+    data = _read_file(path, [key, value])
+    if data.num_columns < 2:
+        return {}
+    return _pairs(data, key, value)
 
 
 def _pairs(table: pa.Table, key: str, value: str) -> dict[str, str]:
@@ -573,18 +565,10 @@ def _pairs(table: pa.Table, key: str, value: str) -> dict[str, str]:
 
 def _file_keys(path: StorePath, column: str) -> set[str]:
     """The values of `column` in one data file (none where the file predates the column)."""
-    import pyarrow.parquet as pq
-
-    try:
-        parquet = pq.ParquetFile(parquet_input(path))
-        if column not in parquet.schema_arrow.names:
-            return set()
-        values = parquet.read(columns=[column]).column(column).to_pylist()
-    except Exception as exc:  # any failure to read it is the fault
-        raise StoreDamageError(
-            "table-file-corrupt", path, f"does not read as parquet: {exc}"
-        ) from exc
-    return {str(v) for v in values if v is not None}
+    data = _read_file(path, [column])
+    if column not in data.column_names:
+        return set()
+    return {str(v) for v in data.column(column).to_pylist() if v is not None}
 
 
 def _with_new_columns(data: pa.Table, schema: pa.Schema) -> pa.Table:
