@@ -53,6 +53,7 @@ from terrainlog.store.journal import (
     journal_fault,
     quarantine_fault,
     quarantined,
+    read_journal,
 )
 from terrainlog.store.objects import hash_file
 from terrainlog.store.store import Store, read_marker
@@ -102,6 +103,7 @@ def verify(
     faults = _check_marker(store)
     faults += store.outside_faults()
     faults += _check_journals(store)
+    unfinished_entries, unfinished = _unfinished(store)
     damaged: set[StorePath] = set()
     for number, table in enumerate(tables, 1):
         found = scan_table(table, deep=True).faults if deep else scan_table(table).faults
@@ -111,7 +113,7 @@ def verify(
         step(number, total)
     logs = _rows(store, "logs", damaged, faults)
     if logs is not None:
-        faults += _check_objects(store, logs, deep, damaged)
+        faults += _check_objects(store, logs, deep, damaged, unfinished)
     step(len(tables) + 1, total)
     segments = _rows(store, "segments", damaged, faults)
     if logs is not None and segments is not None:
@@ -129,11 +131,18 @@ def verify(
         leftovers = sorted(p.name for p in where.iterdir()) if where.is_dir() else []
         leftovers = [name for name in leftovers if not (folder == "journal" and name == QUARANTINE)]
         if leftovers:
+            placed = f", with the {len(unfinished)} objects it placed" if unfinished else ""
+            undone = (
+                f" (a transaction a writer did not finish{placed}: the next command that opens "
+                "the store rolls it back or forward)"
+                if folder == "journal" and unfinished_entries
+                else ""
+            )
             faults.append(
                 Fault(
                     "writer-leftover",
                     store.root / folder,
-                    f"{folder}/: left behind by a writer: {', '.join(leftovers)}",
+                    f"{folder}/: left behind by a writer: {', '.join(leftovers)}{undone}",
                 )
             )
     step(total, total)
@@ -303,8 +312,27 @@ def _corrupt(store: Store, sha: str, path: StorePath) -> bool:
     return False
 
 
+def _unfinished(store: Store) -> tuple[int, set[str]]:
+    """The journal entries that recovery would finish or undo, and the objects they placed:
+    part of a transaction in the journal (said in its `writer-leftover`), not orphans."""
+    entries, placed = 0, set()
+    for path in journal_entries(store.root):
+        if journal_fault(store, path) is not None:
+            continue  # refused: its objects are what they look like
+        try:
+            placed |= {str(sha) for sha in read_journal(path)["placed"]}
+        except (OSError, StoreDamageError, KeyError, TypeError):
+            continue  # finished meanwhile, or not readable (named by _check_journals)
+        entries += 1
+    return entries, placed
+
+
 def _check_objects(
-    store: Store, logs: list[dict[str, Any]], deep: bool, damaged: set[StorePath]
+    store: Store,
+    logs: list[dict[str, Any]],
+    deep: bool,
+    damaged: set[StorePath],
+    unfinished: frozenset[str] | set[str] = frozenset(),
 ) -> list[Fault]:
     faults = []
     wanted, complete = _wanted_objects(store, logs, damaged)
@@ -343,7 +371,7 @@ def _check_objects(
             )
     if complete:
         for sha, (path, _size) in sorted(stored.items()):
-            if sha not in wanted:
+            if sha not in wanted and sha not in unfinished:
                 faults.append(
                     Fault(
                         "object-orphan",

@@ -179,6 +179,7 @@ def verify_since_last(
         step(number, len(paths) + 2)
     objects = set(state["objects"])
     objects |= _check_new_objects(store, new_rows, deep, checked)
+    objects |= full._unfinished(store)[1]  # an unfinished transaction's: not orphans
     stored = full._stored_objects(store)
     faults += [
         Fault(

@@ -73,6 +73,26 @@ def test_a_kill_at_any_step_leaves_the_store_as_before_or_after(root: Path, kill
     assert verify(Store.open(root)) == []
 
 
+@pytest.mark.parametrize("kill_at", [4, 6])
+def test_verify_right_after_a_kill_names_the_unfinished_transaction_once(
+    root: Path, kill_at: int
+) -> None:
+    """Before any command has recovered: the journal entry (and the staging folder) are
+    `writer-leftover`, saying what the next command does; the objects it placed are its
+    own, not orphans."""
+    from terrainlog.store.verify import verify_root
+
+    proc = writer("train", str(root), str(kill_at))
+    proc.communicate(timeout=120)
+    assert proc.returncode == -signal.SIGKILL
+    _store, faults = verify_root(root)  # read-only: nothing recovered
+    assert {f.code for f in faults} == {"writer-leftover"}, [str(f) for f in faults]
+    (entry,) = [str(f) for f in faults if "journal/" in str(f)]
+    assert "with the 2 objects it placed: the next command that opens the store rolls it" in entry
+    state(root)  # any command recovers
+    assert verify(Store.open(root)) == []
+
+
 def test_an_error_in_the_body_writes_nothing(root: Path) -> None:
     store = Store.open(root)
     staged = root / "tmp" / "model"
