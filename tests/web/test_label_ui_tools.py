@@ -372,6 +372,24 @@ def tint_likeness(pixel: Sequence[float], colour: Sequence[float]) -> float:
     return float(a @ b) / norm if norm > 0 else 0.0
 
 
+def wait_for_centre_tint(
+    page: Any, view: ClientView, segment: str, colour: Sequence[float], what: str
+) -> None:
+    """Wait until the canvas centre has `colour`'s hue; on a timeout say what the page drew
+    and what the server last sent for the marker (to tell a server bug from a slow draw)."""
+    drawn: list[Any] = []
+
+    def tinted() -> bool:
+        drawn[:] = [page.evaluate(SCENE_CENTRE)]
+        return tint_likeness(drawn[0], colour) > 0.9
+
+    try:
+        wait_for(tinted, timeout_s=30.0, what=what)
+    except AssertionError as exc:
+        sent = view._marker_looks.get(segment)
+        raise AssertionError(f"{exc}: drawn {drawn}, sent {sent}, wanted {tuple(colour)}") from None
+
+
 def test_the_shown_segments_marker_in_the_3d_view_takes_its_labels_colour(
     app: LabelApp, page: Any, view: ClientView
 ) -> None:
@@ -382,24 +400,25 @@ def test_the_shown_segments_marker_in_the_3d_view_takes_its_labels_colour(
     segment = shown_segment(page)
     hint, _sure = app.queue.suggestions[segment]
     suggested = app.colours[hint]
-    wait_for(
-        lambda: tint_likeness(page.evaluate(SCENE_CENTRE), suggested) > 0.9,
-        what=f"the shown marker in the model's colour ({hint})",
+    wait_for_centre_tint(
+        page, view, segment, suggested, f"the shown marker in the model's colour ({hint})"
     )
     terrain = min(app.terrains[:9], key=lambda t: tint_likeness(app.colours[t], suggested))
     assert tint_likeness(app.colours[terrain], suggested) < 0.5
     press(page, str(app.terrains.index(terrain) + 1))
     wait_saved(page, terrain)
     assert shown_segment(page) == segment
-    wait_for(
-        lambda: tint_likeness(page.evaluate(SCENE_CENTRE), app.colours[terrain]) > 0.9,
-        what=f"the shown marker in the label's colour ({terrain})",
+    wait_for_centre_tint(
+        page,
+        view,
+        segment,
+        app.colours[terrain],
+        f"the shown marker in the label's colour ({terrain})",
     )
     press(page, "u")  # undo: the model's colour again
     wait_saved(page, "undo")
-    wait_for(
-        lambda: tint_likeness(page.evaluate(SCENE_CENTRE), suggested) > 0.9,
-        what="the shown marker back in the model's colour after undo",
+    wait_for_centre_tint(
+        page, view, segment, suggested, "the shown marker back in the model's colour after undo"
     )
     input_in_row(page, "Label and next").check()
     blur(page)

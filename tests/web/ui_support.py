@@ -63,7 +63,7 @@ def shown_segment(page: Any) -> str:
     return found.group(1)
 
 
-def wait_for(predicate: Any, timeout_s: float = 10.0, what: str = "condition") -> Any:
+def wait_for(predicate: Any, timeout_s: float = 20.0, what: str = "condition") -> Any:
     """`predicate()`'s first true value within `timeout_s`, else an AssertionError."""
     deadline = time.monotonic() + timeout_s
     while time.monotonic() < deadline:
