@@ -8,10 +8,10 @@ here with pandas, whose only job is then to name the offending line and column."
 from __future__ import annotations
 
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 import numpy as np
 import numpy.typing as npt
-import pandas as pd
 
 from terrainlog.channels import channel as canonical
 from terrainlog.errors import SourceError
@@ -22,10 +22,15 @@ from terrainlog.ingest.sources import SourceLog
 from terrainlog.profiles import CsvFileSpec, Profile
 from terrainlog.profiles.model import TIME_UNITS
 
+if TYPE_CHECKING:
+    import pandas as pd
+
 __all__ = ["read_csv_log"]
 
 
 def _load(path: Path) -> pd.DataFrame:
+    import pandas as pd  # the slow path only: importing it costs a CSV ingest 0.2 s
+
     try:
         # Numbers parse as numbers (fast); a column with text in it stays text for _numeric
         # to name the offending line.
@@ -40,6 +45,8 @@ def _load(path: Path) -> pd.DataFrame:
 
 
 def _numeric(frame: pd.DataFrame, column: str, path: Path) -> npt.NDArray[np.float64]:
+    import pandas as pd
+
     raw = frame[column]
     if pd.api.types.is_numeric_dtype(raw.dtype):
         return raw.to_numpy(dtype=np.float64)
@@ -57,6 +64,8 @@ def _numeric(frame: pd.DataFrame, column: str, path: Path) -> npt.NDArray[np.flo
 
 
 def _time_ns(frame: pd.DataFrame, spec: CsvFileSpec, path: Path) -> npt.NDArray[np.int64]:
+    import pandas as pd
+
     if spec.time_column not in frame.columns:
         raise SourceError(
             path,

@@ -9,6 +9,7 @@ import csv
 from collections.abc import Iterator
 from dataclasses import dataclass, field
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 import numpy.typing as npt
@@ -56,7 +57,7 @@ class _Labels:
             raise NotFast("label column not dictionary encoded")
         values = [self._id(v) for v in column.dictionary.to_pylist()]
         lookup = np.array([*values, self._id("")], dtype=np.int32)
-        idx = column.indices.fill_null(len(values)).to_numpy(zero_copy_only=False)
+        idx = _view(column.indices.fill_null(len(values)), np.int32)
         self.blocks.append(lookup[idx])
 
     def _id(self, value: str | None) -> int:
@@ -97,11 +98,22 @@ def _wanted(spec: CsvFileSpec, profile: Profile, header: list[str]) -> dict[str,
     return types
 
 
+def _view(column: pa.Array, dtype: type[np.generic]) -> npt.NDArray[Any]:
+    """A primitive column without nulls as a read-only numpy view of its data buffer
+    (pyarrow's `to_numpy` goes through its pandas conversion, which imports pandas: 0.2 s)."""
+    assert column.null_count == 0
+    data = column.buffers()[1]
+    size = np.dtype(dtype).itemsize
+    if data is None:
+        return np.empty(0, dtype)
+    return np.frombuffer(data, dtype, count=len(column), offset=column.offset * size)
+
+
 def _f64(column: pa.Array) -> F64:
     """A float64 column as numpy, nulls (empty, nan) as NaN."""
     if column.null_count:
         column = column.fill_null(np.nan)
-    return np.asarray(column.to_numpy(zero_copy_only=False), dtype=np.float64)
+    return _view(column, np.float64)
 
 
 def _batches(path: Path, types: dict[str, pa.DataType]) -> Iterator[pa.RecordBatch]:

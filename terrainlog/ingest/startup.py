@@ -1,0 +1,91 @@
+"""What an ingest process does not need to load: pandas.
+
+pyarrow imports pandas (about 0.2 s, a fifth of a BorealTC ingest from the command line) the
+first time it converts anything (`pa.array`, `Table.from_pylist`), only to ask whether the
+object is a pandas one; ingest never hands it one. `settle_without_pandas` makes pyarrow ask
+once while pandas cannot be imported, so that pyarrow settles on "no pandas" for the
+questions it asks in passing, and leaves an import hook behind: whenever anything imports
+pandas later in the process (the CSV reader's slow path, a test, a notebook), pyarrow is told
+right after the import, so pandas objects given to pyarrow convert as they always do.
+Anything that asks pyarrow for pandas outright (`to_pandas`) imports it as usual. The
+command line calls it for `ingest` only, before any conversion.
+"""
+
+from __future__ import annotations
+
+import importlib.util
+import sys
+from importlib.machinery import ModuleSpec
+from types import ModuleType
+from typing import Any
+
+__all__ = ["settle_without_pandas"]
+
+
+class _NoPandas:
+    """A finder that refuses to find pandas (what pyarrow takes for pandas not installed)."""
+
+    def find_spec(
+        self, name: str, path: object = None, target: ModuleType | None = None
+    ) -> ModuleSpec | None:
+        if name == "pandas":
+            raise ModuleNotFoundError("No module named 'pandas' (hidden from pyarrow)")
+        return None
+
+
+class _TellPyarrow:
+    """A finder for pandas' next import that lets it load as ever, then tells pyarrow."""
+
+    def find_spec(
+        self, name: str, path: object = None, target: ModuleType | None = None
+    ) -> ModuleSpec | None:
+        if name != "pandas":
+            return None
+        sys.meta_path.remove(self)  # once: the search below and any later import go on as ever
+        spec = importlib.util.find_spec(name)
+        if spec is not None and spec.loader is not None:
+            spec.loader = _ThenTell(spec.loader)  # type: ignore[assignment]
+        return spec
+
+
+class _ThenTell:
+    """pandas' own loader, then pyarrow told that pandas is there."""
+
+    def __init__(self, loader: Any) -> None:
+        self._loader = loader
+
+    def __getattr__(self, name: str) -> Any:
+        return getattr(self._loader, name)
+
+    def create_module(self, spec: ModuleSpec) -> ModuleType | None:
+        module: ModuleType | None = self._loader.create_module(spec)
+        return module
+
+    def exec_module(self, module: ModuleType) -> None:
+        if module.__spec__ is not None:
+            module.__spec__.loader = self._loader
+        module.__loader__ = self._loader
+        self._loader.exec_module(module)
+        import pyarrow as pa
+
+        pa.lib._pandas_api.pd  # noqa: B018 - the shim's getter imports pandas and records it
+
+
+def settle_without_pandas() -> bool:
+    """Have pyarrow settle on "no pandas" before its first conversion, until pandas is
+    imported; False (and nothing done) where pandas is imported already."""
+    if "pandas" in sys.modules or any(isinstance(f, _TellPyarrow) for f in sys.meta_path):
+        return False
+    import numpy as np
+    import pyarrow as pa
+
+    hidden = _NoPandas()
+    sys.meta_path.insert(0, hidden)
+    try:
+        pa.array(np.empty(0))  # pyarrow's first question: is this a pandas object?
+    finally:
+        sys.meta_path.remove(hidden)
+    if "pandas" in sys.modules:  # imported meanwhile by another thread: pyarrow knows
+        return False
+    sys.meta_path.insert(0, _TellPyarrow())
+    return True
