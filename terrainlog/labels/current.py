@@ -4,11 +4,16 @@ The events table is append-only; a segment's label is decided by a resolution ru
 events. Every rule takes the latest event (by time, then event id) among the origins it
 admits; an event with a null label clears the segment.
 
-| rule        | admits                          | use |
-|-------------|---------------------------------|-----|
-| `latest`    | human and source events         | training (default): no model guesses |
-| `human`     | human events only               | a strictly hand-labelled set |
-| `any`       | every event, models included    | what the labelling UI shows |
+| rule        | admits                                | use |
+|-------------|---------------------------------------|-----|
+| `latest`    | human, review and source events       | training (default): no model guesses |
+| `human`     | human and review events               | a strictly hand-labelled set |
+| `any`       | every event, models included          | what the labelling UI shows |
+
+A `review` event is a reviewer's decision on a segment people labelled differently: being the
+latest event when it is made, it decides the label under every rule, over the people's events
+before it; a person's later event decides again (and reopens the disagreement when it differs
+from the review: `terrainlog.labels.agreement.disagreements`).
 """
 
 from __future__ import annotations
@@ -16,17 +21,17 @@ from __future__ import annotations
 import pyarrow as pa
 import pyarrow.compute as pc
 
-__all__ = ["RULES", "resolve"]
+__all__ = ["DECIDING", "RULES", "resolve"]
 
 RULES = ("latest", "human", "any")
+# The origins each rule admits (`any`: every origin, models included).
+DECIDING = {"latest": ("human", "review", "source"), "human": ("human", "review")}
 
 
 def _admitted(events: pa.Table, rule: str) -> pa.Table:
     origin = events.column("origin")
-    if rule == "latest":
-        return events.filter(pc.is_in(origin, value_set=pa.array(["human", "source"])))
-    if rule == "human":
-        return events.filter(pc.equal(origin, "human"))
+    if rule in DECIDING:
+        return events.filter(pc.is_in(origin, value_set=pa.array(DECIDING[rule])))
     if rule == "any":
         return events
     raise ValueError(f"unknown label rule {rule!r}; expected one of: {', '.join(RULES)}")

@@ -1,9 +1,10 @@
 """Label events: appended to the store's labels table, never rewritten.
 
 An event sets a segment's label (a terrain of the store's taxonomy) or clears it (label None),
-with its author, time, origin (`source`, `human` or `model:<run id>`), confidence, note and
-numeric terrain attributes. The current label of a segment is decided by a rule over its
-events (`terrainlog.labels.current`). Appends are optimistic Delta commits: a commit that
+with its author, time, origin (`source`, `human`, `review`: a reviewer settling a
+disagreement, or `model:<run id>`), confidence, note and numeric terrain attributes. The
+current label of a segment is decided by a rule over its events
+(`terrainlog.labels.current`). Appends are optimistic Delta commits: a commit that
 loses a race with another writer is retried with jittered backoff, so writers in several
 processes all land.
 
@@ -58,7 +59,7 @@ __all__ = [
     "with_segments",
 ]
 
-ORIGIN = re.compile(r"(source|human|model:[A-Za-z0-9][A-Za-z0-9._:@+-]*)\Z")
+ORIGIN = re.compile(r"(source|human|review|model:[A-Za-z0-9][A-Za-z0-9._:@+-]*)\Z")
 MAX_ATTEMPTS = 12  # commits of one append before giving up
 DELTA_RETRIES = 3  # delta-rs retries at once, inside a commit; fewer of them and our backoff win
 BACKOFF_S = 0.02
@@ -183,7 +184,7 @@ def event_problems(event: LabelEvent, taxonomy: Taxonomy, segments: set[str]) ->
     if not isinstance(event.author, str) or not event.author.strip():
         problems.append("author is missing")
     if not isinstance(event.origin, str) or not ORIGIN.match(event.origin):
-        problems.append(f"origin {event.origin!r} is not source, human or model:<run id>")
+        problems.append(f"origin {event.origin!r} is not source, human, review or model:<run id>")
     problems.extend(_confidence_problems(event.confidence))
     if event.note is not None and not isinstance(event.note, str):
         problems.append(f"note {event.note!r} is not text")

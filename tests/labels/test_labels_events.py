@@ -131,8 +131,8 @@ def test_invalid_events_append_nothing_and_name_every_problem(store: Store) -> N
         "event 3: attribute softness 2 outside [0, 1]",
         f"event 3: {attribute_outside(store.root, 'hue')}",
         "event 3: author is missing",
-        "event 3: origin 'robot' is not source, human or model:<run id>",
-        "event 4: origin 'model:' is not source, human or model:<run id>",
+        "event 3: origin 'robot' is not source, human, review or model:<run id>",
+        "event 4: origin 'model:' is not source, human, review or model:<run id>",
         "event 4: time datetime.datetime(2025, 1, 1, 0, 0) is not a datetime with a timezone",
         "event 5: a clear event (no label) carries no attributes",
     ]
