@@ -166,7 +166,7 @@ def test_clicking_a_path_marker_opens_its_segment(store: Path) -> None:
             (view,) = wait_for_clients(app, 1)
             shown = view.current
             assert shown is not None
-            target = next(s for s in view._markers if s != shown)
+            target = next(s for s in view.path_panel.markers if s != shown)
             row = app.queue.row(target)
             x, y = app.views.path(row.log_id).at((row.start_index + row.end_index) / 2)
             view.client.camera.position = (x, y - 0.01, 0.6)  # straight down onto the marker

@@ -103,10 +103,14 @@ def test_two_views_labelling_at_once_each_holding_its_lock_both_finish(
         [("ann", shown["ann"], "asphalt"), ("bob", shown["bob"], "ice")]
     )
     assert ann.current != shown["ann"] and bob.current != shown["bob"]  # both moved on
-    assert ann.status.content.startswith("Saved") and bob.status.content.startswith("Saved")
+    assert ann.labelling_panel.status.content.startswith(
+        "Saved"
+    ) and bob.labelling_panel.status.content.startswith("Saved")
     # each view hears of the other's label from the notifier's thread
     wait_for(
-        lambda: all("reviewed by people: 2 of" in v.progress.content for v in (ann, bob)),
+        lambda: all(
+            "reviewed by people: 2 of" in v.queue_panel.progress.content for v in (ann, bob)
+        ),
         what="both views count both labels",
     )
 
@@ -138,12 +142,15 @@ def test_a_view_whose_lock_stays_busy_never_holds_up_the_others(
         app.labels_changed()  # as the poller does after another writer's commit
         before = app.notifier.delivered
         wait_for(lambda: app.notifier.delivered > before, what="bob told while ann is stuck")
-        assert "reviewed by people: 2 of" in bob.progress.content
-        assert "reviewed by people: 2 of" not in ann.progress.content
+        assert "reviewed by people: 2 of" in bob.queue_panel.progress.content
+        assert "reviewed by people: 2 of" not in ann.queue_panel.progress.content
     finally:
         release.set()
     holder.join(timeout=10)
-    wait_for(lambda: "reviewed by people: 2 of" in ann.progress.content, what="ann told later")
+    wait_for(
+        lambda: "reviewed by people: 2 of" in ann.queue_panel.progress.content,
+        what="ann told later",
+    )
     assert sorted(e["label"] for e in human_events(store)) == ["ice", "mud"]
 
 
@@ -159,7 +166,9 @@ def test_a_page_whose_claim_another_took_meanwhile_says_so(
     app.claims.release(segment, ann.holder, settle_s=0)  # as if its lease had lapsed
     other = ClaimBook(store)
     assert other.take(segment, "another-server/1", "zoe") is not None
-    wait_for(lambda: ann.held_by == "zoe", timeout_s=RENEW_S * 3, what="the renewal saw it")
-    assert "zoe has this segment open on another page" in ann.info.content
+    wait_for(
+        lambda: ann.segment_panel.held_by == "zoe", timeout_s=RENEW_S * 3, what="the renewal saw it"
+    )
+    assert "zoe has this segment open on another page" in ann.segment_panel.info.content
     assert ann.claimed is None
     assert other.holder_of(segment).holder == "another-server/1"  # type: ignore[union-attr]

@@ -150,17 +150,19 @@ def test_a_models_suggestion_colours_the_plots_and_the_path(
         assert all(abs(a - b) <= 8 for a, b in zip(inside, painted, strict=True)), inside
         assert any(abs(a - b) > 40 for a, b in zip(after, painted, strict=True)), after
     assert f"model suggests {label} ({confidence:.2f})" in page.inner_text("body")
-    wait_for(lambda: segment in view._marker_looks, what="the path's markers, after the plots")
-    others = [s for s in view._marker_looks if s != segment and s not in app.queue.labels]
+    wait_for(
+        lambda: segment in view.path_panel.marker_looks, what="the path's markers, after the plots"
+    )
+    others = [s for s in view.path_panel.marker_looks if s != segment and s not in app.queue.labels]
     assert others
     for other in others:  # unlabelled markers: the suggestion, pale and small
         hint, sure = app.queue.suggestions[other]
-        assert view._marker_looks[other] == (
+        assert view.path_panel.marker_looks[other] == (
             suggestion_colour(app.colours[hint], sure),
             SUGGESTED_SCALE,
         )
-        assert view._marker_looks[other][0] != UNLABELLED
-    assert view._marker_looks[segment][1] == 2.5  # the shown one: large
+        assert view.path_panel.marker_looks[other][0] != UNLABELLED
+    assert view.path_panel.marker_looks[segment][1] == 2.5  # the shown one: large
 
 
 CURSORS = """() => document.getElementById('tl-sync').dataset.plots.split(',').map(id => {
@@ -386,7 +388,7 @@ def wait_for_centre_tint(
     try:
         wait_for(tinted, timeout_s=30.0, what=what)
     except AssertionError as exc:
-        sent = view._marker_looks.get(segment)
+        sent = view.path_panel.marker_looks.get(segment)
         raise AssertionError(f"{exc}: drawn {drawn}, sent {sent}, wanted {tuple(colour)}") from None
 
 
