@@ -3,6 +3,11 @@
 Nothing is written until every check has passed, so a bad request leaves the store as it was.
 Creating a version whose spec and index equal the newest version's records nothing and
 returns that version.
+
+`--segments spans` (kind `spans`, with `length` N samples) first cuts windows of N samples from
+the store's spans (`terrainlog.labels.spans.plan_windows`), checks the version on them in
+memory, then writes the windows and their labels in one transaction and records a version of
+kind `window` that selects them (`param.from == spans`, `param.length == N`).
 """
 
 from __future__ import annotations
@@ -10,7 +15,7 @@ from __future__ import annotations
 from collections.abc import Callable
 from dataclasses import dataclass, replace
 from datetime import UTC, datetime
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 import pandas as pd
@@ -25,7 +30,13 @@ from terrainlog.datasets.coverage import (
     rate_of_logs,
 )
 from terrainlog.datasets.filters import parse_filter
-from terrainlog.datasets.index import DatasetIndex, build_index, current_versions, read_tables
+from terrainlog.datasets.index import (
+    DatasetIndex,
+    TablesAt,
+    build_index,
+    current_versions,
+    read_tables,
+)
 from terrainlog.datasets.model import (
     DTYPES,
     TARGETS,
@@ -37,10 +48,14 @@ from terrainlog.datasets.model import (
 from terrainlog.datasets.steps import PAD, check_fits
 from terrainlog.store import Store
 
+if TYPE_CHECKING:
+    from terrainlog.labels.spans import WindowPlan
+
 __all__ = [
     "DEFAULT_EXCLUDED_CHANNELS",
     "LINEAR",
     "RESAMPLE_MODES",
+    "SPANS",
     "Created",
     "create_dataset",
     "split_channel_name",
@@ -49,6 +64,9 @@ __all__ = [
 LINEAR = "linear"
 # What becomes of segments of another length than the version's (see create_dataset).
 RESAMPLE_MODES = (LINEAR, PAD)
+
+# `--segments spans`: windows cut from the spans (terrainlog.labels.spans), kind `window`.
+SPANS = "spans"
 
 # Left out when --channels is not given: the source's own labels would leak the answer, and
 # the travel channel is derived from the wheels.
@@ -89,7 +107,11 @@ def create_dataset(
     check_name(name)
     _check_spec_values(spec, resample)
     versions = current_versions(store)
-    index = build_index(read_tables(store, versions), spec, fit_folds=fit_folds)
+    tables = read_tables(store, versions)
+    windows = None
+    if spec.kind == SPANS:
+        windows, spec, tables = _span_windows(store, spec, tables)
+    index = build_index(tables, spec, fit_folds=fit_folds)
     step(1, 3)
     if index.frame.empty:
         raise DatasetError(
@@ -106,6 +128,12 @@ def create_dataset(
             "samples; choose segments of one length (windows), leave out --length, or pad "
             "the shorter segments with --resample pad"
         )
+    if windows is not None and not windows.empty:  # every check passed: cut them now
+        from terrainlog.labels.spans import write_windows
+
+        write_windows(store, windows)
+        versions = current_versions(store)
+        index = build_index(read_tables(store, versions), spec, fit_folds=fit_folds)
     filters = tuple(str(parse_filter(text)) for text in spec.filters)  # canonical text
     notes = _folds_notes(index, spec)
     spec = replace(spec, filters=filters, channels=channels, length=length, folds=index.folds)
@@ -142,6 +170,36 @@ def create_dataset(
     added = catalog.add(name, make)
     step(3, 3)
     return Created(added, created=True, notes=notes)
+
+
+def _span_windows(
+    store: Store, spec: DatasetSpec, tables: TablesAt
+) -> tuple[WindowPlan, DatasetSpec, TablesAt]:
+    """The windows of `spec.length` samples to cut from the store's spans, the spec that
+    selects them (kind window), and the tables as they will be once the windows are written."""
+    import pyarrow as pa
+
+    from terrainlog.labels.spans import plan_windows
+
+    if spec.length is None:
+        raise DatasetError(
+            "--segments spans cuts windows of --length N samples inside each span; give --length"
+        )
+    plan = plan_windows(store, spec.length)
+    if plan.spans == 0:
+        raise DatasetError(
+            f"{store.root}: no spans to cut windows from; label some with `terrainlog labels "
+            "span LOG START END LABEL`"
+        )
+    chosen = ("param.from == spans", f"param.length == {spec.length}")
+    spec = replace(spec, kind="window", filters=(*chosen, *spec.filters))
+    segments = pa.concat_tables(
+        [tables.segments, pa.Table.from_pylist(plan.segments, schema=tables.segments.schema)]
+    )
+    labels = pa.concat_tables(
+        [tables.labels, pa.Table.from_pylist(plan.events, schema=tables.labels.schema)]
+    )
+    return plan, spec, replace(tables, segments=segments, labels=labels)
 
 
 def _folds_notes(index: DatasetIndex, spec: DatasetSpec) -> tuple[str, ...]:

@@ -27,6 +27,8 @@ The codes:
 | `segment-orphan`, `segment-outside` | a segment pointing at no log, or outside its log |
 | `label-duplicate` | label event ids repeated |
 | `label-orphan` | label events pointing at no segment |
+| `span-duplicate`, `span-orphan` | span ids repeated; a span of no log, or an undo of no span |
+| `span-outside`, `span-label-missing` | a span outside its log; label events it names are gone |
 | `cache-corrupt` | a derived cache (cache/columnar/, cache/datasets/): torn, stale, or of nothing |
 | `taxonomy-corrupt` | `taxonomy.yaml` does not load (not UTF-8, unsafe YAML, not a taxonomy) |
 | `claims-corrupt` | something under ui/claims/ that is not a claim file of the label UI |
@@ -121,6 +123,8 @@ def verify(
     labels = _rows(store, "labels", damaged, faults)
     if segments is not None and labels is not None:
         faults += _check_labels(labels, segments)
+    if logs is not None:
+        faults += _check_spans(store, logs, labels, damaged)
     step(len(tables) + 2, total)
     faults += _check_caches(store, deep)
     faults += _check_index_caches(store)
@@ -231,6 +235,20 @@ def _check_taxonomy(store: Store) -> list[Fault]:
             )
         ]
     return []
+
+
+def _check_spans(
+    store: Store,
+    logs: list[dict[str, Any]],
+    labels: list[dict[str, Any]] | None,
+    damaged: set[StorePath],
+) -> list[Fault]:
+    """The rows of tables/spans (terrainlog.labels.spans owns the table and its checks)."""
+    from terrainlog.labels.spans import span_faults, spans_table
+
+    if spans_table(store).path in damaged:
+        return []  # its table faults are listed
+    return span_faults(store, logs, None if labels is None else {e["event_id"] for e in labels})
 
 
 def _check_claims(store: Store) -> list[Fault]:

@@ -98,7 +98,8 @@ def test_add_rejects_what_the_taxonomy_lacks(
     )
     assert labels("add", "ice", seg, "--origin", "robot", "--author", "a",
                   "--store", str(root)) == 1  # fmt: skip
-    assert "origin 'robot' is not source, human, review or model:<run id>" in capsys.readouterr().err
+    message = "origin 'robot' is not source, human, review or model:<run id>"
+    assert message in capsys.readouterr().err
 
 
 def test_author_defaults_to_the_environment(
