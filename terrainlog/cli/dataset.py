@@ -78,7 +78,13 @@ def _create_parser(actions: Subcommands) -> None:
         actions, _create, epilog=CREATE_EPILOG, store=True, json="print the version as JSON"
     )
     create.add_argument("name", metavar="NAME")
-    create.add_argument("--segments", required=True, metavar="KIND", help=" | ".join(KINDS))
+    create.add_argument(
+        "--segments",
+        required=True,
+        metavar="KIND",
+        help=" | ".join(KINDS) + " | spans (windows of --length N samples cut from the spans of "
+        "`terrainlog labels span`)",
+    )
     create.add_argument("--filter", action="append", default=[], metavar="EXPR")
     create.add_argument("--labels", default="latest", metavar="RULE", help="latest|human|any")
     create.add_argument(

@@ -1,5 +1,6 @@
-"""`terrainlog labels`: add, clear, import, export, list and trace label events; show or
-check the store's taxonomy."""
+"""`terrainlog labels`: add, clear, import, export, list and trace label events; agreement
+between labellers and the disagreements a reviewer settles; spans; show or check the store's
+taxonomy."""
 
 from __future__ import annotations
 
@@ -13,7 +14,9 @@ from terrainlog.cli.common import (
     add_group,
     author_name,
     find_log,
+    format_rows,
     open_store,
+    plural,
     print_json,
     print_json_lines,
     segment_text,
@@ -32,8 +35,8 @@ __all__ = ["register"]
 RULES = ("latest", "human", "any")
 
 RULE_HELP = (
-    "resolution rule: latest (human and source events; default), human (human events only), "
-    "any (model events too)"
+    "resolution rule: latest (human, review and source events; default), human (human and "
+    "review events), any (model events too)"
 )
 
 
@@ -75,6 +78,8 @@ def register(commands: Subcommands) -> None:
     listing.add_argument("--counts", action="store_true", help="segments per terrain and class")
     history = add_command(actions, _history, store=True, json="one JSON object per event")
     history.add_argument("segment_id")
+    _review_parsers(actions)
+    _span_parsers(actions)
     _taxonomy_parser(actions)
 
 
@@ -83,9 +88,53 @@ def _author_args(parser: argparse.ArgumentParser) -> None:
         "--author", help="who labels (default: $TERRAINLOG_AUTHOR or the login name)"
     )
     parser.add_argument(
-        "--origin", default="human", help="human (default), source or model:<run id>"
+        "--origin",
+        default="human",
+        help="human (default), review (a reviewer settling a disagreement), source or "
+        "model:<run id>",
     )
     parser.add_argument("--note", help="a note kept with the events")
+
+
+def _review_parsers(actions: Subcommands) -> None:
+    add_command(
+        actions,
+        _agreement,
+        store=True,
+        json="one document: authors, pairs (with kappa), disagreements, settled",
+    )
+    found = add_command(actions, _disagreements, store=True, json="one JSON object per segment")
+    found.add_argument(
+        "--settled", action="store_true", help="also those a review settled (marked so)"
+    )
+
+
+def _span_parsers(actions: Subcommands) -> None:
+    span = add_command(actions, _span, store=True, json="print the span and its segments as JSON")
+    span.add_argument("log", metavar="LOG", help="a log's name or id prefix")
+    span.add_argument("start", type=float, metavar="START", help="seconds from the log's start")
+    span.add_argument("end", type=float, metavar="END", help="seconds from the log's start")
+    span.add_argument("label", metavar="LABEL", help="terrain name")
+    span.add_argument(
+        "--kind", choices=list(KINDS), default="window", help="segments it labels (default window)"
+    )
+    span.add_argument(
+        "--min-overlap",
+        type=float,
+        default=0.5,
+        metavar="SHARE",
+        help="label a segment the span covers by at least this share of its samples (0.5)",
+    )
+    _author_args(span)
+    undo = add_command(
+        actions, _span_undo, name="span-undo", store=True, json="print the undo as JSON"
+    )
+    undo.add_argument("span_id", metavar="SPAN_ID")
+    undo.add_argument("--author", help="who undoes (default: $TERRAINLOG_AUTHOR or the login name)")
+    undo.add_argument("--note", help="a note kept with the undo")
+    spans = add_command(actions, _spans, store=True, json="one JSON object per span row")
+    spans.add_argument("--log", help="only this log (its name or an id prefix)")
+    spans.add_argument("--all", action="store_true", help="undone spans and undo rows too")
 
 
 def _exchange_parsers(actions: Subcommands) -> None:
@@ -463,4 +512,167 @@ def _taxonomy_add(args: argparse.Namespace) -> int:
             f"give {', '.join(loose)} a class: terrainlog labels taxonomy add "
             f"{' '.join(loose)} --class CLASS --store {shlex.quote(str(args.store))}"
         )
+    return 0
+
+
+def _agreement(args: argparse.Namespace) -> int:
+    """agreement between labellers
+
+    Per author, the segments they label now and their label events; per pair of authors,
+    the segments both label, how many they label the same, the observed agreement and
+    Cohen's kappa; and how many segments people label differently (open, or settled by a
+    review). A person's label is their latest human event on a segment.
+    """
+    from terrainlog.labels.agreement import agreement_report
+    from terrainlog.labels.events import read_events
+
+    report = agreement_report(read_events(open_store(args)))
+    if args.json:
+        print_json(report.as_json())
+        return 0
+    if not report.authors:
+        print("no human label events: nothing to compare")
+        return 0
+    rows = [("author", "segments", "events")]
+    rows += [(a.author, str(a.segments), str(a.events)) for a in report.authors]
+    print("\n".join(format_rows(rows, right=True)))
+    if report.pairs:
+        pairs = [("authors", "segments", "agree", "observed", "kappa")]
+        pairs += [
+            (
+                f"{p.author_a} / {p.author_b}",
+                str(p.segments),
+                str(p.agree),
+                "-" if p.observed is None else f"{p.observed:.3f}",
+                "-" if p.kappa is None else f"{p.kappa:.3f}",
+            )
+            for p in report.pairs
+        ]
+        print()
+        print("\n".join(format_rows(pairs, right=True)))
+    print(
+        f"{report.disagreements} segments people label differently, "
+        f"{report.settled} settled by a review"
+    )
+    return 0
+
+
+def _disagreements(args: argparse.Namespace) -> int:
+    """segments people label differently
+
+    Every segment where people's current labels differ and no later review settled it
+    (with --settled, those a review settled too): each author's latest label and time, and
+    the review. Settle one with `labels add LABEL SEGMENT --origin review`.
+    """
+    from terrainlog.labels.agreement import disagreements
+    from terrainlog.labels.events import read_events
+
+    found = disagreements(read_events(open_store(args)), include_settled=args.settled)
+    if args.json:
+        print_json_lines(d.as_json() for d in found)
+        return 0
+    for d in found:
+        said = "  ".join(
+            f"{a.author} {a.label or '(cleared)'} {a.time:%Y-%m-%d %H:%M}" for a in d.labels
+        )
+        review = "" if d.review is None else f"  review: {d.review.author} {d.review.label}"
+        state = "settled" if d.settled else "open"
+        print(f"{d.segment_id:16}  {state:7}  {said}{review}")
+    opened = sum(not d.settled for d in found)
+    print(
+        f"{opened} open disagreements"
+        + (f", {len(found) - opened} settled" if args.settled else "")
+    )
+    return 0
+
+
+def _span(args: argparse.Namespace) -> int:
+    """label a time span of a log
+
+    Label every segment of --kind that the span START..END (seconds from the log's first
+    sample) covers by at least --min-overlap of its samples with LABEL (the covered share is
+    the event's confidence), and record the span (tables/spans) so that `dataset create
+    --segments spans` can cut windows from it. One store transaction; undo it with
+    `labels span-undo SPAN_ID`.
+    """
+    from terrainlog.labels.spans import label_span
+
+    store = open_store(args)
+    log = find_log(store, args.log)
+    action = label_span(
+        store,
+        log["log_id"],
+        args.start,
+        args.end,
+        args.label,
+        _author(args),
+        kind=args.kind,
+        origin=args.origin,
+        note=args.note,
+        min_overlap=args.min_overlap,
+    )
+    if args.json:
+        print_json(action.as_json())
+        return 0
+    span = action.span
+    print(
+        f"span {span.span_id}: {span.label} over {args.start:g}..{args.end:g} s of "
+        f"{log['name']} (samples {span.start_index}..{span.end_index}); "
+        f"{len(action.segment_ids)} {args.kind} segments labelled (author {span.author})"
+    )
+    return 0
+
+
+def _span_undo(args: argparse.Namespace) -> int:
+    """undo a span
+
+    Put back, as new events, the label every segment had before the span, where the span's
+    label is still its label (segments relabelled since keep theirs); the undo is recorded
+    as a span row of its own. History stays.
+    """
+    from terrainlog.labels.spans import undo_span
+
+    action = undo_span(open_store(args), args.span_id, _author(args), note=args.note)
+    if args.json:
+        print_json(action.as_json())
+        return 0
+    kept = f"; {len(action.kept)} relabelled since, kept" if action.kept else ""
+    print(
+        f"span {args.span_id} undone: {len(action.segment_ids)} segments put back "
+        f"(author {action.span.author}){kept}"
+    )
+    return 0
+
+
+def _spans(args: argparse.Namespace) -> int:
+    """list spans
+
+    The spans that stand (not undone), oldest first; --all lists undone spans and the undo
+    rows too.
+    """
+    from terrainlog.labels.spans import active_spans, read_spans
+
+    store = open_store(args)
+    log_id = None if args.log is None else find_log(store, args.log)["log_id"]
+    spans = read_spans(store, log_id) if args.all else active_spans(store, log_id)
+    if args.json:
+        print_json_lines(s.as_json() for s in spans)
+        return 0
+    rows = [("span", "log", "samples", "label", "kind", "author", "segments", "undoes")]
+    rows += [
+        (
+            s.span_id,
+            s.log_id,
+            f"{s.start_index}..{s.end_index}",
+            s.label or "-",
+            s.kind,
+            s.author,
+            str(len(s.event_ids)),
+            s.undoes or "-",
+        )
+        for s in spans
+    ]
+    if spans:
+        print("\n".join(format_rows(rows)))
+    print(plural(len(spans), "span"))
     return 0

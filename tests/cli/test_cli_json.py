@@ -79,6 +79,7 @@ CASES: list[tuple[tuple[str, ...], list[str], str]] = [
     (("profile", "show"), ["husky-borealtc"], DOC),
     (("profile", "check"), ["husky-borealtc"], DOC),
     (("labels", "taxonomy"), ["--check", "{taxonomy}", "--store", "{root}"], DOC),
+    (("labels", "agreement"), ["--store", "{root}"], DOC),
 ]
 
 # Commands that change the store (or run long): run in the tests below, on copies.
@@ -92,6 +93,11 @@ WRITERS = {
     ("labels", "clear"),
     ("labels", "import"),
     ("labels", "taxonomy", "add"),
+    # tests/cli/test_labels_review_cli.py (the sample has no disagreement nor span)
+    ("labels", "disagreements"),
+    ("labels", "span"),
+    ("labels", "span-undo"),
+    ("labels", "spans"),
     ("models", "show"),
     ("models", "promote"),
     ("models", "rollback"),
