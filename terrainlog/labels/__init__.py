@@ -1,5 +1,5 @@
-"""Labels: append-only label events per segment, the store's terrain taxonomy, and label
-files exchanged with other tools.
+"""Labels: append-only label events per segment, the store's terrain taxonomy, label files
+exchanged with other tools, agreement between labellers (`agreement`), and spans (`spans`).
 
 The names below load their module on first use, so `terrainlog --help` does not pay for
 pyarrow and deltalake.
@@ -11,6 +11,14 @@ import importlib
 from typing import TYPE_CHECKING, Any
 
 if TYPE_CHECKING:
+    from terrainlog.labels.agreement import (
+        AgreementReport,
+        Disagreement,
+        PairAgreement,
+        agreement,
+        agreement_report,
+        disagreements,
+    )
     from terrainlog.labels.current import RULES, resolve
     from terrainlog.labels.events import (
         Appended,
@@ -26,6 +34,7 @@ if TYPE_CHECKING:
         read_events,
     )
     from terrainlog.labels.io import Imported, export_labels, import_labels
+    from terrainlog.labels.spans import Span, SpanAction, active_spans, label_span, undo_span
     from terrainlog.labels.taxonomy import (
         Attribute,
         Taxonomy,
@@ -42,35 +51,54 @@ if TYPE_CHECKING:
 
 __all__ = [
     "RULES",
+    "AgreementReport",
     "Appended",
     "Attribute",
+    "Disagreement",
     "Imported",
     "LabelError",
     "LabelEvent",
+    "PairAgreement",
+    "Span",
+    "SpanAction",
     "Taxonomy",
     "TaxonomyError",
     "Terrain",
+    "active_spans",
     "add_terrains",
     "admit_labels",
+    "agreement",
+    "agreement_report",
     "append_events",
     "builtin_taxonomy",
     "check_events",
     "commit_events",
     "current_labels",
+    "disagreements",
     "ensure_taxonomy",
     "export_labels",
     "import_labels",
     "install_taxonomy",
     "label_counts",
     "label_history",
+    "label_span",
     "labels_outside",
     "load_taxonomy",
     "read_events",
     "resolve",
     "store_taxonomy",
+    "undo_span",
 ]
 
 _MODULES = {
+    "agreement": (
+        "AgreementReport",
+        "Disagreement",
+        "PairAgreement",
+        "agreement",
+        "agreement_report",
+        "disagreements",
+    ),
     "current": ("RULES", "resolve"),
     "events": (
         "Appended",
@@ -86,6 +114,7 @@ _MODULES = {
         "read_events",
     ),
     "io": ("Imported", "export_labels", "import_labels"),
+    "spans": ("Span", "SpanAction", "active_spans", "label_span", "undo_span"),
     "taxonomy": (
         "Attribute",
         "Taxonomy",

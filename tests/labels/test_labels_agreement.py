@@ -133,3 +133,21 @@ def test_a_review_settles_and_a_later_differing_label_reopens(root: Path) -> Non
     report = agreement_report(events)
     assert (report.disagreements, report.settled) == (1, 1)
     assert report.as_json()["pairs"][0]["authors"] == ["ana", "ben"]
+
+
+def test_a_review_decides_under_latest_and_human_until_a_later_event(root: Path) -> None:
+    from terrainlog.labels.events import current_labels
+
+    seg = segment_ids(root)[0]
+    _append(root, (seg, "snow", "ana", 1, "human"), (seg, "ice", "ben", 2, "human"))
+    _append(root, (seg, "snow", "rev", 3, "review"), (seg, "mud", "model:r", 4, "model:r"))
+    store = Store.open(root)
+
+    def decided(rule: str) -> tuple[str, str]:
+        (row,) = [r for r in current_labels(store, rule).to_pylist() if r["segment_id"] == seg]
+        return row["label"], row["origin"]
+
+    assert decided("latest") == decided("human") == ("snow", "review")
+    assert decided("any") == ("mud", "model:r")
+    _append(root, (seg, "ice", "ben", 5, "human"))
+    assert decided("latest") == decided("human") == ("ice", "human")
