@@ -9,7 +9,7 @@ winning, as in the seed.
 
 from __future__ import annotations
 
-from typing import Any
+from typing import Any, ClassVar
 
 import numpy as np
 from sklearn.ensemble import AdaBoostClassifier  # type: ignore[import-untyped,unused-ignore]
@@ -21,6 +21,7 @@ from sklearn.tree import DecisionTreeClassifier  # type: ignore[import-untyped,u
 from terrainlog.features.haptic import HapticFeatures
 from terrainlog.features.segments import F64
 from terrainlog.models.base import SegmentClassifier
+from terrainlog.models.declare import RATE_DOC, SEED, Param, positive
 
 __all__ = ["AlofClassifier"]
 
@@ -31,6 +32,14 @@ class AlofClassifier(SegmentClassifier):
     After fit: `feature_names_` and `feature_importances_` (the mean over the one-vs-all
     ensembles of each ensemble's normalised importances; sums to 1).
     """
+
+    _parameter_constraints: ClassVar[dict[str, Param]] = {
+        "rate_hz": Param(float, RATE_DOC, positive),
+        "min_frequency_hz": Param(float, "the dominant frequency is searched above this, Hz"),
+        "n_estimators": Param(int, "boosted stumps per class", positive),
+        "learning_rate": Param(float, "AdaBoost's shrinkage of each stump", positive),
+        "random_state": SEED,
+    }
 
     def __init__(
         self,

@@ -19,7 +19,7 @@ a calibrated probability.
 from __future__ import annotations
 
 from collections.abc import Callable
-from typing import Any
+from typing import Any, ClassVar
 
 import numpy as np
 import numpy.typing as npt
@@ -35,6 +35,7 @@ from sklearn.utils.validation import (  # type: ignore[import-untyped,unused-ign
 
 from terrainlog.features.channels import check_channel_names
 from terrainlog.features.segments import F64, as_segments, check_n_features
+from terrainlog.models.declare import Param, get_tags, validate_params
 
 __all__ = ["SegmentClassifier", "check_labels", "softmax_scores"]
 
@@ -81,7 +82,16 @@ class SegmentClassifier(ClassifierMixin, BaseEstimator):  # type: ignore[misc]
     """Base of the pipelines: checks X and y, then fits the model `_make_model` builds."""
 
     channel_names: tuple[str, ...]
-    min_samples = 1  # shorter segments are padded with their last sample (kernel lengths)
+    # Parameters (name -> Param(type, doc, *checks)) and capabilities, merged along the MRO
+    # by `terrainlog.models.declare.parameter_specs` and `get_tags` (see that module).
+    _parameter_constraints: ClassVar[dict[str, Param]] = {}
+    _tags: ClassVar[dict[str, Any]] = {}
+
+    @classmethod
+    def get_tags(cls) -> dict[str, Any]:
+        """The pipeline's capability tags (`per_step`, `min_samples`, `learned`,
+        `standardise`), merged along the MRO."""
+        return get_tags(cls)
 
     def _methods(self) -> frozenset[str]:
         """Which of decision_function and predict_proba the model offers (subclasses)."""
@@ -96,15 +106,17 @@ class SegmentClassifier(ClassifierMixin, BaseEstimator):  # type: ignore[misc]
         model.fit(segments, codes)
 
     def _check_params(self) -> None:
-        """Raise a ValueError for a bad parameter (subclasses add theirs)."""
+        """Raise a ValueError for a bad parameter: the declared checks (`ParamError`), then
+        those subclasses add."""
         check_channel_names(self.channel_names)
+        validate_params(self)
 
     def _segments(self, X: object) -> F64:
         return as_segments(X, len(self.channel_names), type(self).__name__)
 
     def _prepare(self, segments: F64) -> F64:
         """Segments shorter than `min_samples` repeated at their last sample up to it."""
-        short = self.min_samples - segments.shape[2]
+        short = int(self.get_tags()["min_samples"]) - segments.shape[2]
         if short <= 0:
             return segments
         padded: F64 = np.pad(segments, ((0, 0), (0, 0), (0, short)), mode="edge")

@@ -40,12 +40,13 @@ from __future__ import annotations
 
 from collections.abc import Mapping
 from dataclasses import asdict, dataclass
-from typing import Any
+from typing import Any, ClassVar
 
 import numpy as np
 import numpy.typing as npt
 
 from terrainlog.features.segments import F64
+from terrainlog.models.declare import Param, at_least, non_negative, one_of, positive
 from terrainlog.models.learned import LearnedClassifier, NetworkParams, check_positive_integers
 
 __all__ = [
@@ -62,6 +63,8 @@ __all__ = [
 
 ENCODERS = ("ts2vec-ssim", "ts2vec", "lstm-ae", "rocket")
 REDUCERS = ("nca", "pca", "lda")
+ENCODER_DOC = "ts2vec-ssim (the seed), ts2vec (no SSIM term), lstm-ae or rocket"
+REDUCER_DOC = "reduction before the GMM and KNN: nca (the seed), pca or lda"
 
 
 def fit_reducer(
@@ -215,8 +218,24 @@ class ContrastiveAttributesClassifier(LearnedClassifier, NetworkParams):
     """contrastive-attributes: self-supervised encoder, NCA, GMM attributes, KNN (see the
     module)."""
 
-    registry_name = "contrastive-attributes"
     _fitted_json = ("curves_", "attribute_names_")
+    _parameter_constraints: ClassVar[dict[str, Param]] = {
+        "encoder": Param(str, ENCODER_DOC, one_of(*ENCODERS)),
+        "reducer": Param(str, REDUCER_DOC, one_of(*REDUCERS)),
+        "length": Param(int, "samples each segment is resampled to", at_least(2)),
+        "hidden": Param(int, "channels of the dilated blocks", positive),
+        "output_dims": Param(int, "representation size (rocket: twice its kernels)", at_least(2)),
+        "depth": Param(int, "dilated residual blocks (dilation 2^i)", positive),
+        "n_iters": Param(int, "encoder training iterations", positive),
+        "batch_size": Param(int, "segments per encoder iteration", at_least(2)),
+        "lr": Param(float, "AdamW's learning rate of the encoder", positive),
+        "ssim_weight": Param(float, "weight of the SSIM term (ts2vec-ssim)", non_negative),
+        "n_dims": Param(int, "dimensions of the reduced space (the attributes)", positive),
+        "n_components": Param(int, "GMM components (0: one per terrain)", non_negative),
+        "n_init": Param(int, "GMM initialisations (at least 5)", at_least(5)),
+        "n_neighbors": Param(int, "neighbours of the KNN classifier", positive),
+        "max_fit_samples": Param(int, "segments NCA, PCA or LDA is fitted on at most", at_least(2)),
+    }
 
     encoder: str = "ts2vec-ssim"
     reducer: str = "nca"

@@ -21,7 +21,7 @@ from __future__ import annotations
 
 from dataclasses import dataclass, field
 from itertools import combinations
-from typing import Any
+from typing import Any, ClassVar
 
 import numpy as np
 import numpy.typing as npt
@@ -38,6 +38,7 @@ from terrainlog.features.haptic import haptic_features
 from terrainlog.features.moments import moments
 from terrainlog.features.segments import F64
 from terrainlog.models.base import SegmentClassifier
+from terrainlog.models.declare import JOBS_DOC, RATE_DOC, SEED, Check, Param, at_least, positive
 from terrainlog.models.rocket import MIN_SAMPLES
 
 __all__ = [
@@ -193,6 +194,10 @@ def blocks_problem(blocks: str) -> str | None:
     return f"blocks must be auto or rocket joined by + with diff, haptic, moments; got {blocks!r}"
 
 
+def _blocks_ok(blocks: str) -> bool:
+    return blocks_problem(blocks) is None
+
+
 @dataclass(eq=False, repr=False, kw_only=True)
 class RocketFusionClassifier(SegmentClassifier, FusionParams):
     """rocket-fusion: MiniRocket of the segments and of their differences, haptic and moment
@@ -204,18 +209,26 @@ class RocketFusionClassifier(SegmentClassifier, FusionParams):
 
     channel_names: tuple[str, ...] = field(default=(), kw_only=False)
 
+    _parameter_constraints: ClassVar[dict[str, Param]] = {
+        "rate_hz": Param(float, RATE_DOC, positive),
+        "n_kernels": Param(int, "MiniRocket features of each rocket block", positive),
+        "blocks": Param(
+            str,
+            "auto (inner folds choose) or rocket joined by + with diff, haptic, moments",
+            Check(_blocks_ok, "auto or rocket joined by + with diff, haptic, moments"),
+        ),
+        "inner_folds": Param(
+            int, "inner folds of the training runs that choose blocks and penalty", at_least(2)
+        ),
+        "n_jobs": Param(int, JOBS_DOC),
+        "random_state": SEED,
+    }
+    _tags: ClassVar[dict[str, Any]] = {
+        "min_samples": MIN_SAMPLES + 1
+    }  # the differences are one sample shorter
+
     def _methods(self) -> frozenset[str]:
         return frozenset({"decision_function"})
-
-    min_samples = MIN_SAMPLES + 1  # the differences are one sample shorter
-
-    def _check_params(self) -> None:
-        super()._check_params()
-        problem = blocks_problem(self.blocks)
-        if problem:
-            raise ValueError(problem)
-        if self.inner_folds < 2:
-            raise ValueError(f"inner_folds must be at least 2, got {self.inner_folds}")
 
     def _make_model(self) -> FusionModel:
         params = self.get_params()

@@ -25,10 +25,12 @@ on the held-out runs: fused, network alone, ridge alone).
 from __future__ import annotations
 
 from dataclasses import dataclass
+from typing import ClassVar
 
 import numpy as np
 
 from terrainlog.features.segments import F64
+from terrainlog.models.declare import Param, below_one, non_negative, positive
 from terrainlog.models.learned import EarlyStopping, LearnedClassifier, check_positive_integers
 
 __all__ = ["RocketSpectralClassifier"]
@@ -39,8 +41,28 @@ class RocketSpectralClassifier(LearnedClassifier, EarlyStopping):
     """rocket-spectral: MiniRocket + ridge and a spectral conv net, fused by a weight chosen
     on held-out runs (see the module)."""
 
-    registry_name = "rocket-spectral"
     _fitted_json = ("curves_", "fusion_weight_", "temperature_", "inner_accuracy_")
+    _parameter_constraints: ClassVar[dict[str, Param]] = {
+        "n_kernels": Param(int, "MiniRocket features", positive),
+        "max_dilations_per_kernel": Param(
+            int, "MiniRocket's dilations per kernel at most", positive
+        ),
+        "bin_pool": Param(int, "spectrum bins averaged into one", positive),
+        "width": Param(int, "channels of the four conv layers", positive),
+        "hidden": Param(int, "units of the first fully connected layer", positive),
+        "weight_decay": Param(float, "AdamW's weight decay", non_negative),
+        "val_fraction": Param(
+            float,
+            "share of the segments (whole runs) held out for the fusion",
+            positive,
+            below_one,
+        ),
+        "refit": Param(bool, "fit both parts again on every training run after the fusion"),
+        "gain": Param(
+            float, "random gain per channel on the log spectra, within +- this", non_negative
+        ),
+        "jitter": Param(float, "Gaussian jitter on the standardised log spectra", non_negative),
+    }
 
     n_kernels: int = 10_000
     max_dilations_per_kernel: int = 32

@@ -9,7 +9,9 @@ or a pipeline module built on it, does not import torch: the network code
 description (the estimator's class, its parameters, its fitted attributes, the networks'
 configuration) and the numpy arrays (weights and statistics) that go into a safetensors
 file; `from_network_payload` rebuilds the fitted pipeline from them without running any
-code the file names. Confidences are the predicted class's softmax probability (averaged
+code the file names: the file's estimator name must be a registered pipeline whose class is
+tagged `learned` (the class's own registration, e.g. `sailr-cnn` for its variants too).
+Confidences are the predicted class's softmax probability (averaged
 over an ensemble's networks).
 
 The parameters the pipelines share are fields of dataclass mixins (`NetworkParams`: the
@@ -23,18 +25,17 @@ again where its default differs.
 
 from __future__ import annotations
 
-import importlib
 from dataclasses import dataclass, field
-from typing import Any
+from typing import Any, ClassVar
 
 import numpy as np
 import numpy.typing as npt
 
 from terrainlog.features.segments import F64
 from terrainlog.models.base import SegmentClassifier
+from terrainlog.models.declare import SEED, Check, Param, below_one, non_negative, positive
 
 __all__ = [
-    "LEARNED_ESTIMATORS",
     "EarlyStopping",
     "LearnedClassifier",
     "NetworkParams",
@@ -45,19 +46,9 @@ __all__ = [
     "seed_of",
 ]
 
-# The only estimator classes a network file may name (module, class).
-LEARNED_ESTIMATORS: dict[str, tuple[str, str]] = {
-    "sailr-cnn": ("terrainlog.models.sailr_cnn", "SailRCNNClassifier"),
-    "resnet1d": ("terrainlog.models.resnet", "ResNetClassifier"),
-    "spectral-cnn": ("terrainlog.models.spectral", "SpectralCNNClassifier"),
-    "rocket-spectral": ("terrainlog.models.hybrid", "RocketSpectralClassifier"),
-    "contrastive-attributes": (
-        "terrainlog.models.contrastive",
-        "ContrastiveAttributesClassifier",
-    ),
-}
-
 _LABEL_KINDS = frozenset("biufUO")
+DEVICES = ("auto", "cpu", "cuda")
+DEVICE_DOC = "torch device: auto (CUDA when present, else CPU), cpu or cuda"
 
 
 def labels_to_json(values: npt.NDArray[Any]) -> dict[str, Any]:
@@ -86,6 +77,13 @@ class NetworkParams:
     """The parameters of every learned pipeline: X's rows (`channel_names`, the only
     positional one), where the networks train, the seed, the learning rate and the batch."""
 
+    _parameter_constraints: ClassVar[dict[str, Param]] = {
+        "lr": Param(float, "AdamW's learning rate", positive),
+        "batch_size": Param(int, "segments per mini-batch", positive),
+        "device": Param(str, DEVICE_DOC, Check(lambda v: v in DEVICES, "auto, cpu or cuda")),
+        "random_state": SEED,
+    }
+
     channel_names: tuple[str, ...] = field(default=(), kw_only=False)
     lr: float = 1e-3
     batch_size: int = 64
@@ -97,6 +95,15 @@ class NetworkParams:
 class EarlyStopping(NetworkParams):
     """The supervised pipelines' training: dropout, and epochs until the loss on an inner
     split of `val_fraction` of the runs has not fallen for `patience` epochs."""
+
+    _parameter_constraints: ClassVar[dict[str, Param]] = {
+        "dropout": Param(float, "dropout on the learned features", non_negative, below_one),
+        "max_epochs": Param(int, "epochs at most", positive),
+        "patience": Param(int, "epochs without a lower validation loss before stopping", positive),
+        "val_fraction": Param(
+            float, "share of the segments (whole runs) for early stopping", positive, below_one
+        ),
+    }
 
     dropout: float = 0.5
     max_epochs: int = 60
@@ -121,7 +128,7 @@ def check_positive_integers(estimator: object, *names: str) -> None:
 class LearnedClassifier(SegmentClassifier):
     """Base of the torch pipelines: probabilities from a network model, saved as weights."""
 
-    registry_name = ""  # the key of LEARNED_ESTIMATORS
+    _tags: ClassVar[dict[str, Any]] = {"learned": True}
     _fitted_json: tuple[str, ...] = ()  # fitted attributes saved as JSON besides classes_
 
     def _methods(self) -> frozenset[str]:
@@ -162,7 +169,9 @@ class LearnedClassifier(SegmentClassifier):
         fitted["classes_"] = labels_to_json(np.asarray(self.classes_))
         fitted["n_features_in_"] = int(self.n_features_in_)
         fitted["n_timepoints_"] = int(self.n_timepoints_)
-        meta = {"estimator": self.registry_name, "params": params, "fitted": fitted}
+        from terrainlog.models.registry import network_name
+
+        meta = {"estimator": network_name(self), "params": params, "fitted": fitted}
         meta["model"] = model_meta
         return meta, arrays
 
@@ -187,11 +196,13 @@ class LearnedClassifier(SegmentClassifier):
 
 
 def learned_class(name: str) -> type[LearnedClassifier]:
-    """The estimator class a network file names, from `LEARNED_ESTIMATORS` only."""
-    where = LEARNED_ESTIMATORS.get(name)
-    if where is None:
+    """The estimator class a network file names: a registered pipeline whose estimator is
+    tagged `learned` (`registry.network_estimator`), nothing else."""
+    from terrainlog.models.registry import network_estimator
+
+    cls = network_estimator(name)
+    if cls is None or not issubclass(cls, LearnedClassifier):
         raise ValueError(f"unknown network estimator {name!r}")
-    cls: type[LearnedClassifier] = getattr(importlib.import_module(where[0]), where[1])
     return cls
 
 

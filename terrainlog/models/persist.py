@@ -3,11 +3,13 @@
 `save_model(estimator, path)` writes a skops file atomically and returns its sha256;
 `load_model(path, expected_sha256)` checks the file's sha256 first (a mismatch raises
 `ModelIntegrityError` and nothing is read), then loads it with skops trusting exactly the
-types in `TRUSTED_TYPES`: terrainlog's pipelines and the scikit-learn, aeon and numpy types
-they are made of. A file holding any other type is refused (`UntrustedModelError`, naming
-the types), so a model file cannot make the loader build arbitrary objects. A file that is
-missing, unreadable, or not a whole skops file (truncated, planted junk, a zip without the
-skops schema) raises `ModelFileError` naming the file and the problem.
+types in `TRUSTED_TYPES` (`trusted_types()`): the classes of the registered pipelines and
+the parts their registrations name (`terrainlog.models.registry`), and the scikit-learn, aeon
+and numpy types they are made of (`LIBRARY_TYPES`). A file holding any other type is
+refused (`UntrustedModelError`, naming the types), so a model file cannot make the loader
+build arbitrary objects. A file that is missing, unreadable, or not a whole skops file
+(truncated, planted junk, a zip without the skops schema) raises `ModelFileError` naming
+the file and the problem.
 
 aeon's QUANT and Hydra hold torch tensors, which skops cannot write; their pipelines persist
 them as numpy arrays (`terrainlog.models.torchfree`).
@@ -16,8 +18,8 @@ Networks (the learned pipelines of `terrainlog.models.learned`) are saved as one
 file instead: the weights and statistics as tensors, and a JSON description in the header's
 metadata (key `terrainlog`: format, version, the estimator's registered name, its
 parameters, fitted attributes and network configuration). Loading checks the sha256 first,
-as for skops files, then reads the header as data: only the estimators named in
-`terrainlog.models.learned.LEARNED_ESTIMATORS` are built (any other name is an
+as for skops files, then reads the header as data: only registered pipelines whose
+estimator is tagged `learned` are built (`registry.network_estimator`; any other name is an
 `UntrustedModelError`), tensors are read by safetensors (no code runs), and a file whose
 header, tensors or description do not fit is a `ModelFileError`. `load_model` tells the two
 formats apart by their first bytes (a zip for skops).
@@ -38,8 +40,9 @@ from typing import Any
 from terrainlog.errors import TerrainlogError
 
 __all__ = [
+    "LIBRARY_TYPES",
     "NETWORK_FORMAT",
-    "TRUSTED_TYPES",
+    "TRUSTED_TYPES",  # noqa: F822 (module __getattr__)
     "ModelFileError",
     "ModelIntegrityError",
     "UntrustedModelError",
@@ -49,28 +52,7 @@ __all__ = [
     "save_model",
 ]
 
-TRUSTED_TYPES: tuple[str, ...] = (
-    # terrainlog
-    "terrainlog.features.haptic.HapticFeatures",
-    "terrainlog.features.sherpatt.SherpaTTFeatures",
-    "terrainlog.features.steps.StepFeatures",
-    "terrainlog.models.alof.AlofClassifier",
-    "terrainlog.models.fusion.FusionModel",
-    "terrainlog.models.puppy.classifiers.PuppyELMClassifier",
-    "terrainlog.models.puppy.classifiers.PuppyLRClassifier",
-    "terrainlog.models.puppy.classifiers.PuppyRCClassifier",
-    "terrainlog.models.puppy.classifiers.PuppyRCSFAClassifier",
-    "terrainlog.models.puppy.classifiers.PuppySFA2Classifier",
-    "terrainlog.models.fusion.RocketFusionClassifier",
-    "terrainlog.models.rocket.MiniRocketPipeline",
-    "terrainlog.models.rocket.MultiRocketHydraPipeline",
-    "terrainlog.models.rocket.QuantPipeline",
-    "terrainlog.models.sailr.PUKSVC",
-    "terrainlog.models.sailr.SailRClassifier",
-    "terrainlog.models.sherpatt.ForwardSelectionSVC",
-    "terrainlog.models.sherpatt.SherpaTTClassifier",
-    "terrainlog.models.torchfree.ModuleState",
-    "terrainlog.models.torchfree.TensorArray",
+LIBRARY_TYPES: tuple[str, ...] = (
     # scikit-learn (skops trusts its estimators already; listed to say what the files hold)
     "sklearn.ensemble._forest.ExtraTreesClassifier",
     "sklearn.ensemble._weight_boosting.AdaBoostClassifier",
@@ -99,6 +81,21 @@ TRUSTED_TYPES: tuple[str, ...] = (
     # numpy
     "numpy.dtype",
 )
+"""The scikit-learn, aeon and numpy types terrainlog's saved pipelines are made of."""
+
+
+def trusted_types() -> tuple[str, ...]:
+    """Every type a skops model file may hold: the registered pipelines' classes and the
+    parts their registrations name (`registry.trusted_types`), then `LIBRARY_TYPES`."""
+    from terrainlog.models.registry import trusted_types as registered
+
+    return (*registered(), *LIBRARY_TYPES)
+
+
+def __getattr__(name: str) -> Any:
+    if name == "TRUSTED_TYPES":  # computed from the registry on each read
+        return trusted_types()
+    raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
 
 
 class ModelIntegrityError(TerrainlogError):
@@ -176,7 +173,7 @@ def _skops_bytes(estimator: Any, target: Path) -> bytes:
     import skops.io as sio  # type: ignore[import-untyped,unused-ignore]
 
     data: bytes = sio.dumps(estimator)
-    untrusted = sorted(set(sio.get_untrusted_types(data=data)) - set(TRUSTED_TYPES))
+    untrusted = sorted(set(sio.get_untrusted_types(data=data)) - set(trusted_types()))
     if untrusted:
         raise UntrustedModelError(
             f"{target}: cannot save a model holding types the loader would refuse: "
@@ -188,10 +185,10 @@ def _skops_bytes(estimator: Any, target: Path) -> bytes:
 def _network_bytes(estimator: Any, target: Path) -> bytes:
     from safetensors.numpy import save
 
-    from terrainlog.models.learned import LEARNED_ESTIMATORS
+    from terrainlog.models.registry import network_estimator
 
     meta, arrays = estimator.network_payload()
-    if meta.get("estimator") not in LEARNED_ESTIMATORS:
+    if network_estimator(str(meta.get("estimator"))) is None:
         raise UntrustedModelError(
             f"{target}: cannot save network estimator {meta.get('estimator')!r}: "
             "the loader would refuse it"
@@ -235,8 +232,9 @@ def load_model(path: str | Path, expected_sha256: str) -> Any:
     # The file is input from outside: skops meets a broken one with whatever its parsers
     # raise (BadZipFile, KeyError, JSONDecodeError, TypeError, ...), so every one of them
     # becomes the one error that names the file.
+    trusted = trusted_types()
     try:
-        untrusted = sorted(set(sio.get_untrusted_types(data=data)) - set(TRUSTED_TYPES))
+        untrusted = sorted(set(sio.get_untrusted_types(data=data)) - set(trusted))
     except Exception as exc:
         raise _not_a_model(source, exc) from exc
     if untrusted:
@@ -244,7 +242,7 @@ def load_model(path: str | Path, expected_sha256: str) -> Any:
             f"{source}: holds types terrainlog does not trust: {', '.join(untrusted)}"
         )
     try:
-        return sio.loads(data, trusted=list(TRUSTED_TYPES))
+        return sio.loads(data, trusted=list(trusted))
     except Exception as exc:
         raise _not_a_model(source, exc) from exc
 
@@ -319,14 +317,16 @@ def _network_description(source: Path, data: bytes) -> dict[str, Any]:
 def _load_network(source: Path, data: bytes) -> Any:
     from safetensors.numpy import load
 
-    from terrainlog.models.learned import LEARNED_ESTIMATORS, learned_class
+    from terrainlog.models.learned import learned_class
+    from terrainlog.models.registry import PIPELINES, network_estimator
 
     description = _network_description(source, data)
     name = description.get("estimator")
-    if not isinstance(name, str) or name not in LEARNED_ESTIMATORS:
+    if not isinstance(name, str) or network_estimator(name) is None:
+        known = [n for n in PIPELINES if network_estimator(n) is not None]
         raise UntrustedModelError(
             f"{source}: names network estimator {name!r}, which terrainlog does not trust; "
-            f"known: {', '.join(LEARNED_ESTIMATORS)}"
+            f"known: {', '.join(known)}"
         )
     try:
         arrays = load(data)

@@ -18,7 +18,9 @@ the outer test fold. After fit: `curves_`, one entry per network.
 from __future__ import annotations
 
 from dataclasses import dataclass
+from typing import Any, ClassVar
 
+from terrainlog.models.declare import Param, non_negative, positive
 from terrainlog.models.learned import EarlyStopping, LearnedClassifier, check_positive_integers
 
 __all__ = ["ResNetClassifier"]
@@ -28,9 +30,22 @@ __all__ = ["ResNetClassifier"]
 class ResNetClassifier(LearnedClassifier, EarlyStopping):
     """resnet1d: an ensemble of small 1D ResNets with augmentation (see the module)."""
 
-    registry_name = "resnet1d"
     _fitted_json = ("curves_",)
-    min_samples = 8
+    _tags: ClassVar[dict[str, Any]] = {"min_samples": 8}
+    _parameter_constraints: ClassVar[dict[str, Param]] = {
+        "width": Param(int, "channels of the first block (then twice that)", positive),
+        "dropout": Param(float, "dropout before the head"),
+        "weight_decay": Param(float, "AdamW's weight decay", non_negative),
+        "n_models": Param(
+            int, "networks (own seed and inner split) whose softmax is averaged", positive
+        ),
+        "downsample": Param(
+            int, "average each window over blocks of this many samples first", positive
+        ),
+        "shift": Param(float, "random circular time shift, up to this share of a window"),
+        "scale": Param(float, "random amplitude factor within 1 +- this", non_negative),
+        "jitter": Param(float, "Gaussian jitter in standard deviations of a channel", non_negative),
+    }
 
     width: int = 32
     dropout: float = 0.2

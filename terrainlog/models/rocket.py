@@ -17,7 +17,7 @@ objects (see `torchfree`).
 
 from __future__ import annotations
 
-from typing import Any
+from typing import Any, ClassVar
 
 import numpy as np
 from sklearn.ensemble import ExtraTreesClassifier  # type: ignore[import-untyped,unused-ignore]
@@ -26,6 +26,7 @@ from sklearn.pipeline import Pipeline  # type: ignore[import-untyped,unused-igno
 from sklearn.preprocessing import StandardScaler  # type: ignore[import-untyped,unused-ignore]
 
 from terrainlog.models.base import SegmentClassifier
+from terrainlog.models.declare import JOBS_DOC, SEED, Param, positive
 from terrainlog.models.torchfree import torch_free, with_torch
 
 __all__ = ["MiniRocketPipeline", "MultiRocketHydraPipeline", "QuantPipeline"]
@@ -51,7 +52,13 @@ class _AeonPipeline(SegmentClassifier):
 class MiniRocketPipeline(_AeonPipeline):
     """minirocket: aeon's MiniRocket transform and a ridge classifier head."""
 
-    min_samples = MIN_SAMPLES
+    _parameter_constraints: ClassVar[dict[str, Param]] = {
+        "n_kernels": Param(int, "MiniRocket features (rounded down to a multiple of 84)", positive),
+        "max_dilations_per_kernel": Param(int, "dilations per kernel at most", positive),
+        "n_jobs": Param(int, JOBS_DOC),
+        "random_state": SEED,
+    }
+    _tags: ClassVar[dict[str, Any]] = {"min_samples": MIN_SAMPLES}
 
     def __init__(
         self,
@@ -94,7 +101,15 @@ class MiniRocketPipeline(_AeonPipeline):
 class MultiRocketHydraPipeline(_AeonPipeline):
     """multirocket-hydra: aeon's MultiRocketHydraClassifier (ridge head)."""
 
-    min_samples = MIN_SAMPLES + 1  # MultiRocket convolves the first differences too
+    _parameter_constraints: ClassVar[dict[str, Param]] = {
+        "n_kernels": Param(int, "Hydra kernels per group", positive),
+        "n_groups": Param(int, "Hydra kernel groups", positive),
+        "n_jobs": Param(int, JOBS_DOC),
+        "random_state": SEED,
+    }
+    _tags: ClassVar[dict[str, Any]] = {
+        "min_samples": MIN_SAMPLES + 1
+    }  # MultiRocket convolves the first differences too
 
     def __init__(
         self,
@@ -140,7 +155,18 @@ class QuantPipeline(_AeonPipeline):
     """quant: aeon's QUANTClassifier (quantiles over dyadic intervals) with the extra trees
     head aeon uses by default (max_features 0.1, entropy), `n_estimators` of them."""
 
-    min_samples = MIN_SAMPLES
+    _parameter_constraints: ClassVar[dict[str, Param]] = {
+        "interval_depth": Param(
+            int, "depth of the dyadic intervals (2^depth - 1 of them)", positive
+        ),
+        "quantile_divisor": Param(
+            int, "an interval of m samples gives m / this quantiles", positive
+        ),
+        "n_estimators": Param(int, "extra trees of the head", positive),
+        "n_jobs": Param(int, "processes for the trees"),
+        "random_state": SEED,
+    }
+    _tags: ClassVar[dict[str, Any]] = {"min_samples": MIN_SAMPLES}
 
     def __init__(
         self,

@@ -14,7 +14,7 @@ to compute the kernel against new samples, so a fitted model is only arrays.
 
 from __future__ import annotations
 
-from typing import Any
+from typing import Any, ClassVar
 
 import numpy as np
 import numpy.typing as npt
@@ -29,6 +29,7 @@ from sklearn.utils.validation import check_is_fitted, validate_data  # type: ign
 from terrainlog.features.segments import F64
 from terrainlog.features.steps import StepFeatures
 from terrainlog.models.base import SegmentClassifier, check_labels
+from terrainlog.models.declare import RATE_DOC, SEED, Param, positive
 
 __all__ = ["PUKSVC", "SailRClassifier", "puk_kernel"]
 
@@ -90,6 +91,15 @@ class SailRClassifier(SegmentClassifier):
 
     After fit: `feature_names_`.
     """
+
+    _parameter_constraints: ClassVar[dict[str, Param]] = {
+        "rate_hz": Param(float, RATE_DOC + "; of the resampled steps where resampled", positive),
+        "drive_joint": Param(str, "suffix naming foot f's motor: joints/<f><drive_joint>"),
+        "omega": Param(float, "PUK kernel's tailing factor", positive),
+        "sigma": Param(float, "PUK kernel's width", positive),
+        "C": Param(float, "SVM penalty", positive),
+        "random_state": SEED,
+    }
 
     def __init__(
         self,

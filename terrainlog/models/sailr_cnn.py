@@ -29,12 +29,13 @@ from __future__ import annotations
 
 from collections.abc import Iterable
 from dataclasses import dataclass
-from typing import Any
+from typing import Any, ClassVar
 
 import numpy as np
 import numpy.typing as npt
 
 from terrainlog.features.segments import F64
+from terrainlog.models.declare import RATE_DOC, Check, Param, at_least, one_of, positive
 from terrainlog.models.learned import EarlyStopping, LearnedClassifier, check_positive_integers
 
 __all__ = ["FEATURE_VARIANTS", "SailRCNNClassifier", "class_head_of", "class_mapping"]
@@ -59,6 +60,11 @@ def class_mapping(spec: str) -> dict[str, str] | None:
             )
         pairs[terrain.strip()] = name.strip()
     return pairs
+
+
+def _mapping_ok(spec: str) -> bool:
+    class_mapping(spec)  # a ValueError where it is not one
+    return True
 
 
 def class_head_of(taxonomy: Any, labels: Iterable[str]) -> str:
@@ -92,8 +98,25 @@ def _class_of(labels: npt.NDArray[Any], spec: str) -> list[str | None]:
 class SailRCNNClassifier(LearnedClassifier, EarlyStopping):
     """sailr-cnn: SAIL-R's 1D CNN with a terrain and a class head (see the module)."""
 
-    registry_name = "sailr-cnn"
     _fitted_json = ("curves_", "feature_names_", "class_classes_")
+    _parameter_constraints: ClassVar[dict[str, Param]] = {
+        "features": Param(
+            str,
+            "hand features before the first FC layer: raw, all, control",
+            one_of(*FEATURE_VARIANTS),
+        ),
+        "class_head": Param(
+            str,
+            "higher-level class head: builtin (taxonomy), none, or terrain=class,...",
+            Check(_mapping_ok, "builtin, none, or terrain=class,..."),
+        ),
+        "length": Param(int, "samples each step is resampled to", at_least(16)),
+        "width": Param(int, "channels of the four conv layers", positive),
+        "hidden": Param(int, "units of the first fully connected layer", positive),
+        "lr": Param(float, "Adam's learning rate", positive),
+        "rate_hz": Param(float, RATE_DOC + "; for the hand features", positive),
+        "drive_joint": Param(str, "suffix naming foot f's motor: joints/<f><drive_joint>"),
+    }
 
     features: str = "raw"
     class_head: str = "builtin"

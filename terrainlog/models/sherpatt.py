@@ -20,7 +20,7 @@ from __future__ import annotations
 
 import warnings
 from collections.abc import Sequence
-from typing import Any
+from typing import Any, ClassVar
 
 import numpy as np
 import numpy.typing as npt
@@ -45,6 +45,7 @@ from terrainlog.features.segments import F64
 from terrainlog.features.sherpatt import SherpaTTFeatures
 from terrainlog.features.validity import pc_index, wb_index
 from terrainlog.models.base import SegmentClassifier, check_labels
+from terrainlog.models.declare import SEED, Param, one_of, positive
 
 __all__ = ["VALIDITY", "ForwardSelectionSVC", "SherpaTTClassifier"]
 
@@ -242,6 +243,25 @@ class SherpaTTClassifier(SegmentClassifier):
     After fit: `feature_names_` (every candidate feature), `selected_features_`,
     `selection_curve_` (feature, mean F1, accepted) and `validity_indices_`.
     """
+
+    _parameter_constraints: ClassVar[dict[str, Param]] = {
+        "validity": Param(
+            str,
+            "validity index ranking the features: wb, pc, intersection, union",
+            one_of(*VALIDITY),
+        ),
+        "f1_gain": Param(float, "a feature must raise the mean macro-F1 by more than this"),
+        "n_repeats": Param(int, "SVM fits (internal splits) per candidate feature", positive),
+        "start_f1": Param(float, "macro-F1 the selection walk starts from (the seed: 0.6)"),
+        "C": Param(float, "SVM penalty", positive),
+        "wheel_radius_m": Param(
+            float | None, "wheel radius R in m; sinkage features need it", positive
+        ),
+        "drive_joint": Param(str, "suffix naming wheel w's drive joint: joints/<w><drive_joint>"),
+        "min_load_n": Param(float, "normal load |F_Z| in N under which friction is undefined"),
+        "min_slip": Param(float, "slip |s| under which stiffness ratios are undefined"),
+        "random_state": SEED,
+    }
 
     def __init__(
         self,

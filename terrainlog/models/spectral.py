@@ -17,7 +17,9 @@ fit: `curves_`, one entry per network.
 from __future__ import annotations
 
 from dataclasses import dataclass
+from typing import Any, ClassVar
 
+from terrainlog.models.declare import Param, non_negative, positive
 from terrainlog.models.learned import EarlyStopping, LearnedClassifier, check_positive_integers
 
 __all__ = ["SpectralCNNClassifier"]
@@ -27,9 +29,21 @@ __all__ = ["SpectralCNNClassifier"]
 class SpectralCNNClassifier(LearnedClassifier, EarlyStopping):
     """spectral-cnn: an ensemble of conv nets over log spectra (see the module)."""
 
-    registry_name = "spectral-cnn"
     _fitted_json = ("curves_",)
-    min_samples = 32
+    _tags: ClassVar[dict[str, Any]] = {"min_samples": 32}
+    _parameter_constraints: ClassVar[dict[str, Param]] = {
+        "bin_pool": Param(int, "spectrum bins averaged into one", positive),
+        "width": Param(int, "channels of the four conv layers", positive),
+        "hidden": Param(int, "units of the first fully connected layer", positive),
+        "weight_decay": Param(float, "AdamW's weight decay", non_negative),
+        "n_models": Param(
+            int, "networks (own seed and inner split) whose softmax is averaged", positive
+        ),
+        "gain": Param(
+            float, "random gain per channel on the log spectra, within +- this", non_negative
+        ),
+        "jitter": Param(float, "Gaussian jitter on the standardised log spectra", non_negative),
+    }
 
     bin_pool: int = 1
     width: int = 24

@@ -1,16 +1,17 @@
 """`terrainlog pipelines`: each pipeline's description, channels and parameters, read from
-the registry's config dataclasses."""
+the declarations on its estimator class."""
 
 from __future__ import annotations
 
-import dataclasses
+import inspect
 import json
 
 import pytest
 
+from terrainlog.cli import main
+from terrainlog.models.declare import parameter_specs
 from terrainlog.models.registry import (
     PIPELINES,
-    config_fields,
     describe_pipeline,
     describe_pipelines,
     make_config,
@@ -25,21 +26,31 @@ def test_every_pipeline_is_described_in_registry_order() -> None:
 
 
 @pytest.mark.parametrize("name", list(PIPELINES))
-def test_parameters_are_the_config_fields(name: str) -> None:
+def test_declared_parameters_are_the_init_signature_and_the_help_lists_them(
+    name: str, capsys: pytest.CaptureFixture[str]
+) -> None:
+    cls = PIPELINES[name].estimator_class()
+    declared = parameter_specs(cls)
+    signature = inspect.signature(cls.__init__).parameters
+    assert set(declared) == set(signature) - {"self", "channel_names"}
     info = describe_pipeline(name)
-    fields = dataclasses.fields(PIPELINES[name].config)
     names = [p.name for p in info.params]
-    assert names == [f.name for f in config_fields(PIPELINES[name].config)]
-    assert sorted(names) == sorted(f.name for f in fields)  # each once, in help order
+    assert names == list(declared)  # each once, in help order
     if "random_state" in names:  # shared parameters come after the pipeline's own
         assert names[-1] == "random_state"
     defaults = make_config(name)
     for param in info.params:
-        assert param.default == getattr(defaults, param.name)
+        expected = PIPELINES[name].defaults.get(param.name, signature[param.name].default)
+        assert param.default == defaults[param.name] == expected
         assert param.doc and "\n" not in param.doc  # one line each, none left undocumented
         assert param.type in {"int", "float", "str", "bool", "float | None"}
     assert info.description and not info.description.startswith(name)
     assert info.channels
+    assert main(["pipelines", name]) == 0
+    shown = capsys.readouterr().out
+    for param in info.params:
+        line = next(x for x in shown.splitlines() if x.strip().startswith(f"{param.name}: "))
+        assert f"{param.name}: {param.type} = " in line and param.doc in line
 
 
 def test_text_names_every_parameter_with_type_and_default() -> None:
@@ -63,7 +74,7 @@ def test_json_round_trips() -> None:
         "name": "wheel_radius_m",
         "type": "float | None",
         "default": None,
-        "doc": dataclasses.fields(PIPELINES["sherpatt-svm"].config)[5].metadata["doc"],
+        "doc": "wheel radius R in m; sinkage features need it",
     }
     minirocket = raw[pipeline_names().index("minirocket")]
     assert minirocket["channel_patterns"] == [] and minirocket["channels"] == "any channel rows"

@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-import dataclasses
 import inspect
 
 import numpy as np
@@ -50,13 +49,13 @@ def test_names() -> None:
 
 
 @pytest.mark.parametrize("name", sorted(EXPECTED))
-def test_config_fields_are_the_estimator_parameters(name: str) -> None:
-    config, factory, _requirement, summary = PIPELINES[name]
-    model = factory(config(), ("taxels/f.normal_0",))
+def test_the_parameters_are_the_estimator_parameters(name: str) -> None:
+    spec = PIPELINES[name]
+    model = spec.build(("taxels/f.normal_0",), {})
     params = set(inspect.signature(type(model).__init__).parameters) - {"self", "channel_names"}
-    assert {f.name for f in dataclasses.fields(config)} == params
+    assert set(make_config(name)) == params == set(model.get_params()) - {"channel_names"}
     assert model.get_params()["channel_names"] == ("taxels/f.normal_0",)
-    assert summary.startswith(name)
+    assert spec.summary and not spec.summary.startswith(name)
 
 
 def test_strings_are_coerced_to_the_field_types() -> None:
@@ -64,10 +63,10 @@ def test_strings_are_coerced_to_the_field_types() -> None:
         "sherpatt-svm",
         {"f1_gain": "0.01", "n_repeats": "5", "wheel_radius_m": "none", "validity": "pc"},
     )
-    assert (config.f1_gain, config.n_repeats, config.wheel_radius_m) == (0.01, 5, None)
-    assert make_config("sherpatt-svm", {"wheel_radius_m": "0.165"}).wheel_radius_m == 0.165
-    assert make_config("minirocket", {"n_kernels": 500}).n_kernels == 500
-    assert make_config("alof-adaboost", {"rate_hz": 200}).rate_hz == 200.0
+    assert (config["f1_gain"], config["n_repeats"], config["wheel_radius_m"]) == (0.01, 5, None)
+    assert make_config("sherpatt-svm", {"wheel_radius_m": "0.165"})["wheel_radius_m"] == 0.165
+    assert make_config("minirocket", {"n_kernels": 500})["n_kernels"] == 500
+    assert make_config("alof-adaboost", {"rate_hz": 200})["rate_hz"] == 200.0
 
 
 def test_unknown_keys_and_bad_values_are_named() -> None:

@@ -33,7 +33,7 @@ from terrainlog.models.puppy import (
 from terrainlog.models.puppy.dynamics import leaky, random_reservoir, reservoir_states
 from terrainlog.models.puppy.sequences import pad_sequences
 from terrainlog.models.puppy_registry import PUPPY_PIPELINES
-from terrainlog.models.registry import ParamError, make_config
+from terrainlog.models.registry import PIPELINES, ParamError, make_config
 
 ONE = ("taxels/f.normal_0",)
 FEW_SAMPLES = (
@@ -246,13 +246,16 @@ def test_registrations_build_the_classifiers_and_check_parameters() -> None:
         "puppy-sfa2",
     }
     for name, spec in PUPPY_PIPELINES.items():
-        model = spec.factory(spec.config(), CHANNELS)
+        assert PIPELINES[name] is spec  # registered into the one registry
+        model = spec.build(CHANNELS, {})
         assert isinstance(model, StepClassifier), name
-        fields = set(spec.config.__dataclass_fields__)
-        assert set(model.get_params()) - {"channel_names"} == fields
+        assert model.get_tags()["per_step"]
+        assert set(model.get_params()) - {"channel_names"} == set(make_config(name))
     bad = [("leak_rate", 0.0), ("pca_rate", 1.5), ("washout", -1), ("inner_folds", 1)]
     for key, value in bad:
-        with pytest.raises(ValueError, match=key):
-            PUPPY_PIPELINES["puppy-rc"].config(**{key: value})
+        with pytest.raises(ParamError, match=f"puppy-rc: {key} must be"):
+            make_config("puppy-rc", {key: value})
+        with pytest.raises(ValueError, match=key):  # fit checks them too
+            PuppyRCClassifier(CHANNELS, **{key: value}).fit(*touch_sequences(8, seed=0)[:2])
     with pytest.raises(ParamError):
         make_config("sherpatt-svm", {"leak_rate": "0.1"})  # not a parameter of other pipelines

@@ -33,7 +33,7 @@ from __future__ import annotations
 
 from collections.abc import Iterator
 from dataclasses import dataclass, field
-from typing import Any
+from typing import Any, ClassVar
 
 import numpy as np
 import numpy.typing as npt
@@ -46,6 +46,7 @@ from sklearn.utils.validation import (  # type: ignore[import-untyped,unused-ign
 
 from terrainlog.features.segments import check_n_features
 from terrainlog.models.base import SegmentClassifier, check_labels, softmax_scores
+from terrainlog.models.declare import Param, at_least, non_negative, positive, share
 from terrainlog.models.puppy.dynamics import (
     InputMap,
     elm_states,
@@ -70,6 +71,20 @@ __all__ = [
 F64 = npt.NDArray[np.float64]
 I64 = npt.NDArray[np.int64]
 Bools = npt.NDArray[np.bool_]
+_SEED = "seed of the random weights, the ICA and the CMA-ES search (train's --seed)"
+_LEAK = "leak rate a of the low-pass x(n) = (1 - a) x(n-1) + a f(n), in (0, 1]"
+_PCA = "share of the (standardised) input rows PCA keeps, in (0, 1]"
+_WASHOUT = "first steps of each sequence neither trained on nor deciding its segment"
+_CMA = "CMA-ES generations tuning the parameters on inner folds (0: no tuning)"
+_INNER = "inner folds of the training runs that score CMA-ES candidates"
+_LOG = "folder of resumable CMA-ES search logs (empty: none)"
+_JOBS = "processes evaluating a generation's candidates"
+_NODES = "hidden nodes"
+_RADIUS = "spectral radius the reservoir matrix is scaled to"
+_SCALING = "factor on the input weights (drawn from {-1, 0, 1})"
+_RIDGE = "ridge penalty of the readout (relative to the mean state energy)"
+_SLOW = "slow features kept, and so terrain cells"
+_BINS = "histogram bins per terrain cell"
 _BATCH_BYTES = 128 << 20  # states of a batch: long runs go several at a time
 _ICA_STEPS = 20_000
 
@@ -83,7 +98,17 @@ class StepClassifier(SegmentClassifier):
     once here and each pipeline's generated `__init__` takes exactly its parameters, which
     scikit-learn's `get_params` reads."""
 
-    per_step = True  # jobs pass step labels and score steps
+    _tags: ClassVar[dict[str, Any]] = {"per_step": True}  # jobs pass step labels and score steps
+    _parameter_constraints: ClassVar[dict[str, Param]] = {
+        "leak_rate": Param(float, _LEAK, share),
+        "pca_rate": Param(float, _PCA, share),
+        "washout": Param(int, _WASHOUT, non_negative),
+        "cma_generations": Param(int, _CMA, non_negative),
+        "inner_folds": Param(int, _INNER, at_least(2)),
+        "search_log": Param(str, _LOG),
+        "n_jobs": Param(int, _JOBS, positive),
+        "random_state": Param(int, _SEED),
+    }
 
     channel_names: tuple[str, ...] = field(default=(), kw_only=False)
     leak_rate: float = 0.1
@@ -289,6 +314,10 @@ def _step_targets(
 class _SupervisedStepClassifier(StepClassifier):
     """A ridge readout of the states on +1/-1 targets per terrain."""
 
+    _parameter_constraints: ClassVar[dict[str, Param]] = {
+        "ridge": Param(float, _RIDGE, non_negative)
+    }
+
     ridge: float = 1e-6
 
     def tunable(self) -> dict[str, tuple[float, float, bool]]:
@@ -348,6 +377,11 @@ class PuppyLRClassifier(_SupervisedStepClassifier):
 class PuppyELMClassifier(_SupervisedStepClassifier):
     """puppy-elm: a leaky ELM (fixed input weights in {-1, 0, 1}, tanh) and a ridge readout."""
 
+    _parameter_constraints: ClassVar[dict[str, Param]] = {
+        "n_nodes": Param(int, _NODES, positive),
+        "input_scaling": Param(float, _SCALING, positive),
+    }
+
     n_nodes: int = 100
     input_scaling: float = 0.5
 
@@ -378,6 +412,10 @@ class PuppyRCClassifier(PuppyELMClassifier):
     """puppy-rc: a leaky ESN (standard normal reservoir scaled to a spectral radius) and a
     ridge readout."""
 
+    _parameter_constraints: ClassVar[dict[str, Param]] = {
+        "spectral_radius": Param(float, _RADIUS, non_negative)
+    }
+
     spectral_radius: float = 0.9
 
     def tunable(self) -> dict[str, tuple[float, float, bool]]:
@@ -399,6 +437,11 @@ class PuppyRCClassifier(PuppyELMClassifier):
 @dataclass(eq=False, repr=False, kw_only=True)
 class _SlowStepClassifier(StepClassifier):
     """SFA then FastICA terrain cells, read out by per-cell histograms and Bayes' rule."""
+
+    _parameter_constraints: ClassVar[dict[str, Param]] = {
+        "n_slow": Param(int, _SLOW, positive),
+        "n_bins": Param(int, _BINS, at_least(2)),
+    }
 
     n_slow: int = 8
     n_bins: int = 10
@@ -485,6 +528,12 @@ class _SlowStepClassifier(StepClassifier):
 class PuppyRCSFAClassifier(_SlowStepClassifier):
     """puppy-rc-sfa: a leaky ESN, slow feature analysis and FastICA terrain cells, read out
     by histograms and Bayes' rule."""
+
+    _parameter_constraints: ClassVar[dict[str, Param]] = {
+        "n_nodes": Param(int, _NODES, positive),
+        "spectral_radius": Param(float, _RADIUS, non_negative),
+        "input_scaling": Param(float, _SCALING, positive),
+    }
 
     n_nodes: int = 100
     spectral_radius: float = 0.9
