@@ -214,6 +214,9 @@ def _bounds(log: dict[str, Any], start_s: float, end_s: float) -> tuple[int, int
     return start, end
 
 
+_DECIDING_COLUMNS = ["event_id", "segment_id", "label", "time", "origin"]
+
+
 def _deciding(events: pa.Table, segment_ids: Sequence[str]) -> dict[str, dict[str, Any]]:
     """segment id -> the event that decides its label under the `latest` rule (a clearing
     event included) among `events`."""
@@ -241,7 +244,8 @@ def _covered(
     """(segment id, covered share) of every segment of `kind` of the log that [start, end)
     covers by at least `min_overlap` of its samples, in order of start."""
     start, end = bounds
-    segments = store.segments_table()
+    columns = ["segment_id", "log_id", "kind", "start_index", "end_index", "member"]
+    segments = store.segments.read(columns=columns)  # the log is in the store (`_log_row`)
     mine = segments.filter(
         pc.and_(
             pc.equal(segments.column("log_id"), log_id), pc.equal(segments.column("kind"), kind)
@@ -299,7 +303,7 @@ def label_span(  # noqa: PLR0917 - the span's own words: log, start, end, label,
     if problems:
         raise LabelError("invalid span; nothing written", problems)
     ids = [s for s, _ in covered]
-    before = _current(store.labels.read(), ids)
+    before = _current(store.labels.read(columns=_DECIDING_COLUMNS), ids)
     rows = event_rows(events)
     span = Span(
         span_id=span_id,
