@@ -56,10 +56,15 @@ def _ingest(args: argparse.Namespace) -> int:
     failed; the others are still ingested. With --engine ray every log is a Ray task (on the
     cluster at --address, else a local Ray instance) and this process commits.
     """
-    from terrainlog.ingest.startup import settle_without_pandas
+    from terrainlog.ingest.startup import fewer_collections, settle_without_pandas
 
     if args.engine == "local":  # this process runs nothing but the ingest: no pandas in it
         settle_without_pandas()
+    with fewer_collections():
+        return _ingest_logs(args)
+
+
+def _ingest_logs(args: argparse.Namespace) -> int:
     from terrainlog.ingest import LogOutcome, discover, ingest, unmatched_files
     from terrainlog.ingest.run import choose_jobs
     from terrainlog.profiles import load_profile

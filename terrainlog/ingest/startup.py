@@ -1,4 +1,4 @@
-"""What an ingest process does not need to load: pandas.
+"""What an ingest process does not need: pandas, and a collector walking its imports.
 
 pyarrow imports pandas (about 0.2 s, a fifth of a BorealTC ingest from the command line) the
 first time it converts anything (`pa.array`, `Table.from_pylist`), only to ask whether the
@@ -9,17 +9,27 @@ pandas later in the process (the CSV reader's slow path, a test, a notebook), py
 right after the import, so pandas objects given to pyarrow convert as they always do.
 Anything that asks pyarrow for pandas outright (`to_pandas`) imports it as usual. The
 command line calls it for `ingest` only, before any conversion.
+
+`fewer_collections` freezes what exists when the ingest starts (the imports: a few hundred
+thousand objects that every full collection would walk again; 0.05-0.1 s of an ingest's CPU
+went to the collector) and collects the youngest generation less often, for the ingest's
+duration; both are undone after it.
 """
 
 from __future__ import annotations
 
+import gc
 import importlib.util
 import sys
+from collections.abc import Iterator
+from contextlib import contextmanager
 from importlib.machinery import ModuleSpec
 from types import ModuleType
 from typing import Any
 
-__all__ = ["settle_without_pandas"]
+__all__ = ["fewer_collections", "settle_without_pandas"]
+
+YOUNG_THRESHOLD = 10_000  # allocations between collections of the youngest generation (700)
 
 
 class _NoPandas:
@@ -89,3 +99,20 @@ def settle_without_pandas() -> bool:
         return False
     sys.meta_path.insert(0, _TellPyarrow())
     return True
+
+
+@contextmanager
+def fewer_collections() -> Iterator[None]:
+    """Within: the objects that exist now left out of collections, and the youngest
+    generation collected every YOUNG_THRESHOLD allocations; as before afterwards."""
+    before = gc.get_threshold()
+    mine = gc.get_freeze_count() == 0  # never unfreeze what someone else froze
+    if mine:
+        gc.freeze()
+    gc.set_threshold(max(before[0], YOUNG_THRESHOLD), *before[1:])
+    try:
+        yield
+    finally:
+        gc.set_threshold(*before)
+        if mine:
+            gc.unfreeze()

@@ -4,11 +4,13 @@ interpreter: what pyarrow settles on lasts for its process."""
 
 from __future__ import annotations
 
+import gc
 import json
 import subprocess
 import sys
 from pathlib import Path
 
+from terrainlog.ingest.startup import YOUNG_THRESHOLD, fewer_collections
 from tests.store_helpers import REPO
 
 
@@ -96,3 +98,14 @@ def test_settling_without_pandas_then_importing_it() -> None:
         "categorical": "dictionary<values=large_string, indices=int8, ordered=0>",
         "loader_is_pandas_own": "SourceFileLoader",
     }
+
+
+def test_fewer_collections_within_and_as_before_after() -> None:
+    before = (gc.get_threshold(), gc.get_freeze_count())
+    with fewer_collections():
+        inside = (gc.get_threshold()[0], gc.get_freeze_count())
+        made = [[n] for n in range(3)]  # made within: collected as ever
+    assert inside[0] >= YOUNG_THRESHOLD
+    assert inside[1] > 0  # what existed is frozen
+    assert (gc.get_threshold(), gc.get_freeze_count()) == before
+    assert gc.is_tracked(made)
