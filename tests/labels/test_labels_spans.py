@@ -5,6 +5,9 @@ spans` cuts windows from them; `store verify` names damaged span rows. On a real
 from __future__ import annotations
 
 import json
+import signal
+import subprocess
+import sys
 from pathlib import Path
 from typing import Any
 
@@ -241,3 +244,29 @@ def test_verify_names_a_damaged_spans_table(root: Path) -> None:
     data.unlink()
     faults = verify(Store(root), deep=False)
     assert [(f.code, Path(str(f.path)).name) for f in faults] == [("table-file-missing", data.name)]
+
+
+@pytest.mark.parametrize("when", ["before", "after"])
+def test_a_kill_leaves_the_span_whole_or_absent(root: Path, when: str) -> None:
+    store = Store.open(root)
+    log_id = _log(store, "SNOW/00")["log_id"]
+    events_before = store.labels.read().num_rows
+    killer = Path(__file__).with_name("span_killer.py")
+    done = subprocess.run(
+        [sys.executable, str(killer), str(root), log_id, when], capture_output=True, check=False
+    )
+    assert done.returncode == -signal.SIGKILL, done.stderr.decode()
+    assert list((root / "journal").glob("*.json")), "the kill left its journal"
+    reopened = Store.open(root)  # recovery: back (before) or forward (after)
+    assert not list((root / "journal").glob("*.json"))
+    notes = [n or "" for n in reopened.labels.read().column("note").to_pylist()]
+    by_span = [n for n in notes if n.startswith("span ")]
+    spans = read_spans(reopened) if spans_table(reopened).exists() else []
+    if when == "before":
+        assert spans == [] and by_span == []
+        assert reopened.labels.read().num_rows == events_before
+    else:
+        (span,) = spans
+        assert len(by_span) == len(span.event_ids) == 6  # windows of 100..800 by half or more
+        assert set(by_span) == {f"span {span.span_id}"}
+    assert verify(reopened, deep=False) == []
