@@ -24,10 +24,14 @@ from collections.abc import Iterable, Sequence
 from dataclasses import dataclass
 from datetime import datetime
 from itertools import combinations
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import pyarrow as pa
 import pyarrow.compute as pc
+
+if TYPE_CHECKING:
+    from terrainlog.labels.events import Appended
+    from terrainlog.store import Store
 
 __all__ = [
     "AgreementReport",
@@ -41,6 +45,7 @@ __all__ = [
     "cohen_kappa",
     "disagreements",
     "people_labels",
+    "settle",
 ]
 
 HUMAN = "human"
@@ -290,3 +295,20 @@ def agreement_report(events: pa.Table) -> AgreementReport:
         disagreements=open_,
         settled=len(listed) - open_,
     )
+
+
+def settle(
+    store: Store,
+    segment_ids: Sequence[str],
+    label: str | None,
+    reviewer: str,
+    *,
+    note: str | None = None,
+) -> Appended:
+    """A reviewer's decision: one `review` event per segment (label None: the reviewer clears
+    it), checked and appended in one commit like any label events (LabelError names every
+    problem; nothing is appended then)."""
+    from terrainlog.labels.events import LabelEvent, append_events
+
+    events = [LabelEvent(s, label, reviewer, origin=REVIEW, note=note) for s in segment_ids]
+    return append_events(store, events, description=f"labels review by {reviewer}")

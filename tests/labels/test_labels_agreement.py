@@ -151,3 +151,24 @@ def test_a_review_decides_under_latest_and_human_until_a_later_event(root: Path)
     assert decided("any") == ("mud", "model:r")
     _append(root, (seg, "ice", "ben", 5, "human"))
     assert decided("latest") == decided("human") == ("ice", "human")
+
+
+def test_settle_appends_review_events_or_nothing(root: Path) -> None:
+    from terrainlog.labels.agreement import settle
+    from terrainlog.labels.events import LabelError
+
+    a, b = segment_ids(root)[:2]
+    _append(root, (a, "snow", "ana", 1, "human"), (a, "ice", "ben", 2, "human"))
+    store = Store.open(root)
+    rows = store.labels.read().num_rows
+    with pytest.raises(LabelError, match="'lava' is not in the taxonomy"):
+        settle(store, [a, b], "lava", "rev")
+    with pytest.raises(LabelError, match="no segment 'nope'"):
+        settle(store, [a, "nope"], "ice", "rev")
+    assert store.labels.read().num_rows == rows
+    assert [d.segment_id for d in disagreements(read_events(store))] == [a]
+    done = settle(store, [a], "ice", "rev", note="ben is right")
+    events = read_events(store)
+    assert disagreements(events) == []
+    (mine,) = [r for r in events.to_pylist() if r["event_id"] == done.event_ids[0]]
+    assert (mine["origin"], mine["author"], mine["note"]) == ("review", "rev", "ben is right")
