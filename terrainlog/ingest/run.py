@@ -156,7 +156,7 @@ def prepare(
             "rate_hz": result.clock.rate_hz,
             "sample_count": result.clock.count,
             "channels": [c.channel for c in result.channels],
-            "channel_stats": [asdict(c) for c in result.channels],
+            "channel_stats": [dict(vars(c)) for c in result.channels],  # flat: no asdict
             "terrain": read.terrain,
             "object_sha256": sha,
             "object_bytes": size,

@@ -219,6 +219,7 @@ def unmatched_files(paths: list[Path], profile: Profile) -> list[Path]:
 
 
 SPECIAL_ROOTS = (Path("/proc"), Path("/sys"), Path("/dev"))
+_SPECIAL_PARTS = frozenset(root.parts for root in SPECIAL_ROOTS)  # ("/", "proc"), ...
 
 
 def _special(path: Path) -> str | None:
@@ -227,7 +228,7 @@ def _special(path: Path) -> str | None:
         real = path.resolve()
     except (OSError, RuntimeError):  # a loop of links
         return "a link that resolves to nothing (a loop of links?)"
-    if any(real == root or root in real.parents for root in SPECIAL_ROOTS):
+    if real.parts[:2] in _SPECIAL_PARTS:  # the path is one of them or lies in one
         return f"lies in {real.parts[0]}{real.parts[1]} (resolves to {real}), not a log file"
     if path.is_dir():
         return None

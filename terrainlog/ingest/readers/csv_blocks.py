@@ -25,6 +25,9 @@ __all__ = ["BLOCK_BYTES", "FileRead", "NotFast", "read_blocks"]
 
 BLOCK_BYTES = 1 << 20  # bytes of CSV text per block: with 4 MB, read-ahead held ~150 MB
 SPILL_AFTER = 8 << 20  # bytes of values held before a series spills to its file
+# Files of more blocks give their buffers back to the system when read; releasing after
+# every file cost a BorealTC ingest 0.07 s of CPU and the next file's page faults.
+RELEASE_AFTER_BLOCKS = 4
 NULLS = ["", "nan", "NaN"]  # as the pandas path reads them (keep_default_na=False)
 INT64_NS = 2.0**63
 
@@ -170,8 +173,10 @@ def read_blocks(path: Path, spec: CsvFileSpec, profile: Profile, spill_dir: Path
     builders = _builders(path, spec, profile, spill_dir)
     labels = _Labels() if label_column else None
     times: list[I64] = []
+    blocks = 0
     try:
         for batch in _batches(path, types):
+            blocks += 1
             t_ns = _time_block(batch.column(spec.time_column), spec)
             for name, builder in builders.items():
                 fields = profile.channels[name].fields
@@ -185,7 +190,8 @@ def read_blocks(path: Path, spec: CsvFileSpec, profile: Profile, spill_dir: Path
     except (pa.ArrowException, UnicodeDecodeError) as exc:
         raise NotFast(str(exc)) from exc
     finally:
-        pa.default_memory_pool().release_unused()  # the blocks' buffers, back to the system
+        if blocks > RELEASE_AFTER_BLOCKS:  # the blocks' buffers, back to the system; a small
+            pa.default_memory_pool().release_unused()  # file's are reused by the next file
     out = FileRead(columns=header, series={n: b.finish() for n, b in builders.items()})
     if any(len(s) == 0 for s in out.series.values()) or (not builders and not times):
         raise NotFast("no rows")
