@@ -98,13 +98,14 @@ def _verify(args: argparse.Namespace) -> int:
 
 
 def _row_counts(store: Any) -> dict[str, int | None]:
-    """Rows of the logs, segments and labels tables (None: the table does not read)."""
+    """Rows of the logs, segments and labels tables (None: the table does not read), from
+    the row counts of their commits (`Table.row_count`: no data file read)."""
     from terrainlog.store import StoreDamageError
 
     counts: dict[str, int | None] = {}
     for name in ("logs", "segments", "labels"):
         try:
-            counts[name] = getattr(store, name).read(columns=None).num_rows
+            counts[name] = getattr(store, name).row_count()  # commit statistics, no read
         except StoreDamageError:
             counts[name] = None
     return counts
@@ -133,8 +134,8 @@ def _optimize(args: argparse.Namespace) -> int:
     """compact small table files, write checkpoints, remove unreferenced files
 
     For every table: rewrite its small data files into a few (Delta's optimize.compact), write
-    a checkpoint, and remove the data files no version within the retention
-    ($TERRAINLOG_RETENTION_HOURS, default 168) names, keeping those of every version a
+    a checkpoint, and remove the data files and log files no version within the retention
+    ($TERRAINLOG_RETENTION_HOURS, default 0.25) needs, keeping those of every version a
     dataset or retrain record pins. Safe while other writers and the label UI run.
     """
     from terrainlog.store.maintenance import optimize_store

@@ -32,6 +32,7 @@ from typing import Any
 from urllib.parse import unquote
 
 from terrainlog.errors import StoreError
+from terrainlog.store.expiry import Expired, read_expired
 from terrainlog.store.files import BucketPath, StorePath, read_small, write_atomic
 
 __all__ = [
@@ -361,6 +362,21 @@ def scan_table(table: StorePath, *, deep: bool = False, upto: int | None = None)
         )
     last = scan.newest if upto is None else min(upto, scan.newest)
     base = None if deep else max((c for c in checkpoints if c <= last), default=None)
+    expired = read_expired(table)
+    if expired is not None and deep and expired.before <= last:
+        # store/expiry.py removed the commits before `before` (but the pinned versions'
+        # checkpoints): the whole check starts from the checkpoint there.
+        base = expired.before
+        _check_pinned(log, expired, checkpoints, scan)
+        if base not in checkpoints:
+            scan.faults.append(
+                Fault(
+                    "table-checkpoint-corrupt",
+                    log / f"{base:020d}.checkpoint.parquet",
+                    f"the checkpoint at version {base}, where the expired log ends, is gone",
+                )
+            )
+            return scan
     first = 0 if base is None else base + 1
     vectors: set[str] = set()
     removed: set[str] = set()  # files removed from the live set since the last vacuum
@@ -399,6 +415,29 @@ def scan_table(table: StorePath, *, deep: bool = False, upto: int | None = None)
     scan.deletion_vectors = bool(vectors)
     _check_files(table, scan, deep)
     return scan
+
+
+def _check_pinned(
+    log: StorePath, expired: Expired, checkpoints: list[int], scan: TableScan
+) -> None:
+    """The checkpoint of every pinned version before the expired part's end reads, and the
+    data files it names count as files of an older version (they must be there)."""
+    for version in sorted(expired.pinned):
+        path = log / f"{version:020d}.checkpoint.parquet"
+        if version not in checkpoints:
+            scan.faults.append(
+                Fault(
+                    "table-checkpoint-corrupt",
+                    path,
+                    f"version {version} is pinned, its older commits expired, and its "
+                    "checkpoint is gone (that version no longer reads)",
+                )
+            )
+            continue
+        pinned = TableScan()
+        _load_checkpoint(path, pinned)
+        scan.faults += pinned.faults
+        scan.history |= set(pinned.live)
 
 
 def scan_since(table: StorePath, previous: TableScan) -> TableScan:
@@ -526,19 +565,19 @@ def _load_checkpoint(path: StorePath, scan: TableScan) -> set[str]:
     except Exception as exc:  # any failure to read it is the fault
         scan.faults.append(Fault("table-checkpoint-corrupt", path, f"does not read: {exc}"))
         return set()
-    for name, size, _vector in adds:
+    for name, size, _vector, records in adds:
         scan.live[name] = size
-        scan.records[name] = None
+        scan.records[name] = records
         scan.history.add(name)
-    return {name for name, _size, vector in adds if vector}
+    return {name for name, _size, vector, _records in adds if vector}
 
 
-_CHECKPOINTS: dict[tuple[str, int, int | str], list[tuple[str, int | None, bool]]] = {}
+_CHECKPOINTS: dict[tuple[str, int, int | str], list[tuple[str, int | None, bool, int | None]]] = {}
 
 
-def _checkpoint_adds(path: StorePath) -> list[tuple[str, int | None, bool]]:
-    """(data file, size, has a deletion vector) of every add action of a checkpoint, cached
-    per process."""
+def _checkpoint_adds(path: StorePath) -> list[tuple[str, int | None, bool, int | None]]:
+    """(data file, size, has a deletion vector, row count from its statistics) of every add
+    action of a checkpoint, cached per process."""
     import pyarrow.parquet as pq
 
     stat = path.stat()
@@ -548,7 +587,7 @@ def _checkpoint_adds(path: StorePath) -> list[tuple[str, int | None, bool]]:
         parquet = pq.ParquetFile(parquet_input(path))
         adds = parquet.read(columns=["add"]).column("add").to_pylist()
         _CHECKPOINTS[key] = [
-            (unquote(a["path"]), _int(a.get("size")), bool(a.get("deletionVector")))
+            (unquote(a["path"]), _int(a.get("size")), bool(a.get("deletionVector")), _records(a))
             for a in adds
             if a and a.get("path")
         ]

@@ -25,18 +25,21 @@ apart: a compaction only removes files, so an append beside it lands as usual, a
 that lost the race is retried by its writer (a compaction that lost it is tried again).
 
 Time travel: a version of a table stays readable (`Table.read(version=N)`, `DeltaTable(...,
-version=N)`) while the data files it names are there: for `Settings.retention_hours` (default
-168 h, a week) after a compaction or delete removed them from the newest version, forever
-where a dataset version or a retrain record pins that version. The commit files themselves
-are never removed (`cleanup_expired_logs` is off on every commit the store makes), so the
-history (`store log`) is kept whole. The retention is never less than `MIN_RETENTION_HOURS`:
-a reader that loaded a version just before a compaction may still be reading its files.
+version=N)`) for `Settings.retention_hours` (default 0.25 h) after the next version replaced
+it, and forever where a dataset version, a retrain record or a model event pins it. Past
+that, vacuum removes the data files only it named and `store/expiry.py` removes its log files
+(a pinned version keeps a checkpoint of its own and its files), so the files a table keeps on
+disk follow what was committed within the retention, not the table's age. The retention is
+never less than `MIN_RETENTION_HOURS`: a reader that loaded a version just before a
+compaction may still be reading its files. A version meant to be read later is pinned by
+recording a dataset of it (`terrainlog dataset create`).
 
 Settings come from the environment: `TERRAINLOG_COMPACT_AT` (small files that make a
 compaction due, default 64; 0 turns the automatic runs off), `TERRAINLOG_SMALL_FILE_MB`
 (a data file under this counts as small, default 4; compaction merges small files into
 files of about this size and leaves larger ones alone, so a run rewrites at most a few
-megabytes however large the table), `TERRAINLOG_RETENTION_HOURS` (168).
+megabytes however large the table), `TERRAINLOG_RETENTION_HOURS` (0.25,
+fractions of an hour allowed).
 """
 
 from __future__ import annotations
@@ -56,7 +59,8 @@ from typing import TYPE_CHECKING, Any
 import pyarrow as pa
 
 from terrainlog.errors import StoreError
-from terrainlog.store.damage import raise_first, scan_table
+from terrainlog.store.damage import _read_commit, raise_first, scan_table
+from terrainlog.store.expiry import LogFile, expire_log, list_log, read_expired, window
 from terrainlog.store.files import BucketPath, Lease, StorePath, delta_location, relative
 
 if TYPE_CHECKING:
@@ -73,7 +77,7 @@ __all__ = [
     "pinned_versions",
 ]
 
-MIN_RETENTION_HOURS = 1.0
+MIN_RETENTION_HOURS = 0.05  # 3 minutes
 COMPACT_ATTEMPTS = 6  # compactions lost to concurrent commits before a run gives up
 _NO_SCHEMA = pa.schema([])  # of tables other modules own: maintenance only moves their head
 _VERSION_COLUMN = re.compile(r"([a-z][a-z0-9_]*)_version\Z")
@@ -85,7 +89,7 @@ class Settings:
 
     compact_at: int = 64  # small live data files that make a compaction due (0: never)
     small_file_bytes: int = 4 * 1024 * 1024  # a data file under this counts as small
-    retention_hours: float = 168.0  # how long versions no dataset pins stay readable
+    retention_hours: float = 0.25  # how long replaced versions no dataset pins stay readable
 
     @classmethod
     def from_env(cls) -> Settings:
@@ -129,6 +133,7 @@ class Optimized:
     files_added: int  # the files they became
     checkpoint: int | None  # the version a checkpoint was written at
     files_removed: int  # unreferenced files vacuum deleted
+    log_files_removed: int = 0  # commit and checkpoint files past the retention (expiry.py)
     pinned: list[int] = field(default_factory=list)  # versions whose files were kept
     seconds: float = 0.0
 
@@ -226,20 +231,26 @@ def optimize_table(
         if int(delta.version()) != before or small > 1:
             delta.create_checkpoint()
             checkpoint = int(delta.version())
-        kept = [v for v in pins if v <= int(delta.version())]
-        keep = kept or None
+        newest = int(delta.version())
+        kept = [v for v in pins if v <= newest]
+        log = list_log(table.path)
+        start, horizon = window(log, hours)
+        pinned_before = _checkpoint_pins(table, log, kept, horizon)
+        # The versions whose files the window's readers may use: the pinned ones, and the
+        # one before each commit since the window began that removed files (a file of any
+        # version in the window is live in one of those, or now).
+        readable = [v for v in kept if horizon is None or v >= horizon or v in pinned_before]
+        keep = sorted({*readable, *_window_keeps(log, start, newest)})
         # A vacuum commits (twice) even with nothing to remove, and names the files the
-        # log removed whether or not an earlier vacuum deleted them: look first.
+        # log removed whether or not an earlier vacuum deleted them: look first. Retention
+        # 0 with the versions to keep named: deltalake's whole hours are too coarse.
         doomed = delta.vacuum(
-            retention_hours=_hours(hours),
-            dry_run=True,
-            enforce_retention_duration=False,
-            keep_versions=keep,
+            retention_hours=0, dry_run=True, enforce_retention_duration=False, keep_versions=keep
         )
         removed = [name for name in doomed if (table.path / name).is_file()]
         if removed:
             delta.vacuum(
-                retention_hours=_hours(hours),
+                retention_hours=0,
                 dry_run=False,
                 enforce_retention_duration=False,
                 keep_versions=keep,
@@ -250,6 +261,9 @@ def optimize_table(
         after = int(delta.version())
         files_after = len(delta.file_uris())
         table.note_head()
+        log_removed = 0
+        if horizon is not None:
+            log_removed = expire_log(table.path, log, horizon, pinned_before)
     return Optimized(
         table=relative(table.path, store.root),
         version_before=before,
@@ -260,6 +274,7 @@ def optimize_table(
         files_added=added,
         checkpoint=checkpoint,
         files_removed=len(removed),
+        log_files_removed=log_removed,
         pinned=kept,
         seconds=round(time.perf_counter() - started, 3),
     )
@@ -323,9 +338,43 @@ def _small_count(delta: Any, limit: int) -> int:
     return sum(1 for size in sizes if size is not None and size < limit)
 
 
-def _hours(hours: float) -> int:
-    """deltalake takes whole hours; 0 only where asked for."""
-    return max(0, round(hours)) if hours < MIN_RETENTION_HOURS else max(1, round(hours))
+def _window_keeps(log: list[LogFile], start: int | None, newest: int) -> set[int]:
+    """The version before each commit after `start` that removed data files (a compaction,
+    a delete, a roll-back): read from the window's commit files only."""
+    if start is None:
+        return {newest}
+    keeps = {newest}
+    for entry in log:
+        if entry.kind == "json" and entry.version > start and _read_commit(entry.path).removes:
+            keeps.add(entry.version - 1)
+    return keeps
+
+
+def _checkpoint_pins(
+    table: Table, log: list[LogFile], pins: list[int], horizon: int | None
+) -> list[int]:
+    """Give each pinned version before `horizon` (where the log is about to be cut) a
+    checkpoint of its own, so that it reads once the commits around it are gone; returns
+    those that are readable (a pin whose log expired before it was pinned is lost already:
+    left out, never a reason to stop)."""
+    from deltalake import DeltaTable
+
+    if horizon is None:
+        return []
+    have = {f.version for f in log if f.kind == "checkpoint.parquet"}
+    previous = read_expired(table.path)
+    readable = []
+    for version in pins:
+        if version >= horizon:
+            continue
+        if version not in have:
+            if previous is not None and not previous.readable(version):
+                continue
+            DeltaTable(
+                table.uri, version=version, storage_options=table.storage_options
+            ).create_checkpoint()
+        readable.append(version)
+    return readable
 
 
 def _properties(description: str) -> Any:

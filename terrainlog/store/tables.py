@@ -30,6 +30,7 @@ from typing import Any, TypeVar
 import pyarrow as pa
 import pyarrow.compute as pc
 from deltalake import DeltaTable, write_deltalake
+from deltalake.exceptions import DeltaError
 
 from terrainlog.store.damage import (
     StoreDamageError,
@@ -41,6 +42,7 @@ from terrainlog.store.damage import (
     scan_since,
     scan_table,
 )
+from terrainlog.store.expiry import check_readable
 from terrainlog.store.files import StorePath, delta_location
 
 __all__ = ["LABELS_SCHEMA", "LOGS_SCHEMA", "RUNS_SCHEMA", "SEGMENTS_SCHEMA", "Added", "Table"]
@@ -211,7 +213,11 @@ class Table:
                     handle = self.delta()
                     self._handle_base = int(handle.version())
                 elif handle.version() != newest:  # another writer committed since
-                    handle.update_incremental()
+                    try:
+                        handle.update_incremental()
+                    except DeltaError:  # the commits after it expired (store/expiry.py)
+                        handle = self.delta()
+                        self._handle_base = int(handle.version())
             self._handle, self._handle_origin = handle, origin
             try:
                 yield handle
@@ -287,6 +293,47 @@ class Table:
             return _pairs(table, key, value)
         return _live_map(self.path, scan, key, value)
 
+    def lookup(self, key: str, values: Iterable[str], columns: list[str]) -> pa.Table:
+        """The rows (columns `key` and `columns`) whose `key` is one of `values`, at the
+        newest version: each live data file's columns filtered in Arrow, nothing kept and
+        no Python object made per row of the table (what a check of a few new rows against
+        a large table needs)."""
+        names = [key, *columns]
+        schema = pa.schema([self.schema.field(n) for n in names])
+        wanted = pa.array(sorted(set(values)), pa.string())
+        if not len(wanted) or not self.exists():
+            return schema.empty_table()
+        scan = self.scan()
+        raise_first(scan.faults)
+        if scan.deletion_vectors:
+            table = self.read(columns=names)
+            return table.filter(pc.is_in(table.column(key), value_set=wanted))
+        if len(columns) == 1 and (str(self.path), key, columns[0]) in _TABLE_MAPS:
+            # This process keeps a map of them already: brought up by the files since.
+            pairs = self.key_map(key, columns[0])
+            hits = [(k, pairs[k]) for k in wanted.to_pylist() if k in pairs]
+            rows = {key: [k for k, _ in hits], columns[0]: [v for _, v in hits]}
+            return pa.table(rows).cast(schema)
+        parts = []
+        for name in sorted(scan.live):
+            data = _read_file(self.path / name, names)
+            data = _with_new_columns(data, schema).select(names).cast(schema)
+            parts.append(data.filter(pc.is_in(data.column(key), value_set=wanted)))
+        return pa.concat_tables(parts) if parts else schema.empty_table()
+
+    def row_count(self) -> int:
+        """Rows at the newest version, from the row counts the commits' statistics give the
+        live data files (none of them read); read where a file has no count or a deletion
+        vector hides rows."""
+        if not self.exists():
+            return 0
+        scan = self.scan()
+        raise_first(scan.faults)
+        counts = [scan.records.get(name) for name in scan.live]
+        if scan.deletion_vectors or any(c is None for c in counts):
+            return int(self.read(columns=[self.schema.names[0]]).num_rows)
+        return sum(c for c in counts if c is not None)
+
     def added(self, since: frozenset[str] | None = None) -> Added:
         """The rows of the live data files that are not in `since` (the `files` of an earlier
         `Added`): what commits since then added, read file by file, never the whole table
@@ -328,10 +375,12 @@ class Table:
             note_head(self.path, newest)
 
     def check(self, version: int | None = None) -> None:
-        """Raise `StoreDamageError` for the first fault a read of `version` would meet."""
+        """Raise `StoreDamageError` for the first fault a read of `version` would meet
+        (`StoreError` where that version has expired: store/expiry.py)."""
         if version is None:
             raise_first(self.scan().faults)
         else:
+            check_readable(self.path, version)  # expired: one clear error, not a fault
             raise_first(scan_table(self.path, upto=version).faults)
 
     def append(self, rows: list[dict[str, Any]], description: str, *, txn: str = "") -> int:

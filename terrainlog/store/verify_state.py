@@ -40,6 +40,7 @@ from terrainlog.store.damage import (
     read_head,
     scan_table,
 )
+from terrainlog.store.expiry import read_expired
 from terrainlog.store.files import write_atomic
 from terrainlog.store.journal import QUARANTINE
 from terrainlog.store.objects import hash_file
@@ -78,7 +79,8 @@ def _table_state(store: Store) -> dict[str, dict[str, Any]]:
         if version is None:
             continue
         sha = hashlib.sha256(commit_file(path, version).read_bytes()).hexdigest()
-        tables[path.name] = {"version": version, "commit_sha256": sha}
+        files = sorted(scan_table(path, upto=version).live)
+        tables[path.name] = {"version": version, "commit_sha256": sha, "files": files}
     return tables
 
 
@@ -140,9 +142,15 @@ def _load_state(store: Store) -> tuple[dict[str, Any] | None, str]:
             if name not in known or not isinstance(version, int) or version < 0:
                 raise ValueError(f"table {name!r} or its version is not the store's")
             commit = commit_file(known[name], version)
-            if not commit.is_file():
+            expired = read_expired(known[name])
+            if expired is not None and version < expired.before and not commit.is_file():
+                # Its commit expired (store/expiry.py): the record's own digest and the
+                # files it names vouch for it; what came since is checked from the files.
+                if not isinstance(entry.get("files"), list):
+                    raise ValueError(f"version {version} of {name} expired")
+            elif not commit.is_file():
                 raise ValueError(f"version {version} of {name} is gone")
-            if hashlib.sha256(commit.read_bytes()).hexdigest() != sha:
+            elif hashlib.sha256(commit.read_bytes()).hexdigest() != sha:
                 raise ValueError(f"version {version} of {name} is not the commit verified")
             head = read_head(known[name])
             if head is not None and version > head:
@@ -241,6 +249,9 @@ def _check_table(
         sizes = {n: (scan.live[n], scan.records.get(n)) for n in adds}
     else:
         start = entry["version"]
+        expired = read_expired(table)
+        if expired is not None and start < expired.before:
+            start = expired.before  # the commits between expired; the files tell the rest
         newest = probe_newest(table, start)
         head = max((v for v in (read_head(table), sealed) if v is not None), default=None)
         if head is not None and newest < head:
@@ -263,6 +274,17 @@ def _check_table(
                 sizes.pop(path, None)
             for path, size, records in commit.adds:
                 sizes[path] = (size, records)
+        if isinstance(entry.get("files"), list):
+            # The live files now that were not live at the verified version: what the
+            # commits since added (and a compaction rewrote), however many expired since.
+            now_scan = scan_table(table, upto=newest)
+            faults += [f for f in now_scan.faults if f not in faults]
+            known_files = set(entry["files"])
+            sizes = {
+                n: (now_scan.live[n], now_scan.records.get(n))
+                for n in now_scan.live
+                if n not in known_files
+            }
         adds = sorted(sizes)
     rows: list[dict[str, Any]] = []
     for name in adds:
@@ -292,9 +314,10 @@ def _check_table(
         except Exception as exc:  # any failure to read it is the fault (as in damage.py)
             faults.append(Fault("table-file-corrupt", path, f"does not read as parquet: {exc}"))
     now = None
-    if newest is not None and newest >= 0:
+    if newest is not None and newest >= 0 and commit_file(table, newest).is_file():
         sha = hashlib.sha256(commit_file(table, newest).read_bytes()).hexdigest()
-        now = {"version": newest, "commit_sha256": sha}
+        files = sorted(scan_table(table, upto=newest).live)
+        now = {"version": newest, "commit_sha256": sha, "files": files}
     return rows, now
 
 
@@ -362,16 +385,18 @@ def _check_new_rows(store: Store, new_rows: dict[str, list[dict[str, Any]]]) -> 
     segments = new_rows.get("segments", [])
     if segments:
         needed = {s["log_id"] for s in segments}
-        logs = {
-            r["log_id"]: r
+        logs = [
+            r
             for r in store.logs.read(columns=["log_id", "sample_count"]).to_pylist()
             if r["log_id"] in needed
-        }
-        faults += full._check_segments(segments, list(logs.values()))
+        ]  # one row per log: small beside the segments
+        faults += full._check_segments(segments, logs)
     labels = new_rows.get("labels", [])
     if labels:
-        from terrainlog.labels.events import known_segments
-
-        known = known_segments(store, [e["segment_id"] for e in labels if e["segment_id"]])
+        wanted = {e["segment_id"] for e in labels if e["segment_id"]}
+        found = store.segments.lookup("segment_id", wanted, ["log_id"]).to_pylist()
+        owners = {r["segment_id"]: r["log_id"] for r in found}
+        log_ids = store.logs.keys("log_id")  # one per log: small beside the segments
+        known = {s for s, log in owners.items() if log in log_ids}
         faults += full._check_labels(labels, [{"segment_id": s} for s in known])
     return faults

@@ -16,10 +16,17 @@ from conftest import SAMPLE, ingest_cli
 
 from terrainlog.cli import main
 from terrainlog.datasets import DatasetSpec, create_dataset, load_dataset
+from terrainlog.errors import StoreError
 from terrainlog.labels import LabelEvent, append_events, current_labels
 from terrainlog.store import Store
 from terrainlog.store.damage import scan_table
-from terrainlog.store.maintenance import Settings, optimize_store, pinned_versions
+from terrainlog.store.expiry import read_expired
+from terrainlog.store.maintenance import (
+    MIN_RETENTION_HOURS,
+    Settings,
+    optimize_store,
+    pinned_versions,
+)
 from terrainlog.store.verify import verify
 
 
@@ -45,6 +52,10 @@ def live_files(store: Store) -> int:
 
 def disk_files(store: Store) -> int:
     return len(list(store.labels.path.glob("*.parquet")))
+
+
+def log_files(store: Store) -> list[str]:
+    return sorted(p.name for p in (store.labels.path / "_delta_log").iterdir())
 
 
 def single_appends(store: Store, ids: list[str], count: int, labels: tuple[str, ...]) -> None:
@@ -78,6 +89,18 @@ def test_a_pinned_version_loads_the_same_arrays_after_compaction_and_vacuum(
     assert labels.files_removed > 0 and labels.pinned  # the version the dataset read is kept
     assert disk_files(store) < files
 
+    # The log before the newest checkpoint expired, but the pinned version's checkpoint.
+    log = root / "tables" / "labels" / "_delta_log"
+    pin = pinned_versions(Store.open(root))["labels"]
+    assert len(pin) == 1 and (log / f"{min(pin):020d}.checkpoint.parquet").is_file()
+    assert not (log / f"{0:020d}.json").exists() and labels.log_files_removed > 120
+    assert len(log_files(store)) <= 8, log_files(store)
+    expired = read_expired(store.labels.path)
+    assert expired is not None and expired.pinned == frozenset(pin)
+    unpinned = min(pin) + 1
+    with pytest.raises(StoreError, match=f"version {unpinned} is no longer kept"):
+        Store.open(root).labels.read(version=unpinned)
+
     for cache in (root / "cache" / "datasets").glob("*"):
         cache.unlink()  # a cold load: the tables read again at the pinned versions
     fresh = Store.open(root)
@@ -86,6 +109,11 @@ def test_a_pinned_version_loads_the_same_arrays_after_compaction_and_vacuum(
     assert np.array_equal(after.X, before.X, equal_nan=True)
     assert sorted_current(fresh) == view
     assert verify(fresh, deep=True) == []
+    append_events(store, [LabelEvent(ids[0], "ice", "ann")])  # a handle from before expiry
+    assert Store.open(root).labels.row_count() == len(Store.open(root).labels.read())
+    (log / f"{min(pin):020d}.checkpoint.parquet").unlink()  # a pinned version lost
+    codes = {f.code for f in verify(Store.open(root), deep=True)}
+    assert "table-checkpoint-corrupt" in codes
 
 
 def test_a_day_of_single_commits_leaves_a_bounded_labels_table(
@@ -98,10 +126,13 @@ def test_a_day_of_single_commits_leaves_a_bounded_labels_table(
     view = sorted_current(store)
     assert live_files(store) <= 65  # compacted whenever 64 small files had gathered
     assert len(store.labels.read()) == 959 + 600  # the source labels and every event
-    # Files compacted away stay for the retention (time travel), then vacuum removes them.
+    assert len(log_files(store)) > 600  # one commit file each, and checkpoints
+    # Files compacted away stay for the retention (time travel), then vacuum removes them,
+    # and the commits before the newest checkpoint expire (nothing is pinned).
     optimize_store(Store.open(root), retention_hours=0)
     fresh = Store.open(root)
     assert disk_files(fresh) <= 3 and live_files(fresh) <= 2
+    assert len(log_files(fresh)) <= 5, log_files(fresh)  # checkpoint, vacuum commits
     assert sorted_current(fresh) == view
     assert verify(fresh, deep=True) == []
 
@@ -138,7 +169,11 @@ def test_settings_read_from_the_environment(monkeypatch: pytest.MonkeyPatch) -> 
     monkeypatch.setenv("TERRAINLOG_COMPACT_AT", "10")
     monkeypatch.setenv("TERRAINLOG_RETENTION_HOURS", "0")  # raised to the floor
     settings = Settings.from_env()
-    assert settings.compact_at == 10 and settings.retention_hours == 1.0
+    assert settings.compact_at == 10 and settings.retention_hours == MIN_RETENTION_HOURS
+    monkeypatch.setenv("TERRAINLOG_RETENTION_HOURS", "0.5")  # fractions of an hour
+    assert Settings.from_env().retention_hours == 0.5
+    monkeypatch.delenv("TERRAINLOG_RETENTION_HOURS")
+    assert Settings.from_env().retention_hours == 0.25  # the default: 15 minutes
     monkeypatch.setenv("TERRAINLOG_SMALL_FILE_MB", "lots")
     with pytest.raises(Exception, match=r"TERRAINLOG_SMALL_FILE_MB: 'lots' is not a number"):
         Settings.from_env()

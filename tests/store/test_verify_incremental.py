@@ -158,3 +158,22 @@ def test_only_the_new_parts_are_read(
     assert len(hashed) == len(done.objects_hashed)
     assert not set(done.files_read) & old_files
     assert set(opened) <= set(done.files_read), opened
+
+
+def test_the_record_outlives_the_expiry_of_the_commits_it_names(
+    root: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    from terrainlog.store.maintenance import optimize_store
+
+    assert _verify(root, capsys)[0] == 0
+    _label(root, 5)
+    optimize_store(Store.open(root), retention_hours=0)  # compacts, vacuums, expires the log
+    assert not (root / "tables" / "labels" / "_delta_log" / f"{0:020d}.json").exists()
+    _label(root, 2)
+    done = verify_since_last(Store(root))
+    assert done.mode == "incremental" and done.faults == [], done.note
+    labels = [f for f in done.files_read if "/labels/" in f]
+    assert len(labels) == 3  # the compacted file and the two new ones, nothing older
+    code, clean = _verify(root, capsys, "--since-last")
+    assert code == 0 and clean["check"]["mode"] == "incremental"
+    assert clean["rows"]["labels"] == len(Store.open(root).labels.read())  # from statistics
