@@ -94,6 +94,7 @@ class Split:
     test_runs: list[str]
     pool_runs: list[str]
     left_out_invalid: int
+    pool_groups: npt.NDArray[np.str_]  # each pool window's run (log id)
 
 
 class HeadRefit:
@@ -169,6 +170,22 @@ class HeadRefit:
     ) -> tuple[npt.NDArray[np.int64], npt.NDArray[np.float64]]:
         """Class codes and confidences for features F, as `SegmentClassifier.
         predict_confidence` computes them (its `_codes_and_scores` on a Pipeline)."""
+        local, scores = self._scores(head, present, F)
+        return present[local], scores[np.arange(len(local)), local]
+
+    def log_scores(
+        self, head: Any, present: npt.NDArray[np.int64], F: Any, n_classes: int
+    ) -> tuple[npt.NDArray[np.int64], npt.NDArray[np.float64]]:
+        """Class codes and log class scores over all `n_classes` (-inf for a class the head
+        never saw), as `terrainlog.models.calibration.class_scores` gives them."""
+        local, scores = self._scores(head, present, F)
+        out = np.full((len(local), n_classes), -np.inf)
+        out[:, present] = np.log(np.clip(scores, 1e-300, None))
+        return present[local], out
+
+    def _scores(
+        self, head: Any, present: npt.NDArray[np.int64], F: Any
+    ) -> tuple[npt.NDArray[np.intp], npt.NDArray[np.float64]]:
         from terrainlog.models.base import softmax_scores
 
         local = np.asarray(head.predict(F), dtype=np.intp)
@@ -176,7 +193,35 @@ class HeadRefit:
             scores = np.asarray(head.predict_proba(F), dtype=np.float64)
         else:
             scores = softmax_scores(head.decision_function(F), len(present))
-        return present[local], scores[np.arange(len(local)), local]
+        return local, scores
+
+    def calibrator(
+        self, method: str, F: Any, codes: Any, runs: Any, *, n_classes: int, folds: int = 3
+    ) -> Any:
+        """A `Calibrator` fitted on out-of-fold log scores of the labelled windows F (run-wise
+        folds, at most `folds`), as a run trained with `--calibrate` fits one on scores of
+        segments its models did not see; None where fewer than two runs are labelled or no
+        fold's training part has two classes."""
+        from sklearn.model_selection import GroupKFold
+
+        from terrainlog.models.calibration import Calibrator
+
+        k = min(folds, len(set(runs.tolist())))
+        if k < 2:
+            return None
+        scores, truth = [], []
+        for inside, outside in GroupKFold(n_splits=k).split(F, codes, runs):
+            if len(set(codes[inside].tolist())) < 2:
+                continue
+            head, present = self.fit(F[inside], codes[inside])
+            scores.append(self.log_scores(head, present, F[outside], n_classes)[1])
+            truth.append(codes[outside])
+        if not scores:
+            return None
+        try:
+            return Calibrator(method).fit(np.concatenate(scores), np.concatenate(truth))
+        except ValueError:
+            return None
 
     def as_pipeline(self, head: Any, present: npt.NDArray[np.int64], classes: Sequence[str]) -> Any:
         """The fitted pipeline of this round: its own class, the pool-fitted feature steps and
@@ -247,6 +292,7 @@ def load_split(store: Any, channels: tuple[str, ...], folds: int, test_fold: int
         test_runs=sorted({names[g] for g in ds.groups[test].tolist()}),
         pool_runs=sorted({names[g] for g in ds.groups[pool].tolist()}),
         left_out_invalid=int((~whole).sum()),
+        pool_groups=ds.groups[pool],
     )
 
 
@@ -323,6 +369,7 @@ def simulate(
     batch: int,
     rounds: int,
     shadow: str | None = None,
+    calibrate: str = "none",
 ) -> tuple[list[dict[str, Any]], bool]:
     """One labeller's session in `order`: the curve of (labels given, held-out scores), and
     whether the queue's order `shadow`, asked on the same queue every round, would have
@@ -364,6 +411,19 @@ def simulate(
         if step == rounds:
             break
         predicted, confidence = refit.predict_confidence(head, present, refit.pool_F)
+        calibrator = None
+        if calibrate != "none" and order != RANDOM:  # random's choices use no confidence
+            calibrator = refit.calibrator(
+                calibrate,
+                refit.pool_F[labelled],
+                codes,
+                split.pool_groups[labelled],
+                n_classes=len(classes),
+            )
+        if calibrator is not None:
+            predicted, z = refit.log_scores(head, present, refit.pool_F, len(classes))
+            confidence = calibrator.confidence(z, predicted)
+        curve[-1]["calibrated"] = calibrator is not None
         origin = f"model:al-{slug}-s{seed}-r{step}"
         suggestions = [
             LabelEvent(s, classes[int(p)], AUTHOR, origin, float(c))
@@ -410,16 +470,17 @@ def mean_curve(curves: Sequence[Sequence[dict[str, Any]]]) -> list[dict[str, Any
     return out
 
 
-def confidence_note() -> str:
-    if importlib.util.find_spec("terrainlog.models.calibration") is None:
+def confidence_note(calibrate: str, method: str) -> str:
+    own = "probability" if method == "probability" else "softmax of the decision function"
+    if calibrate != "none":
         return (
-            "uncalibrated (terrainlog.models.calibration does not exist in this tree): the "
-            "pipeline's own confidence, a softmax of the decision function or a probability"
+            f"calibrated ({calibrate}, terrainlog.models.calibration) each round on run-wise "
+            f"out-of-fold scores of the labelled windows, where two runs are labelled; the "
+            f"pipeline's own {own} before that"
         )
-    return (
-        "uncalibrated: terrainlog.models.calibration exists, but the head refitted each "
-        "round has no calibrator fitted on inner folds; the pipeline's own confidence"
-    )
+    if importlib.util.find_spec("terrainlog.models.calibration") is None:
+        return f"uncalibrated: the pipeline's own {own} (no terrainlog.models.calibration here)"
+    return f"uncalibrated: the pipeline's own {own} (give --calibrate temperature to calibrate)"
 
 
 def write_plot_png(path: Path, result: dict[str, Any]) -> None:
@@ -461,19 +522,19 @@ def write_plot_png(path: Path, result: dict[str, Any]) -> None:
         _, py = at(x0, level)
         for px in range(left, width - right, 12):
             draw.line([px, py, min(px + 6, width - right), py], fill="gray")
-        draw.text((width - right + 5, py - 6), f"{name} {level:.3f}", fill="gray")
+        draw.text((left + 6, py - 14), f"{name} {level:.3f}", fill="gray")
     for k, (order, curve) in enumerate(curves.items()):
         points = [at(p["labels"], p["accuracy"]) for p in curve]
         colour = colours.get(order, "black")
-        dashed = order == "disagrees with model"  # it lies on least confident's line
+        thick = 5 if order == "least confident" else 2  # disagrees may lie on its line
         for (ax, ay), (bx, by) in itertools.pairwise(points):
-            draw.line([ax, ay, bx, by], fill=colour, width=1 if dashed else 2)
+            draw.line([ax, ay, bx, by], fill=colour, width=thick)
         for px, py in points:
             draw.ellipse([px - 2, py - 2, px + 2, py + 2], outline=colour)
         draw.line(
             [width - right + 5, top + 20 * k + 40, width - right + 30, top + 20 * k + 40],
             fill=colour,
-            width=2,
+            width=thick,
         )
         draw.text((width - right + 35, top + 20 * k + 34), order, fill="black")
     image.save(path)
@@ -511,6 +572,13 @@ def parse_args(argv: Sequence[str] | None) -> argparse.Namespace:
     parser.add_argument("--batch", type=int, help="segments labelled per round (default 100)")
     parser.add_argument("--seeds", type=int, help="runs per order (default 5)")
     parser.add_argument("--quick", action="store_true", help="4 rounds of 20, 2 seeds")
+    parser.add_argument(
+        "--calibrate",
+        choices=("none", "temperature", "isotonic"),
+        default="none",
+        help="calibrate the confidences each round on run-wise out-of-fold scores of the "
+        "labelled windows (terrainlog.models.calibration), as train --calibrate; default none",
+    )
     parser.add_argument("--out", type=Path, default=OUT, help="folder of the results")
     parser.add_argument("--tmp", type=Path, help="folder for the scratch store")
     args = parser.parse_args(argv)
@@ -561,7 +629,8 @@ def main(argv: Sequence[str] | None = None) -> dict[str, Any]:
         print(
             f"{args.pipeline} {settings}: feature steps {refit.step_names[:-1]} fitted once on the "
             f"pool's windows without labels ({transform_s:.1f} s with the transforms), the head "
-            f"({refit.step_names[-1]}) refitted each round; confidences: {confidence_note()}",
+            f"({refit.step_names[-1]}) refitted each round; confidences: "
+            + confidence_note(args.calibrate, refit.method),
             flush=True,
         )
         head, present = refit.fit(refit.pool_F, split.pool_y)
@@ -609,6 +678,7 @@ def main(argv: Sequence[str] | None = None) -> dict[str, Any]:
                         batch=args.batch,
                         rounds=args.rounds,
                         shadow=SHADOW if order == "least confident" else None,
+                        calibrate=args.calibrate,
                     )
                     if same:
                         shadowed[seed] = curve
@@ -729,6 +799,7 @@ def report(
             "batch": args.batch,
             "seeds": args.seeds,
             "quick": args.quick,
+            "calibrate": args.calibrate,
             "queue_filter_state": "unlabelled",
         },
         "model": {
@@ -736,7 +807,8 @@ def report(
             "head": refit.step_names[-1],
             "fitted": "feature steps once on the pool without labels; the head every round",
             "confidence_method": refit.method,
-            "confidence": confidence_note(),
+            "confidence": confidence_note(args.calibrate, refit.method),
+            "calibrate": args.calibrate,
         },
         "split": {
             "dataset": split.ref,

@@ -109,14 +109,19 @@ def bench_module() -> Any:
 
 
 @pytest.fixture(scope="module")
-def tiny_split(
+def tiny_store(
     bench_module: Any, tiny_borealtc: Path, tmp_path_factory: pytest.TempPathFactory
-) -> Any:
-    from terrainlog.store import Store
-
+) -> Path:
     root = tmp_path_factory.mktemp("store") / "store"
     bench_module.build_store(tiny_borealtc, root)
-    return bench_module.load_split(Store.open(root), ("imu", "wheels"), 2, 0)
+    return root
+
+
+@pytest.fixture(scope="module")
+def tiny_split(bench_module: Any, tiny_store: Path) -> Any:
+    from terrainlog.store import Store
+
+    return bench_module.load_split(Store.open(tiny_store), ("imu", "wheels"), 2, 0)
 
 
 @pytest.mark.parametrize("pipeline", ["alof-adaboost", "sherpatt-svm"])
@@ -134,3 +139,32 @@ def test_the_ranked_confidences_are_the_fitted_pipelines_own(
     assert list(labels) == [split.classes[c] for c in codes]
     np.testing.assert_allclose(confidence, own, rtol=1e-12, atol=1e-12)
     assert confidence.min() < confidence.max()  # a ranking, not one value
+
+
+def test_calibrate_ranks_by_calibrated_confidences(bench_module: Any, tiny_store: Path) -> None:
+    pytest.importorskip("terrainlog.models.calibration")
+    from terrainlog.store import Store
+
+    # five folds: the pool (8 of the 10 runs) holds two runs of some terrains, so a run
+    # left out of an inner fold can have its terrain scored
+    al, store = bench_module, Store.open(tiny_store)
+    split = al.load_split(store, ("imu", "wheels"), 5, 0)
+    settings = al.pipeline_settings("alof-adaboost", {}, split.rate_hz, quick=True)
+    refit = al.HeadRefit("alof-adaboost", split.channel_names, settings, split.pool_x, split.pool_y)
+    rows = al.base_queue(store, split.pool_ids)
+    runs = {}
+    for calibrate in ("none", "temperature"):
+        runs[calibrate], _ = al.simulate(
+            order="least confident",
+            seed=0,
+            rows=rows,
+            split=split,
+            refit=refit,
+            test_f=refit.transform(split.test_x),
+            batch=12,
+            rounds=2,
+            calibrate=calibrate,
+        )
+    assert [p.get("calibrated") for p in runs["none"]] == [False, False, None]
+    assert [p.get("calibrated") for p in runs["temperature"]] == [True, True, None]
+    assert runs["none"][0] == {**runs["temperature"][0], "calibrated": False}
