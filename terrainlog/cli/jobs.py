@@ -76,6 +76,22 @@ def _train_parser(commands: Subcommands) -> None:
         "in fewer groups than folds): that class's segments in that fold are predicted but "
         "not scored, and the run and its report name them",
     )
+    train.add_argument(
+        "--calibrate",
+        choices=("none", "temperature", "isotonic"),
+        default="none",
+        help="calibrate the confidences on inner folds: temperature (temperature scaling with "
+        "a class bias) or isotonic; the run records the calibrator and predict applies it "
+        "(default none; costs k(k-1)/2 more fits for k folds)",
+    )
+    train.add_argument(
+        "--smooth",
+        choices=("none", "hmm", "hmm-online"),
+        default="none",
+        help="smooth each run's consecutive segments with an HMM whose transitions are "
+        "learned from the training runs: hmm (forward-backward, offline) or hmm-online "
+        "(forward filtering); scored beside the unsmoothed predictions (default none)",
+    )
     add_engine_args(train, "the folds, the final fit and CMA-ES candidates run")
     add_progress_arg(train)
 
@@ -177,6 +193,8 @@ def _train(args: argparse.Namespace) -> int:
             progress=lambda step: bar.say(f"  {step}"),
             engine=engine if args.engine != "local" else None,
             on_step=bar.step,
+            calibrate=args.calibrate,
+            smooth=args.smooth,
         )
     finally:
         bar.close()
@@ -193,6 +211,8 @@ def _train(args: argparse.Namespace) -> int:
         "untestable": [u.as_json() for u in result.untestable],
         "left_out_invalid": result.left_out_invalid,
         "engine": result.engine,  # the record, as `runs` and `evaluate` give it
+        "calibration": result.calibration,
+        "smoothing": result.smoothing,
     }
     print(json_text(summary) if args.json else result_line(result))
     return 0

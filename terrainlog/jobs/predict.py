@@ -146,9 +146,10 @@ def predict_segments(
     The model is loaded from its object after checking its sha256; its predictions go into the
     labels table as events of origin `model:<run id>` with the model's confidence in [0, 1]
     (see `SegmentClassifier.predict_confidence`), which the labelling UI can show as
-    suggestions and sort by. Segments with invalid samples are left out, as train leaves them
-    out, and counted. `on_step` is told (phases done, 4) as the segments are chosen, read,
-    predicted and appended.
+    suggestions and sort by; a run trained with `--calibrate` gives the calibrated
+    probability of the predicted class instead (its recorded calibrator). Segments with
+    invalid samples are left out, as train leaves them out, and counted. `on_step` is told
+    (phases done, 4) as the segments are chosen, read, predicted and appended.
     """
     step = on_step or (lambda _done, _total: None)
     from terrainlog.datasets import load_index
@@ -173,12 +174,14 @@ def predict_segments(
     step(2, 4)
     if len(whole) == 0:
         return Predicted(0, len(frame), skipped, too_long)
-    predicted, confidence = model.predict_confidence(X[whole])
-    step(3, 4)
     classes = run["classes"]
+    predicted, confidence, calibrated = _confidences(run, model, X[whole], len(classes))
+    step(3, 4)
     taxonomy = ensure_taxonomy(store)
     attributes, taxonomy = estimated_attributes(model, X[whole], taxonomy)
     about = {"dataset": run["dataset"], "pipeline": run["pipeline"]}
+    if calibrated:
+        about["confidence"] = f"calibrated ({calibrated}, fitted on the run's out-of-fold scores)"
     if any(attributes):
         about["attributes"] = "the GMM component mean of the segment, reduced coordinates"
     note = json.dumps(about)
@@ -199,6 +202,23 @@ def predict_segments(
     append_events(store, events, taxonomy=taxonomy, description=f"predict with run {run['run_id']}")
     step(4, 4)
     return Predicted(len(events), len(frame) - len(whole), skipped, too_long)
+
+
+def _confidences(run: dict[str, Any], model: Any, X: Any, n_classes: int) -> tuple[Any, Any, str]:
+    """Predicted class codes, their confidences and the calibration method ('' for none):
+    a run trained with --calibrate gives its final calibrator's probability of the predicted
+    class, others the pipeline's own confidence."""
+    from terrainlog.jobs.train import run_calibrator
+
+    calibrator = run_calibrator(run)
+    if calibrator is None:
+        predicted, confidence = model.predict_confidence(X)
+        return predicted, confidence, ""
+    from terrainlog.models.calibration import class_scores
+
+    codes, log_scores = class_scores(model, X, n_classes)
+    confidence = np.clip(calibrator.confidence(log_scores, codes), 0.0, 1.0)
+    return codes, confidence, calibrator.method
 
 
 def _fitting(frame: pd.DataFrame, info: Any) -> tuple[pd.DataFrame, int]:

@@ -21,7 +21,7 @@ import pyarrow.parquet as pq
 
 from terrainlog.engine.base import describe_engine
 from terrainlog.errors import TerrainlogError
-from terrainlog.evaluation import Metrics, score
+from terrainlog.evaluation import Metrics, expected_calibration_error, score
 from terrainlog.store import Store, hash_file
 
 __all__ = [
@@ -50,6 +50,31 @@ class StoredRun:
     split: pd.DataFrame | None = None  # the version's segments, labels and folds (several)
     steps: Metrics | None = None  # per time step, re-scored (datasets with step targets)
     step_folds: list[Metrics] | None = None
+    # the scored segments' out-of-fold confidences, calibrated ones (--calibrate) and
+    # whether each prediction was right; the smoothed predictions re-scored (--smooth)
+    confidence: np.ndarray | None = None
+    calibrated: np.ndarray | None = None
+    correct: np.ndarray | None = None
+    smoothed: Metrics | None = None
+
+    @property
+    def ece(self) -> float | None:
+        """Expected calibration error of the out-of-fold confidences (None: no segments)."""
+        if self.confidence is None or self.correct is None or not len(self.confidence):
+            return None
+        return expected_calibration_error(self.confidence, self.correct)
+
+    @property
+    def ece_calibrated(self) -> float | None:
+        if self.calibrated is None or self.correct is None or not len(self.calibrated):
+            return None
+        return expected_calibration_error(self.calibrated, self.correct)
+
+    @property
+    def recorded(self) -> dict[str, Any]:
+        """The run's metrics JSON."""
+        out: dict[str, Any] = json.loads(self.row["metrics"])
+        return out
 
     @property
     def run_id(self) -> str:
@@ -171,6 +196,15 @@ def _rescore(store: Store, row: dict[str, Any]) -> StoredRun:
             f"differs from the recorded {recorded.accuracy:.4f}"
         )
     untestable = tuple(_untestable_text(u) for u in raw.get("untestable", []))
+    smoothed = None
+    if "smoothed" in table.columns:
+        smoothed = score(table["true"], table["smoothed"], classes)
+        kept = raw.get("smoothing", {}).get("accuracy")
+        if kept is not None and abs(kept - smoothed.accuracy) > 1e-12:
+            raise TerrainlogError(
+                f"run {row['run_id']}: re-scored smoothed accuracy {smoothed.accuracy:.4f} "
+                f"differs from the recorded {kept:.4f}"
+            )
     steps, step_folds = _rescore_steps(table, classes)
     recorded_steps = Metrics.from_json(raw["steps"]) if "steps" in raw else None
     if steps and recorded_steps and abs(recorded_steps.accuracy - steps.accuracy) > 1e-12:
@@ -188,6 +222,14 @@ def _rescore(store: Store, row: dict[str, Any]) -> StoredRun:
         left_out_invalid=int(raw.get("left_out_invalid", 0)),
         steps=steps,
         step_folds=step_folds,
+        confidence=np.clip(table["confidence"].to_numpy(dtype=np.float64), 0.0, 1.0),
+        calibrated=(
+            table["calibrated"].to_numpy(dtype=np.float64)
+            if "calibrated" in table.columns
+            else None
+        ),
+        correct=(table["true"].to_numpy() == table["predicted"].to_numpy()),
+        smoothed=smoothed,
     )
 
 
@@ -232,6 +274,12 @@ def compare(runs: list[StoredRun]) -> str:
     with_steps = any(r.steps is not None for r in runs)
     if with_steps:
         lines[1] += "  step acc"
+    with_smoothed = any(r.smoothed is not None for r in runs)
+    if with_smoothed:
+        lines[1] += "  smoothed"
+    with_calibrated = any(r.calibrated is not None for r in runs)
+    if with_calibrated:
+        lines[1] += "    ECE  calib."
     width = max(len(v) for v in versions) + 2
     if len(versions) > 1:  # which row is which version (and so which channels)
         lines[1] = f"{'dataset':{width}}{lines[1]}"
@@ -245,6 +293,10 @@ def compare(runs: list[StoredRun]) -> str:
         )
         if with_steps:
             line += f"  {r.steps.accuracy:8.3f}" if r.steps is not None else "         -"
+        if with_smoothed:
+            line += f"  {r.smoothed.accuracy:8.3f}" if r.smoothed is not None else "         -"
+        if with_calibrated:
+            line += f"  {_number(r.ece):>5}  {_number(r.ece_calibrated):>6}"
         lines.append(line)
     if with_steps:
         lines.append(
@@ -255,11 +307,42 @@ def compare(runs: list[StoredRun]) -> str:
         "fit s / cpu s: the folds' fits in wall / CPU seconds (wall grows with load; -: not "
         "recorded)"
     )
+    if with_smoothed:
+        lines.append(
+            "smoothed: accuracy of the HMM-smoothed predictions (train --smooth; the other "
+            "columns score the segments judged alone)"
+        )
+    if with_calibrated:
+        lines.append(
+            "ECE / calib.: expected calibration error of the out-of-fold confidences, raw and "
+            "calibrated on inner folds (train --calibrate; -: not calibrated)"
+        )
     return "\n".join(lines + _notes(runs))
 
 
 def _seconds(value: float | None) -> str:
     return "-" if value is None else f"{value:.1f}"
+
+
+def _number(value: float | None) -> str:
+    return "-" if value is None else f"{value:.3f}"
+
+
+def _confidence_parts(run: StoredRun) -> tuple[str, list[str]]:
+    """The run's reliability table and diagram, and its smoothing, where it has them."""
+    from terrainlog.evaluation.confidence_report import calibration_section, smoothing_section
+
+    body, md = "", list[str]()
+    if run.confidence is not None and run.correct is not None and len(run.confidence):
+        part, lines = calibration_section(
+            run.confidence, run.calibrated, run.correct, run.recorded.get("calibration")
+        )
+        body, md = body + part, md + lines
+    smoothing = run.recorded.get("smoothing")
+    if isinstance(smoothing, dict):
+        part, lines = smoothing_section(smoothing)
+        body, md = body + part, md + lines
+    return body, md
 
 
 def _notes(runs: list[StoredRun]) -> list[str]:
@@ -471,6 +554,8 @@ def write_report(store: Store, runs: list[StoredRun], out: Path) -> tuple[Path, 
             "<tr>" + "".join(f"<td>{html.escape(c)}</td>" for c in row) + "</tr>" for row in table
         )
         plots, plot_md = _model_plots(store, r)
+        confidence_html, confidence_md = _confidence_parts(r)
+        plots, plot_md = confidence_html + plots, confidence_md + plot_md
         left_out = _left_out(r)
         left_out_html = "".join(f"<p><b>Left out:</b> {html.escape(t)}</p>" for t in left_out)
         body.append(

@@ -2,7 +2,7 @@
 run-wise folds, store the model and the out-of-fold predictions, and record the run.
 
 On a dataset with step targets (`DatasetSpec(targets="step")`) every time step is scored too:
-per-step pipelines (tagged `per_step`, such as the Puppy II ones) are fitted with the step
+per-step pipelines (`per_step = True`, such as the Puppy II ones) are fitted with the step
 labels and predict every step; other pipelines predict whole segments, and each step takes
 its segment's prediction. The share of labelled steps right (pooled and per fold) is
 recorded beside the segment metrics (`metrics["steps"]`, `metrics["step_folds"]`), and the
@@ -41,7 +41,6 @@ from terrainlog.datasets.steps import PAD, own_steps
 from terrainlog.engine import Engine, LocalEngine, using
 from terrainlog.errors import TerrainlogError
 from terrainlog.evaluation import Metrics, score
-from terrainlog.models.declare import get_tags
 from terrainlog.store import Store
 
 __all__ = [
@@ -55,6 +54,7 @@ __all__ = [
     "fit_fold",
     "predict_steps",
     "result_line",
+    "run_calibrator",
     "run_cpu_seconds",
     "run_engine",
     "score_steps",
@@ -67,6 +67,20 @@ __all__ = [
 ENGINE_KEY = "engine"
 # ... and the CPU seconds of its folds' fits, beside the wall seconds of `fit_seconds`.
 CPU_KEY = "fit_cpu_seconds"
+# ... and, with --calibrate / --smooth, the calibrator and the smoother with their scores.
+CALIBRATION_KEY = "calibration"
+SMOOTHING_KEY = "smoothing"
+
+
+def run_calibrator(row: dict[str, Any]) -> Any:
+    """The final model's calibrator of a runs-table row (`Calibrator`), or None for a run
+    trained without --calibrate."""
+    from terrainlog.models.calibration import Calibrator
+
+    value = json.loads(row["metrics"]).get(CALIBRATION_KEY)
+    if not isinstance(value, dict) or not isinstance(value.get("final"), dict):
+        return None
+    return Calibrator.from_json(value["final"])
 
 
 def run_engine(row: dict[str, Any]) -> dict[str, Any] | None:
@@ -129,6 +143,8 @@ class RunResult:
     step_fold_metrics: list[Metrics] = field(default_factory=list)
     engine: dict[str, Any] | None = None  # where the folds ran (`Engine.describe`)
     fit_cpu_seconds: float = 0.0  # CPU seconds of the folds' fits (fit_seconds: wall time)
+    calibration: dict[str, Any] | None = None  # `--calibrate`: see evaluation/confidence.py
+    smoothing: dict[str, Any] | None = None  # `--smooth`: see evaluation/confidence.py
 
 
 def result_line(result: RunResult) -> str:
@@ -140,6 +156,14 @@ def result_line(result: RunResult) -> str:
         f"{result.metrics.macro_scope()} (out-of-fold), fit {result.fit_seconds:.1f} s "
         f"(CPU {result.fit_cpu_seconds:.1f} s)"
     )
+    if result.calibration:
+        c = result.calibration
+        line += f"; calibrated ({c['method']}): ECE {c['ece_before']:.3f} -> {c['ece_after']:.3f}"
+    if result.smoothing:
+        m = result.smoothing
+        line += (
+            f"; smoothed ({m['mode']}): accuracy {m['accuracy']:.3f}, macro-F1 {m['macro_f1']:.3f}"
+        )
     if result.untestable:
         line += "; left out, untestable: " + "; ".join(u.describe() for u in result.untestable)
     return line
@@ -227,7 +251,7 @@ def _fit(estimator: Any, X: Any, y: Any, groups: Any, steps: Any = None) -> Any:
     extra: dict[str, Any] = {}
     if "groups" in inspect.signature(estimator.fit).parameters:
         extra["groups"] = groups
-    if steps is not None and get_tags(type(estimator))["per_step"]:
+    if steps is not None and getattr(estimator, "per_step", False):
         extra["step_labels"], extra["step_valid"] = steps, steps >= 0
     return estimator.fit(X, y, **extra)
 
@@ -235,7 +259,7 @@ def _fit(estimator: Any, X: Any, y: Any, groups: Any, steps: Any = None) -> Any:
 def predict_steps(model: Any, X: Any, segment_codes: npt.NDArray[np.int64]) -> Any:
     """Every step's predicted class code: the per-step pipeline's own, otherwise each step
     takes its segment's prediction (`segment_codes`)."""
-    if get_tags(type(model))["per_step"]:
+    if getattr(model, "per_step", False):
         return np.asarray(model.predict_steps(X), dtype=np.int64)
     return np.repeat(np.asarray(segment_codes, dtype=np.int64)[:, None], X.shape[-1], axis=1)
 
@@ -313,7 +337,7 @@ def _valid_or_padding(dataset: Any) -> npt.NDArray[np.bool_]:
 
 def _check_takes_padding(dataset: Any, pipeline: str, built: Any) -> None:
     """Refuse a pipeline that would read a padded version's NaN tails as missing samples."""
-    if getattr(dataset.info, "resample", None) == PAD and not get_tags(type(built))["per_step"]:
+    if getattr(dataset.info, "resample", None) == PAD and not getattr(built, "per_step", False):
         raise TrainError(
             f"dataset {dataset.ref} pads its shorter segments with a NaN tail (--resample "
             f"pad), which only the per-step pipelines read as a sequence's end; {pipeline} "
@@ -332,6 +356,11 @@ class _OutOfFold:
     steps_predicted: npt.NDArray[np.int64] | None = None  # (segments, samples), step targets
     step_fold_metrics: list[Metrics] = field(default_factory=list)
     fit_cpu_seconds: float = 0.0
+    log_scores: npt.NDArray[np.float64] | None = None  # (segments, classes), with job.scores
+    inner: dict[Any, FoldResult] = field(default_factory=dict)  # fold-pair fits
+    calibrated: npt.NDArray[np.float64] | None = None  # calibrated confidence (--calibrate)
+    smoothed: npt.NDArray[np.int64] | None = None  # smoothed predictions (--smooth)
+    smoothed_confidence: npt.NDArray[np.float64] | None = None
 
 
 @dataclass(frozen=True)
@@ -348,6 +377,8 @@ class FoldJob:
     groups: npt.NDArray[Any]
     folds: npt.NDArray[np.int64]
     steps: npt.NDArray[np.int64] | None
+    n_classes: int = 0  # the dataset's classes (codes 0..n_classes-1), with scores
+    scores: bool = False  # also give every class's log score, and fit the fold pairs
 
     def build(self) -> Any:
         from terrainlog.models.registry import make_pipeline
@@ -367,17 +398,23 @@ class FoldResult:
     fit_seconds: float
     model: Any = None  # the final fit's only
     cpu_seconds: float = 0.0  # the fit's CPU time: see fit_fold
+    log_scores: npt.NDArray[np.float64] | None = None  # (test segments, classes): job.scores
+    pair: tuple[int, int] | None = None  # an inner fit's two left-out folds
 
 
-def fit_fold(fold: int | None, job: FoldJob) -> FoldResult:
+def fit_fold(fold: int | tuple[int, int] | None, job: FoldJob) -> FoldResult:
     """One task of a train: fit outer fold `fold` and predict its test part, or fit the final
-    model (fold None). The global random generators are seeded from the run's seed and the
+    model (fold None), or (a pair of folds, with `job.scores`) fit on every other fold and
+    predict the pair's segments: the inner out-of-fold predictions that calibration and
+    smoothing choose on. The global random generators are seeded from the run's seed and the
     fold, so a fold gives the same model in any process, in any order.
 
     The fit's wall seconds and its CPU seconds are measured around the fit alone: the CPU
     time of the process that runs the task (every thread of it: BLAS, numba) plus that of
     child processes the fit started and waited for. Work a fit hands to an engine's other
     workers (CMA-ES candidates) is not counted."""
+    if isinstance(fold, tuple):
+        return _fit_pair(fold, job)
     _seed_globals(job.seed, -1 if fold is None else fold)
     train_idx = np.arange(len(job.y)) if fold is None else np.flatnonzero(job.folds != fold)
     test_idx = np.zeros(0, np.int64) if fold is None else np.flatnonzero(job.folds == fold)
@@ -388,13 +425,43 @@ def fit_fold(fold: int | None, job: FoldJob) -> FoldResult:
     if fold is None:
         empty = np.zeros(0, np.int64)
         return FoldResult(None, empty, empty, np.zeros(0), None, seconds, model, cpu)
-    labels, confidence = model.predict_confidence(job.X[test_idx])
+    log_scores = None
+    if job.scores:
+        from terrainlog.models.calibration import class_scores
+
+        labels, log_scores = class_scores(model, job.X[test_idx], job.n_classes)
+        confidence = np.exp(log_scores[np.arange(len(labels)), labels])
+    else:
+        labels, confidence = model.predict_confidence(job.X[test_idx])
     steps_predicted = None
     if job.steps is not None:
         steps_predicted = predict_steps(model, job.X[test_idx], labels)
     labels = np.asarray(labels, dtype=np.int64)
     confidence = np.asarray(confidence, dtype=np.float64)
-    return FoldResult(fold, test_idx, labels, confidence, steps_predicted, seconds, None, cpu)
+    return FoldResult(
+        fold, test_idx, labels, confidence, steps_predicted, seconds, None, cpu, log_scores
+    )
+
+
+def _fit_pair(pair: tuple[int, int], job: FoldJob) -> FoldResult:
+    """Fit on every fold but the two of `pair` and give the pair's segments' log scores; a
+    training part with fewer than two classes gives no predictions (empty)."""
+    from terrainlog.models.calibration import class_scores
+
+    _seed_globals(job.seed, 1000 + 100 * pair[0] + pair[1])
+    inside = np.isin(job.folds, pair)
+    train_idx, test_idx = np.flatnonzero(~inside), np.flatnonzero(inside)
+    empty = np.zeros(0, np.int64)
+    if len(set(job.y[train_idx].tolist())) < 2:
+        return FoldResult(None, empty, empty, np.zeros(0), None, 0.0, None, 0.0, None, pair)
+    started, cpu_started = time.perf_counter(), _cpu_now()
+    model = _fit(job.build(), job.X[train_idx], job.y[train_idx], job.groups[train_idx])
+    seconds, cpu = time.perf_counter() - started, _cpu_now() - cpu_started
+    labels, log_scores = class_scores(model, job.X[test_idx], job.n_classes)
+    confidence = np.exp(log_scores[np.arange(len(labels)), labels])
+    return FoldResult(
+        None, test_idx, labels, confidence, None, seconds, None, cpu, log_scores, pair
+    )
 
 
 def _cpu_now() -> float:
@@ -437,14 +504,24 @@ def _cross_validate(
     )
     if steps is not None:
         out.steps_predicted = np.full(steps.shape, -1, dtype=np.int64)
-    tasks: list[int | None] = [*sorted(set(job.folds.tolist())), None]
-    results: dict[int | None, FoldResult] = {}
+    if job.scores:
+        out.log_scores = np.full((len(y), job.n_classes), np.nan)
+    outer = sorted(set(job.folds.tolist()))
+    tasks: list[int | tuple[int, int] | None] = [*outer, None]
+    if job.scores:  # inner fits: each pair of folds left out serves both as an inner fold
+        tasks += [(f, g) for i, f in enumerate(outer) for g in outer[i + 1 :]]
+    results: dict[Any, FoldResult] = {}
     for _, result in engine.map(fit_fold, tasks, (job,)):
-        say("final model on every fold" if result.fold is None else f"fold {result.fold}")
-        results[result.fold] = result
+        key = result.pair if result.pair is not None else result.fold
+        if result.pair is not None:
+            say(f"inner fit without folds {result.pair[0]} and {result.pair[1]}")
+            out.inner[result.pair] = result
+        else:
+            say("final model on every fold" if result.fold is None else f"fold {result.fold}")
+        results[key] = result
         if on_step:
             on_step(len(results), len(tasks))
-    for fold in tasks[:-1]:
+    for fold in outer:
         _score_fold(out, results[fold], job, classes, untestable)
     return out, results[None].model
 
@@ -461,6 +538,8 @@ def _score_fold(
     out.fit_seconds += result.fit_seconds
     out.fit_cpu_seconds += result.cpu_seconds
     out.predicted[test_idx], out.confidence[test_idx] = result.labels, result.confidence
+    if out.log_scores is not None and result.log_scores is not None:
+        out.log_scores[test_idx] = result.log_scores
     lacking = [classes.index(u.label) for u in untestable if u.fold == result.fold]
     out.scored[test_idx] = ~np.isin(y[test_idx], lacking)
     scored = test_idx[out.scored[test_idx]]
@@ -489,8 +568,16 @@ def train(
     progress: Callable[[str], None] | None = None,
     engine: Engine | None = None,
     on_step: Callable[[int, int], None] | None = None,
+    calibrate: str = "none",
+    smooth: str = "none",
 ) -> RunResult:
     """Cross-validate on the dataset's folds, then fit on everything and record the run.
+
+    `calibrate` (temperature, isotonic; default none) fits a calibrator of the confidences
+    and `smooth` (hmm: forward-backward; hmm-online: forward filtering) an HMM over each
+    run's consecutive segments, both chosen on inner folds (`evaluation/confidence.py`);
+    the run records them in its metrics JSON (`calibration`, `smoothing`), beside the
+    unsmoothed, uncalibrated scores, and `predict` applies the final calibrator.
 
     Segments with invalid samples are left out. A fold that tests a class its training part
     lacks is refused, unless `allow_untestable`: then that class's segments in that fold are
@@ -507,6 +594,7 @@ def train(
         if progress:
             progress(text)
 
+    _check_options(calibrate, smooth)
     dataset = load_dataset(store, dataset_ref)
     keep = _whole_segments(dataset, say)
     untestable = check_trainable(dataset, pipeline, allow_untestable=allow_untestable, keep=keep)
@@ -530,7 +618,14 @@ def train(
         dataset.groups[keep],
         dataset.folds[keep],
         _steps_of(dataset, keep),
+        len(dataset.classes),
+        calibrate != "none" or smooth != "none",
     )
+    if job.scores and len(set(job.folds.tolist())) < 3:
+        raise TrainError(
+            f"dataset {dataset.ref} has {len(set(job.folds.tolist()))} folds: --calibrate and "
+            "--smooth choose on inner folds of each training part, which needs at least 3"
+        )
     runner = engine or LocalEngine(1)
     with using(engine) if engine is not None else contextlib.nullcontext():
         oof, final = _cross_validate(job, dataset.classes, untestable, runner, say, on_step=on_step)
@@ -542,6 +637,12 @@ def train(
         step_pooled = score_steps(
             steps[oof.scored], oof.steps_predicted[oof.scored], dataset.classes
         )
+    adjusted = (
+        _adjust(dataset, keep, job, oof, calibrate=calibrate, smooth=smooth) if job.scores else None
+    )
+    if adjusted is not None:
+        oof.calibrated = adjusted.calibrated
+        oof.smoothed, oof.smoothed_confidence = adjusted.smoothed, adjusted.smoothed_confidence
     recorded = {k: v for k, v in settings.items() if k != "random_state" or k in params}
     run_id, model_sha = _record(
         store,
@@ -556,6 +657,7 @@ def train(
         untestable=untestable,
         step_pooled=step_pooled,
         engine=described,
+        adjusted=adjusted,
     )
     return RunResult(
         run_id,
@@ -571,6 +673,52 @@ def train(
         oof.step_fold_metrics,
         described,
         oof.fit_cpu_seconds,
+        None if adjusted is None else adjusted.calibration,
+        None if adjusted is None else adjusted.smoothing,
+    )
+
+
+def _check_options(calibrate: str, smooth: str) -> None:
+    from terrainlog.models.calibration import METHODS
+    from terrainlog.models.smoothing import MODES
+
+    if calibrate not in METHODS:
+        raise TrainError(f"--calibrate {calibrate}: expected one of {', '.join(METHODS)}")
+    if smooth not in MODES:
+        raise TrainError(f"--smooth {smooth}: expected one of {', '.join(MODES)}")
+
+
+def _adjust(
+    dataset: Any, keep: npt.NDArray[np.int64], job: FoldJob, oof: _OutOfFold, **options: str
+) -> Any:
+    """Calibrate and smooth the out-of-fold predictions on inner folds (see
+    `terrainlog.evaluation.confidence`); each log's kept segments in time order are a run."""
+    from terrainlog.evaluation.confidence import InnerPredictions, calibrate_and_smooth
+    from terrainlog.models.smoothing import chains
+
+    segments = dataset.segments
+    logs = np.asarray(segments.column("log_id").take(pa.array(keep)).to_pylist())
+    names = segments.column("log_name").take(pa.array(keep)).to_pylist()
+    starts = segments.column("start_ns").take(pa.array(keep)).to_numpy()
+    runs = chains(logs, starts)
+    assert oof.log_scores is not None
+    inner = {
+        pair: InnerPredictions(r.test_idx, r.log_scores)
+        for pair, r in oof.inner.items()
+        if r.log_scores is not None
+    }
+    return calibrate_and_smooth(
+        y=job.y,
+        folds=job.folds,
+        predicted=oof.predicted,
+        log_scores=oof.log_scores,
+        scored=oof.scored,
+        inner=inner,
+        chains=runs,
+        chain_names=[str(names[c[0]]) for c in runs],
+        classes=tuple(dataset.classes),
+        calibrate=options["calibrate"],
+        smooth=options["smooth"],
     )
 
 
@@ -588,6 +736,7 @@ def _record(
     untestable: list[Untestable],
     step_pooled: Metrics | None = None,
     engine: dict[str, Any] | None = None,
+    adjusted: Any = None,
 ) -> tuple[str, str]:
     """Place the model and the predictions and append the run in one store transaction;
     returns (run id, model sha). The engine the folds ran on (`Engine.describe`) goes into
@@ -605,6 +754,10 @@ def _record(
     if step_pooled is not None:
         metrics["steps"] = step_pooled.as_json()
         metrics["step_folds"] = [m.as_json() for m in oof.step_fold_metrics]
+    if adjusted is not None and adjusted.calibration is not None:
+        metrics[CALIBRATION_KEY] = adjusted.calibration
+    if adjusted is not None and adjusted.smoothing is not None:
+        metrics[SMOOTHING_KEY] = adjusted.smoothing
     # One transaction: a kill leaves neither an orphan model object nor a run without one.
     with store.staging() as staging, store.transaction(f"train run {run_id}") as tx:
         model_path = staging / "model.skops"
@@ -667,6 +820,13 @@ def _predictions(staging: Path, dataset: Any, keep: Any, oof: _OutOfFold) -> Pat
             "scored": pa.array(oof.scored.tolist(), pa.bool_()),
         }
     )
+    if oof.calibrated is not None:
+        table = table.append_column("calibrated", pa.array(oof.calibrated.tolist(), pa.float64()))
+    if oof.smoothed is not None and oof.smoothed_confidence is not None:
+        table = table.append_column("smoothed", pa.array(oof.smoothed.tolist(), pa.int64()))
+        table = table.append_column(
+            "smoothed_confidence", pa.array(oof.smoothed_confidence.tolist(), pa.float64())
+        )
     steps = _steps_of(dataset, keep)
     if steps is not None and oof.steps_predicted is not None:
         kind = pa.list_(pa.int16())
