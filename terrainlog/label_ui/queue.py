@@ -289,7 +289,7 @@ _Said = tuple[int, str, str | None]  # time (us), event id, label
 
 class LabelFold:
     """The events that decide what the queue shows, per segment, folded in event by event:
-    the latest human or source event (the `latest` rule), the latest model event, and each
+    the latest human, review or source event (the `latest` rule), the latest model event, and each
     person's latest event (disagreements); latest by time, then event id, as
     `labels.current.resolve`. Folding an event again changes nothing."""
 
@@ -318,7 +318,7 @@ class LabelFold:
             self.seen.add(event)
             touched.add(segment)
             stamp = (times[i].as_py(), event)
-            if origin in ("human", "source"):
+            if origin in ("human", "review", "source"):  # the `latest` rule's origins
                 best = self.decided.get(segment)
                 if best is None or stamp > best[:2]:
                     self.decided[segment] = (*stamp, label, author, origin)

@@ -24,8 +24,10 @@ from terrainlog.label_ui.panels import (
     LabellingPanel,
     PathPanel,
     QueuePanel,
+    ReviewPanel,
     SegmentPanel,
     SignalsPanel,
+    SpansPanel,
 )
 from terrainlog.label_ui.session import Action
 from terrainlog.label_ui.watch import ViewLock
@@ -72,6 +74,8 @@ class ClientView:
         self.signals_panel = SignalsPanel(self)
         self.path_panel = PathPanel(self)
         self.labelling_panel = LabellingPanel(self)
+        self.spans_panel = SpansPanel(self)
+        self.review_panel = ReviewPanel(self)
 
     # ---------------------------------------------------------------- what others read
     @property
@@ -118,6 +122,8 @@ class ClientView:
                 self.sync_input.on_update(lambda _: self._on_ack())
                 self.segment_panel.build()
             self.labelling_panel.build_keys()
+            self.spans_panel.build()
+            self.review_panel.build()
             self.queue_panel.build()
             self.labelling_panel.build_options()
             with gui.add_folder("Hotkeys", expand_by_default=False):
@@ -152,6 +158,8 @@ class ClientView:
             row = self.app.queue.row(segment_id)
             with self.client.atomic():  # one batch, applied by the page at once
                 self.signals_panel.update_plots(row)
+                self.spans_panel.shown(row)  # a span of another log goes
+                self.review_panel.shown()
                 self.labelling_panel.update_bounds(row)
                 self.path_panel.pending = row  # the path, strip and read-ahead: once drawn
                 self.queue_panel.update_progress()
@@ -198,6 +206,7 @@ class ClientView:
                 row = self.app.queue.row(self.current)
                 self.segment_panel.update_info(row)
                 self.path_panel.colour(row)
+            self.review_panel.labels_changed()
 
     # ---------------------------------------------------------------- claims (the server's)
     def claim_key(self) -> tuple[str, str, str]:

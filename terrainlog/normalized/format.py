@@ -3,11 +3,12 @@
 from __future__ import annotations
 
 from functools import cache
-
-from rosbags.typesys import Stores, get_types_from_msg, get_typestore
-from rosbags.typesys.store import Typestore
+from typing import TYPE_CHECKING
 
 from terrainlog.channels import SAMPLE_BLOCK_TYPE, SEGMENT_TYPE, schema_text
+
+if TYPE_CHECKING:
+    from rosbags.typesys.store import Typestore
 
 __all__ = [
     "FORMAT_VERSION",
@@ -43,6 +44,8 @@ def topic_of(channel: str) -> str:
 @cache
 def block_typestore() -> Typestore:
     """ROS 2 typestore with terrainlog's messages added (for writing and for viewer topics)."""
+    from rosbags.typesys import Stores, get_types_from_msg, get_typestore  # 40 ms: when used
+
     store = get_typestore(Stores.ROS2_HUMBLE)
     for name in (SAMPLE_BLOCK_TYPE, SEGMENT_TYPE):
         store.register(get_types_from_msg(schema_text(name), name))

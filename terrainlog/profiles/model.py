@@ -480,10 +480,10 @@ class _Validator:
         return out
 
     def types(self, raw: dict[str, Any]) -> dict[str, str]:
-        from rosbags.typesys import get_types_from_msg
-
         out = {}
         for name, text in raw.items():
+            from rosbags.typesys import get_types_from_msg  # where a profile has types only
+
             where = f"types.{name}"
             with self.collect():
                 definition = self.text(text, where)

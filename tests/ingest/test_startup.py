@@ -33,18 +33,25 @@ import json, sys
 from terrainlog.cli import main
 code = main(["ingest", *sys.argv[1:], "--profile", "husky-borealtc", "--no-progress"])
 during = "pandas" in sys.modules
+unused = ("rosbags.typesys", "terrainlog.normalized.reader", "terrainlog.normalized.cache")
+loaded = [m for m in unused if m in sys.modules]
 import pyarrow as pa
 import pandas as pd
 categorical = pa.array(pd.Series(pd.Categorical(["a", "b", "a"])))
-print(json.dumps({"code": code, "pandas_during_ingest": during, "after": str(categorical.type)}))
+print(json.dumps({
+    "code": code, "pandas_during_ingest": during, "loaded": loaded, "after": str(categorical.type)
+}))
 """
 
 
-def test_a_csv_ingest_never_imports_pandas(tmp_path: Path, sample_dir: Path) -> None:
+def test_a_csv_ingest_imports_neither_pandas_nor_the_reader(
+    tmp_path: Path, sample_dir: Path
+) -> None:
     result = _python(INGEST, str(sample_dir / "ICE"), "--store", str(tmp_path / "store"))
     assert result == {
         "code": 0,
         "pandas_during_ingest": False,
+        "loaded": [],  # nor rosbags' typestore, nor the normalised files' reader
         # imported afterwards, pandas objects convert as pandas objects (not as sequences)
         "after": "dictionary<values=large_string, indices=int8, ordered=0>",
     }

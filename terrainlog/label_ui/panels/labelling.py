@@ -192,6 +192,8 @@ class LabellingPanel(Panel):
     def label(self, terrain: str) -> None:
         view = self.view
         with view.lock:
+            if view.spans_panel.label(terrain) or view.review_panel.settle(terrain):
+                return  # a span selected, or reviewer mode: theirs (panels/spans.py, review.py)
             author = self.author()
             if author is None or view.current is None:
                 return
@@ -218,6 +220,9 @@ class LabellingPanel(Panel):
                 self.say("Nothing to undo in this browser.")
                 return
             last = self.history[-1]
+            if last.kind == "span":  # a span is undone as one (panels/spans.py)
+                self.view.spans_panel.undo(last, author)
+                return
             self.act(lambda: self.app.session.undo(last, author), undo=True)
             if last.segment_ids:
                 self.view.show(last.segment_ids[0])
