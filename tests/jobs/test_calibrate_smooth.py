@@ -98,6 +98,11 @@ def test_train_calibrates_and_smooths_on_inner_folds_and_reports_it(
     table = compare([run])
     assert "smoothed" in table.splitlines()[1] and "ECE" in table.splitlines()[1]
 
+    assert main(["evaluate", run_id, "--json", "--store", str(store.root)]) == 0
+    (shown,) = json.loads(capsys.readouterr().out)["runs"]
+    assert shown["smoothed_accuracy"] == pytest.approx(smoothing["accuracy"])
+    assert shown["ece_calibrated"] == pytest.approx(calibration["ece_after"])
+
     out = tmp_path / "report"
     assert main(["report", run_id, "--out", str(out), "--store", str(store.root)]) == 0
     md = (out / "report.md").read_text()
