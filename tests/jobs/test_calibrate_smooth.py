@@ -116,8 +116,17 @@ def test_train_calibrates_and_smooths_on_inner_folds_and_reports_it(
 def test_predict_writes_the_calibrated_confidence(
     store: Store, capsys: pytest.CaptureFixture[str]
 ) -> None:
-    result = train(store, "w@1", "alof-adaboost", {"n_estimators": "20"}, calibrate="isotonic")
-    assert result.smoothing is None and result.calibration is not None
+    result = train(
+        store,
+        "w@1",
+        "alof-adaboost",
+        {"n_estimators": "20"},
+        calibrate="isotonic",
+        smooth="hmm-online",
+    )
+    assert result.calibration is not None and result.smoothing is not None
+    assert result.smoothing["mode"] == "hmm-online" and "online" not in result.smoothing
+    assert all("delay_online" not in s for s in result.smoothing["switches"])
     row = _row(store, result.run_id)
     calibrator = run_calibrator(row)
     assert calibrator is not None and calibrator.method == "isotonic"
