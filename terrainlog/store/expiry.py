@@ -27,7 +27,7 @@ from __future__ import annotations
 import json
 import re
 import time
-from collections.abc import Iterable
+from collections.abc import Callable, Iterable
 from dataclasses import dataclass
 
 from terrainlog.errors import StoreError
@@ -36,6 +36,9 @@ from terrainlog.store.files import StorePath, read_small
 __all__ = ["EXPIRED", "Expired", "LogFile", "expire_log", "list_log", "read_expired", "window"]
 
 EXPIRED = "_terrainlog_expired"
+# The clock the window is measured by, against the log files' modification times: time.time,
+# but for a benchmark that simulates days of commits in minutes (bench/append_history.py).
+clock: Callable[[], float] = time.time
 _LOG_FILE = re.compile(r"^(\d{20})\.(json|checkpoint\.parquet|crc)$")
 
 
@@ -111,7 +114,7 @@ def window(
     commits = {f.version: f.mtime_ns for f in files if f.kind == "json"}
     if not commits:
         return None, None
-    cutoff = ((time.time() if now is None else now) - hours * 3600) * 1e9
+    cutoff = ((clock() if now is None else now) - hours * 3600) * 1e9
     older = [v for v, mtime in commits.items() if mtime <= cutoff]
     start = max(older) if older else min(commits)  # newest when the window began
     checkpoints = [f.version for f in files if f.kind == "checkpoint.parquet"]

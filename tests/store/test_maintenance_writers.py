@@ -17,6 +17,7 @@ import pytest
 from conftest import SAMPLE, ingest_cli, new_bucket
 
 from terrainlog.datasets import DatasetSpec, create_dataset, load_dataset
+from terrainlog.errors import StoreError
 from terrainlog.labels import LabelEvent, append_events, current_labels, read_events
 from terrainlog.store import Store
 from terrainlog.store.damage import scan_table
@@ -75,6 +76,7 @@ def test_maintenance_on_an_s3_store(moto_endpoint: str, monkeypatch: pytest.Monk
     ids = sorted(r["segment_id"] for r in store.segments_table().to_pylist())
     create_dataset(store, "pinned", DatasetSpec(kind="window"))
     before = load_dataset(Store.open(uri), "pinned@1")
+    at_zero = store.labels.read(version=0)
     for i in range(40):
         append_events(store, [LabelEvent(ids[(5 * i) % len(ids)], "ice", "ann")])
     assert len(scan_table(store.labels.path).live) <= 17  # compacted by the appends on S3
@@ -87,3 +89,11 @@ def test_maintenance_on_an_s3_store(moto_endpoint: str, monkeypatch: pytest.Monk
     assert np.array_equal(after.X, before.X, equal_nan=True)
     assert current_labels(fresh).to_pylist() == view
     assert verify(fresh, deep=False) == []
+    # The log before the newest checkpoint expired on S3 too; the pinned version reads from
+    # its own checkpoint, an unpinned old one is a clear error.
+    names = {p.name for p in (fresh.labels.path / "_delta_log").iterdir()}
+    assert done["tables/labels"].log_files_removed > 30
+    assert f"{0:020d}.checkpoint.parquet" in names and f"{1:020d}.json" not in names
+    assert fresh.labels.read(version=0) == at_zero
+    with pytest.raises(StoreError, match="version 1 is no longer kept"):
+        fresh.labels.read(version=1)
