@@ -111,6 +111,7 @@ class ReviewPanel(Panel):
                 self.refresh()
             else:
                 self.readout.content = f"<div style='font-size:0.85em'>{OFF}</div>"
+                self.report, self.open = None, []
                 self.pairs_html.content = ""
                 self.list_html.content = ""
 
@@ -198,9 +199,10 @@ class ReviewPanel(Panel):
         return f"<div class='tl-review' style='font-size:0.85em'>{text}</div>"
 
     def shown(self) -> None:
-        """The view opened another segment: the readout says what its authors said."""
+        """The view opened another segment: the readout says what its authors said, the
+        list marks it."""
         if self.active and self.report is not None:
-            self.readout.content = self._readout_html()
+            self._draw()
 
     # ---------------------------------------------------------------- settling
     def settle(self, terrain: str) -> bool:

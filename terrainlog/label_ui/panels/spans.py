@@ -142,6 +142,8 @@ _SCRIPT = r"""
     return box;
   }
   function place(box, lo, hi, width) {
+    box.style.borderLeftWidth = lo >= 0 ? "2px" : "0";
+    box.style.borderRightWidth = hi <= width ? "2px" : "0";
     lo = Math.max(lo, 0); hi = Math.min(hi, width);
     if (!(hi - lo >= 1)) { if (box.style.display !== "none") box.style.display = "none"; return 0; }
     box.style.display = "block";
