@@ -21,6 +21,7 @@ from __future__ import annotations
 import gc
 import importlib.util
 import sys
+import threading
 from collections.abc import Iterator
 from contextlib import contextmanager
 from importlib.machinery import ModuleSpec
@@ -32,26 +33,27 @@ __all__ = ["fewer_collections", "settle_without_pandas"]
 YOUNG_THRESHOLD = 10_000  # allocations between collections of the youngest generation (700)
 
 
-class _NoPandas:
-    """A finder that refuses to find pandas (what pyarrow takes for pandas not installed)."""
+class _PandasGate:
+    """A finder in front of every import, for pandas alone: while `hiding` (for the thread
+    that hides it) pandas is not found, which pyarrow takes for pandas not installed; then
+    the next import of pandas loads it as ever and tells pyarrow; after that it does nothing.
+    It stays in `sys.meta_path` (removing it could make an import running beside it in
+    another thread skip a finder)."""
+
+    def __init__(self) -> None:
+        self.hiding: int | None = None  # the thread pandas is hidden from
+        self.told = False
 
     def find_spec(
         self, name: str, path: object = None, target: ModuleType | None = None
     ) -> ModuleSpec | None:
-        if name == "pandas":
-            raise ModuleNotFoundError("No module named 'pandas' (hidden from pyarrow)")
-        return None
-
-
-class _TellPyarrow:
-    """A finder for pandas' next import that lets it load as ever, then tells pyarrow."""
-
-    def find_spec(
-        self, name: str, path: object = None, target: ModuleType | None = None
-    ) -> ModuleSpec | None:
-        if name != "pandas":
+        if name != "pandas" or self.told:
             return None
-        sys.meta_path.remove(self)  # once: the search below and any later import go on as ever
+        if self.hiding == threading.get_ident():
+            raise ModuleNotFoundError("No module named 'pandas' (hidden from pyarrow)")
+        if self.hiding is not None:
+            return None  # another thread, meanwhile: as ever (pyarrow learns at its next ask)
+        self.told = True  # the search below goes on without this finder
         spec = importlib.util.find_spec(name)
         if spec is not None and spec.loader is not None:
             spec.loader = _ThenTell(spec.loader)  # type: ignore[assignment]
@@ -83,21 +85,23 @@ class _ThenTell:
 
 def settle_without_pandas() -> bool:
     """Have pyarrow settle on "no pandas" before its first conversion, until pandas is
-    imported; False (and nothing done) where pandas is imported already."""
-    if "pandas" in sys.modules or any(isinstance(f, _TellPyarrow) for f in sys.meta_path):
+    imported; False (and nothing done) where pandas is imported already or this ran."""
+    if "pandas" in sys.modules or any(isinstance(f, _PandasGate) for f in sys.meta_path):
         return False
     import numpy as np
     import pyarrow as pa
 
-    hidden = _NoPandas()
-    sys.meta_path.insert(0, hidden)
+    gate = _PandasGate()
+    gate.hiding = threading.get_ident()
+    sys.meta_path.insert(0, gate)
     try:
         pa.array(np.empty(0))  # pyarrow's first question: is this a pandas object?
     finally:
-        sys.meta_path.remove(hidden)
-    if "pandas" in sys.modules:  # imported meanwhile by another thread: pyarrow knows
+        gate.hiding = None
+    if "pandas" in sys.modules:  # another thread imported it meanwhile: tell pyarrow now
+        gate.told = True
+        pa.lib._pandas_api.pd  # noqa: B018
         return False
-    sys.meta_path.insert(0, _TellPyarrow())
     return True
 
 
