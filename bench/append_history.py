@@ -52,6 +52,12 @@ def main() -> int:
     parser.add_argument("--sizes", default="1000,10000,100000", help="label events in history")
     parser.add_argument("--batch", type=int, default=100, help="events per growth commit")
     parser.add_argument("--appends", type=int, default=200, help="timed single appends")
+    parser.add_argument(
+        "--pace",
+        type=float,
+        default=30.0,
+        help="simulated seconds between commits, for the retention window (0: real time)",
+    )
     parser.add_argument("--tmp", type=Path, default=None)
     args = parser.parse_args()
     sizes = sorted({int(s) for s in args.sizes.split(",") if s.strip()})
@@ -95,6 +101,8 @@ def grow_and_time(args: argparse.Namespace, sizes: list[int], root: Path) -> dic
         n += 1
         return made
 
+    estimate = max(sizes) // max(1, args.batch) + len(sizes) * args.appends
+    sim = SimClock(store.labels.path, args.pace, estimate) if args.pace > 0 else None
     measured: dict[int, Any] = {}
     for size in sizes:
         t0 = time.perf_counter()
@@ -104,9 +112,12 @@ def grow_and_time(args: argparse.Namespace, sizes: list[int], root: Path) -> dic
             append_events(store, batch, description="bench: history")
             events += len(batch)
             commits += 1
+            if sim is not None:
+                sim.advance()
         grown = time.perf_counter() - t0
         server = Store.open(root)  # as a label server started on the store now
         before = table_state(server)
+        disk_before = disk_files(server.labels.path)
         load_before = os.getloadavg()[0]
         times = []
         for _ in range(args.appends):
@@ -114,6 +125,8 @@ def grow_and_time(args: argparse.Namespace, sizes: list[int], root: Path) -> dic
             t = time.perf_counter()
             append_events(server, one, description="labels add")
             times.append(time.perf_counter() - t)
+            if sim is not None:
+                sim.advance()  # untimed
         events += args.appends
         ordered = sorted(times)
         measured[size] = {
@@ -127,6 +140,8 @@ def grow_and_time(args: argparse.Namespace, sizes: list[int], root: Path) -> dic
             "live data files": before[0],
             "commits": before[1],
             "live data files after": table_state(server)[0],
+            "disk files before": disk_before,
+            "disk files after": disk_files(server.labels.path),
             "load average": (load_before, os.getloadavg()[0]),
             "times s": times,
         }
@@ -137,6 +152,45 @@ def grow_and_time(args: argparse.Namespace, sizes: list[int], root: Path) -> dic
             flush=True,
         )
     return measured
+
+
+class SimClock:
+    """Simulated wall time for the history: each commit `pace` seconds after the one before.
+    The commit and checkpoint files a commit made get its simulated time as their
+    modification time, and the store's retention window (`store.expiry.clock`) reads this
+    clock, so that a history made in minutes expires as one made over days would. It starts
+    far enough in the past that it never passes real time (a file not yet given its
+    simulated time then looks young, as it is)."""
+
+    def __init__(self, table: Path, pace: float, commits: int) -> None:
+        from terrainlog.store import expiry
+
+        self.table, self.pace = table, pace
+        self.now = time.time() - 3 * max(1, commits) * pace - 3600
+        self.seen = -1
+        expiry.clock = lambda: self.now
+
+    def advance(self) -> None:
+        from terrainlog.store.damage import commit_file, probe_newest
+
+        start = self.seen if self.seen >= 0 and commit_file(self.table, self.seen).is_file() else 0
+        newest = probe_newest(self.table, start)
+        for version in range(self.seen + 1, newest + 1):
+            self.now += self.pace
+            log = self.table / "_delta_log"
+            for name in (f"{version:020d}.json", f"{version:020d}.checkpoint.parquet"):
+                try:
+                    os.utime(log / name, (self.now, self.now))
+                except FileNotFoundError:
+                    continue  # expired already, or no checkpoint at that version
+        self.seen = max(self.seen, newest)
+
+
+def disk_files(table: Path) -> tuple[int, int]:
+    """(data files, log files) of a table on disk."""
+    data = sum(1 for p in table.glob("*.parquet"))
+    log = sum(1 for p in (table / "_delta_log").iterdir() if p.name[:1].isdigit())
+    return data, log
 
 
 def ingest(root: Path) -> None:
@@ -188,6 +242,22 @@ def report(measured: dict[int, Any], sizes: list[int], settings: dict[str, Any])
         ["first append (fresh Store)", *ms("first s")],
         ["labels: live data files", *plain("live data files")],
         ["labels: commits", *plain("commits")],
+        [
+            "labels on disk: data / log files, before",
+            *(
+                f"{measured[s]['disk files before'][0]} / {measured[s]['disk files before'][1]}"
+                for s in sizes
+            ),
+            "",
+        ],
+        [
+            "labels on disk: data / log files, after",
+            *(
+                f"{measured[s]['disk files after'][0]} / {measured[s]['disk files after'][1]}"
+                for s in sizes
+            ),
+            "",
+        ],
         ["growth commits (batches)", *plain("growth commits")],
         [
             "load average (before / after)",
