@@ -36,7 +36,7 @@ Every order starts from the same seeded random first batch (so the first point i
 `--seeds` seeds give each order that many runs; the curves are their means. Nothing is
 asserted; the figures go to bench/out/active_learning.{json,csv,png}.
 
-    python bench/active_learning.py [--rounds 16] [--batch 100] [--seeds 5]
+    python bench/active_learning.py [--rounds 40] [--batch 25] [--seeds 5]
         [--pipeline minirocket] [--param KEY=VALUE] [--channels imu,wheels] [--quick]
 """
 
@@ -67,6 +67,7 @@ ORDER_NAMES = (*UI_ORDERS, RANDOM)
 # round its session is least confident's, and is not run again.
 SHADOW = "disagrees with model"
 TARGET_SHARE = 0.95  # of the all-labels accuracy
+STRICTER_SHARES = (0.95, 0.98, 1.0)  # printed beside it
 AUTHOR = "active-learning bench"
 DATASET = "bench-active-learning"
 
@@ -111,6 +112,7 @@ class HeadRefit:
         from sklearn.base import clone  # type: ignore[import-untyped,unused-ignore]
         from sklearn.pipeline import Pipeline  # type: ignore[import-untyped,unused-ignore]
 
+        from terrainlog.features.segments import as_segments
         from terrainlog.models.base import SegmentClassifier
         from terrainlog.models.registry import make_pipeline
 
@@ -119,7 +121,12 @@ class HeadRefit:
         # The pipeline's structure: fitted on a few windows of each class (cheap), then the
         # feature steps are cloned unfitted and fitted on the whole pool without labels.
         few = np.concatenate([np.flatnonzero(y == c)[:3] for c in np.unique(y)])
-        self.estimator.fit(self._segments(X_pool[few]), y[few])
+        self.estimator.fit(X_pool[few], y[few])
+        # A pipeline that standardises its input rows (mean and spread over the training
+        # windows, no labels) gets those statistics from the whole pool, as a fit on it would.
+        fit_rows = getattr(self.estimator, "_fit_standardiser", None)
+        if fit_rows is not None:
+            fit_rows(as_segments(X_pool, len(self.estimator.channel_names), name))
         model = self.estimator.model_
         if not isinstance(model, Pipeline) or len(model.steps) < 2:
             raise BenchError(
@@ -149,6 +156,9 @@ class HeadRefit:
         from terrainlog.features.segments import as_segments
 
         segments = as_segments(X, len(self.estimator.channel_names), self.name)
+        standardised = getattr(self.estimator, "_standardised", None)
+        if standardised is not None:  # the pool's row statistics, as the pipeline applies them
+            segments = standardised(segments)
         prepared: npt.NDArray[np.float64] = self.estimator._prepare(segments)  # as fit does
         return prepared
 
@@ -234,6 +244,9 @@ class HeadRefit:
         estimator.classes_ = np.asarray(classes, dtype=object)[present]
         estimator.n_features_in_ = self.estimator.n_features_in_
         estimator.n_timepoints_ = self.estimator.n_timepoints_
+        for name in ("row_mean_", "row_scale_"):  # the input rows' standardisation, if any
+            if hasattr(self.estimator, name):
+                setattr(estimator, name, getattr(self.estimator, name))
         return estimator
 
 
@@ -568,8 +581,8 @@ def parse_args(argv: Sequence[str] | None) -> argparse.Namespace:
     parser.add_argument("--channels", default="imu,wheels")
     parser.add_argument("--folds", type=int, default=5, help="run-wise folds of the version")
     parser.add_argument("--test-fold", type=int, default=0, help="the held-out fold")
-    parser.add_argument("--rounds", type=int, help="rounds after the first batch (default 16)")
-    parser.add_argument("--batch", type=int, help="segments labelled per round (default 100)")
+    parser.add_argument("--rounds", type=int, help="rounds after the first batch (default 40)")
+    parser.add_argument("--batch", type=int, help="segments labelled per round (default 25)")
     parser.add_argument("--seeds", type=int, help="runs per order (default 5)")
     parser.add_argument("--quick", action="store_true", help="4 rounds of 20, 2 seeds")
     parser.add_argument(
@@ -583,7 +596,7 @@ def parse_args(argv: Sequence[str] | None) -> argparse.Namespace:
     parser.add_argument("--tmp", type=Path, help="folder for the scratch store")
     args = parser.parse_args(argv)
     args.argv = list(sys.argv[1:] if argv is None else argv)
-    defaults = (4, 20, 2) if args.quick else (16, 100, 5)
+    defaults = (4, 20, 2) if args.quick else (40, 25, 5)
     args.rounds = defaults[0] if args.rounds is None else args.rounds
     args.batch = defaults[1] if args.batch is None else args.batch
     args.seeds = defaults[2] if args.seeds is None else args.seeds
@@ -770,6 +783,18 @@ def report(
             f"least confident / random: {bound} {ratio:.2f} (goal <= 0.5: "
             f"{'met' if goal else 'not met' if goal is False else 'undecided'})"
         )
+    stricter = {
+        f"{share:.2f}": {
+            o: labels_to_reach(means[o], share * all_labels["accuracy"]) for o in ORDER_NAMES
+        }
+        for share in STRICTER_SHARES
+    }
+    print_table(
+        "labels each order's mean curve needs to reach a share of the all-labels accuracy "
+        f"(-: not within {most})",
+        ["share", *ORDER_NAMES],
+        [[share, *(row[o] for o in ORDER_NAMES)] for share, row in stricter.items()],
+    )
     if identical:
         print(
             "disagrees with model: the queue chose the same segments as least confident in "
@@ -824,6 +849,7 @@ def report(
         "target": target,
         "orders": orders,
         "labels_to_target": needed,
+        "labels_to_share": stricter,
         "ratio_least_confident_to_random": ratio,
         "ratio_bound": bound,
         "goal_met": goal,
