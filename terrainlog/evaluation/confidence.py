@@ -9,16 +9,17 @@ For outer fold f:
 
 - the calibrator (`terrainlog.models.calibration.Calibrator`) is fitted on the inner
   predictions of f's training part, then applied to fold f's test predictions;
-- the smoother (`terrainlog.models.smoothing.HMMSmoother`) takes its Dirichlet `alpha` from
-  `ALPHAS`: for each inner fold g, transitions are fitted on the labels of the runs in
-  neither f nor g, g's calibrated inner probabilities are smoothed run by run, and the
-  alpha with the most inner segments right wins (ties: the larger alpha, the weaker
-  smoothing). Then transitions are fitted on all of f's training runs with that alpha and
-  fold f's runs are smoothed, each run's segments in time order.
+- the smoother (`terrainlog.models.smoothing.HMMSmoother`) takes its Dirichlet `alpha` and
+  its emission `floor` from `CHOICES` (`ALPHAS` x `FLOORS`): for each inner fold g,
+  transitions are fitted on the labels of the runs in neither f nor g, g's calibrated
+  inner probabilities are smoothed run by run, and the pair with the most inner segments
+  right wins (ties: the larger alpha, then the smaller floor). Then transitions are fitted
+  on all of f's training runs with that pair and fold f's runs are smoothed, each run's
+  segments in time order.
 
 The final model's calibrator is fitted on the outer out-of-fold predictions of every
-segment (out of fold for the final model too), its smoother's alpha is the one whose
-outer out-of-fold smoothing is best, and its transitions come from every run's labels.
+segment (out of fold for the final model too), its smoother's (alpha, floor) is the pair
+whose outer out-of-fold smoothing is best, and its transitions come from every run's labels.
 Scores, ECE (`terrainlog.evaluation.calibration`) and switch delays
 (`terrainlog.evaluation.transitions`) are over the scored segments.
 """
@@ -35,9 +36,11 @@ from terrainlog.evaluation.calibration import BINS, expected_calibration_error
 from terrainlog.evaluation.metrics import score
 from terrainlog.evaluation.transitions import switch_delays
 
-__all__ = ["ALPHAS", "Adjusted", "InnerPredictions", "calibrate_and_smooth"]
+__all__ = ["ALPHAS", "CHOICES", "FLOORS", "Adjusted", "InnerPredictions", "calibrate_and_smooth"]
 
 ALPHAS = (0.1, 1.0, 10.0, 100.0)
+FLOORS = (0.0, 0.2, 0.5, 0.8)  # the emissions' uniform share (`HMMSmoother.floor`)
+CHOICES = tuple((a, e) for a in ALPHAS for e in FLOORS)  # chosen on inner folds
 MAX_SWITCHES = 200  # switch delays recorded per run
 F64 = npt.NDArray[np.float64]
 I64 = npt.NDArray[np.int64]
@@ -124,36 +127,47 @@ class _Runs:
     k: int
 
     def smooth_into(
-        self, out: F64, proba: F64, *, only: npt.NDArray[np.bool_], train: Any, alpha: float
+        self,
+        out: F64,
+        proba: F64,
+        *,
+        only: npt.NDArray[np.bool_],
+        train: Any,
+        choice: tuple[float, float],
     ) -> None:
         """Smooth `proba` at the `only` positions run by run into `out`, with transitions
-        fitted on the labels of the `train` positions' runs."""
+        fitted on the labels of the `train` positions' runs; `choice`: (alpha, floor)."""
         from terrainlog.models.smoothing import HMMSmoother
 
-        hmm = HMMSmoother(self.k, alpha).fit(self.y[c] for c in _sub(self.chains, train))
+        alpha, floor = choice
+        hmm = HMMSmoother(self.k, alpha, floor).fit(self.y[c] for c in _sub(self.chains, train))
         for chain in _sub(self.chains, only):
             out[chain] = hmm.apply(proba[chain], self.mode)
 
 
-def _choose_alpha(
+def _key(choice: tuple[float, float]) -> str:
+    return f"alpha {choice[0]:g} floor {choice[1]:g}"
+
+
+def _choose(
     runs: _Runs, f: int, inner_scores: F64, probabilities: _Probabilities
-) -> tuple[float, dict[str, int]]:
-    """The alpha of `ALPHAS` with the most inner segments right after smoothing."""
+) -> tuple[tuple[float, float], dict[str, int]]:
+    """The (alpha, floor) of `CHOICES` with the most inner segments right after smoothing."""
     folds, y = runs.folds, runs.y
     have = _rows(inner_scores)
     proba = np.zeros_like(inner_scores)
     proba[have] = probabilities(inner_scores[have])
     right: dict[str, int] = {}
-    for alpha in ALPHAS:
+    for choice in CHOICES:
         total = 0
         for g in sorted(set(folds[have].tolist())):
             held = have & (folds == g)
             smoothed = np.zeros_like(proba)
             train = (folds != f) & (folds != g)
-            runs.smooth_into(smoothed, proba, only=held, train=train, alpha=alpha)
+            runs.smooth_into(smoothed, proba, only=held, train=train, choice=choice)
             total += int((smoothed[held].argmax(axis=1) == y[held]).sum())
-        right[f"{alpha:g}"] = total
-    best = max(ALPHAS, key=lambda a: (right[f"{a:g}"], a))
+        right[_key(choice)] = total
+    best = max(CHOICES, key=lambda c: (right[_key(c)], c[0], -c[1]))
     return best, right
 
 
@@ -197,12 +211,22 @@ def calibrate_and_smooth(
     right = predicted == y
     calibration = None
     if calibrate != "none":
+        other = "isotonic" if calibrate == "temperature" else "temperature"
+        alternative = np.zeros(n)  # the other method on the same inner folds, for comparison
+        for f in outer:
+            inner_f = _inner_scores(f, folds, inner, k)
+            have = _rows(inner_f)
+            test = folds == f
+            alternative[test] = _Probabilities(_fit_calibrator(other, inner_f[have], y[have]))(
+                log_scores[test]
+            )[np.arange(int(test.sum())), predicted[test]]
         final = _fit_calibrator(calibrate, log_scores[scored], y[scored])
         calibration = {
             "method": calibrate,
             "bins": BINS,
             "ece_before": expected_calibration_error(raw_confidence[scored], right[scored]),
             "ece_after": expected_calibration_error(calibrated[scored], right[scored]),
+            "ece_other": {other: expected_calibration_error(alternative[scored], right[scored])},
             "folds": fold_calibration,
             "final": None if final is None else final.as_json(),
         }
@@ -211,23 +235,24 @@ def calibrate_and_smooth(
     if smooth != "none":
         runs = _Runs(y, folds, chains, smooth, k)
         smoothed_proba = np.zeros((n, k))
-        fold_alpha, inner_right = [], []
+        fold_choice: list[tuple[float, float]] = []
+        inner_right = []
         for f in outer:
             inner_f = _inner_scores(f, folds, inner, k)
-            alpha, counts = _choose_alpha(runs, f, inner_f, fold_probabilities[f])
-            fold_alpha.append(alpha)
+            choice, counts = _choose(runs, f, inner_f, fold_probabilities[f])
+            fold_choice.append(choice)
             inner_right.append(counts)
             test = folds == f
-            runs.smooth_into(smoothed_proba, proba, only=test, train=~test, alpha=alpha)
+            runs.smooth_into(smoothed_proba, proba, only=test, train=~test, choice=choice)
         smoothed = np.asarray(smoothed_proba.argmax(axis=1), dtype=np.int64)
         smoothed_confidence = smoothed_proba[rows, smoothed]
         online = None
         if smooth == "hmm":  # the same alphas, forward only: what an online use would see
             filtered = np.zeros((n, k))
             forward = _Runs(y, folds, chains, "hmm-online", k)
-            for f, alpha in zip(outer, fold_alpha, strict=True):
+            for f, choice in zip(outer, fold_choice, strict=True):
                 test = folds == f
-                forward.smooth_into(filtered, proba, only=test, train=~test, alpha=alpha)
+                forward.smooth_into(filtered, proba, only=test, train=~test, choice=choice)
             online = np.asarray(filtered.argmax(axis=1), dtype=np.int64)
         smoothing = _smoothing_record(
             runs,
@@ -237,7 +262,7 @@ def calibrate_and_smooth(
             scored=scored,
             chain_names=chain_names,
             classes=classes,
-            fold_alpha=fold_alpha,
+            fold_choice=fold_choice,
             inner_right=inner_right,
             online=online,
         )
@@ -259,7 +284,7 @@ def _smoothing_record(
     scored: npt.NDArray[np.bool_],
     chain_names: list[str],
     classes: tuple[str, ...],
-    fold_alpha: list[float],
+    fold_choice: list[tuple[float, float]],
     inner_right: list[dict[str, int]],
     online: I64 | None = None,
 ) -> dict[str, Any]:
@@ -276,17 +301,16 @@ def _smoothing_record(
         part = scored & (folds == f)
         if part.any():
             fold_accuracy.append(float((smoothed[part] == y[part]).mean()))
-    # The final smoother: the alpha whose outer out-of-fold smoothing is best.
-    best, best_right = ALPHAS[0], -1
-    for alpha in ALPHAS:
+    # The final smoother: the pair whose outer out-of-fold smoothing is best.
+    outer_right: dict[str, int] = {}
+    for choice in CHOICES:
         trial = np.zeros_like(proba)
         for f in outer:
             test = folds == f
-            runs.smooth_into(trial, proba, only=test, train=~test, alpha=alpha)
-        hits = int((trial[scored].argmax(axis=1) == y[scored]).sum())
-        if hits >= best_right:
-            best, best_right = alpha, hits
-    final = HMMSmoother(k, best).fit(y[c] for c in chains)
+            runs.smooth_into(trial, proba, only=test, train=~test, choice=choice)
+        outer_right[_key(choice)] = int((trial[scored].argmax(axis=1) == y[scored]).sum())
+    best = max(CHOICES, key=lambda c: (outer_right[_key(c)], c[0], -c[1]))
+    final = HMMSmoother(k, *best).fit(y[c] for c in chains)
     switches: list[dict[str, Any]] = []
     for chain, name in zip(chains, chain_names, strict=True):
         kept = chain[scored[chain]]
@@ -321,9 +345,11 @@ def _smoothing_record(
         "macro_f1": after.macro_f1,
         "metrics": after.as_json(),
         "fold_accuracy": fold_accuracy,
-        "fold_alpha": fold_alpha,
+        "fold_alpha": [c[0] for c in fold_choice],
+        "fold_floor": [c[1] for c in fold_choice],
         "inner_right": inner_right,
         "alphas": list(ALPHAS),
+        "floors": list(FLOORS),
         "final": final.as_json(),
         "switches": switches,
     }

@@ -110,6 +110,8 @@ def calibration_section(
         final = recorded.get("final") or {}
         if "temperature" in final:
             method += f", final temperature {final['temperature']:.3g}"
+        for name, value in (recorded.get("ece_other") or {}).items():
+            method += f"; {name} on the same inner folds: ECE {value:.3f}"
         method += ")"
     summary = (
         f"expected calibration error over {BINS} equal-width bins of the out-of-fold "
@@ -142,11 +144,13 @@ def smoothing_section(recorded: dict[str, Any]) -> tuple[str, list[str]]:
         )
     folds = " ".join(f"{a:.3f}" for a in recorded.get("fold_accuracy", []))
     alphas = " ".join(f"{a:g}" for a in recorded.get("fold_alpha", []))
-    lines.append(f"fold accuracies {folds}; alpha per fold {alphas}")
+    floors = " ".join(f"{e:g}" for e in recorded.get("fold_floor", []))
+    lines.append(f"fold accuracies {folds}; alpha per fold {alphas}; floor per fold {floors}")
     final = recorded.get("final") or {}
     if final:
         lines.append(
-            f"final smoother: alpha {final['alpha']:g}, stay probability "
+            f"final smoother: alpha {final['alpha']:g}, floor {final.get('floor', 0.0):g}, "
+            "stay probability "
             f"{final['stay_probability']:.4f}"
         )
     switches = recorded.get("switches") or []

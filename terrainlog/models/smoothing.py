@@ -13,7 +13,11 @@ chain and the classifier's probabilities as its observations:
 - **Class priors** are the training labels' frequencies, with the same add-alpha.
 - **Emissions**: the classifier's (calibrated) probability of each class divided by the
   class prior: by Bayes' rule a scaled likelihood p(x | class), so the chain's own prior is
-  not counted twice.
+  not counted twice. With `floor` e > 0 the probabilities are first mixed with the uniform,
+  (1 - e) p + e / K: a window judged wrongly with near certainty then weighs at most
+  log((1 - e + e / K) / (e / K)) against the run's other windows (neighbouring windows are
+  not independent, as the HMM assumes, so a few confident mistakes would otherwise outvote
+  many right windows).
 - `filter(p)`: forward filtering, p(class_t | segments 1..t), for online use (each segment's
   answer uses only the segments before it); `smooth(p)`: forward-backward, p(class_t | all
   segments of the run), offline.
@@ -55,13 +59,16 @@ def _normalise_log(a: F64) -> F64:
 class HMMSmoother:
     """An HMM over consecutive segments' class probabilities (see the module)."""
 
-    def __init__(self, n_classes: int, alpha: float = 1.0) -> None:
+    def __init__(self, n_classes: int, alpha: float = 1.0, floor: float = 0.0) -> None:
         if n_classes < 1:
             raise ValueError(f"HMMSmoother: n_classes {n_classes}: need at least 1")
         if not alpha > 0:
             raise ValueError(f"HMMSmoother: alpha {alpha}: must be > 0")
+        if not 0.0 <= floor < 1.0:
+            raise ValueError(f"HMMSmoother: floor {floor}: must be in [0, 1)")
         self.n_classes = int(n_classes)
         self.alpha = float(alpha)
+        self.floor = float(floor)
 
     def fit(self, sequences: Iterable[npt.ArrayLike]) -> HMMSmoother:
         """Count class changes between consecutive segments of every sequence (one run's
@@ -98,6 +105,8 @@ class HMMSmoother:
             )
         if not np.all(np.isfinite(p)) or np.any(p < 0):
             raise ValueError("HMMSmoother: probabilities must be finite and non-negative")
+        if self.floor:
+            p = (1.0 - self.floor) * p + self.floor / self.n_classes
         out: F64 = np.log(np.clip(p, FLOOR, None)) - np.log(self.prior_)
         return out
 
@@ -152,6 +161,7 @@ class HMMSmoother:
         self._check_fitted()
         return {
             "alpha": self.alpha,
+            "floor": self.floor,
             "transition": self.transition_.tolist(),
             "prior": self.prior_.tolist(),
             "counts": self.counts_.tolist(),
@@ -161,7 +171,7 @@ class HMMSmoother:
     @classmethod
     def from_json(cls, raw: dict[str, Any]) -> HMMSmoother:
         prior = np.asarray(raw["prior"], dtype=np.float64)
-        out = cls(len(prior), float(raw["alpha"]))
+        out = cls(len(prior), float(raw["alpha"]), float(raw.get("floor", 0.0)))
         out.transition_ = np.asarray(raw["transition"], dtype=np.float64)
         out.prior_ = prior
         out.counts_ = np.asarray(raw["counts"], dtype=np.float64)

@@ -167,3 +167,16 @@ def test_switch_delays() -> None:
 def test_chains_order_each_log_by_time() -> None:
     out = chains(["b", "a", "b", "a"], [5, 9, 1, 2])
     assert [c.tolist() for c in out] == [[3, 1], [2, 0]]
+
+
+def test_a_floor_keeps_a_few_confident_mistakes_from_outvoting_a_run() -> None:
+    # 30 windows of class 0 judged 0.6 for it, 4 judged 1e-9 for it (confidently wrong)
+    proba = np.tile([[0.6, 0.4]], (30, 1))
+    proba[[3, 9, 15, 21]] = [1e-9, 1 - 1e-9]
+    hmm = HMMSmoother(2, alpha=0.1).fit([[0] * 200, [1] * 200])
+    assert (hmm.smooth(proba).argmax(axis=1) == 1).sum() >= 4  # the mistakes stand
+    floored = HMMSmoother(2, alpha=0.1, floor=0.5).fit([[0] * 200, [1] * 200])
+    assert np.all(floored.smooth(proba).argmax(axis=1) == 0)
+    assert HMMSmoother.from_json(floored.as_json()).floor == 0.5
+    with pytest.raises(ValueError, match="floor"):
+        HMMSmoother(2, floor=1.0)
