@@ -14,7 +14,7 @@ from typing import Any
 
 import pyarrow.compute as pc
 import pytest
-from harness import free_port, input_in_row, open_ui, press, wait_ready, wait_saved
+from harness import blur, free_port, input_in_row, open_ui, press, wait_ready, wait_saved
 from ui_support import BROWSER_TEST, events_by, shown_segment, ten_signal_store, wait_for
 
 from terrainlog.cli import main
@@ -29,6 +29,7 @@ from terrainlog.store import Store
 
 pytest_plugins = ["ui_fixtures"]  # chromium
 pytestmark = BROWSER_TEST
+WAIT_S = 60.0  # generous: a loaded machine draws slowly
 ANN = (0, 1, 2, 1, 0, 1)  # terrain indices per window (of the taxonomy's first three)
 BOB = (0, 2, 2, 0, 0, 1)  # disagrees with ann on windows 1 and 3
 
@@ -77,7 +78,7 @@ def page(app: LabelApp, chromium: Any) -> Iterator[Any]:
 
 @pytest.fixture
 def view(app: LabelApp, page: Any) -> ClientView:
-    wait_ready(page)
+    wait_ready(page, timeout_s=WAIT_S)
     (only,) = app.clients()
     return only
 
@@ -129,8 +130,10 @@ def test_a_reviewer_settles_a_disagreement_and_the_page_agrees_with_the_command(
     names, ids = terrains(store), windows(store)
     disputed = sorted([ids[1], ids[3]])  # the order `disagreements` lists them in
     input_in_row(page, "Reviewer mode").click()
+    blur(page)  # keys go to the page, not the checkbox
     shown = wait_for(
         lambda: (r := page.evaluate(PAGE_REVIEW))["pairs"] and len(r["listed"]) == 2 and r,
+        timeout_s=WAIT_S,
         what="the disagreements and the pairs listed",
     )
     assert [d["segment"] for d in shown["listed"]] == disputed
@@ -140,20 +143,30 @@ def test_a_reviewer_settles_a_disagreement_and_the_page_agrees_with_the_command(
     printed = cli_agreement(store, capsys)
     assert printed["pairs"][0]["kappa"] is not None
     assert_same_figures(shown, printed)
-    wait_for(lambda: shown_segment(page) == disputed[0], what="the first disagreement open")
-    page.locator(".tl-review", has_text="This segment").wait_for(timeout=20_000)
+    wait_for(
+        lambda: shown_segment(page) == disputed[0],
+        timeout_s=WAIT_S,
+        what="the first disagreement open",
+    )
+    page.locator(".tl-review", has_text="This segment").wait_for(timeout=60_000)
 
     settled_to = names[2]
+    wait_ready(page, timeout_s=WAIT_S)
     press(page, "3")  # reviewer mode: the third terrain's key settles
-    wait_saved(page, f"settled segment {disputed[0][:10]} → {settled_to}")
+    wait_saved(page, f"settled segment {disputed[0][:10]} → {settled_to}", timeout_s=WAIT_S)
     reviews = [e for e in events_by(store, "rev") if e["segment_id"] == disputed[0]]
     assert [(e["origin"], e["label"]) for e in reviews] == [("review", settled_to)]
     assert [d.segment_id for d in disagreements(read_events(Store.open(store)))] == disputed[1:]
     assert app.queue.labels[disputed[0]] == settled_to  # the review decides what it shows
     assert app.queue.label_authors[disputed[0]] == "rev"
-    wait_for(lambda: shown_segment(page) == disputed[1], what="on to the next disagreement")
+    wait_for(
+        lambda: shown_segment(page) == disputed[1],
+        timeout_s=WAIT_S,
+        what="on to the next disagreement",
+    )
     after = wait_for(
         lambda: (r := page.evaluate(PAGE_REVIEW))["settled"] == 1 and r,
+        timeout_s=WAIT_S,
         what="the page's figures after the review",
     )
     assert [d["segment"] for d in after["listed"]] == disputed[1:]
@@ -165,11 +178,13 @@ def test_the_figures_follow_labels_another_writer_appends(
 ) -> None:
     if not view.review_panel.active:
         input_in_row(page, "Reviewer mode").click()
+        blur(page)
     names, ids = terrains(store), windows(store)
     said = [LabelEvent(ids[i], names[(i + 1) % 3], "cy") for i in range(4)]
     commit_events(Store.open(store), said)  # another writer: the server's poll finds them
     shown = wait_for(
         lambda: (r := page.evaluate(PAGE_REVIEW)) and len(r["pairs"]) == 3 and r,
+        timeout_s=WAIT_S,
         what="the pairs with cy",
     )
     assert_same_figures(shown, cli_agreement(store, capsys))

@@ -29,6 +29,7 @@ from terrainlog.store import Store
 
 pytest_plugins = ["ui_fixtures"]  # chromium
 pytestmark = BROWSER_TEST
+WAIT_S = 60.0  # generous: a loaded machine draws slowly
 RATE_HZ = 100.0  # ten_signal_store: 100 Hz, windows of 200 samples
 
 
@@ -61,7 +62,7 @@ def page(app: LabelApp, chromium: Any) -> Iterator[Any]:
 
 @pytest.fixture
 def view(app: LabelApp, page: Any) -> ClientView:
-    wait_ready(page)
+    wait_ready(page, timeout_s=WAIT_S)
     (only,) = app.clients()
     return only
 
@@ -120,25 +121,30 @@ def test_a_strip_drag_labels_the_windows_inside_and_undo_reverts_them(
             and c["range"][1] >= duration - 0.1
             and c
         ),
+        timeout_s=WAIT_S,
         what="the whole-log strip drawn",
     )
     shown = shown_segment(page)
     history = len(view.history)
     drag(page, at["xs"], at["y"])
-    selection = wait_for(lambda: view.spans_panel.selection, what="the span selected")
+    selection = wait_for(
+        lambda: view.spans_panel.selection, timeout_s=WAIT_S, what="the span selected"
+    )
     assert abs(selection[1] - 9.5) < 0.2 and abs(selection[2] - 16.5) < 0.2, selection
     assert shown_segment(page) == shown  # a drag is no click: the segment stays
-    page.get_by_text("3 window segments inside it").wait_for(timeout=20_000)
+    page.get_by_text("3 window segments inside it").wait_for(timeout=60_000)
     band = wait_for(
         lambda: page.evaluate(CHART_AT, ["strip", list(selection[1:])])["band"],
+        timeout_s=WAIT_S,
         what="the span drawn on the strip",
     )
     px = page.evaluate(CHART_AT, ["strip", list(selection[1:])])["px"]
     assert abs(band[0] - px[0]) < 3 and abs(band[0] + band[1] - px[1]) < 3, (band, px)
 
     terrain = app.terrains[2]
+    wait_ready(page, timeout_s=WAIT_S)
     press(page, "3")
-    text = wait_saved(page, "got the label")
+    text = wait_saved(page, "got the label", timeout_s=WAIT_S)
     assert f"→ {terrain}: 3 window segments" in text, text
     inside = windows_at(store, {1000, 1200, 1400})
     assert len(inside) == 3
@@ -151,14 +157,18 @@ def test_a_strip_drag_labels_the_windows_inside_and_undo_reverts_them(
     assert (span.label, span.kind, span.author) == (terrain, "window", "lee")
     assert abs(span.start_index - 950) <= 20 and abs(span.end_index - 1650) <= 20
     assert len(view.history) == history + 1  # one action for the three
-    wait_for(lambda: view.spans_panel.selection is None, what="the selection cleared")
+    wait_for(
+        lambda: view.spans_panel.selection is None, timeout_s=WAIT_S, what="the selection cleared"
+    )
     wait_for(
         lambda: page.evaluate(CHART_AT, ["strip", [9.5, 16.5]])["band"] is None,
+        timeout_s=WAIT_S,
         what="the band gone",
     )
 
+    wait_ready(page, timeout_s=WAIT_S)
     press(page, "u")
-    wait_saved(page, "undo of the span: 3 segments")
+    wait_saved(page, "undo of the span: 3 segments", timeout_s=WAIT_S)
     assert labels_now(store, inside) == {}  # unlabelled again, as before the span
     assert active_spans(Store.open(store)) == []
     undo = [s for s in read_spans(Store.open(store)) if s.undoes == span.span_id]
@@ -169,7 +179,7 @@ def test_a_strip_drag_labels_the_windows_inside_and_undo_reverts_them(
 def test_shift_drag_on_a_plot_selects_escape_clears_and_a_key_labels_one(
     app: LabelApp, page: Any, view: ClientView, store: Path
 ) -> None:
-    wait_ready(page)
+    wait_ready(page, timeout_s=WAIT_S)
     shown = shown_segment(page)
     plot = page.evaluate(CHART_AT, ["plot", [0.0, 0.0]])
     low, high = plot["range"]
@@ -177,28 +187,35 @@ def test_shift_drag_on_a_plot_selects_escape_clears_and_a_key_labels_one(
     at = page.evaluate(CHART_AT, ["plot", [a, b]])
     assert at["valid"], at  # the plot is in view
     drag(page, at["xs"], at["y"], shift=True)
-    selection = wait_for(lambda: view.spans_panel.selection, what="the span selected")
+    selection = wait_for(
+        lambda: view.spans_panel.selection, timeout_s=WAIT_S, what="the span selected"
+    )
     offset = view.signals_panel.offset
     assert abs(selection[1] - (a - offset)) < 0.05 and abs(selection[2] - (b - offset)) < 0.05
     wait_for(
         lambda: page.evaluate(CHART_AT, ["plot", list(selection[1:])])["band"],
+        timeout_s=WAIT_S,
         what="the span drawn on the plot",
     )
     after = page.evaluate(CHART_AT, ["plot", [a, b]])
     assert after["range"] == [low, high]  # Shift+drag selects, it does not zoom
-    page.get_by_text("Esc clears the span").wait_for(timeout=20_000)
+    page.get_by_text("Esc clears the span").wait_for(timeout=60_000)
 
-    wait_ready(page)
+    wait_ready(page, timeout_s=WAIT_S)
     page.keyboard.press("Escape")
-    wait_for(lambda: view.spans_panel.selection is None, what="Escape clears the span")
+    wait_for(
+        lambda: view.spans_panel.selection is None, timeout_s=WAIT_S, what="Escape clears the span"
+    )
     wait_for(
         lambda: page.evaluate(CHART_AT, ["plot", [a, b]])["band"] is None,
+        timeout_s=WAIT_S,
         what="the band gone from the plot",
     )
-    page.get_by_text("No span selected").wait_for(timeout=20_000)
+    page.get_by_text("No span selected").wait_for(timeout=60_000)
     before = len(events_by(store, "lee"))
+    wait_ready(page, timeout_s=WAIT_S)
     press(page, "1")
-    wait_saved(page, "label: 1 segment")
+    wait_saved(page, "label: 1 segment", timeout_s=WAIT_S)
     events = events_by(store, "lee")
     assert len(events) == before + 1  # the segment alone
     assert events[-1]["segment_id"] == shown and not str(events[-1]["note"] or "")
