@@ -199,7 +199,8 @@ class ClientView:
                 self.segment_panel.claim_lost()
 
     def labels_changed(self) -> None:
-        """What labels show, redrawn: the progress, the segment's text, the path's colours."""
+        """What labels show, redrawn: the progress, the segment's text, the path's colours,
+        the review's figures (in reviewer mode)."""
         with self.lock:
             self.queue_panel.update_progress()
             if self.current is not None:
