@@ -10,8 +10,8 @@ write them, in day-sized batches (`--day`). At each size it prints the cost of:
 - `logs`, `segments --json`, `labels list --counts`, `dataset create`, `store verify --quick`
   and `store verify` (deep), `retrain` with nothing to do, and an ingest of 10 new logs:
   each the CLI in a fresh process, wall time (an interpreter that only imports the CLI is
-  the baseline beside them). `store verify` has no incremental mode: `--quick` (sizes only)
-  is the cheap one;
+  the baseline beside them); `store verify --since-last` after 10 more single appends (what
+  changed since the deep check, the same at every size);
 - `load_dataset` of the version just made, cold (no dataset caches) then warm;
 - the label UI: `terrainlog label` started as a server (until it prints its URL) and its RSS
   then; its first segment through the Python API in a fresh process (the queue opened and
@@ -130,6 +130,19 @@ def main() -> int:
     parser.add_argument("--baseline-tree", type=Path, default=None)
     parser.add_argument("--appends", type=int, default=1000)
     parser.add_argument("--skip-retrain", action="store_true")
+    parser.add_argument(
+        "--history-batch",
+        type=int,
+        default=1,
+        help="events per commit of the label history before each size's last day (1: single "
+        "commits throughout; 100 with --events-per-x 1000 reaches 10^5 events at 100x)",
+    )
+    parser.add_argument(
+        "--pace",
+        type=float,
+        default=30.0,
+        help="simulated seconds between label commits, for the retention window (0: real)",
+    )
     args = parser.parse_args()
     sizes = sorted({int(s) for s in args.sizes.split(",") if s.strip() not in ("", "none")})
     scratch = Path(tempfile.mkdtemp(prefix="store-growth-", dir=args.tmp))
@@ -212,6 +225,7 @@ def grow(args: argparse.Namespace, sizes: list[int], scratch: Path) -> dict[int,
     events = 0
     measured: dict[int, dict[str, Any]] = {}
     retrain_config = None
+    sim: Any = None
     for size in sizes:
         t0 = time.perf_counter()
         want_logs, want_sims = size * args.logs_per_x, math.ceil(size * args.sims_per_x)
@@ -251,9 +265,16 @@ def grow(args: argparse.Namespace, sizes: list[int], scratch: Path) -> dict[int,
         shutil.rmtree(batch, ignore_errors=True)
         if retrain_config is None and not args.skip_retrain:
             retrain_config = first_retrain(store, scratch)
+        if sim is None and args.pace > 0:
+            from append_history import SimClock
+
+            commits = max(sizes) * args.events_per_x // max(1, args.history_batch)
+            sim = SimClock(store / "tables" / "labels", args.pace, commits + 20 * args.day)
         grown = time.perf_counter() - t0
         t1 = time.perf_counter()
-        appends = add_labels(store, size * args.events_per_x - events, args.day)
+        appends = add_labels(
+            store, size * args.events_per_x - events, args.day, args.history_batch, sim=sim
+        )
         events = size * args.events_per_x
         print(
             f"size {size}x: {made_logs} + {made_sims} logs in {grown:.0f} s, "
@@ -290,9 +311,14 @@ def first_retrain(store: Path, scratch: Path) -> Path:
 _SEGMENTS: list[str] = []
 
 
-def add_labels(root: Path, count: int, day: int) -> list[float]:
-    """`count` single-event commits in batches of `day` (a fresh Store per day, as a new
-    server or CLI process would open it); the seconds of the last day's appends."""
+def add_labels(
+    root: Path, count: int, day: int, batch: int = 1, *, offset: int = 0, sim: Any = None
+) -> list[float]:
+    """`count` label events: with `batch` > 1, all but the last `day` in commits of `batch`
+    events (a history of many commits without hours of single ones), then single-event
+    commits in batches of `day` (a fresh Store per day, as a new server or CLI process would
+    open it); the seconds of the last day's appends. `sim` (append_history.SimClock) gives
+    each commit its simulated time."""
     from terrainlog.labels import LabelEvent, append_events
     from terrainlog.store import Store
 
@@ -305,17 +331,27 @@ def add_labels(root: Path, count: int, day: int) -> list[float]:
     )
     times: list[float] = []
     done = 0
+
+    def event(n: int) -> LabelEvent:
+        n += offset
+        return LabelEvent(ids[(7919 * n) % len(ids)], TERRAINS[n % len(TERRAINS)], f"user{n % 3}")
+
+    while batch > 1 and done < count - day:
+        events = [event(done + i) for i in range(min(batch, count - day - done))]
+        append_events(store, events, description="bench: history")
+        done += len(events)
+        if sim is not None:
+            sim.advance()
     while done < count:
         store = Store.open(root)
         times = []
         for i in range(min(day, count - done)):
-            n = done + i
-            event = LabelEvent(
-                ids[(7919 * n) % len(ids)], TERRAINS[n % len(TERRAINS)], f"user{n % 3}"
-            )
+            one = event(done + i)
             t = time.perf_counter()
-            append_events(store, [event])
+            append_events(store, [one])
             times.append(time.perf_counter() - t)
+            if sim is not None:
+                sim.advance()  # untimed
         done += len(times)
     return times
 
@@ -352,6 +388,10 @@ def measure(  # noqa: PLR0917
         )
     out["store verify --quick"] = best(1, cli(["store", "verify", "--quick", "--no-progress", *s]))
     out["store verify (deep)"] = best(1, cli(["store", "verify", "--no-progress", *s]))
+    add_labels(store, 10, 10, 1, offset=10**6 + size)  # what changed since the deep check
+    out["store verify --since-last (10 events)"] = best(
+        1, cli(["store", "verify", "--since-last", "--no-progress", *s])
+    )
     out.update(ui_times(store))
     fresh = scratch / f"fresh-{size}"
     copy_runs(args.borealtc, fresh, 90000 + size * 100, 10)
