@@ -128,11 +128,17 @@ def test_a_reviewer_settles_a_disagreement_and_the_page_agrees_with_the_command(
     capsys: pytest.CaptureFixture[str],
 ) -> None:
     names, ids = terrains(store), windows(store)
-    disputed = sorted([ids[1], ids[3]])  # the order `disagreements` lists them in
+    before = disagreements(read_events(Store.open(store)))  # the fixture's two, and any since
+    disputed = [d.segment_id for d in before]
+    assert {ids[1], ids[3]} <= set(disputed)
+    printed = cli_agreement(store, capsys)
+    if view.review_panel.active:  # another test left it on: anew, as a reviewer starting
+        input_in_row(page, "Reviewer mode").click()
+        wait_for(lambda: not view.review_panel.active, timeout_s=WAIT_S, what="mode off")
     input_in_row(page, "Reviewer mode").click()
     blur(page)  # keys go to the page, not the checkbox
     shown = wait_for(
-        lambda: (r := page.evaluate(PAGE_REVIEW))["pairs"] and len(r["listed"]) == 2 and r,
+        lambda: (r := page.evaluate(PAGE_REVIEW))["pairs"] and r["open"] == len(disputed) and r,
         timeout_s=WAIT_S,
         what="the disagreements and the pairs listed",
     )
@@ -140,36 +146,39 @@ def test_a_reviewer_settles_a_disagreement_and_the_page_agrees_with_the_command(
     for item in shown["listed"]:
         i = ids.index(item["segment"])
         assert f"ann {names[ANN[i]]}" in item["text"] and f"bob {names[BOB[i]]}" in item["text"]
-    printed = cli_agreement(store, capsys)
-    assert printed["pairs"][0]["kappa"] is not None
+    ann_bob = next(p for p in printed["pairs"] if p["authors"] == ["ann", "bob"])
+    assert ann_bob["kappa"] is not None and ann_bob["segments"] == len(ANN)
     assert_same_figures(shown, printed)
-    wait_for(
-        lambda: shown_segment(page) == disputed[0],
+    target = wait_for(  # the first, unless the page showed one of them already
+        lambda: (s := shown_segment(page)) in disputed and s,
         timeout_s=WAIT_S,
-        what="the first disagreement open",
+        what="a disagreement open",
     )
+    at = disputed.index(target)
+    rest = disputed[at + 1 :] + disputed[:at]  # the order the page goes on in
     page.locator(".tl-review", has_text="This segment").wait_for(timeout=60_000)
 
     settled_to = names[2]
     wait_ready(page, timeout_s=WAIT_S)
     press(page, "3")  # reviewer mode: the third terrain's key settles
-    wait_saved(page, f"settled segment {disputed[0][:10]} → {settled_to}", timeout_s=WAIT_S)
-    reviews = [e for e in events_by(store, "rev") if e["segment_id"] == disputed[0]]
-    assert [(e["origin"], e["label"]) for e in reviews] == [("review", settled_to)]
-    assert [d.segment_id for d in disagreements(read_events(Store.open(store)))] == disputed[1:]
-    assert app.queue.labels[disputed[0]] == settled_to  # the review decides what it shows
-    assert app.queue.label_authors[disputed[0]] == "rev"
+    wait_saved(page, f"settled segment {target[:10]} → {settled_to}", timeout_s=WAIT_S)
+    reviews = [e for e in events_by(store, "rev") if e["segment_id"] == target]
+    assert [(e["origin"], e["label"]) for e in reviews][-1:] == [("review", settled_to)]
+    left = [d for d in disputed if d != target]
+    assert [d.segment_id for d in disagreements(read_events(Store.open(store)))] == left
+    assert app.queue.labels[target] == settled_to  # the review decides what it shows
+    assert app.queue.label_authors[target] == "rev"
     wait_for(
-        lambda: shown_segment(page) == disputed[1],
+        lambda: shown_segment(page) == rest[0],
         timeout_s=WAIT_S,
         what="on to the next disagreement",
     )
     after = wait_for(
-        lambda: (r := page.evaluate(PAGE_REVIEW))["settled"] == 1 and r,
+        lambda: (r := page.evaluate(PAGE_REVIEW))["settled"] == printed["settled"] + 1 and r,
         timeout_s=WAIT_S,
         what="the page's figures after the review",
     )
-    assert [d["segment"] for d in after["listed"]] == disputed[1:]
+    assert [d["segment"] for d in after["listed"]] == left
     assert_same_figures(after, cli_agreement(store, capsys))
 
 
