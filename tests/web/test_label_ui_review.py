@@ -15,7 +15,8 @@ from typing import Any
 import pyarrow.compute as pc
 import pytest
 from harness import blur, free_port, input_in_row, open_ui, press, wait_ready, wait_saved
-from ui_support import BROWSER_TEST, events_by, shown_segment, ten_signal_store, wait_for
+from review_support import window_store
+from ui_support import BROWSER_TEST, events_by, shown_segment, wait_for
 
 from terrainlog.cli import main
 from terrainlog.label_ui.app import ClientView, LabelApp, wait_for_clients
@@ -46,7 +47,7 @@ def terrains(store: Path) -> list[str]:
 
 @pytest.fixture(scope="module")
 def store(tmp_path_factory: pytest.TempPathFactory) -> Path:
-    root = ten_signal_store(tmp_path_factory, "ui-review")
+    root = window_store(tmp_path_factory, "ui-review")
     names, ids = terrains(root), windows(root)
     opened = Store.open(root)
     for author, said in (("ann", ANN), ("bob", BOB)):

@@ -16,7 +16,8 @@ from typing import Any
 import pyarrow.compute as pc
 import pytest
 from harness import free_port, open_ui, press, status_text, wait_ready, wait_saved
-from ui_support import BROWSER_TEST, events_by, shown_segment, ten_signal_store, wait_for
+from review_support import window_store
+from ui_support import BROWSER_TEST, events_by, shown_segment, wait_for
 
 from terrainlog.label_ui.app import ClientView, LabelApp, wait_for_clients
 from terrainlog.label_ui.queue import SegmentQueue
@@ -30,12 +31,11 @@ from terrainlog.store import Store
 pytest_plugins = ["ui_fixtures"]  # chromium
 pytestmark = BROWSER_TEST
 WAIT_S = 60.0  # generous: a loaded machine draws slowly
-RATE_HZ = 100.0  # ten_signal_store: 100 Hz, windows of 200 samples
 
 
 @pytest.fixture(scope="module")
 def store(tmp_path_factory: pytest.TempPathFactory) -> Path:
-    return ten_signal_store(tmp_path_factory, "ui-spans")
+    return window_store(tmp_path_factory, "ui-spans")
 
 
 @pytest.fixture(scope="module")
