@@ -19,7 +19,9 @@ that decides what a change redraws (`show`, `saved`, `notified`) and the page's 
 `panels/` holds the page's parts, each owning its GUI handles and its state: `queue.py`
 (order, filters, search, progress), `segment.py` (the segment's text, next and previous,
 its claim), `signals.py` (whole-log strip and plots), `path.py` (3D path and markers),
-`labelling.py` (terrain keys, undo, label options, contact review and boundaries).
+`labelling.py` (terrain keys, undo, label options, contact review and boundaries), `spans.py`
+(a span dragged on the strip or a plot, labelled with one key, undone as one) and `review.py`
+(reviewer mode: disagreements, settling, agreement and kappa per pair of authors).
 
 The deadlock rule: a thread that holds one view's lock never takes another view's lock,
 and never calls another view's method. A view that saved a label tells the others through
