@@ -211,8 +211,9 @@ def segment_log(
         start_ns, end_ns = _clock_times(signals, starts), _clock_times(signals, ends - 1)
         start_m = None if distance is None else distance[starts].tolist()
         end_m = None if distance is None else distance[ends - 1].tolist()
+        labels = _labels(intervals, label_codes, label_names or [], terrain)
         for k, (start, end) in enumerate(intervals.tolist()):
-            label, purity = _label(start, end, label_codes, label_names or [], terrain)
+            label, purity = labels[k]
             rows.append(
                 SegmentRow(
                     segment_id=segment_id_of(log_id, params, member, start, end),
@@ -241,16 +242,30 @@ def _clock_times(signals: Signals, index: npt.NDArray[np.int64]) -> list[int]:
     return [signals.clock_start_ns + int(o) for o in offsets.tolist()]
 
 
-def _label(
-    start: int, end: int, codes: F64 | None, names: list[str], terrain: str | None
-) -> tuple[str | None, float | None]:
-    """The segment's most common source label and the share of its samples that carry it."""
+def _labels(
+    intervals: npt.NDArray[np.int64], codes: F64 | None, names: list[str], terrain: str | None
+) -> list[tuple[str | None, float | None]]:
+    """Each segment's most common source label and the share of its samples that carry it,
+    for every (start, end) row of `intervals` at once: each label's samples
+    counted by differences of one running count per label (the first label of the most
+    samples wins, as `np.argmax` of a `np.bincount` picks it)."""
     if codes is None:
-        return (terrain, 1.0) if terrain else (None, None)
-    part = np.nan_to_num(codes[start:end], nan=-1.0).astype(np.int64) + 1  # 0: unlabelled
-    counts = np.bincount(part, minlength=len(names) + 1)
-    best = int(np.argmax(counts))
-    purity = float(counts[best] / max(end - start, 1))
-    if best == 0:  # mostly unlabelled rows
-        return None, None
-    return names[best - 1], purity
+        return [(terrain, 1.0) if terrain else (None, None)] * len(intervals)
+    if len(intervals) == 0:
+        return []
+    starts, ends = intervals[:, 0], intervals[:, 1]
+    part = np.nan_to_num(codes, nan=-1.0).astype(np.int64) + 1  # 0: unlabelled
+    lo, hi = int(starts.min()), int(ends.max())
+    part = part[lo:hi]
+    width = max(len(names) + 1, int(part.max()) + 1 if len(part) else 0)
+    counts = np.zeros((len(intervals), width), dtype=np.int64)
+    running = np.zeros(len(part) + 1, dtype=np.int64)
+    for code in range(width):
+        np.cumsum(part == code, out=running[1:])
+        counts[:, code] = running[ends - lo] - running[starts - lo]
+    best = np.argmax(counts, axis=1)
+    purity = (counts[np.arange(len(intervals)), best] / np.maximum(ends - starts, 1)).tolist()
+    return [
+        (names[b - 1], p) if b else (None, None)  # 0: mostly unlabelled rows
+        for b, p in zip(best.tolist(), purity, strict=True)
+    ]
