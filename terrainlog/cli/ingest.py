@@ -56,10 +56,15 @@ def _ingest(args: argparse.Namespace) -> int:
     failed; the others are still ingested. With --engine ray every log is a Ray task (on the
     cluster at --address, else a local Ray instance) and this process commits.
     """
-    from terrainlog.ingest.startup import fewer_collections, settle_without_pandas
+    from terrainlog.ingest.startup import (
+        fewer_collections,
+        no_collection_at_exit,
+        settle_without_pandas,
+    )
 
     if args.engine == "local":  # this process runs nothing but the ingest: no pandas in it
         settle_without_pandas()
+    no_collection_at_exit()
     with fewer_collections():
         return _ingest_logs(args)
 

@@ -13,11 +13,13 @@ command line calls it for `ingest` only, before any conversion.
 `fewer_collections` freezes what exists when the ingest starts (the imports: a few hundred
 thousand objects that every full collection would walk again; 0.05-0.1 s of an ingest's CPU
 went to the collector) and collects the youngest generation less often, for the ingest's
-duration; both are undone after it.
+duration; both are undone after it. `no_collection_at_exit` spares the interpreter's exit
+the same walk (the CLI's `ingest` calls both).
 """
 
 from __future__ import annotations
 
+import atexit
 import gc
 import importlib.util
 import sys
@@ -28,7 +30,7 @@ from importlib.machinery import ModuleSpec
 from types import ModuleType
 from typing import Any
 
-__all__ = ["fewer_collections", "settle_without_pandas"]
+__all__ = ["fewer_collections", "no_collection_at_exit", "settle_without_pandas"]
 
 YOUNG_THRESHOLD = 10_000  # allocations between collections of the youngest generation (700)
 
@@ -103,6 +105,17 @@ def settle_without_pandas() -> bool:
         pa.lib._pandas_api.pd  # noqa: B018
         return False
     return True
+
+
+def no_collection_at_exit() -> None:
+    """Freeze every object when the interpreter exits (before its last collection walks
+    them all: 0.04 s of a CLI ingest's exit); registered once per process."""
+    if not _AT_EXIT:
+        _AT_EXIT.append(True)
+        atexit.register(gc.freeze)
+
+
+_AT_EXIT: list[bool] = []
 
 
 @contextmanager

@@ -116,3 +116,20 @@ def test_fewer_collections_within_and_as_before_after() -> None:
     assert inside[1] > 0  # what existed is frozen
     assert (gc.get_threshold(), gc.get_freeze_count()) == before
     assert gc.is_tracked(made)
+
+
+AT_EXIT = """
+import atexit, gc, json
+from terrainlog.ingest.startup import no_collection_at_exit
+atexit.register(lambda: print(json.dumps({"frozen_at_exit": gc.get_freeze_count() > 0,
+                                          "added": added})))
+before = atexit._ncallbacks()
+no_collection_at_exit()
+no_collection_at_exit()  # once per process
+added = atexit._ncallbacks() - before
+"""
+
+
+def test_the_exit_freezes_everything_once() -> None:
+    # atexit runs last-in first-out: the printer registered before runs after the freeze
+    assert _python(AT_EXIT) == {"frozen_at_exit": True, "added": 1}
