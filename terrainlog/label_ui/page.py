@@ -31,7 +31,14 @@ script is a constant of this module and carries no user text; the sync element i
   clicked and a tolerance of a few pixels, and a click on a queue search hit
   (`data-tl-segment`) as that segment, through the hidden pick input (`PICK_LABEL`);
 - keeps the author in the page address (`?author=NAME`, via `history.replaceState`) and,
-  after a reload or a reconnect, puts that name back into the Author field.
+  after a reload or a reconnect, puts that name back into the Author field;
+- styles the segment's plots as rows of one stacked plot (`ROW_CSS`: each row's title and
+  legend over its top edge) and reports the window's size and the 3D path's mode
+  (`PATH_MODES`, chosen by a click on a `data-tl-path` link and remembered in the browser's
+  localStorage) through the hidden layout input (`LAYOUT_LABEL`), once the page has drawn
+  and again whenever either changes;
+- gives the keyboard focus back to the page after a dropdown choice, a checkbox or a
+  button (text and number fields keep it while typed in), so the next key labels.
 
 The server is the authority: it acts on a hotkey only when the page's last acknowledged
 generation is the one it published last (`ClientView.keys_ready`). The acknowledgement and
@@ -48,9 +55,12 @@ from collections.abc import Sequence
 
 __all__ = [
     "CURSOR_SYNC",
+    "LAYOUT_LABEL",
+    "PATH_MODES",
     "PICK_LABEL",
     "SYNC_LABEL",
     "parse_ack",
+    "parse_layout",
     "parse_pick",
     "script_html",
     "sync_html",
@@ -61,6 +71,21 @@ PICK_LABEL = "tlpick"  # the hidden text input strip clicks and search hits come
 CURSOR_SYNC = "tl-signals"  # uPlot's cursor sync key shared by the segment's plots
 STRIP_TOLERANCE_PX = 8  # a click on the strip this close to a segment opens it
 BAND_SHARE = 0.22  # the model's strip at full confidence: this share of a plot's height
+LAYOUT_LABEL = "tllayout"  # the hidden input the page reports its size and path mode through
+PATH_MODES = ("collapsed", "normal", "wide")  # the 3D path's width (the page remembers it)
+# The segment's plots as rows of one stacked plot: each row's title and legend drawn over
+# its top edge (no height of their own), rows close together.
+ROW_CSS = (
+    ".tl-row{margin:0 6px 1px 6px!important}"
+    ".tl-row .uplot{position:relative}"
+    ".tl-row .u-title{position:absolute;top:0;left:64px;z-index:2;font-size:10px;"
+    "line-height:12px;font-weight:600;background:rgba(255,255,255,0.75);padding:0 3px;"
+    "pointer-events:none}"
+    ".tl-row .u-legend{position:absolute;top:0;right:6px;z-index:2;font-size:10px;"
+    "line-height:12px;margin:0;background:rgba(255,255,255,0.75);pointer-events:none}"
+    ".tl-row .u-legend .u-series{padding:0 3px}"
+    ".tl-row .u-legend .u-marker{width:8px;height:8px;margin-right:2px}"
+)
 
 # One line once sent (newlines become spaces): no `//` comments in it.
 _SCRIPT = r"""
@@ -253,11 +278,68 @@ _SCRIPT = r"""
     charts(s).forEach(function (u) {
       if (u.__tl) return;
       u.__tl = true;
+      var box = u.root.closest ? u.root.closest(".uplot-container") : null;
+      if (box) box.classList.add("tl-row");
       u.hooks.setSelect = (u.hooks.setSelect || []).concat([onSelect]);
       u.over.addEventListener("dblclick", function () { unzoom(sync()); });
       u.hooks.drawClear = (u.hooks.drawClear || []).concat([drawBands]);
       u.redraw(false);
     });
+  }
+  function addStyle() {
+    if (document.getElementById("tl-style")) return;
+    var style = document.createElement("style");
+    style.id = "tl-style";
+    style.textContent = ROW_CSS;
+    document.head.appendChild(style);
+  }
+  function pathMode() {
+    var mode = "";
+    try { mode = localStorage.getItem("tl-path") || ""; } catch (err) { mode = ""; }
+    return PATH_MODES.indexOf(mode) >= 0 ? mode : "normal";
+  }
+  function sendLayout(mode) {
+    var input = rowInput("tllayout");
+    if (!input) return false;
+    tl.layouts = (tl.layouts || 0) + 1;
+    tl.layout = [mode, innerWidth, innerHeight].join("|");
+    setInput(input, tl.layout + "|" + tl.layouts);
+    return true;
+  }
+  document.addEventListener("click", function (e) {
+    var t = e.target;
+    var path = t && t.closest ? t.closest("[data-tl-path]") : null;
+    if (path) {
+      e.preventDefault();
+      tl.mode = path.getAttribute("data-tl-path");
+      try { localStorage.setItem("tl-path", tl.mode); } catch (err) { tl.stored = false; }
+      sendLayout(tl.mode);
+      return;
+    }
+    if (t && t.closest && (t.closest("[role=option]") || t.closest("button"))) tl.release = 3;
+  }, true);
+  document.addEventListener("change", function (e) {
+    var t = e.target;
+    if (t && t.tagName === "INPUT" && /^(checkbox|radio|range)$/.test(t.type)) tl.release = 3;
+  }, true);
+  document.addEventListener("keydown", function (e) {
+    var t = e.target;
+    if (e.key === "Enter" && t && t.getAttribute && t.getAttribute("aria-haspopup")) {
+      tl.release = 3;
+    }
+  }, true);
+  function release() {
+    if (!tl.release) return;
+    tl.release -= 1;
+    if (tl.release) return;
+    var a = document.activeElement;
+    if (!a || a === document.body || !a.blur) return;
+    var typing = a.tagName === "TEXTAREA" || (a.tagName === "INPUT" &&
+      !/^(checkbox|radio|range|button)$/.test(a.type) && !a.readOnly);
+    if (typing && !a.getAttribute("aria-haspopup")) return;
+    if (a.getAttribute("aria-expanded") === "true") { tl.release = 1; return; }
+    a.blur();
+    tl.released = (tl.released || 0) + 1;
   }
   var pendingGen = "", frames = 0;
   function tick() {
@@ -265,11 +347,16 @@ _SCRIPT = r"""
     var row = rowOf("tlsync");
     var input = row ? row.querySelector("input") : null;
     if (row && row.style.display !== "none") row.style.display = "none";
-    ["tlbrush", "tlpick"].forEach(function (label) {
+    ["tlbrush", "tlpick", "tllayout"].forEach(function (label) {
       var hidden = rowOf(label);
       if (hidden && hidden.style.display !== "none") hidden.style.display = "none";
     });
     keepAuthor();
+    addStyle();
+    release();
+    if (!tl.mode) tl.mode = pathMode();
+    var shape = [tl.mode, innerWidth, innerHeight].join("|");
+    if (tl.acks > 0 && tl.layout !== shape) sendLayout(tl.mode);
     if (s) {
       hookPlots(s);
       hookStrip(s);
@@ -301,6 +388,8 @@ def script_html() -> str:
     """The element that runs the page script once (sent once per page, never again)."""
     code = (
         _SCRIPT.replace("STRIP_TOLERANCE_PX", str(STRIP_TOLERANCE_PX))
+        .replace("ROW_CSS", json.dumps(ROW_CSS))
+        .replace("PATH_MODES", json.dumps(list(PATH_MODES)))
         .replace("BAND_SHARE", repr(BAND_SHARE))
         .replace("\n", " ")
     )
@@ -353,6 +442,19 @@ def parse_pick(value: str) -> tuple[str, list[str]]:
     if len(parts) == 4 and parts[0] == "strip":
         return "strip", parts[1:3]
     return "", []
+
+
+def parse_layout(value: str) -> tuple[str, int, int] | None:
+    """(path mode, window width, window height) from the layout input (`MODE|W|H|COUNT`);
+    None for anything else."""
+    parts = value.split("|")
+    if len(parts) != 4 or parts[0] not in PATH_MODES:
+        return None
+    try:
+        width, height = int(float(parts[1])), int(float(parts[2]))
+    except ValueError:
+        return None
+    return (parts[0], width, height) if width > 0 and height > 0 else None
 
 
 def parse_ack(value: str) -> tuple[str, str, str]:

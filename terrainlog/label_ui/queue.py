@@ -19,6 +19,7 @@ worth a labeller's first look.
 
 from __future__ import annotations
 
+import bisect
 import json
 from collections import Counter
 from collections.abc import Sequence
@@ -147,6 +148,7 @@ class SegmentQueue:
     def __post_init__(self) -> None:
         self._position = {row.segment_id: i for i, row in enumerate(self.rows)}
         self.standing = _standing_still(self.rows)
+        self.twins = _twins(self.rows)
         self._labels_read = False
         self._fold = LabelFold()
         self._label_files: frozenset[str] | None = None  # the labels files folded in
@@ -160,6 +162,7 @@ class SegmentQueue:
         self.rows.insert(at, row)
         self._position = {r.segment_id: i for i, r in enumerate(self.rows)}
         self.standing = _standing_still(self.rows)
+        self.twins = _twins(self.rows)
 
     def __len__(self) -> int:
         return len(self.rows)
@@ -216,6 +219,8 @@ class SegmentQueue:
             return False
         if where.detector not in (ALL, row.detector):
             return False
+        if where.detector == ALL and row.segment_id in self.twins:
+            return False  # another detector's contact shows this stance
         if where.state == "unlabelled":  # work left: a cleared (reviewed) segment is done
             return row.segment_id not in self.labels and row.segment_id not in self.cleared
         return where.state == ALL or row.segment_id in self.labels
@@ -271,6 +276,16 @@ class SegmentQueue:
         counts = Counter(label for label in shown if label is not None)
         labelled = sum(counts.values())
         return labelled, len(self.rows), sorted(counts.items(), key=lambda kv: (-kv[1], kv[0]))
+
+    def last_said(self, author: str) -> tuple[str, str | None, float] | None:
+        """`author`'s latest label event read from the store (segment, label or None for a
+        clearing, time in s since the epoch); None when they have none."""
+        best: tuple[int, str, str, str | None] | None = None
+        for segment, said in self._fold.people.items():
+            event = said.get(author)
+            if event is not None and (best is None or event[:2] > best[:2]):
+                best = (event[0], event[1], segment, event[2])
+        return None if best is None else (best[2], best[3], best[0] / 1e6)
 
     def detectors(self) -> list[str]:
         return sorted({r.detector for r in self.rows})
@@ -367,6 +382,40 @@ class LabelFold:
                 queue.conflicts[segment] = [(a, str(label)) for a, label in pairs]
             else:
                 queue.conflicts.pop(segment, None)
+
+
+TWIN_OVERLAP = 0.5  # two detectors' contacts overlapping this much of the shorter: one stance
+
+
+def _twins(rows: Sequence[SegmentRow]) -> set[str]:
+    """Contacts another detector found too: the same log and leg, overlapping by at least
+    `TWIN_OVERLAP` of the shorter. The first detector's (by name) stands for the stance;
+    the others' are its twins, left out of a view of every detector."""
+    legs: dict[tuple[str, str], list[SegmentRow]] = {}
+    for row in rows:
+        if row.kind == "contact":
+            legs.setdefault((row.log_id, row.member), []).append(row)
+    twins: set[str] = set()
+    for group in legs.values():
+        if len({r.detector for r in group}) < 2:
+            continue
+        kept: list[SegmentRow] = []  # the stances so far, by start
+        starts: list[int] = []
+        for row in sorted(group, key=lambda r: (r.detector, r.start_index)):
+            at = bisect.bisect_left(starts, row.start_index)
+            near = kept[max(at - 2, 0) : at + 2]
+            if any(_overlap(row, k) for k in near if k.detector != row.detector):
+                twins.add(row.segment_id)
+            else:
+                kept.insert(at, row)
+                starts.insert(at, row.start_index)
+    return twins
+
+
+def _overlap(a: SegmentRow, b: SegmentRow) -> bool:
+    shared = min(a.end_index, b.end_index) - max(a.start_index, b.start_index)
+    shorter = min(a.end_index - a.start_index, b.end_index - b.start_index)
+    return shared > 0 and shared >= TWIN_OVERLAP * shorter
 
 
 def detector_of(kind: str, params: str) -> str:

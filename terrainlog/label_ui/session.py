@@ -156,11 +156,16 @@ class LabelSession:
         )
 
     def correct(
-        self, segment_id: str, start_index: int, end_index: int, author: str
+        self,
+        segment_id: str,
+        start_index: int,
+        end_index: int,
+        author: str,
+        label: str | None = None,
     ) -> tuple[Action, SegmentRow]:
         """A new segment with bounds [start_index, end_index) in place of `segment_id`: the
-        new segment's row, its label (the old one's, if any) and the old one's clearing, in
-        one store transaction."""
+        new segment's row, its label (the old one's, else `label`: what the page proposed
+        for it) and the old one's clearing, in one store transaction."""
         with self._lock:
             old = self._row(segment_id)
             new = _corrected(self.store, old, start_index, end_index)
@@ -169,7 +174,7 @@ class LabelSession:
             if (new.start_index, new.end_index) == (old.start_index, old.end_index):
                 raise SessionError("the boundaries did not move")
             events = [LabelEvent(segment_id, None, author, note=f"replaced by {new.segment_id}")]
-            label = self.queue.labels.get(segment_id)
+            label = self.queue.labels.get(segment_id) or label
             if label is not None:
                 note = f"boundaries corrected from {segment_id}"
                 events.insert(0, LabelEvent(new.segment_id, label, author, note=note))

@@ -19,7 +19,14 @@ from typing import TYPE_CHECKING, Any
 
 import viser
 
-from terrainlog.label_ui.page import SYNC_LABEL, parse_ack, script_html, sync_html
+from terrainlog.label_ui.page import (
+    LAYOUT_LABEL,
+    SYNC_LABEL,
+    parse_ack,
+    parse_layout,
+    script_html,
+    sync_html,
+)
 from terrainlog.label_ui.panels import (
     LabellingPanel,
     PathPanel,
@@ -38,6 +45,7 @@ if TYPE_CHECKING:
 __all__ = ["COLOUR_LEGEND", "CONTROLS_PX", "KEY_WAIT_S", "ClientView"]
 
 CONTROLS_PX = 400  # the control panel, docked left
+MIN_SIGNALS_PX = 480  # the signals panel is never narrower than this
 # A key that reaches the server before the page's acknowledgement of the plots (the two
 # travel on their own paths) waits this long for it; a key still waiting then is refused.
 KEY_WAIT_S = 1.0
@@ -55,6 +63,7 @@ class ClientView:
     author: Any
     sync: Any
     sync_input: Any
+    layout_input: Any
 
     def __init__(self, app: LabelApp, client: viser.ClientHandle) -> None:
         self.app = app
@@ -111,10 +120,20 @@ class ClientView:
         with self.lock:
             gui.main_panel.dock_left()
             gui.main_panel.set_width(CONTROLS_PX)
-            self.signals_panel.build(below=self.labelling_panel.build_bounds)
+            labelling = self.labelling_panel
+
+            def above_plots() -> None:
+                self.segment_panel.build_alert()
+                labelling.build_review()
+
+            self.signals_panel.build(above=above_plots, below=labelling.build_bounds)
             with gui.add_folder("Labeller"):
                 self.author = gui.add_text("Author", initial_value=self.app.author)
+                self.author.on_update(lambda _: self._author_typed())
                 self.queue_panel.build_progress()
+                self.path_panel.build_control()
+                self.layout_input = gui.add_text(LAYOUT_LABEL, initial_value="")
+                self.layout_input.on_update(lambda _: self._on_layout())
             with gui.add_folder("Segment"):
                 gui.add_html(script_html())  # the page script, sent once
                 self.sync = gui.add_html(self.sync_html())
@@ -135,6 +154,7 @@ class ClientView:
             self.labelling_panel.commands()
             self.path_panel.build()
             self.queue_panel.reorder()
+            self.labelling_panel.recall()
 
     # ---------------------------------------------------------------- what happens when
     def show(self, segment_id: str | None, claim_or_skip: bool = False) -> bool:
@@ -296,6 +316,27 @@ class ClientView:
         self.gen = f"{self._nonce}-{self._count}"
         self.resync()
 
+    def _author_typed(self) -> None:
+        with self.lock:
+            self.labelling_panel.recall()
+
+    def _on_layout(self) -> None:
+        """The page's window size and the 3D path's mode (on load and on each change): the
+        signals panel takes the width the path leaves, its rows the window's height."""
+        layout = parse_layout(self.layout_input.value)
+        if layout is None:
+            return
+        mode, width, height = layout
+        with self.lock:
+            path_px = self.path_panel.set_mode(mode)
+            signals = self.signals_panel
+            signals.resize(max(width - CONTROLS_PX - path_px, MIN_SIGNALS_PX))
+            taller = height != signals.window[1]
+            signals.window = (width, height)
+            if taller and self.current is not None:
+                signals.update_plots(self.app.queue.row(self.current))  # rows to fit
+                self.publish()
+
     def _on_ack(self) -> None:
         gen, author, segment = parse_ack(self.sync_input.value)
         with self.lock:
@@ -306,6 +347,7 @@ class ClientView:
                     self.labelling_panel.say(
                         f"Author {author}, from this page's address (the server's: {shown})."
                     )
+            self.labelling_panel.recall()  # the author is known now
             if not self.acked and segment and segment != self.current and segment in self.app.queue:
                 self.acked = gen
                 self.show(segment)  # a reconnected page goes on where it was

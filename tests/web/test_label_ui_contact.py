@@ -4,6 +4,7 @@ across a plot (values shown, shading following), recorded as the corrected segme
 
 from __future__ import annotations
 
+import json
 import re
 import time
 from pathlib import Path
@@ -162,4 +163,103 @@ def test_boundaries_by_keys_and_by_dragging_record_the_corrected_segment(
     events = events_by(store, "gus")
     assert [(e["segment_id"], e["label"]) for e in events] == [(old, None)]
     assert events[0]["note"] == f"replaced by {new}"
+    page.close()
+
+
+ROWS_IN_VIEW = """() => {
+  const s = document.getElementById('tl-sync');
+  const reg = (window.__viserTestpoints || {}).uplots || {};
+  return s.dataset.plots.split(',').map(id => {
+    const r = reg[id] && reg[id].chart ? reg[id].chart.root.getBoundingClientRect() : null;
+    return r !== null && r.top >= 0 && r.bottom <= innerHeight && r.height > 0;
+  });
+}"""
+
+
+def test_the_contact_review_and_the_boundaries_readout_are_in_view(
+    server: LabelServer, chromium: Any
+) -> None:
+    page = open_ui(chromium, server.url, author="ivy")  # 1600x1000
+    wanted = {
+        "accept": page.get_by_role("button", name="Accept contact [A]"),
+        "reject": page.get_by_role("button", name="Reject contact [R]"),
+        "proposal": page.locator("text=/Accept \\[A\\] confirms|No label to accept yet/").first,
+        "readout": page.locator("text=/^start .* s · end .* s/").first,
+    }
+    for what, locator in wanted.items():
+        locator.wait_for(timeout=20_000)
+        box = locator.bounding_box()
+        assert box is not None and box["height"] > 0, what
+        assert box["y"] >= 0 and box["y"] + box["height"] <= 1000, (what, box)
+        assert box["x"] >= 0 and box["x"] + box["width"] <= 1600, (what, box)
+    rows = wait_for(lambda: (r := page.evaluate(ROWS_IN_VIEW)) and all(r) and r, what="rows")
+    assert rows
+    page.close()
+
+
+def test_a_corrected_contact_keeps_its_label(
+    server: LabelServer, chromium: Any, store: Path
+) -> None:
+    page = open_ui(chromium, server.url, author="jon")
+    input_in_row(page, "Label and next").uncheck()
+    blur(page)
+    labelled = shown_segment(page)
+    press(page, "2")  # flooring, and stay
+    wait_saved(page, "flooring")
+    press(page, "x")
+    wait_for(lambda: "start +10 ms" in bounds_text(page), what="the nudge shown")
+    press(page, "s")
+    wait_saved(page, "correct")
+    wait_for(lambda: shown_segment(page) != labelled, what="the corrected segment shown")
+    corrected = shown_segment(page)
+    assert "label: flooring by jon" in segment_info(page)  # no second A
+    press(page, "n")  # unlabelled: Accept would confirm jon's previous label
+    wait_for(lambda: shown_segment(page) != corrected, what="the next contact")
+    proposed = shown_segment(page)
+    wait_for(lambda: "confirms flooring" in page.inner_text("body"), what="the proposal")
+    press(page, "c")
+    wait_for(lambda: "end -10 ms" in bounds_text(page), what="the nudge shown")
+    press(page, "s")
+    wait_saved(page, "correct")
+    wait_for(lambda: shown_segment(page) != proposed, what="the second correction shown")
+    assert "label: flooring by jon" in segment_info(page)
+    second = shown_segment(page)
+    events = [(e["segment_id"], e["label"] or "") for e in events_by(store, "jon")]
+    assert events[0] == (labelled, "flooring")  # then two corrections, a commit each
+    assert sorted(events[1:3]) == sorted([(corrected, "flooring"), (labelled, "")])
+    assert sorted(events[3:]) == sorted([(second, "flooring"), (proposed, "")])
+    page.close()
+
+
+def test_a_stance_two_detectors_found_is_shown_once(
+    server: LabelServer, chromium: Any, store: Path
+) -> None:
+    segments = Store.open(store).segments_table().to_pylist()
+    contacts = [s for s in segments if s["kind"] == "contact"]
+    by_detector: dict[str, list[dict[str, Any]]] = {}
+    for s in contacts:
+        params = json.loads(s["params"])
+        by_detector.setdefault(f"{params['channel']}/{params['field']}", []).append(s)
+    assert len(by_detector) == 2, sorted(by_detector)
+    first, second = sorted(by_detector)
+
+    def same_stance(a: dict[str, Any], b: dict[str, Any]) -> bool:
+        shared = min(a["end_index"], b["end_index"]) - max(a["start_index"], b["start_index"])
+        shorter = min(a["end_index"] - a["start_index"], b["end_index"] - b["start_index"])
+        return a["member"] == b["member"] and a["log_id"] == b["log_id"] and shared >= shorter / 2
+
+    twins = [b for b in by_detector[second] if any(same_stance(a, b) for a in by_detector[first])]
+    assert twins  # the simulated hexapod's two detectors find many stances both
+    page = open_ui(chromium, server.url, author="kay")
+    count = wait_for(
+        lambda: re.search(r"this view: (\d+) segments", page.inner_text("body")), what="count"
+    )
+    assert int(count.group(1)) == len(contacts) - len(twins)  # each stance once
+    before = generation(page)
+    choose(page, "Detector", second)  # asked for: that detector's contacts, every one
+    wait_ready(page, after=before)
+    wait_for(
+        lambda: f"this view: {len(by_detector[second])} segments" in page.inner_text("body"),
+        what="the detector's own count",
+    )
     page.close()

@@ -215,10 +215,11 @@ def test_clicking_the_whole_log_strip_opens_the_segment_there(
 ) -> None:
     shown = app.queue.row(shown_segment(page))
     rate = app.views.log(shown.log_id).rate_hz
+    in_view = set(view.order_ids)  # a stance two detectors found is in it once
     same = [
         r
         for r in app.queue.of_log(shown.log_id)
-        if (r.member, r.detector) == (shown.member, shown.detector)
+        if r.member == shown.member and r.segment_id in in_view
     ]
     target = max(same, key=lambda r: abs(r.start_index - shown.start_index))
     middle = (target.start_index + target.end_index) / 2 / rate

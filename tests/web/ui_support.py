@@ -9,6 +9,7 @@ import time
 from pathlib import Path
 from typing import Any
 
+import numpy as np
 import pyarrow.compute as pc
 import pytest
 from conftest import ingest_cli
@@ -24,6 +25,7 @@ __all__ = [
     "segment_info",
     "shown_segment",
     "simulated_store",
+    "ten_signal_store",
     "wait_for",
 ]
 
@@ -41,6 +43,64 @@ def simulated_store(factory: pytest.TempPathFactory, name: str) -> Path:
     log = simulate(out, robot="hexapod", duration_s=20.0, seed=3, source_labels=False)
     root = out / "store"
     assert ingest_cli(str(log.bag), "--profile", log.profile, "--store", str(root)) == 0
+    return root
+
+
+# Ten one-field signals, each a plot of its own (channel and unit apart): (channel, field, unit)
+TEN_SIGNALS = (
+    ("imu", "linear_acceleration.x", "m/s^2"),
+    ("imu", "angular_velocity.z", "rad/s"),
+    ("wheels", "left.current", "A"),
+    ("wheels", "left.linear_speed", "m/s"),
+    ("wrench", "lf.force.z", "N"),
+    ("joints", "lf_knee.position", "rad"),
+    ("joints", "lf_knee.effort", "N*m"),
+    ("taxels", "lf.normal_0", "N"),
+    ("leg_accel", "lf.z", "m/s^2"),
+    ("travel", "distance", "m"),
+)
+
+
+def ten_signal_store(factory: pytest.TempPathFactory | Path, name: str) -> Path:
+    """A store of one 40 s CSV log of `TEN_SIGNALS` at 100 Hz, cut into 2 s windows."""
+    out = factory / name if isinstance(factory, Path) else factory.mktemp(name)
+    runs = out / "runs"
+    runs.mkdir(parents=True, exist_ok=True)
+    t = np.arange(4000) / 100.0
+    columns = [np.sin(t * (0.5 + i)) + 0.1 * i for i in range(len(TEN_SIGNALS))]
+    header = "time," + ",".join(f"s{i}" for i in range(len(TEN_SIGNALS)))
+    np.savetxt(
+        runs / "ten_01.csv",
+        np.column_stack([t, *columns]),
+        fmt="%.5f",
+        delimiter=",",
+        header=header,
+        comments="",
+    )
+    channels: dict[str, list[str]] = {}
+    for i, (channel, field, unit) in enumerate(TEN_SIGNALS):
+        channels.setdefault(channel, []).append(f"      {field}: {{column: s{i}, unit: '{unit}'}}")
+    lines = [
+        "name: ui-ten-signals",
+        "robot: test",
+        "description: ten one-field signals at 100 Hz (label UI layout tests)",
+        "format: csv",
+        "rate_hz: 100",
+        "csv:",
+        "  files:",
+        "    ten:",
+        "      pattern: 'ten_(?P<run>\\d+)\\.csv'",
+        "      required: true",
+        "      time: {column: time, unit: s}",
+        "channels:",
+    ]
+    for channel, fields in channels.items():
+        lines += [f"  {channel}:", "    from: {file: ten}", "    fields:", *fields]
+    lines += ["segments:", "  - kind: window", "    length_s: 2.0", "    stride_s: 2.0"]
+    profile = out / "ten-signals.yaml"
+    profile.write_text("\n".join(lines) + "\n")
+    root = out / "store"
+    assert ingest_cli(str(runs), "--profile", str(profile), "--store", str(root)) == 0
     return root
 
 

@@ -6,6 +6,7 @@ saved."""
 from __future__ import annotations
 
 from collections.abc import Callable
+from datetime import datetime
 from typing import Any
 
 from terrainlog.errors import TerrainlogError
@@ -19,6 +20,9 @@ HOTKEYS = tuple("123456789")
 COMMAND_KEYS = "npuarzxcvs"  # next, previous, undo, accept, reject, four nudges, save
 NUDGE_S = 0.01  # one boundary key moves an edge this far (at least one sample)
 BRUSH_LABEL = "tlbrush"  # the hidden input a drag on a plot reports its region through
+NOTHING_YET = "Nothing saved yet in this browser."
+ACCEPT = "Accept contact [A]"
+REVIEW_BUTTONS = (ACCEPT, "Reject contact [R]")
 NUDGES = (
     ("Start earlier [Z]", "Z", 0, -1),
     ("Start later [X]", "X", 0, 1),
@@ -53,8 +57,7 @@ class LabellingPanel(Panel):
 
     # ---------------------------------------------------------------- building
     def build_keys(self) -> None:
-        """The Label folder (terrain buttons and keys, undo, the status line) and the
-        Contact folder (accept, reject, what Accept confirms)."""
+        """The Label folder: terrain buttons and keys, undo, the status line."""
         gui, app = self.gui, self.app
         with gui.add_folder("Label"):
             for terrain, key in zip(app.terrains, HOTKEYS, strict=False):
@@ -66,12 +69,20 @@ class LabellingPanel(Panel):
             if len(app.terrains) > len(HOTKEYS):
                 gui.add_markdown("More terrains: *Label options → Other terrain*")
             gui.add_button("Undo [U]").on_click(lambda _: self.undo())
-            self.status = gui.add_markdown("Nothing saved yet in this browser.")
-        self.contact_folder = gui.add_folder("Contact")
+            self.status = gui.add_markdown(f"{NOTHING_YET}")
+
+    def build_review(self) -> None:
+        """The contact review, in the signals panel over the plots (in view with them):
+        accept, reject, what Accept confirms and the boundaries' readout."""
+        gui = self.gui
+        self.contact_folder = gui.add_folder("Contact review")
         with self.contact_folder:
-            gui.add_button("Accept contact [A]").on_click(lambda _: self.review("accept"))
-            gui.add_button("Reject contact [R]").on_click(lambda _: self.review("reject"))
+            verdicts = gui.add_button_group("Contact", REVIEW_BUTTONS)
+            verdicts.on_click(
+                lambda event: self.review("accept" if event.target.value == ACCEPT else "reject")
+            )
             self.proposal_info = gui.add_markdown("")
+            self.bounds_info = gui.add_markdown("")
 
     def build_options(self) -> None:
         gui, app = self.gui, self.app
@@ -108,7 +119,6 @@ class LabellingPanel(Panel):
         gui = self.gui
         self.bounds_folder = gui.add_folder("Contact boundaries (drag across a plot: set)")
         with self.bounds_folder:
-            self.bounds_info = gui.add_markdown("")
             self.bounds = gui.add_multi_slider(
                 "Boundaries (s)", min=0.0, max=1.0, step=0.001, initial_value=(0.25, 0.75)
             )
@@ -373,9 +383,12 @@ class LabellingPanel(Panel):
             start = round(float(low) * log.rate_hz)
             end = round(float(high) * log.rate_hz)
             holder: dict[str, SegmentRow] = {}
+            proposed, _origin = self.proposal(row.segment_id)  # kept: no second A
 
             def correct() -> Action:
-                action, new = self.app.session.correct(row.segment_id, start, end, author)
+                action, new = self.app.session.correct(
+                    row.segment_id, start, end, author, label=proposed
+                )
                 holder["new"] = new
                 return action
 
@@ -408,6 +421,20 @@ class LabellingPanel(Panel):
         self.say(f"Saved: {done.summary()} at {stamp} ({len(done.event_ids)} events in the store)")
         self.view.saved()
         return True
+
+    def recall(self) -> None:
+        """A page that saved nothing yet says what its author saved last (before a restart
+        of the server, or on another page), read from the store."""
+        author = self.view.author_name()
+        if self.history or not author or not self.status.content.startswith(NOTHING_YET):
+            return
+        last = self.app.queue.last_said(author)
+        if last is None:
+            return
+        segment, label, at = last
+        stamp = datetime.fromtimestamp(at).astimezone().strftime("%Y-%m-%d %H:%M:%S")
+        what = f"labelled **{label}**" if label else "cleared the label of"
+        self.say(f"{NOTHING_YET} Last saved by {author}: {what} `{segment}` at {stamp}")
 
     def say(self, text: str, error: bool = False) -> None:
         self.status.content = text + (" ⚠" if error else "")

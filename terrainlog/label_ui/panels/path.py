@@ -15,7 +15,12 @@ from terrainlog.label_ui.looks import UNLABELLED, suggestion_colour
 from terrainlog.label_ui.panels.base import Panel
 from terrainlog.label_ui.queue import SegmentRow
 
-__all__ = ["MAX_MARKERS", "SCENE_PAUSE_S", "SUGGESTED_SCALE", "PathPanel"]
+__all__ = ["MAX_MARKERS", "PATH_PX", "SCENE_PAUSE_S", "SUGGESTED_SCALE", "PathPanel"]
+
+# The 3D path's width between the controls and the signals, by the mode the labeller chose
+# (page.PATH_MODES; the page remembers the choice in its browser's localStorage).
+PATH_PX = {"collapsed": 0, "normal": 200, "wide": 560}  # collapsed: as narrow as viser lets
+MODE_NAMES = {"collapsed": "collapse", "normal": "normal", "wide": "widen"}
 
 MAX_MARKERS = 120  # clickable markers around the current segment
 PATH_SEGMENTS = 250  # the path is drawn as this many segments at most: a software-rendered
@@ -41,6 +46,29 @@ class PathPanel(Panel):
         self._path_key: tuple[str, bytes] | None = None
         self._path_state: tuple[str, int | None, int] | None = None  # what coloured the path
         self._looking_at: tuple[float, float, str] | None = None
+        self.mode = "normal"
+        self.control: Any = None
+
+    def build_control(self) -> None:
+        """The line that hides, narrows or widens the 3D path (the page's script handles
+        a click: it remembers the choice and reports it with the window's size)."""
+        self.control = self.gui.add_html(self._control_html())
+
+    def _control_html(self) -> str:
+        links = " · ".join(
+            f'<a href="#" data-tl-path="{mode}" style="cursor:pointer;'
+            f'{"font-weight:700;text-decoration:none" if mode == self.mode else ""}">'
+            f"{name}</a>"
+            for mode, name in MODE_NAMES.items()
+        )
+        return f'<div class="tl-path-modes" style="font-size:0.85em">3D path: {links}</div>'
+
+    def set_mode(self, mode: str) -> int:
+        """Show the path as `mode` chose; the path's width in px."""
+        if mode in PATH_PX and mode != self.mode:
+            self.mode = mode
+            self.control.content = self._control_html()
+        return PATH_PX[self.mode]
 
     def build(self) -> None:
         scene = self.view.client.scene
@@ -92,7 +120,13 @@ class PathPanel(Panel):
             self.markers.clear()
             self.marker_looks.clear()
             self.marker_log = row.log_id
-        rows = self.app.queue.of_log(row.log_id)
+        queue = self.app.queue
+        every = self.view.queue_panel.detector_filter.value == "all"
+        rows = [  # a stance two detectors found: one marker, as in the queue
+            r
+            for r in queue.of_log(row.log_id)
+            if not (every and r.segment_id in queue.twins) or r.segment_id == row.segment_id
+        ]
         near = sorted(rows, key=lambda r: abs(r.start_index - row.start_index))[:MAX_MARKERS]
         keep = {r.segment_id for r in near}
         for segment_id in list(self.markers):

@@ -16,6 +16,7 @@ class SegmentPanel(Panel):
     """The segment's text, navigation and claim."""
 
     info: Any
+    alert: Any  # over the plots: what the labeller must not miss (people disagree)
 
     def __init__(self, view: Any) -> None:
         super().__init__(view)
@@ -28,6 +29,11 @@ class SegmentPanel(Panel):
         self.info = gui.add_markdown("")
         gui.add_button("Previous [P]").on_click(lambda _: self.step(-1))
         gui.add_button("Next [N]").on_click(lambda _: self.step(1))
+
+    def build_alert(self) -> None:
+        """The alert line, in the signals panel over the plots: it stays in view while the
+        controls scroll."""
+        self.alert = self.gui.add_markdown("")
 
     def commands(self) -> None:
         keyed, gui = self.view.keyed, self.gui
@@ -135,6 +141,7 @@ class SegmentPanel(Panel):
     # ---------------------------------------------------------------- the text
     def show_none(self) -> None:
         self.info.content = "**No segment matches the filters.**"
+        self.alert.content = ""
 
     def update_info(self, row: SegmentRow) -> None:
         queue = self.app.queue
@@ -155,8 +162,12 @@ class SegmentPanel(Panel):
         model += self._estimated(row.segment_id)
         conflict = queue.conflicts.get(row.segment_id)
         extra = ""
+        disagree = ""
         if conflict:
-            extra += "  \n⚠ people disagree: " + " · ".join(f"{a} {lb}" for a, lb in conflict)
+            disagree = "⚠ people disagree: " + " · ".join(f"{a} {lb}" for a, lb in conflict)
+            extra += f"  \n{disagree}"
+        if self.alert.content != disagree:
+            self.alert.content = disagree
         if self.held_by:
             extra += f"  \n⚠ {self.held_by} has this segment open on another page"
         if row.segment_id in queue.cleared:

@@ -19,18 +19,50 @@ from terrainlog.label_ui.queue import SegmentRow
 from terrainlog.label_ui.signals import SIGNAL_PALETTE, PlotGroup, plot_groups
 from terrainlog.label_ui.views import SegmentWindow, strip_span
 
-__all__ = ["DEFAULT_CHANNELS", "MIN_MARK_FRACTION", "PLOT_HEIGHT", "SIGNALS_PX", "SignalsPanel"]
+__all__ = [
+    "DEFAULT_CHANNELS",
+    "MIN_MARK_FRACTION",
+    "PLOT_HEIGHT",
+    "SIGNALS_PX",
+    "SignalsPanel",
+    "row_heights",
+]
 
 DEFAULT_CHANNELS = 2  # channels plotted when a log opens
 SIGNALS_PX = 1000  # the plots panel, docked right: 62% of a 1600 px wide window
-PLOT_HEIGHT = 165  # px: five plots and the whole-log strip fit a 1000 px high window
+WINDOW = (1600, 1000)  # the window size assumed until the page reports its own
+# The segment's plots are rows of one stacked plot sharing the x axis (only the last row
+# draws its values and title; each row's title and legend sit on its top edge, page.py's
+# ROW_CSS), sized so that every row fits the window's height below what is above them.
+PLOT_HEIGHT = 165  # px: the tallest a row gets (a log of one or two plots)
+MIN_ROW_PX = 44  # the least a row gets (a log of very many plots scrolls)
+ROWS_TOP_PX = 262  # where the first row starts: tabs, the whole-log strip, the folder title
+CONTACT_TOP_PX = 118  # and below them, for a contact: its review (accept, reject, readouts)
+ROW_GAP_PX = 4  # a row's border and margin
+X_AXIS_PX = 40  # the last row's x axis: values and title
+BOTTOM_PX = 12  # kept free under the last row
+STRIP_PX = 80  # the whole-log strip
 MIN_MARK_FRACTION = 0.008  # the shown segment's mark on the whole-log strip: at least this
+Y_AXIS_PX = 58  # every row's y axis is this wide, so the rows' plot areas line up
+SMALL_FONT = "10px sans-serif"
+
+
+def row_heights(count: int, window_height: int, contact: bool) -> list[int]:
+    """The chart height of each of `count` rows in a window `window_height` px high: equal
+    rows, the last one taller by the x axis it draws."""
+    if count <= 0:
+        return []
+    top = ROWS_TOP_PX + (CONTACT_TOP_PX if contact else 0)
+    free = window_height - top - BOTTOM_PX - X_AXIS_PX
+    each = min(max(free // count - ROW_GAP_PX, MIN_ROW_PX), PLOT_HEIGHT)
+    return [each] * (count - 1) + [each + X_AXIS_PX]
 
 
 @dataclass
 class Plot:
     fields: tuple[str, ...]
     handle: Any
+    shape: tuple[int, bool]  # its height and whether it is the last row (draws the x axis)
 
 
 class SignalsPanel(Panel):
@@ -56,10 +88,12 @@ class SignalsPanel(Panel):
         self.span: tuple[float, float] | None = None  # the plots' shading (plot seconds)
         self.x0 = 0.0
         self.offset = 0.0  # plot time minus clock time (s)
+        self.window = WINDOW  # the page's window (width, height), as it last reported
 
-    def build(self, below: Callable[[], None]) -> None:
+    def build(self, above: Callable[[], None], below: Callable[[], None]) -> None:
         """The panel, docked right: most of the window; the 3D path is the smaller view
-        left between it and the controls. `below`: what the panel shows under the plots."""
+        left between it and the controls. `above` and `below`: what the panel shows over
+        and under the plots."""
         gui = self.gui
         self.panel = gui.add_panel()
         with self.panel.add_tab("Signals"):
@@ -69,11 +103,16 @@ class SignalsPanel(Panel):
                 self.overview_plot = gui.add_uplot(  # the page draws the segment's mark
                     (np.array([0.0, 1.0]), np.full(2, np.nan)),
                     ({"label": "s"}, {"label": "signal", "stroke": "#1f77b4", "width": 1}),
-                    title="Whole log (click: open the segment there)",  # fixed: a new
-                    scales={"x": {"time": False}},  # title would rebuild the chart
+                    scales={"x": {"time": False}},
+                    axes=(
+                        {"size": 24, "font": SMALL_FONT},
+                        {"size": Y_AXIS_PX, "font": SMALL_FONT},
+                    ),
+                    legend={"show": False},
                     cursor={"drag": {"x": False, "y": False}},
-                    height=120,
+                    height=STRIP_PX,
                 )
+            above()
             self.band_legend = gui.add_html("")
             self.plot_folder = gui.add_folder("Segment signals (drag across a plot: zoom all)")
             below()
@@ -82,6 +121,9 @@ class SignalsPanel(Panel):
 
     def build_channels(self) -> None:
         self.channel_folder = self.gui.add_folder("Channels", expand_by_default=False)
+
+    def resize(self, width: int) -> None:
+        self.panel.set_width(width)
 
     # ---------------------------------------------------------------- what the page reads
     def plot_ids(self) -> list[str]:
@@ -170,11 +212,13 @@ class SignalsPanel(Panel):
         for key in list(self.plots):
             if key not in keys:
                 self.plots.pop(key).handle.remove()
+        heights = row_heights(len(groups), self.window[1], row.kind == "contact")
         for order, group in enumerate(groups):
             fields, values = window.series.get(group.channel, ([], np.empty((0, len(times)))))
             rows = [fields.index(f) for f in group.fields if f in fields]
             chosen = values[rows] if rows else np.full((len(group.fields), len(times)), np.nan)
-            self._draw(group, order, (times, *chosen))
+            shape = (heights[order], order == len(groups) - 1)
+            self._draw(group, order, shape, (times, *chosen))
 
     def _suggest(self, row: SegmentRow) -> None:
         """The model band of the plots for `row`: colour, height and the line above them."""
@@ -194,10 +238,13 @@ class SignalsPanel(Panel):
             "the coloured strip along the segment's top, as tall as the confidence</div>"
         )
 
-    def _draw(self, group: PlotGroup, order: int, data: tuple[Any, ...]) -> None:
-        """Plot `group`: new data into its chart when it has one with the same series."""
+    def _draw(
+        self, group: PlotGroup, order: int, shape: tuple[int, bool], data: tuple[Any, ...]
+    ) -> None:
+        """Plot `group` as row `order` of `shape` (height, last row): new data into its
+        chart when it has one with the same series and shape."""
         plot = self.plots.get(group.key)
-        if plot is not None and plot.fields == group.labels:
+        if plot is not None and plot.fields == group.labels and plot.shape == shape:
             plot.handle.data = data  # in place: the chart stays, its data changes
             return
         if plot is not None:
@@ -213,21 +260,40 @@ class SignalsPanel(Panel):
                 for i, label in enumerate(group.labels)
             ),
         )  # the segment and the model's strip: drawn by the page from the sync element
+        height, last = shape
+        x_axis: dict[str, Any] = (
+            {"label": "s since the log's start", "size": 26, "labelSize": 14}
+            if last
+            else {"stroke": "rgba(0,0,0,0)", "size": 2, "ticks": {"show": False}}
+        )  # every row draws the x grid; only the last its values and title
+        axes: Any = (
+            {**x_axis, "font": SMALL_FONT, "labelFont": SMALL_FONT},
+            {
+                "label": group.unit,
+                "size": Y_AXIS_PX,
+                "labelSize": 12,
+                "gap": 2,
+                "font": SMALL_FONT,
+                "labelFont": SMALL_FONT,
+            },
+        )
         with self.plot_folder:
             handle = self.gui.add_uplot(
                 data,
                 series,  # type: ignore[arg-type]
                 title=group.key,
                 scales={"x": {"time": False}},
-                axes=({"label": "s since the log's start"}, {"label": group.unit}),
+                axes=axes,
+                legend={"live": False},
                 cursor={
                     "drag": {"x": True, "y": False, "setScale": False},
                     "sync": {"key": CURSOR_SYNC},  # one crosshair across the plots
                 },
-                height=PLOT_HEIGHT,
+                height=height,
+                padding=(14, 8, 0, 0),
                 order=order,
             )
-        self.plots[group.key] = Plot(group.labels, handle)
+        self.plots[group.key] = Plot(group.labels, handle, shape)
 
     def update_overview(self, row: SegmentRow) -> None:
         """The whole-log strip: the log's first plotted channel, sent once per log and
@@ -249,5 +315,7 @@ class SignalsPanel(Panel):
                 "x": {"time": False, "range": [0.0, float(overview.duration_s)]}
             }
             self.strip_info.content = (
-                f"{row.log_name}: {overview.channel}/{overview.field}, {overview.duration_s:.1f} s"
+                f"{row.log_name}: {overview.channel}/{overview.field}, "
+                f"{overview.duration_s:.1f} s · click: open the segment there · "
+                "drag: select a span"
             )
