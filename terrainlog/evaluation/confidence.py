@@ -10,15 +10,15 @@ For outer fold f:
 - the calibrator (`terrainlog.models.calibration.Calibrator`) is fitted on the inner
   predictions of f's training part, then applied to fold f's test predictions;
 - the smoother (`terrainlog.models.smoothing.HMMSmoother`) takes its Dirichlet `alpha` and
-  its emission `floor` from `CHOICES` (`ALPHAS` x `FLOORS`): for each inner fold g,
+  its emission `weight` from `CHOICES` (`ALPHAS` x `WEIGHTS`): for each inner fold g,
   transitions are fitted on the labels of the runs in neither f nor g, g's calibrated
   inner probabilities are smoothed run by run, and the pair with the most inner segments
-  right wins (ties: the larger alpha, then the smaller floor). Then transitions are fitted
-  on all of f's training runs with that pair and fold f's runs are smoothed, each run's
-  segments in time order.
+  right wins (ties: the larger alpha, then the larger weight: the weaker smoothing). Then
+  transitions are fitted on all of f's training runs with that pair and fold f's runs are
+  smoothed, each run's segments in time order.
 
 The final model's calibrator is fitted on the outer out-of-fold predictions of every
-segment (out of fold for the final model too), its smoother's (alpha, floor) is the pair
+segment (out of fold for the final model too), its smoother's (alpha, weight) is the pair
 whose outer out-of-fold smoothing is best, and its transitions come from every run's labels.
 Scores, ECE (`terrainlog.evaluation.calibration`) and switch delays
 (`terrainlog.evaluation.transitions`) are over the scored segments.
@@ -36,11 +36,11 @@ from terrainlog.evaluation.calibration import BINS, expected_calibration_error
 from terrainlog.evaluation.metrics import score
 from terrainlog.evaluation.transitions import switch_delays
 
-__all__ = ["ALPHAS", "CHOICES", "FLOORS", "Adjusted", "InnerPredictions", "calibrate_and_smooth"]
+__all__ = ["ALPHAS", "CHOICES", "WEIGHTS", "Adjusted", "InnerPredictions", "calibrate_and_smooth"]
 
 ALPHAS = (0.1, 1.0, 10.0, 100.0)
-FLOORS = (0.0, 0.2, 0.5, 0.8)  # the emissions' uniform share (`HMMSmoother.floor`)
-CHOICES = tuple((a, e) for a in ALPHAS for e in FLOORS)  # chosen on inner folds
+WEIGHTS = (1.0, 0.3, 0.1, 0.03)  # the emissions' exponent (`HMMSmoother.weight`)
+CHOICES = tuple((a, w) for a in ALPHAS for w in WEIGHTS)  # chosen on inner folds
 MAX_SWITCHES = 200  # switch delays recorded per run
 F64 = npt.NDArray[np.float64]
 I64 = npt.NDArray[np.int64]
@@ -136,23 +136,24 @@ class _Runs:
         choice: tuple[float, float],
     ) -> None:
         """Smooth `proba` at the `only` positions run by run into `out`, with transitions
-        fitted on the labels of the `train` positions' runs; `choice`: (alpha, floor)."""
+        fitted on the labels of the `train` positions' runs; `choice`: (alpha, weight)."""
         from terrainlog.models.smoothing import HMMSmoother
 
-        alpha, floor = choice
-        hmm = HMMSmoother(self.k, alpha, floor).fit(self.y[c] for c in _sub(self.chains, train))
+        alpha, weight = choice
+        hmm = HMMSmoother(self.k, alpha, weight=weight)
+        hmm.fit(self.y[c] for c in _sub(self.chains, train))
         for chain in _sub(self.chains, only):
             out[chain] = hmm.apply(proba[chain], self.mode)
 
 
 def _key(choice: tuple[float, float]) -> str:
-    return f"alpha {choice[0]:g} floor {choice[1]:g}"
+    return f"alpha {choice[0]:g} weight {choice[1]:g}"
 
 
 def _choose(
     runs: _Runs, f: int, inner_scores: F64, probabilities: _Probabilities
 ) -> tuple[tuple[float, float], dict[str, int]]:
-    """The (alpha, floor) of `CHOICES` with the most inner segments right after smoothing."""
+    """The (alpha, weight) of `CHOICES` with the most inner segments right after smoothing."""
     folds, y = runs.folds, runs.y
     have = _rows(inner_scores)
     proba = np.zeros_like(inner_scores)
@@ -167,7 +168,7 @@ def _choose(
             runs.smooth_into(smoothed, proba, only=held, train=train, choice=choice)
             total += int((smoothed[held].argmax(axis=1) == y[held]).sum())
         right[_key(choice)] = total
-    best = max(CHOICES, key=lambda c: (right[_key(c)], c[0], -c[1]))
+    best = max(CHOICES, key=lambda c: (right[_key(c)], c[0], c[1]))
     return best, right
 
 
@@ -309,8 +310,8 @@ def _smoothing_record(
             test = folds == f
             runs.smooth_into(trial, proba, only=test, train=~test, choice=choice)
         outer_right[_key(choice)] = int((trial[scored].argmax(axis=1) == y[scored]).sum())
-    best = max(CHOICES, key=lambda c: (outer_right[_key(c)], c[0], -c[1]))
-    final = HMMSmoother(k, *best).fit(y[c] for c in chains)
+    best = max(CHOICES, key=lambda c: (outer_right[_key(c)], c[0], c[1]))
+    final = HMMSmoother(k, best[0], weight=best[1]).fit(y[c] for c in chains)
     switches: list[dict[str, Any]] = []
     for chain, name in zip(chains, chain_names, strict=True):
         kept = chain[scored[chain]]
@@ -346,10 +347,10 @@ def _smoothing_record(
         "metrics": after.as_json(),
         "fold_accuracy": fold_accuracy,
         "fold_alpha": [c[0] for c in fold_choice],
-        "fold_floor": [c[1] for c in fold_choice],
+        "fold_weight": [c[1] for c in fold_choice],
         "inner_right": inner_right,
         "alphas": list(ALPHAS),
-        "floors": list(FLOORS),
+        "weights": list(WEIGHTS),
         "final": final.as_json(),
         "switches": switches,
     }

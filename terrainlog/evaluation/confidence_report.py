@@ -144,12 +144,14 @@ def smoothing_section(recorded: dict[str, Any]) -> tuple[str, list[str]]:
         )
     folds = " ".join(f"{a:.3f}" for a in recorded.get("fold_accuracy", []))
     alphas = " ".join(f"{a:g}" for a in recorded.get("fold_alpha", []))
-    floors = " ".join(f"{e:g}" for e in recorded.get("fold_floor", []))
-    lines.append(f"fold accuracies {folds}; alpha per fold {alphas}; floor per fold {floors}")
+    weights = " ".join(f"{w:g}" for w in recorded.get("fold_weight", []))
+    lines.append(
+        f"fold accuracies {folds}; alpha per fold {alphas}; emission weight per fold {weights}"
+    )
     final = recorded.get("final") or {}
     if final:
         lines.append(
-            f"final smoother: alpha {final['alpha']:g}, floor {final.get('floor', 0.0):g}, "
+            f"final smoother: alpha {final['alpha']:g}, weight {final.get('weight', 1.0):g}, "
             "stay probability "
             f"{final['stay_probability']:.4f}"
         )

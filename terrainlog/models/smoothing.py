@@ -13,11 +13,13 @@ chain and the classifier's probabilities as its observations:
 - **Class priors** are the training labels' frequencies, with the same add-alpha.
 - **Emissions**: the classifier's (calibrated) probability of each class divided by the
   class prior: by Bayes' rule a scaled likelihood p(x | class), so the chain's own prior is
-  not counted twice. With `floor` e > 0 the probabilities are first mixed with the uniform,
-  (1 - e) p + e / K: a window judged wrongly with near certainty then weighs at most
-  log((1 - e + e / K) / (e / K)) against the run's other windows (neighbouring windows are
-  not independent, as the HMM assumes, so a few confident mistakes would otherwise outvote
-  many right windows).
+  not counted twice. With `weight` w < 1 the log emissions are multiplied by w (tempered):
+  neighbouring windows overlap and share their terrain's quirks, so they are not the
+  independent observations an HMM assumes, and a short stretch of confidently wrong
+  windows would otherwise outweigh the transition prior and carve itself out of the run;
+  w is about the share of windows that count as independent evidence. With `floor` e > 0
+  the probabilities are first mixed with the uniform, (1 - e) p + e / K, which bounds what
+  one window weighs.
 - `filter(p)`: forward filtering, p(class_t | segments 1..t), for online use (each segment's
   answer uses only the segments before it); `smooth(p)`: forward-backward, p(class_t | all
   segments of the run), offline.
@@ -59,13 +61,18 @@ def _normalise_log(a: F64) -> F64:
 class HMMSmoother:
     """An HMM over consecutive segments' class probabilities (see the module)."""
 
-    def __init__(self, n_classes: int, alpha: float = 1.0, floor: float = 0.0) -> None:
+    def __init__(
+        self, n_classes: int, alpha: float = 1.0, floor: float = 0.0, weight: float = 1.0
+    ) -> None:
         if n_classes < 1:
             raise ValueError(f"HMMSmoother: n_classes {n_classes}: need at least 1")
         if not alpha > 0:
             raise ValueError(f"HMMSmoother: alpha {alpha}: must be > 0")
         if not 0.0 <= floor < 1.0:
             raise ValueError(f"HMMSmoother: floor {floor}: must be in [0, 1)")
+        if not 0.0 < weight <= 1.0:
+            raise ValueError(f"HMMSmoother: weight {weight}: must be in (0, 1]")
+        self.weight = float(weight)
         self.n_classes = int(n_classes)
         self.alpha = float(alpha)
         self.floor = float(floor)
@@ -107,7 +114,7 @@ class HMMSmoother:
             raise ValueError("HMMSmoother: probabilities must be finite and non-negative")
         if self.floor:
             p = (1.0 - self.floor) * p + self.floor / self.n_classes
-        out: F64 = np.log(np.clip(p, FLOOR, None)) - np.log(self.prior_)
+        out: F64 = self.weight * (np.log(np.clip(p, FLOOR, None)) - np.log(self.prior_))
         return out
 
     def _forward(self, emissions: F64) -> F64:
@@ -162,6 +169,7 @@ class HMMSmoother:
         return {
             "alpha": self.alpha,
             "floor": self.floor,
+            "weight": self.weight,
             "transition": self.transition_.tolist(),
             "prior": self.prior_.tolist(),
             "counts": self.counts_.tolist(),
@@ -171,7 +179,12 @@ class HMMSmoother:
     @classmethod
     def from_json(cls, raw: dict[str, Any]) -> HMMSmoother:
         prior = np.asarray(raw["prior"], dtype=np.float64)
-        out = cls(len(prior), float(raw["alpha"]), float(raw.get("floor", 0.0)))
+        out = cls(
+            len(prior),
+            float(raw["alpha"]),
+            float(raw.get("floor", 0.0)),
+            float(raw.get("weight", 1.0)),
+        )
         out.transition_ = np.asarray(raw["transition"], dtype=np.float64)
         out.prior_ = prior
         out.counts_ = np.asarray(raw["counts"], dtype=np.float64)

@@ -180,3 +180,17 @@ def test_a_floor_keeps_a_few_confident_mistakes_from_outvoting_a_run() -> None:
     assert HMMSmoother.from_json(floored.as_json()).floor == 0.5
     with pytest.raises(ValueError, match="floor"):
         HMMSmoother(2, floor=1.0)
+
+
+def test_tempered_emissions_keep_a_run_whole() -> None:
+    # a run of class 0: 68 windows at 0.7 for it (log-odds 68 x 0.85 = 57.6 in all) and 6
+    # in a row confidently wrong (6 x 6.9 = 41.4)
+    proba = np.tile([[0.7, 0.3]], (74, 1))
+    proba[20:26] = [0.001, 0.999]
+    hmm = HMMSmoother(2, alpha=0.1).fit([[0] * 300, [1] * 300])
+    assert np.all(hmm.smooth(proba)[20:26].argmax(axis=1) == 1)  # carved out of the run
+    tempered = HMMSmoother(2, alpha=0.1, weight=0.1).fit([[0] * 300, [1] * 300])
+    assert np.all(tempered.smooth(proba).argmax(axis=1) == 0)
+    assert HMMSmoother.from_json(tempered.as_json()).weight == 0.1
+    with pytest.raises(ValueError, match="weight"):
+        HMMSmoother(2, weight=0.0)

@@ -15,7 +15,7 @@ from csv_runs import _imu, _wheels, write_runs
 
 from terrainlog.cli import main
 from terrainlog.datasets import DatasetSpec, create_dataset, load_dataset
-from terrainlog.evaluation.confidence import ALPHAS, FLOORS
+from terrainlog.evaluation.confidence import ALPHAS, WEIGHTS
 from terrainlog.jobs.report import compare, load_runs
 from terrainlog.jobs.train import run_calibrator, train
 from terrainlog.models.calibration import class_scores
@@ -82,7 +82,7 @@ def test_train_calibrates_and_smooths_on_inner_folds_and_reports_it(
     smoothing = metrics["smoothing"]
     assert smoothing["mode"] == "hmm" and len(smoothing["fold_alpha"]) == 3
     assert set(smoothing["fold_alpha"]) <= set(ALPHAS)
-    assert set(smoothing["fold_floor"]) <= set(FLOORS)
+    assert set(smoothing["fold_weight"]) <= set(WEIGHTS)
     assert set(calibration["ece_other"]) == {"isotonic"}
     assert 0.5 < smoothing["final"]["stay_probability"] < 1.0
     assert "online" in smoothing
