@@ -30,16 +30,17 @@ timing is asserted; a timed press that does not move on stops the bench.
 from __future__ import annotations
 
 import argparse
+import json
+import math
 import os
 import statistics
 import sys
 import time
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 from _common import OUT, REPO, machine, print_table, write_json
-
-sys.path.insert(0, str(REPO / "web"))
 
 RATE_HZ = 200
 # Ten signals (one column each) in the profile vocabulary's channels: (channel, field, unit).
@@ -89,20 +90,12 @@ def _profile_text() -> str:
     return PROFILE.replace("CHANNELS", "\n".join(lines))
 
 
-def make_store(cache: Path, hours: float) -> tuple[Path, float]:
-    """The cached store (made on first use); seconds it took to make (0 when cached)."""
-    from terrainlog.cli import main as cli
-
-    root = cache / f"store-{hours:g}h"
-    if (root / "terrainlog-store.json").is_file():
-        return root, 0.0
-    started = time.perf_counter()
-    runs = cache / f"runs-{hours:g}h" / "flat"
-    runs.mkdir(parents=True, exist_ok=True)
-    n = int(hours * 3600 * RATE_HZ)
-    rng = np.random.default_rng(7)
+def _write_run(path: Path, seconds: float, seed: int) -> None:
+    """One CSV run of the ten signals, `seconds` long at RATE_HZ."""
+    n = int(seconds * RATE_HZ)
+    rng = np.random.default_rng(seed)
     t = np.arange(n) / RATE_HZ
-    with (runs / "sig_01.csv").open("w") as out:
+    with path.open("w") as out:
         out.write("time," + ",".join(f"c{i}" for i in range(CHANNELS)) + "\n")
         step = 200_000
         for lo in range(0, n, step):
@@ -114,8 +107,39 @@ def make_store(cache: Path, hours: float) -> tuple[Path, float]:
             ]
             block = np.column_stack([tt, *cols])
             np.savetxt(out, block, fmt="%.5f", delimiter=",")
-    profile = cache / "bench-ui-10ch.yaml"
-    profile.write_text(_profile_text())
+
+
+SHORT_LOG_S = 600.0  # the short logs of a `--segments` store: 10 min each
+
+
+def make_store(
+    cache: Path, hours: float, segments: int = 0, short_logs: int = 0
+) -> tuple[Path, float]:
+    """The cached store (made on first use); seconds it took to make (0 when cached).
+
+    With `segments`, the store has one `hours` log and `short_logs` logs of SHORT_LOG_S,
+    cut into windows of the length that gives about `segments` segments in all (10^5 over
+    1 h + 7 x 10 min: 0.102 s windows, about 20 samples each)."""
+    from terrainlog.cli import main as cli
+
+    name = f"{hours:g}h" + (f"-{segments}seg-{short_logs}logs" if segments else "")
+    root = cache / f"store-{name}"
+    if (root / "terrainlog-store.json").is_file():
+        return root, 0.0
+    started = time.perf_counter()
+    runs = cache / f"runs-{name}" / "flat"
+    runs.mkdir(parents=True, exist_ok=True)
+    _write_run(runs / "sig_01.csv", hours * 3600, 7)
+    for k in range(short_logs if segments else 0):
+        _write_run(runs / f"sig_{k + 2:02d}.csv", SHORT_LOG_S, 8 + k)
+    text = _profile_text()
+    if segments:
+        total_s = hours * 3600 + (short_logs * SHORT_LOG_S)
+        length = max(round(total_s / segments, 4), 2 / RATE_HZ)
+        text = text.replace("length_s: 2.56", f"length_s: {length}")
+        text = text.replace("stride_s: 2.56", f"stride_s: {length}")
+    profile = cache / f"bench-ui-10ch-{name}.yaml"
+    profile.write_text(text)
     code = cli(
         ["ingest", str(runs), "--profile", str(profile), "--store", str(root), "--no-progress"]
     )
@@ -201,19 +225,57 @@ def count_messages(view: object, counts: dict[str, list[int]]) -> None:
 
 LOOK_MS = 600  # how long a labeller looks at a segment before the next key (`looking`)
 PHASE = ["setup"]  # which presses the counted messages belong to
+READY = "() => !!window.__tl && !!window.__tl.gen && window.__tl.drawn === window.__tl.gen"
 
 
-def main() -> None:
-    parser = argparse.ArgumentParser(description=__doc__.split("\n")[0])
-    parser.add_argument("--hours", type=float, default=3.0)
-    parser.add_argument("--presses", type=int, default=40)
-    parser.add_argument("--cold", type=int, default=10)
-    parser.add_argument(
-        "--looking", type=int, default=15, help="presses after looking 0.6 s at each segment"
+def _hog() -> None:  # pragma: no cover - a busy loop in a process of its own
+    while True:
+        pass
+
+
+def start_hog() -> list[Any]:
+    """One busy-looping process per core (the loaded phase)."""
+    import multiprocessing
+
+    hogs = [multiprocessing.Process(target=_hog, daemon=True) for _ in range(os.cpu_count() or 1)]
+    for hog in hogs:
+        hog.start()
+    return hogs
+
+
+def stop_hog(hogs: list[Any]) -> None:
+    for hog in hogs:
+        hog.terminate()
+    for hog in hogs:
+        hog.join()
+
+
+def navigate(page: Any, view: Any, segment_id: str) -> float:
+    """Open `segment_id` in `view` as a strip click or search hit does; ms from the call to
+    the page having drawn it (the Python clock, polled on each animation frame)."""
+    page.wait_for_function(READY + " && !window.__tl.pending", timeout=60_000)
+    server_heard_ack(view, 30.0)
+    before = str(page.evaluate("() => window.__tl.gen"))
+    t0 = time.perf_counter()
+    view.open_segment(segment_id)
+    page.wait_for_function(
+        READY + f" && !window.__tl.pending && window.__tl.gen !== {json.dumps(before)}",
+        timeout=60_000,
     )
-    args = parser.parse_args()
+    elapsed = (time.perf_counter() - t0) * 1e3
+    shown = page.evaluate("() => document.getElementById('tl-sync').dataset.segment")
+    if shown != segment_id:
+        raise RuntimeError(f"asked for {segment_id}, the page shows {shown}")
+    return elapsed
 
-    from harness import browser, free_port, open_ui, wait_ready
+
+def run_phases(
+    root: Path, args: argparse.Namespace, messages: dict[str, list[int]]
+) -> dict[str, Any]:
+    """Every phase on the store at `root` with the UI importable now (this tree or, in a
+    child process, `--tree`): open time (`--opens` servers), warm, looked at, cold, first of a
+    log and jump back to the long log; ms per event."""
+    from harness import browser, close_webgl_notice, free_port
 
     from terrainlog.label_ui.app import LabelApp, wait_for_clients
     from terrainlog.label_ui.queue import SegmentQueue
@@ -221,104 +283,219 @@ def main() -> None:
     from terrainlog.label_ui.views import LogViews
     from terrainlog.store import Store
 
+    out: dict[str, Any] = {
+        k: [] for k in ("open", "warm", "warm_answer", "looking", "cold", "first", "jump", "ack")
+    }
+    with browser() as chromium:
+        for round_ in range(args.opens):
+            t0 = time.perf_counter()  # what `terrainlog label` does after its imports
+            store = Store.open(root)
+            app = LabelApp(
+                LabelSession(store, SegmentQueue.open(store, kind="window")),
+                LogViews(store),
+                port=free_port(),
+                author="bench",
+            )
+            page = chromium.new_page(viewport={"width": 1600, "height": 1000})
+            try:
+                page.goto(app.url)
+                page.wait_for_function(READY, timeout=180_000)
+                out["open"].append((time.perf_counter() - t0) * 1e3)
+                close_webgl_notice(page)
+                (view,) = wait_for_clients(app, 1, timeout_s=60)
+                if round_ == 0:
+                    count_messages(view, messages)
+                app.prewarmed.join()  # the paths and whole-log strips, computed at start
+                for channel, box in view._channel_boxes.items():  # all ten plotted
+                    box.value = True
+                    view.shown_channels[channel] = True
+                view.step(1)
+                wait_ready(page, 60)
+                if round_ == 0:
+                    _presses(page, view, app, args, out)
+                _first_and_jump(page, view, app, out, seed=round_)
+                out["plots"] = len(view._plots)
+                out["segments"] = len(app.queue)
+            finally:
+                page.close()
+                app.stop()
+    return out
+
+
+def wait_ready(page: Any, timeout_s: float = 20.0) -> None:
+    page.wait_for_function(READY + " && !window.__tl.pending", timeout=timeout_s * 1000)
+
+
+def _presses(page: Any, view: Any, app: Any, args: argparse.Namespace, out: dict[str, Any]) -> None:
+    PHASE[0] = "warm"
+    for _ in range(args.presses):
+        wait_ready(page)
+        out["ack"].append(server_heard_ack(view))
+        total, answered = press(page)
+        out["warm"].append(total)
+        out["warm_answer"].append(answered)
+    PHASE[0] = "looking"
+    for _ in range(args.looking):
+        wait_ready(page)
+        page.wait_for_timeout(LOOK_MS)  # the 3D view follows (SCENE_PAUSE_S)
+        server_heard_ack(view)
+        out["looking"].append(press(page)[0])
+    PHASE[0] = "cold"
+    for _ in range(args.cold):
+        wait_ready(page)
+        app.views.drop_caches()
+        server_heard_ack(view)
+        out["cold"].append(press(page)[0])
+    PHASE[0] = "other"
+
+
+def _first_and_jump(page: Any, view: Any, app: Any, out: dict[str, Any], seed: int) -> None:
+    """Each other log's first segment in turn (first of a log: this server has not shown
+    it), each followed by a jump back to a random segment of the longest log."""
+    by_log: dict[str, list[str]] = {}
+    for row in app.queue.rows:
+        by_log.setdefault(row.log_id, []).append(row.segment_id)
+    longest = max(by_log, key=lambda log: len(by_log[log]))
+    rng = np.random.default_rng(seed)
+    for log_id, ids in by_log.items():
+        if log_id == longest:
+            continue
+        out["first"].append(navigate(page, view, ids[0]))
+        back = by_log[longest][int(rng.integers(len(by_log[longest])))]
+        out["jump"].append(navigate(page, view, back))
+
+
+def p95(values: list[float]) -> float:
+    """The nearest-rank 95th percentile (the largest of fewer than 20 values)."""
+    return sorted(values)[max(math.ceil(0.95 * len(values)) - 1, 0)]
+
+
+def _stats(values: list[float]) -> tuple[float, float]:
+    return (statistics.median(values), p95(values)) if values else (float("nan"), float("nan"))
+
+
+PHASES = (
+    ("open", "open: server start to first segment drawn"),
+    ("warm", "warm: next segment drawn"),
+    ("looking", f"warm, {LOOK_MS} ms looked at each"),
+    ("cold", "cold: next segment, caches dropped"),
+    ("first", "first segment of another log"),
+    ("jump", "jump back to the long log"),
+)
+
+
+def run_baseline(rev: str, root: Path, args: argparse.Namespace) -> dict[str, Any]:
+    """The same phases with the UI of `rev` (a worktree of it in a temp dir), in a child
+    process of this script; removed after."""
+    import subprocess
+    import tempfile
+
+    with tempfile.TemporaryDirectory() as tmp:
+        tree = Path(tmp) / "tree"
+        subprocess.run(
+            ["git", "-C", str(REPO), "worktree", "add", "--detach", str(tree), rev],
+            check=True,
+            capture_output=True,
+        )
+        try:
+            result = Path(tmp) / "result.json"
+            env = dict(os.environ, PYTHONPATH=str(tree))
+            command = [sys.executable, __file__, "--tree", str(tree), "--child-json", str(result)]
+            command += ["--store", str(root), "--opens", str(args.opens)]
+            command += ["--presses", str(args.presses), "--looking", str(args.looking)]
+            command += ["--cold", str(args.cold)]
+            subprocess.run(command, check=True, env=env)
+            return dict(json.loads(result.read_text()))
+        finally:
+            subprocess.run(
+                ["git", "-C", str(REPO), "worktree", "remove", "--force", str(tree)],
+                check=False,
+                capture_output=True,
+            )
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.split("\n")[0])
+    parser.add_argument("--hours", type=float, default=3.0)
+    parser.add_argument("--segments", type=int, default=0, help="a store of about N segments")
+    parser.add_argument("--short-logs", type=int, default=7, help="short logs (with --segments)")
+    parser.add_argument("--presses", type=int, default=40)
+    parser.add_argument("--cold", type=int, default=10)
+    parser.add_argument("--opens", type=int, default=3, help="servers started (open time)")
+    parser.add_argument(
+        "--looking", type=int, default=15, help="presses after looking 0.6 s at each segment"
+    )
+    parser.add_argument("--load", action="store_true", help="also a phase beside a CPU hog")
+    parser.add_argument("--baseline-rev", help="also the UI of this commit (e.g. 59db470)")
+    parser.add_argument("--tree", help=argparse.SUPPRESS)  # a child: the UI of this tree
+    parser.add_argument("--child-json", help=argparse.SUPPRESS)
+    parser.add_argument("--store", help=argparse.SUPPRESS)
+    args = parser.parse_args()
+
+    if args.tree:
+        sys.path[:0] = [args.tree, str(Path(args.tree) / "web")]
+        import terrainlog
+
+        tree = Path(args.tree).resolve()
+        assert tree in Path(terrainlog.__file__).resolve().parents, terrainlog.__file__
+        result = run_phases(Path(args.store), args, {})
+        Path(args.child_json).write_text(json.dumps(result))
+        return
+    sys.path.insert(0, str(REPO / "web"))
     cache = OUT / "label_ui_cache"
     cache.mkdir(parents=True, exist_ok=True)
-    root, made_s = make_store(cache, args.hours)
-    store = Store.open(root)
-    log = store.logs_table().to_pylist()[0]
-    samples = int(log["sample_count"]) * CHANNELS
+    root, made_s = make_store(cache, args.hours, args.segments, args.short_logs)
     messages: dict[str, list[int]] = {}
-    app = LabelApp(
-        LabelSession(store, SegmentQueue.open(store, kind="window")),
-        LogViews(store),
-        port=free_port(),
-        author="bench",
-    )
-    warm: list[float] = []
-    cold: list[float] = []
-    warm_answer: list[float] = []  # keydown to the server's answer arriving in the page
-    cold_answer: list[float] = []
-    looking: list[float] = []  # warm, the labeller looks LOOK_MS at each segment first
-    looking_answer: list[float] = []
-    ack_lag: list[float] = []  # page ready -> the server has its acknowledgement (warm)
-    try:
-        with browser() as chromium:
-            page = open_ui(chromium, app.url)
-            (view,) = wait_for_clients(app, 1)
-            count_messages(view, messages)
-            app.prewarmed.join()  # the path and whole-log strip, computed at start
-            for channel, box in view._channel_boxes.items():  # all ten plotted
-                box.value = True
-                view.shown_channels[channel] = True
-            view.step(1)
-            wait_ready(page)
-            PHASE[0] = "warm"
-            for _ in range(args.presses):
-                wait_ready(page)
-                ack_lag.append(server_heard_ack(view))
-                total, answered = press(page)
-                warm.append(total)
-                warm_answer.append(answered)
-            PHASE[0] = "looking"
-            for _ in range(args.looking):
-                wait_ready(page)
-                page.wait_for_timeout(LOOK_MS)  # the 3D view follows (SCENE_PAUSE_S)
-                server_heard_ack(view)
-                total, answered = press(page)
-                looking.append(total)
-                looking_answer.append(answered)
-            wait_ready(page)
-            PHASE[0] = "cold"
-            for _ in range(args.cold):
-                wait_ready(page)
-                app.views.drop_caches()
-                server_heard_ack(view)
-                total, answered = press(page)
-                cold.append(total)
-                cold_answer.append(answered)
-            plots = len(view._plots)
-    finally:
-        app.stop()
-
-    def p95(values: list[float]) -> float:
-        return sorted(values)[int(0.95 * (len(values) - 1))]
-
-    load = os.getloadavg()
-    rows = [
-        ("warm: next segment drawn", len(warm), statistics.median(warm), p95(warm), "< 200 ms"),
-        ("cold: first segment of a log", len(cold), statistics.median(cold), p95(cold), "< 200 ms"),
-        (
-            f"warm, {LOOK_MS} ms looked at each",
-            len(looking),
-            statistics.median(looking),
-            p95(looking),
-            "< 200 ms",
-        ),
-        (
-            "  warm: server's answer in the page",
-            len(warm),
-            statistics.median(warm_answer),
-            p95(warm_answer),
-            "",
-        ),
-        (
-            "  cold: server's answer in the page",
-            len(cold),
-            statistics.median(cold_answer),
-            p95(cold_answer),
-            "",
-        ),
-    ]
+    runs: dict[str, dict[str, Any]] = {}
+    loads: dict[str, tuple[float, ...]] = {}
+    for condition in ("quiet", "loaded") if args.load else ("quiet",):
+        hogs = start_hog() if condition == "loaded" else []
+        try:
+            runs[f"new/{condition}"] = run_phases(root, args, messages if not runs else {})
+            if args.baseline_rev:
+                runs[f"old/{condition}"] = run_baseline(args.baseline_rev, root, args)
+            loads[condition] = os.getloadavg()
+        finally:
+            stop_hog(hogs)
+    first = runs["new/quiet"]
+    rows = []
+    for condition in loads:
+        new = runs[f"new/{condition}"]
+        old = runs.get(f"old/{condition}")
+        for key, title in PHASES:
+            if not new[key]:
+                continue
+            n50, n95 = _stats(new[key])
+            row: list[Any] = [f"{title} ({condition})", len(new[key]), n50, n95]
+            if old is not None:
+                o50, o95 = _stats(old[key])
+                row += [o50, o95, n50 / o50, n95 / o95]
+            rows.append(tuple(row))
+    head = ["phase", "n", "p50 ms", "p95 ms"]
+    if args.baseline_rev:
+        head += [
+            f"{args.baseline_rev} p50",
+            f"{args.baseline_rev} p95",
+            "p50 new/old",
+            "p95 new/old",
+        ]
     print_table(
-        f"Labelling UI in chromium: {args.hours:g} h log, {CHANNELS} signals at {RATE_HZ} Hz "
-        f"({samples:,} samples), {plots} plots; load average " + " ".join(f"{x:.2f}" for x in load),
-        ["keypress to plots drawn", "presses", "median ms", "p95 ms", "goal"],
+        f"Labelling UI in chromium: {first['segments']:,} window segments, {first['plots']} plots "
+        f"of {CHANNELS} signals at {RATE_HZ} Hz; load average "
+        + "; ".join(f"{c}: " + " ".join(f"{x:.2f}" for x in la) for c, la in loads.items()),
+        head,
         rows,
     )
-    print(
-        f"warm: the server had the page's acknowledgement {statistics.median(ack_lag):.1f} ms "
-        f"(median; p95 {p95(ack_lag):.1f} ms) after the page was ready"
-    )
+    if first["ack"]:
+        print(
+            f"warm: the server had the page's acknowledgement {statistics.median(first['ack']):.1f}"
+            f" ms (median; p95 {p95(first['ack']):.1f} ms) after the page was ready"
+        )
+    counts = {
+        "warm": len(first["warm"]),
+        "looking": len(first["looking"]),
+        "cold": len(first["cold"]),
+    }
     per_switch = {
         phase: sorted(
             (
@@ -328,7 +505,7 @@ def main() -> None:
             ),
             key=lambda row: -row[2],
         )
-        for phase, presses in (("warm", len(warm)), ("looking", len(looking)), ("cold", len(cold)))
+        for phase, presses in counts.items()
         if presses
     }
     for phase, rows_of in per_switch.items():
@@ -339,30 +516,19 @@ def main() -> None:
         )
     print(
         f"store: {'cached' if made_s == 0 else f'made in {made_s:.0f} s'} at {root} "
-        "(CSV written, ingested with 2.56 s windows)"
+        "(CSV written, ingested)"
     )
     write_json(
         "label_ui",
         {
             "machine": machine(),
             "hours": args.hours,
-            "samples": samples,
-            "plots": plots,
+            "segments": first["segments"],
+            "plots": first["plots"],
             "store_made_s": made_s,
-            "warm_ms": warm,
-            "cold_ms": cold,
-            "warm_median_ms": statistics.median(warm),
-            "warm_p95_ms": p95(warm),
-            "cold_median_ms": statistics.median(cold),
-            "cold_p95_ms": p95(cold),
-            "warm_answer_ms": warm_answer,
-            "cold_answer_ms": cold_answer,
-            "looking_ms": looking,
-            "looking_median_ms": statistics.median(looking) if looking else None,
-            "looking_p95_ms": p95(looking) if looking else None,
-            "looking_answer_ms": looking_answer,
-            "load_average": load,
-            "ack_lag_ms": ack_lag,
+            "baseline_rev": args.baseline_rev,
+            "runs": runs,
+            "load_average": loads,
             "messages_per_switch": per_switch,
         },
     )

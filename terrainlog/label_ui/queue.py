@@ -20,6 +20,7 @@ worth a labeller's first look.
 from __future__ import annotations
 
 import bisect
+import functools
 import json
 from collections import Counter
 from collections.abc import Sequence
@@ -418,7 +419,10 @@ def _overlap(a: SegmentRow, b: SegmentRow) -> bool:
     return shared > 0 and shared >= TWIN_OVERLAP * shorter
 
 
+@functools.lru_cache(maxsize=65536)
 def detector_of(kind: str, params: str) -> str:
+    """A contact's `channel/field` from its params, else its kind; cached (a queue asks for
+    every row's detector when it filters, and segments of one detector share their params)."""
     try:
         decoded = json.loads(params)
     except ValueError:
