@@ -2,7 +2,7 @@
 run-wise folds, store the model and the out-of-fold predictions, and record the run.
 
 On a dataset with step targets (`DatasetSpec(targets="step")`) every time step is scored too:
-per-step pipelines (`per_step = True`, such as the Puppy II ones) are fitted with the step
+per-step pipelines (tagged `per_step`, such as the Puppy II ones) are fitted with the step
 labels and predict every step; other pipelines predict whole segments, and each step takes
 its segment's prediction. The share of labelled steps right (pooled and per fold) is
 recorded beside the segment metrics (`metrics["steps"]`, `metrics["step_folds"]`), and the
@@ -41,6 +41,7 @@ from terrainlog.datasets.steps import PAD, own_steps
 from terrainlog.engine import Engine, LocalEngine, using
 from terrainlog.errors import TerrainlogError
 from terrainlog.evaluation import Metrics, score
+from terrainlog.models.declare import get_tags
 from terrainlog.store import Store
 
 __all__ = [
@@ -251,7 +252,7 @@ def _fit(estimator: Any, X: Any, y: Any, groups: Any, steps: Any = None) -> Any:
     extra: dict[str, Any] = {}
     if "groups" in inspect.signature(estimator.fit).parameters:
         extra["groups"] = groups
-    if steps is not None and getattr(estimator, "per_step", False):
+    if steps is not None and get_tags(type(estimator))["per_step"]:
         extra["step_labels"], extra["step_valid"] = steps, steps >= 0
     return estimator.fit(X, y, **extra)
 
@@ -259,7 +260,7 @@ def _fit(estimator: Any, X: Any, y: Any, groups: Any, steps: Any = None) -> Any:
 def predict_steps(model: Any, X: Any, segment_codes: npt.NDArray[np.int64]) -> Any:
     """Every step's predicted class code: the per-step pipeline's own, otherwise each step
     takes its segment's prediction (`segment_codes`)."""
-    if getattr(model, "per_step", False):
+    if get_tags(type(model))["per_step"]:
         return np.asarray(model.predict_steps(X), dtype=np.int64)
     return np.repeat(np.asarray(segment_codes, dtype=np.int64)[:, None], X.shape[-1], axis=1)
 
@@ -337,7 +338,7 @@ def _valid_or_padding(dataset: Any) -> npt.NDArray[np.bool_]:
 
 def _check_takes_padding(dataset: Any, pipeline: str, built: Any) -> None:
     """Refuse a pipeline that would read a padded version's NaN tails as missing samples."""
-    if getattr(dataset.info, "resample", None) == PAD and not getattr(built, "per_step", False):
+    if getattr(dataset.info, "resample", None) == PAD and not get_tags(type(built))["per_step"]:
         raise TrainError(
             f"dataset {dataset.ref} pads its shorter segments with a NaN tail (--resample "
             f"pad), which only the per-step pipelines read as a sequence's end; {pipeline} "

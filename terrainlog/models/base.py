@@ -134,8 +134,10 @@ class SegmentClassifier(ClassifierMixin, BaseEstimator):  # type: ignore[misc]
         self.n_timepoints_ = segments.shape[2]
         encoder = LabelEncoder().fit(labels)
         self.classes_ = encoder.classes_
+        self._fit_standardiser(segments)
         model = self._make_model()
-        self._fit_model(model, self._prepare(segments), encoder.transform(labels), runs)
+        prepared = self._prepare(self._standardised(segments))
+        self._fit_model(model, prepared, encoder.transform(labels), runs)
         self.model_ = model
         self._after_fit()
         return self
@@ -143,11 +145,35 @@ class SegmentClassifier(ClassifierMixin, BaseEstimator):  # type: ignore[misc]
     def _after_fit(self) -> None:
         """Copy what reports need from the fitted model (subclasses)."""
 
+    def _fit_standardiser(self, segments: F64) -> None:
+        """Where the pipeline is tagged `standardise` (and its `standardise` parameter, if it
+        has one, is true): each row's mean and spread over the training segments and samples
+        (`row_mean_`, `row_scale_`; a constant row keeps scale 1), which `_standardised`
+        applies before the model sees X, in fit and in every prediction."""
+        for name in ("row_mean_", "row_scale_"):
+            self.__dict__.pop(name, None)
+        if not self.get_tags()["standardise"] or not getattr(self, "standardise", True):
+            return
+        mean: F64 = segments.mean(axis=(0, 2))
+        spread: F64 = segments.std(axis=(0, 2))
+        floor = 1e-12 * np.maximum(np.abs(mean), 1.0)
+        self.row_mean_ = mean
+        self.row_scale_ = np.where(spread > floor, spread, 1.0)
+
+    def _standardised(self, segments: F64) -> F64:
+        """X's rows standardised with the training statistics; unchanged for a pipeline that
+        does not standardise (and for a model saved before it did: no statistics)."""
+        mean = getattr(self, "row_mean_", None)
+        if mean is None:
+            return segments
+        out: F64 = (segments - mean[None, :, None]) / self.row_scale_[None, :, None]
+        return out
+
     def _checked(self, X: object) -> F64:
         check_is_fitted(self)
         segments = self._segments(X)
         check_n_features(segments, self.n_features_in_, type(self).__name__)
-        return self._prepare(segments)
+        return self._prepare(self._standardised(segments))
 
     def predict(self, X: object) -> npt.NDArray[Any]:
         """The class of each segment."""

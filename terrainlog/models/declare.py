@@ -50,6 +50,7 @@ __all__ = [
     "RATE_DOC",
     "SEED",
     "SEED_DOC",
+    "STANDARDISE",
     "ChannelRequirement",
     "Check",
     "Param",
@@ -136,6 +137,9 @@ SEED_DOC = "seed of every random choice (train's --seed when not given)"
 JOBS_DOC = "worker threads or processes for the transform"
 RATE_DOC = "sampling rate of X in Hz (default: the dataset version's rate)"
 SEED = Param(int, SEED_DOC)
+STANDARDISE = Param(
+    bool, "standardise each row with the training segments' mean and spread (kept with the model)"
+)
 
 
 def _declared(cls: type) -> dict[str, Param]:

@@ -1,8 +1,11 @@
 """rocket-fusion: MiniRocket features fused with other feature blocks, the blocks and the
 ridge penalty tuned on inner folds of the training runs only.
 
-Four feature blocks are made from the segments as they come (standardising the channels
-first lowered MiniRocket's run-wise accuracy on BorealTC from 0.858 to 0.836):
+Four feature blocks are made from the segments, each row first standardised with the
+training segments' mean and spread (`standardise`, the base class's; `standardise=false`
+takes the rows as they come: when this pipeline was designed, standardising lowered
+MiniRocket's run-wise accuracy on BorealTC from 0.858 to 0.836, but a row in other units
+then outweighs the rest, see tests/models/test_models_standardised.py):
 
 - `rocket`: aeon's MiniRocket features of the segments;
 - `diff`: MiniRocket features of their first differences (another seed), as MultiRocket adds;
@@ -38,7 +41,16 @@ from terrainlog.features.haptic import haptic_features
 from terrainlog.features.moments import moments
 from terrainlog.features.segments import F64
 from terrainlog.models.base import SegmentClassifier
-from terrainlog.models.declare import JOBS_DOC, RATE_DOC, SEED, Check, Param, at_least, positive
+from terrainlog.models.declare import (
+    JOBS_DOC,
+    RATE_DOC,
+    SEED,
+    STANDARDISE,
+    Check,
+    Param,
+    at_least,
+    positive,
+)
 from terrainlog.models.rocket import MIN_SAMPLES
 
 __all__ = [
@@ -65,6 +77,7 @@ class FusionParams:
     inner_folds: int = 3
     n_jobs: int = 1
     random_state: Any = 0
+    standardise: bool = True
 
 
 @dataclass(eq=False, repr=False, kw_only=True)
@@ -221,11 +234,11 @@ class RocketFusionClassifier(SegmentClassifier, FusionParams):
             int, "inner folds of the training runs that choose blocks and penalty", at_least(2)
         ),
         "n_jobs": Param(int, JOBS_DOC),
+        "standardise": STANDARDISE,
         "random_state": SEED,
     }
-    _tags: ClassVar[dict[str, Any]] = {
-        "min_samples": MIN_SAMPLES + 1
-    }  # the differences are one sample shorter
+    # the differences are one sample shorter
+    _tags: ClassVar[dict[str, Any]] = {"min_samples": MIN_SAMPLES + 1, "standardise": True}
 
     def _methods(self) -> frozenset[str]:
         return frozenset({"decision_function"})

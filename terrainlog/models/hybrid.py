@@ -25,12 +25,12 @@ on the held-out runs: fused, network alone, ridge alone).
 from __future__ import annotations
 
 from dataclasses import dataclass
-from typing import ClassVar
+from typing import Any, ClassVar
 
 import numpy as np
 
 from terrainlog.features.segments import F64
-from terrainlog.models.declare import Param, below_one, non_negative, positive
+from terrainlog.models.declare import STANDARDISE, Param, below_one, non_negative, positive
 from terrainlog.models.learned import EarlyStopping, LearnedClassifier, check_positive_integers
 
 __all__ = ["RocketSpectralClassifier"]
@@ -62,7 +62,9 @@ class RocketSpectralClassifier(LearnedClassifier, EarlyStopping):
             float, "random gain per channel on the log spectra, within +- this", non_negative
         ),
         "jitter": Param(float, "Gaussian jitter on the standardised log spectra", non_negative),
+        "standardise": STANDARDISE,
     }
+    _tags: ClassVar[dict[str, Any]] = {"standardise": True}
 
     n_kernels: int = 10_000
     max_dilations_per_kernel: int = 32
@@ -73,6 +75,7 @@ class RocketSpectralClassifier(LearnedClassifier, EarlyStopping):
     refit: bool = True
     gain: float = 0.2
     jitter: float = 0.1
+    standardise: bool = True
 
     def _check_params(self) -> None:
         super()._check_params()

@@ -173,6 +173,8 @@ class LearnedClassifier(SegmentClassifier):
 
         meta = {"estimator": network_name(self), "params": params, "fitted": fitted}
         meta["model"] = model_meta
+        if getattr(self, "row_mean_", None) is not None:  # the input standardisation
+            arrays = {**arrays, "input.mean": self.row_mean_, "input.scale": self.row_scale_}
         return meta, arrays
 
     @classmethod
@@ -189,6 +191,9 @@ class LearnedClassifier(SegmentClassifier):
         estimator.n_timepoints_ = int(fitted.pop("n_timepoints_"))
         for name in cls._fitted_json:
             setattr(estimator, name, fitted[name])
+        if "input.mean" in arrays:  # absent in files saved before inputs were standardised
+            estimator.row_mean_ = np.asarray(arrays["input.mean"], dtype=np.float64)
+            estimator.row_scale_ = np.asarray(arrays["input.scale"], dtype=np.float64)
         model = estimator._model_class()(estimator._model_settings())
         model.restore(meta["model"], arrays)
         estimator.model_ = model

@@ -26,7 +26,7 @@ from sklearn.pipeline import Pipeline  # type: ignore[import-untyped,unused-igno
 from sklearn.preprocessing import StandardScaler  # type: ignore[import-untyped,unused-ignore]
 
 from terrainlog.models.base import SegmentClassifier
-from terrainlog.models.declare import JOBS_DOC, SEED, Param, positive
+from terrainlog.models.declare import JOBS_DOC, SEED, STANDARDISE, Param, positive
 from terrainlog.models.torchfree import torch_free, with_torch
 
 __all__ = ["MiniRocketPipeline", "MultiRocketHydraPipeline", "QuantPipeline"]
@@ -56,9 +56,10 @@ class MiniRocketPipeline(_AeonPipeline):
         "n_kernels": Param(int, "MiniRocket features (rounded down to a multiple of 84)", positive),
         "max_dilations_per_kernel": Param(int, "dilations per kernel at most", positive),
         "n_jobs": Param(int, JOBS_DOC),
+        "standardise": STANDARDISE,
         "random_state": SEED,
     }
-    _tags: ClassVar[dict[str, Any]] = {"min_samples": MIN_SAMPLES}
+    _tags: ClassVar[dict[str, Any]] = {"min_samples": MIN_SAMPLES, "standardise": True}
 
     def __init__(
         self,
@@ -68,12 +69,14 @@ class MiniRocketPipeline(_AeonPipeline):
         max_dilations_per_kernel: int = 32,
         n_jobs: int = 1,
         random_state: Any = 0,
+        standardise: bool = True,
     ) -> None:
         self.channel_names = channel_names
         self.n_kernels = n_kernels
         self.max_dilations_per_kernel = max_dilations_per_kernel
         self.n_jobs = n_jobs
         self.random_state = random_state
+        self.standardise = standardise
 
     def _methods(self) -> frozenset[str]:
         return frozenset({"decision_function"})
@@ -105,11 +108,11 @@ class MultiRocketHydraPipeline(_AeonPipeline):
         "n_kernels": Param(int, "Hydra kernels per group", positive),
         "n_groups": Param(int, "Hydra kernel groups", positive),
         "n_jobs": Param(int, JOBS_DOC),
+        "standardise": STANDARDISE,
         "random_state": SEED,
     }
-    _tags: ClassVar[dict[str, Any]] = {
-        "min_samples": MIN_SAMPLES + 1
-    }  # MultiRocket convolves the first differences too
+    # MultiRocket convolves the first differences too
+    _tags: ClassVar[dict[str, Any]] = {"min_samples": MIN_SAMPLES + 1, "standardise": True}
 
     def __init__(
         self,
@@ -119,12 +122,14 @@ class MultiRocketHydraPipeline(_AeonPipeline):
         n_groups: int = 64,
         n_jobs: int = 1,
         random_state: Any = 0,
+        standardise: bool = True,
     ) -> None:
         self.channel_names = channel_names
         self.n_kernels = n_kernels
         self.n_groups = n_groups
         self.n_jobs = n_jobs
         self.random_state = random_state
+        self.standardise = standardise
 
     def _make_model(self) -> Any:
         from aeon.classification.convolution_based import (  # type: ignore[import-untyped,unused-ignore]

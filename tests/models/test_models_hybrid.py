@@ -1,7 +1,7 @@
 """rocket-spectral on the synthetic segments: its probabilities are the fusion of its two
 parts by the weight it chose on held-out runs, the chosen pair is the best on those runs,
 and its two parts are what minirocket and spectral-cnn fit on every training segment
-(refit) or on the inner training runs (refit=False)."""
+(refit) or on the inner training runs (refit=False), its rows standardised first."""
 
 from __future__ import annotations
 
@@ -36,8 +36,10 @@ def test_probabilities_are_the_chosen_fusion(fitted: Any, train_test: tuple[Any,
 
 
 def _parts_match(model: Any, x: Any, y: Any, groups: Any, x_test: Any) -> None:
-    """model's parts are minirocket and spectral-cnn fitted on (x, y, groups)."""
-    rocket = build("minirocket", n_kernels=500).fit(x, y)  # float32 features: atol
+    """model's parts are minirocket and spectral-cnn fitted on (x, y, groups), standardised
+    with the statistics of every training segment (the model's `row_mean_`, `row_scale_`)."""
+    x, x_test = model._standardised(x), model._standardised(x_test)
+    rocket = build("minirocket", n_kernels=500, standardise=False).fit(x, y)  # float32: atol
     np.testing.assert_allclose(
         model.model_._decision(x_test), rocket.decision_function(x_test), atol=1e-5
     )
