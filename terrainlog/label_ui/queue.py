@@ -23,11 +23,12 @@ import bisect
 import functools
 import json
 from collections import Counter
-from collections.abc import Sequence
+from collections.abc import Container, Sequence
 from dataclasses import dataclass, field
 from typing import Any
 
 import numpy as np
+import numpy.typing as npt
 import pyarrow as pa
 import pyarrow.compute as pc
 
@@ -150,6 +151,8 @@ class SegmentQueue:
         self._position = {row.segment_id: i for i, row in enumerate(self.rows)}
         self.standing = _standing_still(self.rows)
         self.twins = _twins(self.rows)
+        self._by_log: dict[str, list[SegmentRow]] | None = None  # `of_log`'s index
+        self._columns: _Columns | None = None  # `ordered`'s arrays
         self._labels_read = False
         self._fold = LabelFold()
         self._label_files: frozenset[str] | None = None  # the labels files folded in
@@ -164,6 +167,8 @@ class SegmentQueue:
         self._position = {r.segment_id: i for i, r in enumerate(self.rows)}
         self.standing = _standing_still(self.rows)
         self.twins = _twins(self.rows)
+        self._by_log = None
+        self._columns = None
 
     def __len__(self) -> int:
         return len(self.rows)
@@ -206,12 +211,22 @@ class SegmentQueue:
         self._fold.apply(self, touched)
 
     def ordered(self, where: QueueFilter) -> list[str]:
-        """Segment ids that pass `where`, in its order."""
-        chosen = [r for r in self.rows if self._passes(r, where)]
+        """Segment ids that pass `where`, in its order. The orders on flags and time
+        ("unlabelled first", "by log", "disagreements") and the filters are sorted as
+        arrays (`_Columns`): a page's first draw waits for its order, on 10^5 segments."""
         key = _ORDER_KEYS.get(where.order)
         if key is None:
             raise QueueError(f"unknown order {where.order!r}; orders: {', '.join(ORDERS)}")
-        return [r.segment_id for r in sorted(chosen, key=lambda r: key(self, r))]
+        if self._columns is None:
+            self._columns = _Columns(self)
+        columns = self._columns
+        chosen = np.flatnonzero(columns.passes(self, where))
+        flags = columns.flags(self, where.order, chosen)
+        if flags is None:
+            rows = [self.rows[i] for i in chosen]
+            return [r.segment_id for r in sorted(rows, key=lambda r: key(self, r))]
+        at = chosen[np.lexsort((columns.time_rank[chosen], *reversed(flags)))]
+        return [columns.ids[i] for i in at]
 
     def _passes(self, row: SegmentRow, where: QueueFilter) -> bool:
         if where.log not in (ALL, row.log_name):
@@ -260,21 +275,28 @@ class SegmentQueue:
         return [r.segment_id for r in same[at : at + max(count, 1)]]
 
     def of_log(self, log_id: str) -> list[SegmentRow]:
-        return [r for r in self.rows if r.log_id == log_id]
+        """The rows of `log_id`, in the base order (indexed once per change of the rows: a
+        switch asks for its log's rows, and a scan of 10^5 rows per switch shows)."""
+        if self._by_log is None:
+            by_log: dict[str, list[SegmentRow]] = {}
+            for r in self.rows:
+                by_log.setdefault(r.log_id, []).append(r)
+            self._by_log = by_log
+        return list(self._by_log.get(log_id, ()))
 
     def reviewed(self) -> int:
         """Segments whose current label a person gave (or cleared: a contact rejected or
-        replaced counts as reviewed), as apart from labels the source gave."""
-        return sum(
-            1
-            for r in self.rows
-            if self.label_origins.get(r.segment_id) == "human" or r.segment_id in self.cleared
-        )
+        replaced counts as reviewed), as apart from labels the source gave. Counted over
+        the labels held (copies: a poll may change them meanwhile), not over every row:
+        each switch redraws the progress."""
+        position = self._position
+        people = {s for s, origin in dict(self.label_origins).items() if origin == "human"}
+        return sum(1 for s in people.union(set(self.cleared)) if s in position)
 
     def progress(self) -> tuple[int, int, list[tuple[str, int]]]:
         """(labelled, total, [(label, count)] by count) over the whole queue."""
-        shown = (self.labels.get(r.segment_id) for r in self.rows)  # (a poll may pop one)
-        counts = Counter(label for label in shown if label is not None)
+        position = self._position
+        counts = Counter(label for s, label in dict(self.labels).items() if s in position)
         labelled = sum(counts.values())
         return labelled, len(self.rows), sorted(counts.items(), key=lambda kv: (-kv[1], kv[0]))
 
@@ -385,6 +407,68 @@ class LabelFold:
                 queue.conflicts.pop(segment, None)
 
 
+class _Columns:
+    """The queue's rows as arrays for `ordered`: the fixed fields (made again when a row is
+    added), the label-dependent flags read from the queue's dicts at each call."""
+
+    def __init__(self, queue: SegmentQueue) -> None:
+        rows = queue.rows
+        self.ids = [r.segment_id for r in rows]
+        self.log_name = np.array([r.log_name for r in rows], dtype=object)
+        self.source = np.array([r.source_label or "(none)" for r in rows], dtype=object)
+        self.detector = np.array([r.detector for r in rows], dtype=object)
+        self.twin = np.array([r.segment_id in queue.twins for r in rows], dtype=np.bool_)
+        self.standing = np.array([r.segment_id in queue.standing for r in rows], dtype=np.bool_)
+        # _time_key's order (log name, kind, member, start, id) as one rank per row
+        keys = pa.table(
+            {
+                "log": self.log_name,
+                "kind": [r.kind for r in rows],
+                "member": [r.member for r in rows],
+                "start": [r.start_index for r in rows],
+                "id": self.ids,
+            }
+        )
+        by_time = pc.sort_indices(keys, sort_keys=[(k, "ascending") for k in keys.column_names])
+        self.time_rank = np.empty(len(rows), dtype=np.int64)
+        self.time_rank[by_time.to_numpy()] = np.arange(len(rows))
+
+    def _has(self, held: Container[str]) -> npt.NDArray[np.bool_]:
+        return np.fromiter((i in held for i in self.ids), dtype=np.bool_, count=len(self.ids))
+
+    def passes(self, queue: SegmentQueue, where: QueueFilter) -> npt.NDArray[np.bool_]:
+        """`SegmentQueue._passes` for every row at once."""
+        keep = np.ones(len(self.ids), dtype=np.bool_)
+        if where.log != ALL:
+            keep &= self.log_name == where.log
+        if where.source_label != ALL:
+            keep &= self.source == where.source_label
+        if where.detector != ALL:
+            keep &= self.detector == where.detector
+        else:
+            keep &= ~self.twin  # another detector's contact shows this stance
+        if where.state == "unlabelled":  # work left: a cleared (reviewed) segment is done
+            keep &= ~(self._has(queue.labels) | self._has(queue.cleared))
+        elif where.state != ALL:
+            keep &= self._has(queue.labels)
+        return keep
+
+    def flags(
+        self, queue: SegmentQueue, order: str, chosen: npt.NDArray[np.int64]
+    ) -> list[npt.NDArray[np.bool_]] | None:
+        """The keys before the time of `order` for rows `chosen` (False sorts first);
+        None for an order sorted by its key function."""
+        if order == "by log":
+            return []
+        ids = [self.ids[i] for i in chosen]
+        if order == "unlabelled first":
+            done = np.array([i in queue.labels or i in queue.cleared for i in ids], dtype=np.bool_)
+            return [done, self.standing[chosen]]
+        if order == "disagreements":
+            return [np.array([i not in queue.conflicts for i in ids], dtype=np.bool_)]
+        return None
+
+
 TWIN_OVERLAP = 0.5  # two detectors' contacts overlapping this much of the shorter: one stance
 
 
@@ -487,22 +571,28 @@ def _standing_still(rows: Sequence[SegmentRow]) -> set[str]:
 
 
 def _rows(segments: pa.Table, names: dict[str, str]) -> list[SegmentRow]:
-    columns = {name: segments.column(name).to_pylist() for name in segments.column_names}
-    return [
-        SegmentRow(
-            segment_id=columns["segment_id"][i],
-            log_id=columns["log_id"][i],
-            log_name=names.get(columns["log_id"][i], columns["log_id"][i]),
-            kind=columns["kind"][i],
-            member=columns["member"][i],
-            start_index=int(columns["start_index"][i]),
-            end_index=int(columns["end_index"][i]),
-            start_ns=int(columns["start_ns"][i]),
-            end_ns=int(columns["end_ns"][i]),
-            start_m=columns["start_m"][i],
-            end_m=columns["end_m"][i],
-            source_label=columns["label"][i],
-            params=columns["params"][i],
+    """One `SegmentRow` per row of `segments`, built column-wise (10^5 rows in a fraction of
+    a second: the page's first draw waits for them)."""
+
+    def ints(name: str) -> list[int]:
+        return list(pc.cast(segments.column(name), pa.int64()).to_pylist())
+
+    log_ids = segments.column("log_id").to_pylist()
+    return list(
+        map(
+            SegmentRow,
+            segments.column("segment_id").to_pylist(),
+            log_ids,
+            [names.get(log_id, log_id) for log_id in log_ids],
+            segments.column("kind").to_pylist(),
+            segments.column("member").to_pylist(),
+            ints("start_index"),
+            ints("end_index"),
+            ints("start_ns"),
+            ints("end_ns"),
+            segments.column("start_m").to_pylist(),
+            segments.column("end_m").to_pylist(),
+            segments.column("label").to_pylist(),
+            segments.column("params").to_pylist(),
         )
-        for i in range(segments.num_rows)
-    ]
+    )

@@ -11,7 +11,8 @@
 `LogViews` keeps the logs open (a few at a time) and caches overviews and paths. Paths and
 overviews are computed on a log handle of their own, outside the lock that windowed reads
 take, so a first look at a log never holds up another page's switch; `prewarm` computes
-them for every log in the background when the server starts.
+them for every log in the background once the first page has drawn (or `PREWARM_WAIT_S`
+after the server started).
 """
 
 from __future__ import annotations
@@ -43,6 +44,8 @@ OVERVIEW_POINTS = 1500
 PATH_POINTS = 2000
 OPEN_LOGS = 8
 KEEP_WINDOWS = 16
+PREWARM_WAIT_S = 10.0  # `prewarm` waits at most this long for a page's first draw
+PREWARM_THREAD = "label-prewarm"
 PREFERRED = ("imu", "leg_accel", "wheels", "wrench", "taxels", "joints")
 
 
@@ -125,6 +128,7 @@ class LogViews:
         self._windows: OrderedDict[tuple[object, ...], SegmentWindow] = OrderedDict()
         self._reading: dict[tuple[object, ...], threading.Event] = {}
         self._lock = threading.RLock()
+        self._asked = threading.Event()  # a page asked for a path or overview (`prewarm`)
 
     def close(self) -> None:
         with self._lock:
@@ -215,9 +219,13 @@ class LogViews:
 
     def prewarm(self, log_ids: list[str]) -> threading.Thread:
         """Compute the path and the first channel's overview of `log_ids` in a background
-        thread (errors are left for the request that needs them to report)."""
+        thread (errors are left for the request that needs them to report). It starts once
+        a page has asked for a path or an overview (it drew its first segment), or after
+        `PREWARM_WAIT_S`: on a big store the whole-log reads would otherwise share the
+        CPU with the first draw."""
 
         def run() -> None:
+            self._asked.wait(PREWARM_WAIT_S)
             for log_id in log_ids:
                 try:
                     self.path(log_id)
@@ -227,9 +235,13 @@ class LogViews:
                 except Exception:  # the page reports it when it asks for it
                     continue
 
-        thread = threading.Thread(target=run, name="label-prewarm", daemon=True)
+        thread = threading.Thread(target=run, name=PREWARM_THREAD, daemon=True)
         thread.start()
         return thread
+
+    def _note_asked(self) -> None:
+        if threading.current_thread().name != PREWARM_THREAD:
+            self._asked.set()
 
     def _own_handle(self, log_id: str) -> NormalizedLog:
         """A handle of the log for one computation, apart from the shared open ones."""
@@ -239,6 +251,7 @@ class LogViews:
 
     def overview(self, log_id: str, channel: str) -> Overview:
         """The first field of `channel` over the whole log, reduced; cached."""
+        self._note_asked()
         key = (log_id, channel)
         with self._lock:
             hit = self._overviews.get(key)
@@ -262,6 +275,7 @@ class LogViews:
 
     def path(self, log_id: str) -> RobotPath:
         """The robot's path through the log; cached."""
+        self._note_asked()
         with self._lock:
             hit = self._paths.get(log_id)
             if hit is not None:
