@@ -383,6 +383,7 @@ def simulate(
     rounds: int,
     shadow: str | None = None,
     calibrate: str = "none",
+    first: int | None = None,
 ) -> tuple[list[dict[str, Any]], bool]:
     """One labeller's session in `order`: the curve of (labels given, held-out scores), and
     whether the queue's order `shadow`, asked on the same queue every round, would have
@@ -405,7 +406,7 @@ def simulate(
         ]
         fold.apply(queue, fold.fold(events_table(human)))
 
-    give(first_batch(split.pool_y, batch, seed))
+    give(first_batch(split.pool_y, first or batch, seed))
     curve: list[dict[str, Any]] = []
     same = shadow is not None
     for step in range(rounds + 1):
@@ -584,6 +585,9 @@ def parse_args(argv: Sequence[str] | None) -> argparse.Namespace:
     parser.add_argument("--rounds", type=int, help="rounds after the first batch (default 40)")
     parser.add_argument("--batch", type=int, help="segments labelled per round (default 25)")
     parser.add_argument("--seeds", type=int, help="runs per order (default 5)")
+    parser.add_argument(
+        "--first", type=int, help="labels of the seeded random first batch (default --batch)"
+    )
     parser.add_argument("--quick", action="store_true", help="4 rounds of 20, 2 seeds")
     parser.add_argument(
         "--calibrate",
@@ -600,8 +604,8 @@ def parse_args(argv: Sequence[str] | None) -> argparse.Namespace:
     args.rounds = defaults[0] if args.rounds is None else args.rounds
     args.batch = defaults[1] if args.batch is None else args.batch
     args.seeds = defaults[2] if args.seeds is None else args.seeds
-    if args.rounds < 1 or args.batch < 2 or args.seeds < 1:
-        parser.error("--rounds and --seeds must be at least 1, --batch at least 2")
+    if args.rounds < 1 or args.batch < 2 or args.seeds < 1 or (args.first or 2) < 2:
+        parser.error("--rounds and --seeds must be at least 1, --batch and --first at least 2")
     for item in args.param:
         if "=" not in item:
             parser.error(f"--param {item}: expected KEY=VALUE")
@@ -692,6 +696,7 @@ def main(argv: Sequence[str] | None = None) -> dict[str, Any]:
                         rounds=args.rounds,
                         shadow=SHADOW if order == "least confident" else None,
                         calibrate=args.calibrate,
+                        first=args.first,
                     )
                     if same:
                         shadowed[seed] = curve
@@ -822,6 +827,7 @@ def report(
             "test_fold": args.test_fold,
             "rounds": args.rounds,
             "batch": args.batch,
+            "first": args.first or args.batch,
             "seeds": args.seeds,
             "quick": args.quick,
             "calibrate": args.calibrate,

@@ -168,3 +168,25 @@ def test_calibrate_ranks_by_calibrated_confidences(bench_module: Any, tiny_store
     assert [p.get("calibrated") for p in runs["none"]] == [False, False, None]
     assert [p.get("calibrated") for p in runs["temperature"]] == [True, True, None]
     assert runs["none"][0] == {**runs["temperature"][0], "calibrated": False}
+
+
+def test_first_sets_the_random_start_then_rounds_of_batch(
+    bench_module: Any, tiny_store: Path, tiny_split: Any
+) -> None:
+    from terrainlog.store import Store
+
+    al, split = bench_module, tiny_split
+    settings = al.pipeline_settings("alof-adaboost", {}, split.rate_hz, quick=True)
+    refit = al.HeadRefit("alof-adaboost", split.channel_names, settings, split.pool_x, split.pool_y)
+    curve, _ = al.simulate(
+        order="least confident",
+        seed=1,
+        rows=al.base_queue(Store.open(tiny_store), split.pool_ids),
+        split=split,
+        refit=refit,
+        test_f=refit.transform(split.test_x),
+        batch=3,
+        rounds=2,
+        first=8,
+    )
+    assert [p["labels"] for p in curve] == [8, 11, 14]
