@@ -19,12 +19,31 @@ plot holds the next segment's data (the moment keys act again):
 - cold: the first segment of a log: before each press the app's log views are dropped
   (open logs, paths, whole-log strips), as when a labeller moves to another log.
 
+- open: from the server's start (store opened, queue read, app made: what `terrainlog
+  label` does after its imports) to the page's first segment drawn, for each of `--opens`
+  servers (chromium is started once, before);
+- first of a log: each other log's first segment opened as a strip click or search hit
+  does (`ClientView.open_segment`), on a server that has not shown that log yet, timed from
+  the call to the page having drawn it (Python's clock, polled on each animation frame);
+- jump back: after each of those, a random segment of the longest log.
+
+`--segments N` makes (and caches) a store of about N segments instead: one `--hours` log
+and `--short-logs` (7) logs of 10 minutes, cut into windows of the length that gives N
+(10^5 over 1 h + 7 x 10 min: windows of 0.102 s, made in about 15 s). `--load` runs every
+phase again beside a CPU hog (one busy loop per core). `--baseline-rev REV` runs the same
+phases with the UI of commit REV (a `git worktree` of it in a temp dir, this script run in a
+child process with PYTHONPATH on it, the worktree removed after), in the same run and on the
+same store, quiet and loaded, and prints the ratios new/old (REV 59db470: the UI before
+issue 25).
+
 It also counts the messages the server sends per switch (by type and the fields an update
-sets, with their payload). Goal: under 200 ms at p95 for each. The load average is printed
-beside the figures (the machine is shared; figures on a loaded machine are slower). No
-timing is asserted; a timed press that does not move on stops the bench.
+sets, with their payload). Goal: switches under 200 ms at p95 (a warm one under 100 ms, a
+first of a log under 300 ms, quiet), the page usable within 3 s on 10^5 segments. The load
+average is printed beside the figures (the machine is shared; figures on a loaded machine
+are slower). No timing is asserted; a timed press that does not move on stops the bench.
 
     python bench/label_ui.py [--hours 3] [--presses 40] [--looking 15] [--cold 10]
+        [--opens 3] [--segments N [--short-logs 7]] [--load] [--baseline-rev REV]
 """
 
 from __future__ import annotations
