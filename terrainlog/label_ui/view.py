@@ -335,7 +335,7 @@ class ClientView:
             signals.window = (width, height)
             if taller and self.current is not None:
                 signals.update_plots(self.app.queue.row(self.current))  # rows to fit
-                self.publish()
+                self.resync()  # the same segment, new rows: no new generation, keys go on
 
     def _on_ack(self) -> None:
         gen, author, segment = parse_ack(self.sync_input.value)

@@ -176,10 +176,9 @@ ROWS_IN_VIEW = """() => {
 }"""
 
 
-def test_the_contact_review_and_the_boundaries_readout_are_in_view(
-    server: LabelServer, chromium: Any
-) -> None:
-    page = open_ui(chromium, server.url, author="ivy")  # 1600x1000
+def assert_review_in_view(page: Any) -> None:
+    """Accept, Reject, what Accept confirms, the boundaries and every plot row: inside the
+    1600x1000 window, nothing to scroll to."""
     wanted = {
         "accept": page.get_by_role("button", name="Accept contact [A]"),
         "reject": page.get_by_role("button", name="Reject contact [R]"),
@@ -194,13 +193,13 @@ def test_the_contact_review_and_the_boundaries_readout_are_in_view(
         assert box["x"] >= 0 and box["x"] + box["width"] <= 1600, (what, box)
     rows = wait_for(lambda: (r := page.evaluate(ROWS_IN_VIEW)) and all(r) and r, what="rows")
     assert rows
-    page.close()
 
 
-def test_a_corrected_contact_keeps_its_label(
+def test_the_review_is_in_view_and_a_corrected_contact_keeps_its_label(
     server: LabelServer, chromium: Any, store: Path
 ) -> None:
-    page = open_ui(chromium, server.url, author="jon")
+    page = open_ui(chromium, server.url, author="jon")  # 1600x1000
+    assert_review_in_view(page)
     input_in_row(page, "Label and next").uncheck()
     blur(page)
     labelled = shown_segment(page)

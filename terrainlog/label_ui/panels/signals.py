@@ -41,18 +41,20 @@ CONTACT_TOP_PX = 118  # and below them, for a contact: its review (accept, rejec
 ROW_GAP_PX = 4  # a row's border and margin
 X_AXIS_PX = 40  # the last row's x axis: values and title
 BOTTOM_PX = 12  # kept free under the last row
+LINE_PX = 24  # a line over the plots that only some segments have (model, disagreement)
 STRIP_PX = 80  # the whole-log strip
 MIN_MARK_FRACTION = 0.008  # the shown segment's mark on the whole-log strip: at least this
 Y_AXIS_PX = 58  # every row's y axis is this wide, so the rows' plot areas line up
 SMALL_FONT = "10px sans-serif"
 
 
-def row_heights(count: int, window_height: int, contact: bool) -> list[int]:
-    """The chart height of each of `count` rows in a window `window_height` px high: equal
-    rows, the last one taller by the x axis it draws."""
+def row_heights(count: int, window_height: int, contact: bool, lines: int = 0) -> list[int]:
+    """The chart height of each of `count` rows in a window `window_height` px high, under
+    `lines` lines of text over the plots: equal rows, the last one taller by the x axis it
+    draws."""
     if count <= 0:
         return []
-    top = ROWS_TOP_PX + (CONTACT_TOP_PX if contact else 0)
+    top = ROWS_TOP_PX + (CONTACT_TOP_PX if contact else 0) + lines * LINE_PX
     free = window_height - top - BOTTOM_PX - X_AXIS_PX
     each = min(max(free // count - ROW_GAP_PX, MIN_ROW_PX), PLOT_HEIGHT)
     return [each] * (count - 1) + [each + X_AXIS_PX]
@@ -212,7 +214,9 @@ class SignalsPanel(Panel):
         for key in list(self.plots):
             if key not in keys:
                 self.plots.pop(key).handle.remove()
-        heights = row_heights(len(groups), self.window[1], row.kind == "contact")
+        # one line kept for the model's legend or a disagreement, whether shown or not: the
+        # rows keep their shape from segment to segment (data in place, no new charts)
+        heights = row_heights(len(groups), self.window[1], row.kind == "contact", lines=1)
         for order, group in enumerate(groups):
             fields, values = window.series.get(group.channel, ([], np.empty((0, len(times)))))
             rows = [fields.index(f) for f in group.fields if f in fields]
