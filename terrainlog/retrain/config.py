@@ -12,6 +12,7 @@ rule, what to do after a promotion, where reports go, and the hooks.
       - pipeline: minirocket
         params: {n_kernels: 840}
       - pipeline: alof-adaboost
+        calibrate: isotonic       # confidences calibrated on inner folds (`train --calibrate`)
     promotion:
       metric: macro_f1            # or accuracy
       margin: 0.01                # a challenger must beat the champion by more than this
@@ -94,6 +95,7 @@ class Candidate:
     pipeline: str
     params: tuple[tuple[str, str], ...] = ()
     seed: int = 0
+    calibrate: str = "none"  # `train --calibrate`: none, temperature or isotonic
 
     @property
     def param_dict(self) -> dict[str, str]:
@@ -101,7 +103,16 @@ class Candidate:
 
     def describe(self) -> str:
         given = ", ".join(f"{k}={v}" for k, v in self.params)
-        return f"{self.pipeline}({given})" if given else self.pipeline
+        name = f"{self.pipeline}({given})" if given else self.pipeline
+        return name if self.calibrate == "none" else f"{name}, calibrated ({self.calibrate})"
+
+    def decisive(self) -> dict[str, Any]:
+        """What of this candidate decides a retrain's outcome (an uncalibrated candidate
+        hashes as it did before `calibrate` existed)."""
+        out = asdict(self)
+        if self.calibrate == "none":
+            del out["calibrate"]
+        return out
 
 
 @dataclass(frozen=True)
@@ -137,7 +148,7 @@ class RetrainConfig:
             "name": self.name,
             "dataset_name": self.dataset_name,
             "spec": asdict(self.spec),
-            "candidates": [asdict(c) for c in self.candidates],
+            "candidates": [c.decisive() for c in self.candidates],
             "promotion": asdict(self.promotion),
             "allow_untestable": self.allow_untestable,
         }
@@ -266,19 +277,28 @@ def _candidates(source: str, raw: Any) -> tuple[Candidate, ...]:
         where = f"candidates[{number}]"
         if not isinstance(item, dict) or not isinstance(item.get("pipeline"), str):
             raise ConfigError(f"{source}: {where}: expected a pipeline name or a mapping with one")
-        _no_unknown(source, f"{where}.", item, {"pipeline", "params", "seed"})
+        _no_unknown(source, f"{where}.", item, {"pipeline", "params", "seed", "calibrate"})
         params = _mapping(source, f"{where}.params", item.get("params") or {})
         out.append(
             Candidate(
                 pipeline=item["pipeline"],
                 params=tuple(sorted((str(k), _param_text(v)) for k, v in params.items())),
                 seed=_int(source, f"{where}.seed", item.get("seed", 0)),
+                calibrate=_calibrate(source, f"{where}.calibrate", item.get("calibrate", "none")),
             )
         )
     _check_pipelines(source, out)
     if len(set(out)) < len(out):
         raise ConfigError(f"{source}: candidates: the same pipeline and parameters twice")
     return tuple(out)
+
+
+def _calibrate(source: str, key: str, value: Any) -> str:
+    from terrainlog.models.calibration import METHODS
+
+    if value not in METHODS:
+        raise ConfigError(f"{source}: {key}: expected one of {', '.join(METHODS)}, got {value!r}")
+    return str(value)
 
 
 def _param_text(value: Any) -> str:

@@ -198,6 +198,7 @@ class _Scored:
             "pipeline": self.candidate.pipeline,
             "params": self.candidate.param_dict,
             "seed": self.candidate.seed,
+            "calibrate": self.candidate.calibrate,
             "run_id": self.run["run_id"] if self.run else None,
             "score": self.score,
             "accuracy": run_score(self.run, "accuracy") if self.run else None,
@@ -358,6 +359,7 @@ class _Retrain:
                 candidate.pipeline,
                 candidate.param_dict,
                 seed=candidate.seed,
+                calibrate=candidate.calibrate,
                 allow_untestable=self.config.allow_untestable,
                 progress=lambda step: self.say(f"  {step}"),
             )
@@ -378,6 +380,7 @@ class _Retrain:
                 and run["dataset_sha256"] == version.index_sha256
                 and run["pipeline"] == candidate.pipeline
                 and int(run["seed"]) == candidate.seed
+                and _calibration_of(run) == candidate.calibrate
             )
             if same and _params_match(json.loads(run["params"]), candidate.param_dict):
                 return dict(run)
@@ -624,12 +627,13 @@ class _Retrain:
 
 def champion_config(run: dict[str, Any]) -> Candidate:
     """The candidate that makes `run` again on another version: its pipeline, parameters
-    (without the rate train takes from the version) and seed."""
+    (without the rate train takes from the version), seed and calibration."""
     params = {k: v for k, v in json.loads(run["params"]).items() if k != "rate_hz"}
     return Candidate(
         pipeline=run["pipeline"],
         params=tuple(sorted((str(k), _text(v)) for k, v in params.items())),
         seed=int(run["seed"]),
+        calibrate=_calibration_of(run),
     )
 
 
@@ -672,3 +676,9 @@ def _all_failed(scored: list[_Scored]) -> str:
             names.append(s.candidate.describe())
     errors = "; ".join(f"{', '.join(names)}: {error}" for error, names in causes.items())
     return f"no candidate trained ({errors or 'no candidates'})"
+
+
+def _calibration_of(run: dict[str, Any]) -> str:
+    """The `--calibrate` method a runs-table row was trained with ("none" without one)."""
+    value = json.loads(run["metrics"]).get("calibration")
+    return str(value.get("method", "none")) if isinstance(value, dict) else "none"

@@ -207,6 +207,11 @@ def test_models_errors_name_the_problem(store: Path, capsys) -> None:  # type: i
             "promotion: {margin: -1}\n",
             "promotion.margin",
         ),
+        (
+            "name: t\ndataset: {segments: window}\ncandidates:\n - pipeline: minirocket\n"
+            "   calibrate: platt\n",
+            ".calibrate: expected one of none, temperature, isotonic",
+        ),
         ("name: [t\n", "not valid YAML"),
     ],
 )
@@ -222,6 +227,29 @@ def test_bad_configs_are_refused_naming_the_file(
     err = capsys.readouterr().err
     assert err.startswith(f"terrainlog: error: {path}") and problem in err
     assert table_versions(store) == versions
+
+
+def test_a_calibrated_candidate_trains_calibrated_and_is_not_an_uncalibrated_one(
+    store: Path, tmp_path: Path
+) -> None:
+    dataset = {"segments": "window", "folds": 3, "channels": ["imu"]}
+    calibrated = write_config(
+        tmp_path / "c.yaml", [{**GOOD, "calibrate": "isotonic"}], dataset=dataset
+    )
+    out = _retrain(store, calibrated)
+    [scored] = out["candidates"]
+    assert scored["calibrate"] == "isotonic"
+    runs = {r["run_id"]: r for r in Store.open(store).runs.read().to_pylist()}
+    assert json.loads(runs[scored["run_id"]]["metrics"])["calibration"]["method"] == "isotonic"
+    # the same pipeline uncalibrated is another candidate: trained, not the calibrated run reused
+    plain = _retrain(store, write_config(tmp_path / "p.yaml", [GOOD], dataset=dataset))
+    [again] = plain["candidates"]
+    assert again["calibrate"] == "none" and again["run_id"] != scored["run_id"]
+    assert "calibration" not in json.loads(
+        {r["run_id"]: r for r in Store.open(store).runs.read().to_pylist()}[again["run_id"]][
+            "metrics"
+        ]
+    )
 
 
 def test_a_failed_retrain_keeps_the_model_and_runs_the_hook(store: Path, tmp_path: Path) -> None:
