@@ -22,6 +22,7 @@ import pytest
 import viser
 from access_support import human_events, make_store, serve_app, wait_for_event
 from harness import CHROMIUM_FLAGS, blur, chromium_path, input_in_row, open_ui, wait_saved
+from ui_support import wait_for
 
 from terrainlog.label_ui.app import LabelApp
 
@@ -117,10 +118,15 @@ def refused_origin(app: LabelApp, origin: str, timeout_s: float = 20.0) -> None:
     raise AssertionError(f"no refusal of {origin}: {list(app.guard.refusals)}")
 
 
-def type_author(page: Any, author: str) -> None:
+def type_author(page: Any, author: str, app: LabelApp) -> None:
+    """Type `author` into the page and wait until the server has it (a key pressed before
+    the name arrives is refused, as a labeller who presses too soon is told)."""
     input_in_row(page, "Author").fill(author)
     blur(page)
-    time.sleep(0.3)
+    wait_for(
+        lambda: app.clients() and app.clients()[-1].author_name() == author,  # the newest page
+        what=f"the server knowing author {author!r}",
+    )
 
 
 def test_the_hostile_page_labels_when_its_origin_is_allowed(store: Path) -> None:
@@ -130,7 +136,7 @@ def test_the_hostile_page_labels_when_its_origin_is_allowed(store: Path) -> None
         with serve_app(store, token=False, allow_hosts=[allowed]) as app:
             page = open_hostile(browser, origin, app)
             page.get_by_role("button", name=NEXT).wait_for(timeout=60_000)
-            type_author(page, "mallory")
+            type_author(page, "mallory", app)
             page.keyboard.press("1")
             assert wait_for_event(store, "mallory")["label"] == "asphalt"
 
@@ -142,7 +148,7 @@ def test_a_hostile_page_in_the_labellers_browser_is_refused(store: Path, token: 
         own = context.new_page()  # the labeller's own tab, token cookie set
         own.goto(app.url)
         own.get_by_role("button", name=NEXT).wait_for(timeout=60_000)
-        type_author(own, "ann")
+        type_author(own, "ann", app)
         own.keyboard.press("1")
         wait_saved(own, "asphalt")
         protocol = f"viser-v{viser.__version__}"
@@ -165,7 +171,7 @@ def test_the_token_url_labels_and_a_reload_without_it_keeps_working(store: Path)
         wait_saved(page, "asphalt")
         page.goto(app.base_url)  # the cookie the token set carries the reload
         page.get_by_role("button", name=NEXT).wait_for(timeout=60_000)
-        type_author(page, "ann")
+        type_author(page, "ann", app)
         page.keyboard.press("3")
         wait_saved(page, "ice")
     labels = sorted((e["author"], e["label"]) for e in human_events(store))
