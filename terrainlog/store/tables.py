@@ -9,7 +9,9 @@ column (`Table.keys`, what commits check new rows against) come from the table's
 files, kept per process and extended by the files added since: a data file never changes
 once written. `Table.present` (which of some ids a table holds: what a commit asks) keeps the
 column in Arrow the same way and looks the ids up there, never making a Python set of every
-key of a large table.
+key of a large table; its last answer per column is kept with the live files it came from,
+so the same ids asked again while no file was added or removed (a commit's planning, then
+the journal's check) are not looked up twice, and a concurrent writer's commit is seen.
 
 The damage checks before each append and read (`Table.check`) start from the table's last
 clean scan in this process and look only at what came since (`damage.scan_since`): the
@@ -186,6 +188,8 @@ class Table:
         self._handle_lock = threading.RLock()  # one thread at a time uses the handle
         self._scan: TableScan | None = None  # the last clean cheap scan of the newest version
         self._scan_origin: tuple[int, int | str] | None = None
+        # column -> (live files, ids asked, those present): `present`'s last answer per column
+        self._asked: dict[str, tuple[frozenset[str], frozenset[str], frozenset[str]]] = {}
 
     def delta(self, version: int | None = None) -> DeltaTable:
         """The deltalake table (at `version`, default the newest), opened with the store's
@@ -267,18 +271,26 @@ class Table:
         """Those of `values` that the key column `column` holds at the newest version:
         `set(values) & keys(column)`, after the same checks, without making the whole key
         set in Python (what a commit into a large store asks). The column's values stay in
-        Arrow, kept per process and extended by the files added since, like `keys`."""
+        Arrow, kept per process and extended by the files added since, like `keys`; ids
+        all among those of the last lookup, over the same live files, get its answer."""
         wanted = set(values)
         if not wanted or not self.exists():
             return set()
         scan = self.scan()
         raise_first(scan.faults)
+        live = frozenset(scan.live)
+        asked = self._asked.get(column)
+        fresh = asked is not None and asked[0] == live and not scan.deletion_vectors
+        if asked is not None and fresh and wanted <= asked[1]:  # the same files, the same ids
+            return wanted & asked[2]
         known = _TABLE_KEYS.get((str(self.path), column))
-        if scan.deletion_vectors or (known is not None and known[0] == frozenset(scan.live)):
+        if scan.deletion_vectors or (known is not None and known[0] == live):
             return wanted & self.keys(column)  # a vector: deltalake's read; else made already
         stored = _live_column(self.path, scan, column)
         hits = pc.is_in(stored, value_set=pa.array(sorted(wanted), pa.string()))
-        return {str(v) for v in pc.filter(stored, hits).to_pylist()}
+        found = {str(v) for v in pc.filter(stored, hits).to_pylist()}
+        self._asked[column] = (live, frozenset(wanted), frozenset(found))
+        return found
 
     def key_map(self, key: str, value: str) -> dict[str, str]:
         """Each value of the key column `key` with the value of column `value` in its row,

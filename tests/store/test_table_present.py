@@ -68,3 +68,19 @@ def test_present_names_a_data_file_that_does_not_read(tmp_path: Path) -> None:
     with pytest.raises(StoreDamageError, match="does not read as parquet") as caught:
         Table(path, NOTES).present("note_id", ["a"])
     assert caught.value.path == str(data)
+
+
+def test_an_answer_is_reused_only_while_the_live_files_stay_the_same(tmp_path: Path) -> None:
+    """What a commit asks twice (planning, then the journal's check of the same ids) is
+    answered once; a commit by another writer in between is seen by the second asking."""
+    path = tmp_path / "notes"
+    table = Table(path, NOTES)
+    table.append(notes("a", "b"), "first")
+    assert table.present("note_id", ["a", "c", "d"]) == {"a"}
+    assert table.present("note_id", ["c", "a"]) == {"a"}  # a subset of what was asked
+    Table(path, NOTES).append(notes("c"), "another writer")
+    assert table.present("note_id", ["c", "a"]) == {"a", "c"} == held(path) & {"a", "c"}
+    write_deltalake(str(path), pa.Table.from_pylist(notes("d"), schema=NOTES), mode="append")
+    assert table.present("note_id", ["d"]) == {"d"}
+    Table(path, NOTES).delete("note_id", ["a"], "drop a")
+    assert table.present("note_id", ["a", "d"]) == {"d"} == held(path) & {"a", "d"}

@@ -136,6 +136,22 @@ def test_keys_already_present_are_refused_before_anything_is_written(root: Path)
     assert notes.read().column("note_id").to_pylist() == ["n1"]
 
 
+def test_keys_another_writer_added_after_planning_are_refused(root: Path) -> None:
+    """The journal's check after a commit's planning lookup of the same ids (which it may
+    reuse) still sees what another writer committed in between."""
+    store = Store.open(root)
+    notes = Table(root / "tables" / "notes", NOTES)
+    with store.transaction("first") as tx:
+        tx.append(notes, [{"note_id": "n1", "text": "x"}])
+    assert notes.present("note_id", ["n1", "n2"]) == {"n1"}  # the plan: n2 is new
+    Table(notes.path, NOTES).append([{"note_id": "n2", "text": "other"}], "another writer")
+    version = notes.version()
+    with pytest.raises(StoreError, match="rows of this 'planned' are there already"):
+        with store.transaction("planned") as tx:
+            tx.append(notes, [{"note_id": "n2", "text": "y"}])
+    assert notes.version() == version
+
+
 def test_the_lock_is_reentrant_within_a_store(root: Path) -> None:
     store = Store.open(root)
     with store.lock(), store.lock(), store.transaction("nested") as tx:
