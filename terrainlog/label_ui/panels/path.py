@@ -38,8 +38,14 @@ class PathPanel(Panel):
 
     def __init__(self, view: Any) -> None:
         super().__init__(view)
-        self.markers: dict[str, Any] = {}
+        self.markers: dict[str, Any] = {}  # segment id -> its marker's handle
         self.marker_looks: dict[str, Look] = {}
+        # handles are kept across logs (moved, recoloured; spare ones hidden): removing and
+        # adding 120 of them on a log change held the view's lock for 0.1 to 1 s
+        self._spare: list[Any] = []
+        self._marker_segment: dict[str, str | None] = {}  # handle name -> segment shown
+        self._handle_looks: dict[str, Look] = {}  # handle name -> what it was last sent
+        self._log_rows: tuple[int, dict[str, _LogRows]] = (0, {})  # by queue length, log
         self.marker_log: str | None = None
         self.pending: SegmentRow | None = None  # the path's update, after the plots
         self.shows = 0  # segments shown so far (the 3D view follows the latest, after a pause)
@@ -109,44 +115,30 @@ class PathPanel(Panel):
 
     def update(self, row: SegmentRow) -> None:
         client = self.view.client
-        scene = client.scene
         path = self.app.views.cached_path(row.log_id)
         if path is None:
             self.app.background.submit(self._later, row)
             return
         if self.marker_log != row.log_id:
-            for marker in self.markers.values():
-                marker.remove()
-            self.markers.clear()
-            self.marker_looks.clear()
+            for segment_id in list(self.markers):
+                self._free(segment_id)
             self.marker_log = row.log_id
-        queue = self.app.queue
-        every = self.view.queue_panel.detector_filter.value == "all"
-        rows = [  # a stance two detectors found: one marker, as in the queue
-            r
-            for r in queue.of_log(row.log_id)
-            if not (every and r.segment_id in queue.twins) or r.segment_id == row.segment_id
-        ]
-        near = sorted(rows, key=lambda r: abs(r.start_index - row.start_index))[:MAX_MARKERS]
-        keep = {r.segment_id for r in near}
+        log_rows = self._rows_of(row.log_id)
+        wanted = log_rows.near(
+            row, self.view.queue_panel.detector_filter.value == "all", self.app.queue.twins
+        )
+        keep = {log_rows.rows[i].segment_id for i in wanted}
         for segment_id in list(self.markers):
             if segment_id not in keep:
-                self.markers.pop(segment_id).remove()
-                self.marker_looks.pop(segment_id, None)
-        for r in near:
+                self._free(segment_id)
+        for i in wanted:
+            r = log_rows.rows[i]
             if r.segment_id not in self.markers:
                 x, y = path.at((r.start_index + r.end_index) / 2)
-                marker = scene.add_icosphere(
-                    f"/markers/{r.segment_id}",
-                    radius=0.04,
-                    subdivisions=MARKER_SUBDIVISIONS,
-                    color=UNLABELLED,
-                    position=(x, y, 0.0),
-                    cast_shadow=False,
-                    receive_shadow=False,
-                )
-                marker.on_click(self._on_marker(r.segment_id))
-                self.markers[r.segment_id] = marker
+                self._place(r.segment_id, (x, y, 0.0))
+        for marker in self._spare:
+            if marker.visible:
+                marker.visible = False  # fewer segments than markers: the rest hidden
         self.colour(row)
         x, y = path.at((row.start_index + row.end_index) / 2)
         if (
@@ -159,10 +151,52 @@ class PathPanel(Panel):
         client.camera.position = (x - 1.0, y - 1.0, 1.5)
         client.camera.look_at = (x, y, 0.0)
 
-    def _on_marker(self, segment_id: str) -> Callable[[Any], None]:
+    def _free(self, segment_id: str) -> None:
+        """`segment_id`'s marker goes spare (kept for the next segment that needs one)."""
+        marker = self.markers.pop(segment_id)
+        self.marker_looks.pop(segment_id, None)
+        self._marker_segment[marker.name] = None
+        self._spare.append(marker)
+
+    def _place(self, segment_id: str, position: tuple[float, float, float]) -> None:
+        """A marker for `segment_id` at `position`: a spare one moved, else a new one."""
+        if self._spare:
+            marker = self._spare.pop()
+            marker.position = position
+            if not marker.visible:
+                marker.visible = True
+        else:
+            name = f"/markers/{len(self._marker_segment)}"
+            marker = self.view.client.scene.add_icosphere(
+                name,
+                radius=0.04,
+                subdivisions=MARKER_SUBDIVISIONS,
+                color=UNLABELLED,
+                position=position,
+                cast_shadow=False,
+                receive_shadow=False,
+            )
+            marker.on_click(self._on_marker(name))
+            self._handle_looks[name] = (UNLABELLED, 1.0)
+        self._marker_segment[marker.name] = segment_id
+        self.markers[segment_id] = marker
+
+    def _rows_of(self, log_id: str) -> _LogRows:
+        """`log_id`'s rows by start, sorted once per log and change of the queue's rows."""
+        if self._log_rows[0] != len(self.app.queue):  # rows added: every log's again
+            self._log_rows = (len(self.app.queue), {})
+        logs = self._log_rows[1]
+        if log_id not in logs:
+            logs[log_id] = _LogRows(self.app.queue.of_log(log_id))
+        return logs[log_id]
+
+    def _on_marker(self, name: str) -> Callable[[Any], None]:
         def clicked(_event: Any) -> None:
             view = self.view
             with view.lock:
+                segment_id = self._marker_segment.get(name)
+                if segment_id is None:
+                    return  # a spare marker, hidden
                 if segment_id not in view.queue_panel.ids:
                     view.queue_panel.ids.append(segment_id)
                 view.show(segment_id)
@@ -189,9 +223,10 @@ class PathPanel(Panel):
         queue = self.app.queue
         for segment_id, marker in self.markers.items():
             look = self.marker_look(segment_id, segment_id == row.segment_id)
-            if self.marker_looks.get(segment_id) != look:
+            if self._handle_looks.get(marker.name) != look:
                 marker.color, marker.scale = look
-                self.marker_looks[segment_id] = look
+                self._handle_looks[marker.name] = look
+            self.marker_looks[segment_id] = look
         path = self.app.views.cached_path(row.log_id)
         if path is None or len(path.xy) < 2:
             return
@@ -200,16 +235,16 @@ class PathPanel(Panel):
             return  # neither the log nor its labels changed: the path's colours stand
         self._path_state = state
         labels = queue.labels
-        rows = sorted(queue.of_log(row.log_id), key=lambda r: r.start_index)
-        starts = np.array([r.start_index for r in rows])
-        ends = np.array([r.end_index for r in rows])
-        palette = [self.app.colours.get(labels.get(r.segment_id, ""), UNLABELLED) for r in rows]
+        log_rows = self._rows_of(row.log_id)
+        rows, starts, ends = log_rows.rows, log_rows.starts, log_rows.ends
         drawn = np.unique(np.linspace(0, len(path.xy) - 1, PATH_SEGMENTS + 1).astype(np.int64))
         indices = path.indices[drawn]
         which = np.searchsorted(starts, indices[:-1], side="right") - 1
         covered = (which >= 0) & (indices[:-1] < ends[np.maximum(which, 0)])
-        table = np.array([*palette, UNLABELLED], dtype=np.uint8)  # last row: not covered
-        colours = table[np.where(covered, which, len(palette))]
+        colours = np.tile(np.array(UNLABELLED, dtype=np.uint8), (len(which), 1))
+        for at in np.flatnonzero(covered):  # only the drawn points' rows (not the whole log's)
+            label = labels.get(rows[which[at]].segment_id, "")
+            colours[at] = self.app.colours.get(label, UNLABELLED)
         key = (row.log_id, colours.tobytes())
         if key == self._path_key:
             return
@@ -223,3 +258,34 @@ class PathPanel(Panel):
             thickness=3.0,
             thickness_units="screen",
         )
+
+
+class _LogRows:
+    """A log's rows sorted by start (stable: the base order among equal starts), with their
+    starts and ends as arrays."""
+
+    def __init__(self, rows: list[SegmentRow]) -> None:
+        starts = np.array([r.start_index for r in rows], dtype=np.int64)
+        order = np.argsort(starts, kind="stable")
+        self.rows = [rows[i] for i in order]
+        self.starts = starts[order]
+        self.ends = np.array([r.end_index for r in self.rows], dtype=np.int64)
+        self._ids: list[str] = [r.segment_id for r in self.rows]
+        self._not_twin: np.ndarray[Any, np.dtype[np.bool_]] | None = None  # made once
+
+    def near(self, row: SegmentRow, every: bool, twins: set[str]) -> list[int]:
+        """Indices of the `MAX_MARKERS` rows nearest `row` by start, `row` among them; with
+        `every` (every detector shown), a stance two detectors found is one marker, as in
+        the queue (its twins left out)."""
+        distance = np.abs(self.starts - row.start_index).astype(np.float64)
+        if every and twins:
+            if self._not_twin is None:
+                self._not_twin = np.array([s not in twins for s in self._ids], dtype=np.bool_)
+            distance[~self._not_twin] = np.inf
+        with contextlib.suppress(ValueError):
+            distance[self._ids.index(row.segment_id)] = -1.0  # the shown one: always
+        count = min(MAX_MARKERS, int(np.count_nonzero(np.isfinite(distance))))
+        if count == 0:
+            return []
+        nearest = np.argpartition(distance, count - 1)[:count]
+        return [int(i) for i in nearest]
