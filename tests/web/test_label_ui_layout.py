@@ -12,13 +12,11 @@ from pathlib import Path
 from typing import Any
 
 import pytest
-from harness import free_port, input_in_row, open_ui, wait_ready, wait_saved
-from ui_support import BROWSER_TEST, ten_signal_store, wait_for
+from harness import input_in_row, wait_ready, wait_saved
+from ui_support import BROWSER_TEST, one_page, only_view, serving, ten_signal_store, wait_for
 
-from terrainlog.label_ui.app import ClientView, LabelApp, wait_for_clients
+from terrainlog.label_ui.app import ClientView, LabelApp
 from terrainlog.label_ui.queue import SegmentQueue
-from terrainlog.label_ui.session import LabelSession
-from terrainlog.label_ui.views import LogViews
 from terrainlog.labels.events import LabelEvent, commit_events
 from terrainlog.store import Store
 
@@ -33,31 +31,19 @@ def store(tmp_path_factory: pytest.TempPathFactory) -> Path:
 
 @pytest.fixture(scope="module")
 def app(store: Path) -> Iterator[LabelApp]:
-    opened = Store.open(store)
-    running = LabelApp(
-        LabelSession(opened, SegmentQueue.open(opened, kind="window")),
-        LogViews(opened),
-        port=free_port(),
-    )
-    try:
+    with serving(store, kind="window") as running:
         yield running
-    finally:
-        running.stop()
 
 
 @pytest.fixture(scope="module")
 def page(app: LabelApp, chromium: Any) -> Iterator[Any]:
-    opened = open_ui(chromium, app.url, author="lee")
-    wait_for_clients(app, 1)
-    yield opened
-    opened.close()
+    with one_page(app, chromium, author="lee") as opened:
+        yield opened
 
 
 @pytest.fixture
 def view(app: LabelApp, page: Any) -> ClientView:
-    wait_ready(page)
-    (only,) = app.clients()
-    return only
+    return only_view(app, page)
 
 
 ROWS = """() => {

@@ -15,14 +15,19 @@ from typing import Any
 
 import pyarrow.compute as pc
 import pytest
-from harness import free_port, open_ui, press, status_text, wait_ready, wait_saved
+from harness import press, status_text, wait_ready, wait_saved
 from review_support import window_store
-from ui_support import BROWSER_TEST, events_by, shown_segment, wait_for
+from ui_support import (
+    BROWSER_TEST,
+    events_by,
+    one_page,
+    only_view,
+    serving,
+    shown_segment,
+    wait_for,
+)
 
-from terrainlog.label_ui.app import ClientView, LabelApp, wait_for_clients
-from terrainlog.label_ui.queue import SegmentQueue
-from terrainlog.label_ui.session import LabelSession
-from terrainlog.label_ui.views import LogViews
+from terrainlog.label_ui.app import ClientView, LabelApp
 from terrainlog.labels.current import resolve
 from terrainlog.labels.events import read_events
 from terrainlog.labels.spans import active_spans, read_spans
@@ -40,31 +45,19 @@ def store(tmp_path_factory: pytest.TempPathFactory) -> Path:
 
 @pytest.fixture(scope="module")
 def app(store: Path) -> Iterator[LabelApp]:
-    opened = Store.open(store)
-    running = LabelApp(
-        LabelSession(opened, SegmentQueue.open(opened, kind="window")),
-        LogViews(opened),
-        port=free_port(),
-    )
-    try:
+    with serving(store, kind="window") as running:
         yield running
-    finally:
-        running.stop()
 
 
 @pytest.fixture(scope="module")
 def page(app: LabelApp, chromium: Any) -> Iterator[Any]:
-    opened = open_ui(chromium, app.url, author="lee")
-    wait_for_clients(app, 1)
-    yield opened
-    opened.close()
+    with one_page(app, chromium, author="lee") as opened:
+        yield opened
 
 
 @pytest.fixture
 def view(app: LabelApp, page: Any) -> ClientView:
-    wait_ready(page, timeout_s=WAIT_S)
-    (only,) = app.clients()
-    return only
+    return only_view(app, page, timeout_s=WAIT_S)
 
 
 def windows_at(store: Path, starts: set[int]) -> set[str]:

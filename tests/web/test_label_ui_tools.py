@@ -19,7 +19,6 @@ import pytest
 from harness import (
     LabelServer,
     blur,
-    free_port,
     input_in_row,
     open_ui,
     press,
@@ -30,7 +29,10 @@ from harness import (
 from ui_support import (
     BROWSER_TEST,
     events_by,
+    one_page,
+    only_view,
     segment_info,
+    serving,
     shown_segment,
     simulated_store,
     wait_for,
@@ -42,12 +44,9 @@ from terrainlog.label_ui.app import (
     ClientView,
     LabelApp,
     suggestion_colour,
-    wait_for_clients,
 )
 from terrainlog.label_ui.page import BAND_SHARE
 from terrainlog.label_ui.queue import SegmentQueue
-from terrainlog.label_ui.session import LabelSession
-from terrainlog.label_ui.views import LogViews
 from terrainlog.labels.events import LabelEvent, commit_events
 from terrainlog.labels.taxonomy import store_taxonomy
 from terrainlog.store import Store
@@ -80,31 +79,19 @@ def store(tmp_path_factory: pytest.TempPathFactory) -> Path:
 
 @pytest.fixture(scope="module")
 def app(store: Path) -> Iterator[LabelApp]:
-    opened = Store.open(store)
-    running = LabelApp(
-        LabelSession(opened, SegmentQueue.open(opened, kind="contact")),
-        LogViews(opened),
-        port=free_port(),
-    )
-    try:
+    with serving(store, kind="contact") as running:
         yield running
-    finally:
-        running.stop()
 
 
 @pytest.fixture(scope="module")
 def page(app: LabelApp, chromium: Any) -> Iterator[Any]:
-    opened = open_ui(chromium, app.url, author="uma")
-    wait_for_clients(app, 1)
-    yield opened
-    opened.close()
+    with one_page(app, chromium, author="uma") as opened:
+        yield opened
 
 
 @pytest.fixture
 def view(app: LabelApp, page: Any) -> ClientView:
-    wait_ready(page)
-    (only,) = app.clients()
-    return only
+    return only_view(app, page)
 
 
 MODEL_BANDS = """() => {

@@ -6,6 +6,8 @@ from __future__ import annotations
 
 import re
 import time
+from collections.abc import Iterator
+from contextlib import contextmanager
 from pathlib import Path
 from typing import Any
 
@@ -13,8 +15,12 @@ import numpy as np
 import pyarrow.compute as pc
 import pytest
 from conftest import ingest_cli
-from harness import chromium_path
+from harness import chromium_path, free_port, open_ui, wait_ready
 
+from terrainlog.label_ui.app import ClientView, LabelApp, wait_for_clients
+from terrainlog.label_ui.queue import SegmentQueue
+from terrainlog.label_ui.session import LabelSession
+from terrainlog.label_ui.views import LogViews
 from terrainlog.labels.events import read_events
 from terrainlog.simulate import simulate
 from terrainlog.store import Store
@@ -22,7 +28,10 @@ from terrainlog.store import Store
 __all__ = [
     "BROWSER_TEST",
     "events_by",
+    "one_page",
+    "only_view",
     "segment_info",
+    "serving",
     "shown_segment",
     "simulated_store",
     "ten_signal_store",
@@ -35,6 +44,37 @@ BROWSER_TEST = [  # a browser test module's `pytestmark`
         chromium_path() is None, reason="needs chromium (apt-get install -y chromium)"
     ),
 ]
+
+
+@contextmanager
+def serving(store: Path, kind: str) -> Iterator[LabelApp]:
+    """A label server on `store`'s segments of `kind`, on a free port; stopped after."""
+    opened = Store.open(store)
+    running = LabelApp(
+        LabelSession(opened, SegmentQueue.open(opened, kind=kind)),
+        LogViews(opened),
+        port=free_port(),
+    )
+    try:
+        yield running
+    finally:
+        running.stop()
+
+
+@contextmanager
+def one_page(app: LabelApp, chromium: Any, author: str) -> Iterator[Any]:
+    """The one page of a module's server, opened as `author`; closed after."""
+    opened = open_ui(chromium, app.url, author=author)
+    wait_for_clients(app, 1)
+    yield opened
+    opened.close()
+
+
+def only_view(app: LabelApp, page: Any, timeout_s: float = 20.0) -> ClientView:
+    """The server's view of the module's one page, once the page is ready for keys."""
+    wait_ready(page, timeout_s=timeout_s)
+    (only,) = app.clients()
+    return only
 
 
 def simulated_store(factory: pytest.TempPathFactory, name: str) -> Path:
