@@ -148,7 +148,15 @@ def test_a_held_lease_is_renewed(s3_bucket: str) -> None:
         assert time.monotonic() < deadline, "the heartbeat never renewed the lease"
         time.sleep(0.1)
     assert now is not None and now[0]["expires"] > first[0]["expires"]
-    assert now[0]["owner"] == holder.owner and holder.etag == now[1]
+    assert now[0]["owner"] == holder.owner
+    # the heartbeat keeps renewing: stop it before asking whether the holder knows the
+    # ETag of what is stored, or a renewal may land between the two reads
+    holder._stop.set()
+    assert holder._beat is not None
+    holder._beat.join()
+    stored = holder.holder()
+    assert stored is not None and stored[0]["owner"] == holder.owner
+    assert holder.etag == stored[1]
     holder.release()
     assert Lease(lock, "another writer").acquire(wait=1.0)
 
