@@ -7,11 +7,14 @@ log for every append, read and version check; the handle is loaded afresh every
 further commit slower, one loaded from the newest checkpoint does not). The values of a key
 column (`Table.keys`, what commits check new rows against) come from the table's live data
 files, kept per process and extended by the files added since: a data file never changes
-once written. `Table.present` (which of some ids a table holds: what a commit asks) keeps the
-column in Arrow the same way and looks the ids up there, never making a Python set of every
-key of a large table; its last answer per column is kept with the live files it came from,
-so the same ids asked again while no file was added or removed (a commit's planning, then
-the journal's check) are not looked up twice, and a concurrent writer's commit is seen.
+once written. `Table.present` (which of some ids a table holds: what a commit asks) looks
+the ids up in a key index (keyindex.py: the column's ids as sorted integers, kept in the
+store's cache with the data files they came from, so that a new process reads only the
+files added since), never making a Python set of every key of a large table nor reading
+the whole column in each process; its last answer per column is kept with the live files
+it came from, so the same ids asked again while no file was added or removed (a commit's
+planning, then the journal's check) are not looked up twice, and a concurrent writer's
+commit is seen.
 
 The damage checks before each append and read (`Table.check`) start from the table's last
 clean scan in this process and look only at what came since (`damage.scan_since`): the
@@ -46,6 +49,7 @@ from terrainlog.store.damage import (
 )
 from terrainlog.store.expiry import check_readable
 from terrainlog.store.files import StorePath, delta_location
+from terrainlog.store.keyindex import SAVE_AFTER, KeyIndex, load_index, save_index
 
 __all__ = ["LABELS_SCHEMA", "LOGS_SCHEMA", "RUNS_SCHEMA", "SEGMENTS_SCHEMA", "Added", "Table"]
 
@@ -270,9 +274,10 @@ class Table:
     def present(self, column: str, values: Iterable[str]) -> set[str]:
         """Those of `values` that the key column `column` holds at the newest version:
         `set(values) & keys(column)`, after the same checks, without making the whole key
-        set in Python (what a commit into a large store asks). The column's values stay in
-        Arrow, kept per process and extended by the files added since, like `keys`; ids
-        all among those of the last lookup, over the same live files, get its answer."""
+        set in Python (what a commit into a large store asks). The column's ids are in a
+        key index (`_live_index`), kept in the store's cache and per process and extended
+        by the files added since; ids all among those of the last lookup, over the same
+        live files, get its answer."""
         wanted = set(values)
         if not wanted or not self.exists():
             return set()
@@ -286,9 +291,7 @@ class Table:
         known = _TABLE_KEYS.get((str(self.path), column))
         if scan.deletion_vectors or (known is not None and known[0] == live):
             return wanted & self.keys(column)  # a vector: deltalake's read; else made already
-        stored = _live_column(self.path, scan, column)
-        hits = pc.is_in(stored, value_set=pa.array(sorted(wanted), pa.string()))
-        found = {str(v) for v in pc.filter(stored, hits).to_pylist()}
+        found = _live_index(self.path, scan, column).present(wanted)
         self._asked[column] = (live, frozenset(wanted), frozenset(found))
         return found
 
@@ -514,10 +517,11 @@ def _read_columns(table: DeltaTable, names: list[str]) -> pa.Table:
 
 
 # What was made from a table's live data files, per (table, what), with the files it came
-# from: key sets (`keys`), key columns in Arrow (`present`) and key -> value maps (`key_map`).
+# from: key sets (`keys`), key -> value maps (`key_map`) and `present`'s key indexes (with
+# the files in the index itself, keyindex.py).
 _TABLE_KEYS: dict[tuple[str, str], tuple[frozenset[str], frozenset[str]]] = {}
-_TABLE_COLUMNS: dict[tuple[str, str], tuple[frozenset[str], pa.ChunkedArray]] = {}
 _TABLE_MAPS: dict[tuple[str, str, str], tuple[frozenset[str], dict[str, str]]] = {}
+_TABLE_INDEX: dict[tuple[str, str], KeyIndex] = {}
 
 
 _K = TypeVar("_K")
@@ -557,15 +561,25 @@ def _live_keys(table: StorePath, scan: TableScan, column: str) -> frozenset[str]
     return _grown(_TABLE_KEYS, (str(table), column), scan, frozenset(), add)
 
 
-def _live_column(table: StorePath, scan: TableScan, column: str) -> pa.ChunkedArray:
-    """The values of `column` in the live data files of `scan`, as Arrow strings."""
-
-    def add(values: pa.ChunkedArray, names: list[str]) -> pa.ChunkedArray:
-        chunks = [*values.chunks, *(_file_column(table / name, column) for name in names)]
-        return pa.chunked_array(chunks, pa.string())
-
-    empty = pa.chunked_array([], pa.string())
-    return _grown(_TABLE_COLUMNS, (str(table), column), scan, empty, add)
+def _live_index(table: StorePath, scan: TableScan, column: str) -> KeyIndex:
+    """The ids of `column` in the live data files of `scan` (keyindex.py): the index this
+    process made, else the one kept in the store's cache, while every file it names is still
+    live, extended by the files added since; else made from every live file. Written to the
+    cache once SAVE_AFTER files were read since it was last written."""
+    key = (str(table), column)
+    live = frozenset(scan.live)
+    last = _TABLE_INDEX.get(key)
+    if last is None or not last.files <= live:
+        last = load_index(table, column)
+        if last is None or not last.files <= live:
+            last = KeyIndex()  # nothing to build on
+    if last.files != live:
+        new = sorted(live - last.files)
+        last = last.grown(new, (_file_column(table / name, column) for name in new))
+    if last.unsaved >= SAVE_AFTER:
+        last = save_index(table, column, last)
+    _TABLE_INDEX[key] = last
+    return last
 
 
 def _live_map(table: StorePath, scan: TableScan, key: str, value: str) -> dict[str, str]:

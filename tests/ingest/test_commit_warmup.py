@@ -19,7 +19,7 @@ def read_keys(store: Store) -> set[str]:
     """The tables of `store` whose key column this process holds (`Table.present`)."""
     return {
         Path(path).name
-        for path, _c in store_tables._TABLE_COLUMNS
+        for path, _c in store_tables._TABLE_INDEX
         if path.startswith(str(store.root))
     }
 
@@ -44,7 +44,7 @@ def test_the_key_columns_are_read_only_when_a_log_is_staged(
 ) -> None:
     root = tmp_path / "store"
     assert run(root, sample_dir / "ICE") == ["ingested"]
-    store_tables._TABLE_COLUMNS.clear()
+    store_tables._TABLE_INDEX.clear()
     assert run(root, sample_dir / "ICE") == ["unchanged"]
     assert read_keys(Store.open(root)) == set()  # nothing new: no key column was read
     assert run(root, renamed(sample_dir, tmp_path / "more", "12")) == ["ingested"]
@@ -59,7 +59,7 @@ def test_a_key_column_that_does_not_read_fails_the_commit_naming_it(
     assert run(root, sample_dir / "ICE") == ["ingested"]
     (data,) = (root / "tables" / "segments").glob("*.parquet")
     data.write_bytes(b"x" * data.stat().st_size)  # the size its commit says, not parquet
-    store_tables._TABLE_COLUMNS.clear()
+    store_tables._TABLE_INDEX.clear()
     with pytest.raises(StoreDamageError, match="does not read as parquet") as caught:
         run(root, renamed(sample_dir, tmp_path / "more", "12"))
     assert caught.value.path == str(data)
