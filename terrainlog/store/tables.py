@@ -40,6 +40,8 @@ from deltalake.exceptions import DeltaError
 from terrainlog.store.damage import (
     StoreDamageError,
     TableScan,
+    _read_commit,
+    commit_file,
     note_head,
     parquet_input,
     raise_first,
@@ -194,6 +196,8 @@ class Table:
         self._scan_origin: tuple[int, int | str] | None = None
         # column -> (live files, ids asked, those present): `present`'s last answer per column
         self._asked: dict[str, tuple[frozenset[str], frozenset[str], frozenset[str]]] = {}
+        # column -> `present`'s key index with the rows this Table committed (_note_written)
+        self._written: dict[str, KeyIndex] = {}
 
     def delta(self, version: int | None = None) -> DeltaTable:
         """The deltalake table (at `version`, default the newest), opened with the store's
@@ -291,7 +295,10 @@ class Table:
         known = _TABLE_KEYS.get((str(self.path), column))
         if scan.deletion_vectors or (known is not None and known[0] == live):
             return wanted & self.keys(column)  # a vector: deltalake's read; else made already
-        found = _live_index(self.path, scan, column).present(wanted)
+        index, mine = _live_index(self.path, scan, column, self._written.get(column))
+        if mine:
+            self._written[column] = index
+        found = index.present(wanted)
         self._asked[column] = (live, frozenset(wanted), frozenset(found))
         return found
 
@@ -438,6 +445,7 @@ class Table:
             )
             version = int(handle.version())  # the handle moved to its own commit
         note_head(self.path, version)
+        self._note_written(version, data)
         return version
 
     def _create(self, data: pa.Table, description: str, txn: str) -> int:
@@ -453,7 +461,30 @@ class Table:
         with self._guard("read"), self._newest() as handle:
             version = int(handle.version())
         note_head(self.path, version)
+        if version == 0:  # only then surely this write's commit
+            self._note_written(version, data)
         return version
+
+    def _note_written(self, version: int, data: pa.Table) -> None:
+        """After this Table's own commit of `data` at `version`: its key indexes (the first
+        column's, for a table just made) take the rows written, since the data files that
+        commit added hold exactly those rows, so that its next `present` does not read them
+        back. Only where that commit is the only change to the live files since the index;
+        otherwise the files are read as ever. Kept by this Table alone: another one (as
+        another process) reads those files."""
+        commit = _read_commit(commit_file(self.path, version))
+        if commit.problem is not None or commit.removes or commit.vectors or not commit.adds:
+            return
+        scan = self.scan()
+        if scan.faults or scan.deletion_vectors or scan.newest != version:
+            return
+        live, adds = frozenset(scan.live), frozenset(p for p, _s, _r in commit.adds)
+        path = str(self.path)
+        known = {c for (p, c) in list(_TABLE_INDEX) if p == path} | set(self._written)
+        for column in known or {self.schema.names[0]}:
+            index = self._written.get(column) or _TABLE_INDEX.get((path, column), KeyIndex())
+            if column in data.column_names and index.files | adds == live > index.files:
+                self._written[column] = index.grown(sorted(adds), [data.column(column)])
 
     def read(self, version: int | None = None, columns: list[str] | None = None) -> pa.Table:
         """The table (or some `columns` of it) at `version` (default: the newest)."""
@@ -561,14 +592,19 @@ def _live_keys(table: StorePath, scan: TableScan, column: str) -> frozenset[str]
     return _grown(_TABLE_KEYS, (str(table), column), scan, frozenset(), add)
 
 
-def _live_index(table: StorePath, scan: TableScan, column: str) -> KeyIndex:
-    """The ids of `column` in the live data files of `scan` (keyindex.py): the index this
-    process made, else the one kept in the store's cache, while every file it names is still
-    live, extended by the files added since; else made from every live file. Written to the
-    cache once SAVE_AFTER files were read since it was last written."""
+def _live_index(
+    table: StorePath, scan: TableScan, column: str, own: KeyIndex | None = None
+) -> tuple[KeyIndex, bool]:
+    """The ids of `column` in the live data files of `scan` (keyindex.py), and whether they
+    rest on `own` (a Table's index with the rows it wrote itself, never read back): `own`,
+    else the index this process made, else the one kept in the store's cache, while every
+    file it names is still live, extended by the files added since; else made from every
+    live file. Written to the cache once SAVE_AFTER files came since it was last written;
+    kept for the process unless it rests on `own`."""
     key = (str(table), column)
     live = frozenset(scan.live)
-    last = _TABLE_INDEX.get(key)
+    mine = own is not None and own.files <= live
+    last = own if mine else _TABLE_INDEX.get(key)
     if last is None or not last.files <= live:
         last = load_index(table, column)
         if last is None or not last.files <= live:
@@ -578,8 +614,9 @@ def _live_index(table: StorePath, scan: TableScan, column: str) -> KeyIndex:
         last = last.grown(new, (_file_column(table / name, column) for name in new))
     if last.unsaved >= SAVE_AFTER:
         last = save_index(table, column, last)
-    _TABLE_INDEX[key] = last
-    return last
+    if not mine:
+        _TABLE_INDEX[key] = last
+    return last, mine
 
 
 def _live_map(table: StorePath, scan: TableScan, key: str, value: str) -> dict[str, str]:

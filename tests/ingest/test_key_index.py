@@ -9,7 +9,7 @@ from pathlib import Path
 
 import pyarrow as pa
 import pytest
-from deltalake import DeltaTable
+from deltalake import DeltaTable, write_deltalake
 
 from terrainlog.store import Store, Table, keyindex
 from terrainlog.store import tables as store_tables
@@ -30,10 +30,11 @@ def held(path: Path) -> set[str]:
     return set(ASKED) & {str(v) for v in stored.column("note_id").to_pylist()}
 
 
-def new_process() -> None:
-    """What a new process starts with: no key index made in this one."""
+def new_process(table: Table) -> Table:
+    """The table as a new process sees it: no key index made in this one, a new handle."""
     store_tables._TABLE_INDEX.clear()
     store_tables._TABLE_KEYS.clear()
+    return Table(table.path, NOTES)
 
 
 @pytest.fixture
@@ -64,13 +65,11 @@ def test_a_new_process_reads_only_the_files_added_since_the_index(
     notes: tuple[Table, Path], monkeypatch: pytest.MonkeyPatch
 ) -> None:
     table, index = notes
-    new_process()
-    assert table.present("note_id", ASKED) == held(table.path)
+    assert new_process(table).present("note_id", ASKED) == held(table.path)
     assert index.is_file()  # more than SAVE_AFTER files read: written
     table.append([{"note_id": hexid(30), "text": "y"}], "one more")
-    new_process()
     seen = reads(monkeypatch)
-    assert table.present("note_id", ASKED) == held(table.path)
+    assert new_process(table).present("note_id", ASKED) == held(table.path)
     assert len(seen) == 1  # the index, and the one file added since
     assert {hexid(30), "note a"} <= table.present("note_id", ASKED)
     assert hexid(7).upper() not in table.present("note_id", ASKED)  # ids are exact strings
@@ -80,32 +79,27 @@ def test_a_damaged_index_is_not_believed_and_is_written_again(
     notes: tuple[Table, Path], monkeypatch: pytest.MonkeyPatch
 ) -> None:
     table, index = notes
-    new_process()
-    table.present("note_id", ["x"])
+    new_process(table).present("note_id", ["x"])
     data = bytearray(index.read_bytes())
     data[-3] ^= 0xFF  # an id changed, its digest not
     index.write_bytes(bytes(data))
-    new_process()
     seen = reads(monkeypatch)
-    assert table.present("note_id", ASKED) == held(table.path)
+    assert new_process(table).present("note_id", ASKED) == held(table.path)
     assert len(seen) == len(DeltaTable(str(table.path)).file_uris())  # read whole again
     assert keyindex.load_index(table.path, "note_id") is not None  # and written again
     index.write_bytes(b"not an index")
-    new_process()
-    assert table.present("note_id", ASKED) == held(table.path)
+    assert new_process(table).present("note_id", ASKED) == held(table.path)
 
 
 def test_an_index_naming_a_file_no_longer_live_is_not_believed(
     notes: tuple[Table, Path],
 ) -> None:
     table, index = notes
-    new_process()
-    table.present("note_id", ["x"])
+    new_process(table).present("note_id", ["x"])
     before = index.read_bytes()
     DeltaTable(str(table.path)).optimize.compact()  # every file replaced by one
     table.delete("note_id", [hexid(3)], "drop one")
-    new_process()
-    assert table.present("note_id", ASKED) == held(table.path)
+    assert new_process(table).present("note_id", ASKED) == held(table.path)
     assert hexid(3) not in table.present("note_id", ASKED)
     assert index.read_bytes() == before  # one file now: nothing written, nothing believed
 
@@ -114,7 +108,26 @@ def test_a_table_outside_a_store_keeps_no_index(tmp_path: Path) -> None:
     table = Table(tmp_path / "notes", NOTES)
     for n in range(keyindex.SAVE_AFTER + 1):
         table.append([{"note_id": hexid(n), "text": "x"}], f"note {n}")
-    new_process()
-    assert table.present("note_id", ASKED) == held(table.path)
+    assert new_process(table).present("note_id", ASKED) == held(table.path)
     assert keyindex.index_path(table.path, "note_id") is None
     assert not list(tmp_path.rglob("*.idx"))
+
+
+def test_a_commit_s_own_rows_are_not_read_back_another_writer_s_are(
+    notes: tuple[Table, Path], monkeypatch: pytest.MonkeyPatch
+) -> None:
+    table, _index = notes
+    assert new_process(table).present("note_id", ASKED) == held(table.path)
+    seen = reads(monkeypatch)
+    table.append([{"note_id": hexid(31), "text": "mine"}], "mine")
+    assert table.present("note_id", ASKED) == held(table.path)
+    assert seen == []  # this Table wrote that file: its ids were taken as it wrote them
+    theirs = pa.Table.from_pylist([{"note_id": hexid(32), "text": "theirs"}], schema=NOTES)
+    write_deltalake(str(table.path), theirs, mode="append")  # another process's commit
+    table.append([{"note_id": hexid(33), "text": "mine"}], "mine again")
+    assert table.present("note_id", ASKED) == held(table.path)
+    assert len(seen) == 2  # the other writer's file and the one after it: read
+    fresh = Table(tmp := table.path.parent / "fresh", NOTES)
+    fresh.append([{"note_id": hexid(34), "text": "first"}], "made")
+    assert fresh.present("note_id", ASKED) == held(tmp) == {hexid(34)}
+    assert len(seen) == 2
