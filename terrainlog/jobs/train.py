@@ -58,6 +58,7 @@ __all__ = [
     "run_calibrator",
     "run_cpu_seconds",
     "run_engine",
+    "run_selection",
     "score_steps",
     "train",
     "untestable_parts",
@@ -71,6 +72,8 @@ CPU_KEY = "fit_cpu_seconds"
 # ... and, with --calibrate / --smooth, the calibrator and the smoother with their scores.
 CALIBRATION_KEY = "calibration"
 SMOOTHING_KEY = "smoothing"
+# ... and, with --select-channels, the channel groups each fit chose on its inner folds.
+SELECTION_KEY = "channel_selection"
 
 
 def run_calibrator(row: dict[str, Any]) -> Any:
@@ -146,6 +149,7 @@ class RunResult:
     fit_cpu_seconds: float = 0.0  # CPU seconds of the folds' fits (fit_seconds: wall time)
     calibration: dict[str, Any] | None = None  # `--calibrate`: see evaluation/confidence.py
     smoothing: dict[str, Any] | None = None  # `--smooth`: see evaluation/confidence.py
+    selection: dict[str, Any] | None = None  # `--select-channels`: see models/channel_select.py
 
 
 def result_line(result: RunResult) -> str:
@@ -165,6 +169,9 @@ def result_line(result: RunResult) -> str:
         line += (
             f"; smoothed ({m['mode']}): accuracy {m['accuracy']:.3f}, macro-F1 {m['macro_f1']:.3f}"
         )
+    if result.selection:
+        chosen = result.selection["final"]
+        line += f"; channel groups ({result.selection['method']}): {', '.join(chosen['groups'])}"
     if result.untestable:
         line += "; left out, untestable: " + "; ".join(u.describe() for u in result.untestable)
     return line
@@ -362,6 +369,7 @@ class _OutOfFold:
     calibrated: npt.NDArray[np.float64] | None = None  # calibrated confidence (--calibrate)
     smoothed: npt.NDArray[np.int64] | None = None  # smoothed predictions (--smooth)
     smoothed_confidence: npt.NDArray[np.float64] | None = None
+    selections: dict[Any, dict[str, Any]] = field(default_factory=dict)  # fold (None: final)
 
 
 @dataclass(frozen=True)
@@ -380,6 +388,8 @@ class FoldJob:
     steps: npt.NDArray[np.int64] | None
     n_classes: int = 0  # the dataset's classes (codes 0..n_classes-1), with scores
     scores: bool = False  # also give every class's log score, and fit the fold pairs
+    select: str = "none"  # --select-channels: forward | backward on inner folds of each fit
+    select_folds: int = 3  # ... with this many run-wise inner folds
 
     def build(self) -> Any:
         from terrainlog.models.registry import make_pipeline
@@ -401,6 +411,7 @@ class FoldResult:
     cpu_seconds: float = 0.0  # the fit's CPU time: see fit_fold
     log_scores: npt.NDArray[np.float64] | None = None  # (test segments, classes): job.scores
     pair: tuple[int, int] | None = None  # an inner fit's two left-out folds
+    selection: dict[str, Any] | None = None  # --select-channels: what this fit chose
 
 
 def fit_fold(fold: int | tuple[int, int] | None, job: FoldJob) -> FoldResult:
@@ -421,11 +432,13 @@ def fit_fold(fold: int | tuple[int, int] | None, job: FoldJob) -> FoldResult:
     test_idx = np.zeros(0, np.int64) if fold is None else np.flatnonzero(job.folds == fold)
     steps = None if job.steps is None else job.steps[train_idx]
     started, cpu_started = time.perf_counter(), _cpu_now()
-    model = _fit(job.build(), job.X[train_idx], job.y[train_idx], job.groups[train_idx], steps)
+    model, selection = _fit_job(job, train_idx, steps)
     seconds, cpu = time.perf_counter() - started, _cpu_now() - cpu_started
     if fold is None:
         empty = np.zeros(0, np.int64)
-        return FoldResult(None, empty, empty, np.zeros(0), None, seconds, model, cpu)
+        return FoldResult(
+            None, empty, empty, np.zeros(0), None, seconds, model, cpu, selection=selection
+        )
     log_scores = None
     if job.scores:
         from terrainlog.models.calibration import class_scores
@@ -440,8 +453,46 @@ def fit_fold(fold: int | tuple[int, int] | None, job: FoldJob) -> FoldResult:
     labels = np.asarray(labels, dtype=np.int64)
     confidence = np.asarray(confidence, dtype=np.float64)
     return FoldResult(
-        fold, test_idx, labels, confidence, steps_predicted, seconds, None, cpu, log_scores
+        fold,
+        test_idx,
+        labels,
+        confidence,
+        steps_predicted,
+        seconds,
+        None,
+        cpu,
+        log_scores,
+        selection=selection,
     )
+
+
+def _fit_job(
+    job: FoldJob, train_idx: npt.NDArray[np.int64], steps: Any = None
+) -> tuple[Any, dict[str, Any] | None]:
+    """The job's pipeline fitted on the segments at `train_idx`; with `job.select`, on the
+    channel groups chosen on inner run-wise folds of those segments alone
+    (`models.channel_select`), and what was chosen."""
+    X, y, groups = job.X[train_idx], job.y[train_idx], job.groups[train_idx]
+    if job.select == "none":
+        return _fit(job.build(), X, y, groups, steps), None
+    from terrainlog.models.channel_select import fit_selected
+    from terrainlog.models.registry import make_pipeline
+
+    def build(names: tuple[str, ...]) -> Any:
+        return make_pipeline(job.pipeline, names, **job.settings)
+
+    model, selection = fit_selected(
+        build,
+        X,
+        y,
+        groups,
+        job.channel_names,
+        method=job.select,
+        folds=job.select_folds,
+        seed=job.seed,
+        fit=_fit,
+    )
+    return model, selection.as_json()
 
 
 def _fit_pair(pair: tuple[int, int], job: FoldJob) -> FoldResult:
@@ -456,7 +507,7 @@ def _fit_pair(pair: tuple[int, int], job: FoldJob) -> FoldResult:
     if len(set(job.y[train_idx].tolist())) < 2:
         return FoldResult(None, empty, empty, np.zeros(0), None, 0.0, None, 0.0, None, pair)
     started, cpu_started = time.perf_counter(), _cpu_now()
-    model = _fit(job.build(), job.X[train_idx], job.y[train_idx], job.groups[train_idx])
+    model, _ = _fit_job(job, train_idx)
     seconds, cpu = time.perf_counter() - started, _cpu_now() - cpu_started
     labels, log_scores = class_scores(model, job.X[test_idx], job.n_classes)
     confidence = np.exp(log_scores[np.arange(len(labels)), labels])
@@ -520,6 +571,8 @@ def _cross_validate(
         else:
             say("final model on every fold" if result.fold is None else f"fold {result.fold}")
         results[key] = result
+        if result.pair is None and result.selection is not None:
+            out.selections[result.fold] = result.selection
         if on_step:
             on_step(len(results), len(tasks))
     for fold in outer:
@@ -571,8 +624,15 @@ def train(
     on_step: Callable[[int, int], None] | None = None,
     calibrate: str = "none",
     smooth: str = "none",
+    select_channels: str = "none",
+    select_folds: int = 3,
 ) -> RunResult:
     """Cross-validate on the dataset's folds, then fit on everything and record the run.
+
+    `select_channels` (forward, backward; default none) fits each outer fold's model and
+    the final one on the channel groups chosen on `select_folds` run-wise inner folds of
+    that fit's own training segments (`models/channel_select.py`); the run records each
+    fit's choice in its metrics JSON (`channel_selection`).
 
     `calibrate` (temperature, isotonic; default none) fits a calibrator of the confidences
     and `smooth` (hmm: forward-backward; hmm-online: forward filtering) an HMM over each
@@ -596,6 +656,7 @@ def train(
             progress(text)
 
     _check_options(calibrate, smooth)
+    _check_selection(select_channels, select_folds)
     dataset = load_dataset(store, dataset_ref)
     keep = _whole_segments(dataset, say)
     untestable = check_trainable(dataset, pipeline, allow_untestable=allow_untestable, keep=keep)
@@ -609,6 +670,11 @@ def train(
     except ValueError as exc:
         raise TrainError(str(exc)) from exc
     _check_takes_padding(dataset, pipeline, built)
+    if select_channels != "none" and get_tags(type(built))["per_step"]:
+        raise TrainError(
+            f"--select-channels: {pipeline} is a per-step pipeline, whose step labels the "
+            "inner folds do not score; choose its channels with --channels"
+        )
     job = FoldJob(
         pipeline,
         tuple(dataset.channel_names),
@@ -621,6 +687,8 @@ def train(
         _steps_of(dataset, keep),
         len(dataset.classes),
         calibrate != "none" or smooth != "none",
+        select=select_channels,
+        select_folds=select_folds,
     )
     if job.scores and len(set(job.folds.tolist())) < 3:
         raise TrainError(
@@ -659,6 +727,7 @@ def train(
         step_pooled=step_pooled,
         engine=described,
         adjusted=adjusted,
+        selection=_selection_record(job, oof),
     )
     return RunResult(
         run_id,
@@ -676,7 +745,36 @@ def train(
         oof.fit_cpu_seconds,
         None if adjusted is None else adjusted.calibration,
         None if adjusted is None else adjusted.smoothing,
+        _selection_record(job, oof),
     )
+
+
+def _check_selection(method: str, folds: int) -> None:
+    from terrainlog.models.channel_select import METHODS
+
+    if method not in METHODS:
+        raise TrainError(f"--select-channels {method}: expected one of {', '.join(METHODS)}")
+    if folds < 2:
+        raise TrainError(f"--select-folds {folds}: channel selection needs at least 2")
+
+
+def _selection_record(job: FoldJob, oof: _OutOfFold) -> dict[str, Any] | None:
+    """What --select-channels chose: the final model's selection and each outer fold's."""
+    if job.select == "none" or None not in oof.selections:
+        return None
+    folds = sorted(k for k in oof.selections if k is not None)
+    return {
+        "method": job.select,
+        "inner_folds": job.select_folds,
+        "final": oof.selections[None],
+        "folds": [{"fold": int(k), **oof.selections[k]} for k in folds],
+    }
+
+
+def run_selection(row: dict[str, Any]) -> dict[str, Any] | None:
+    """The channel selection a runs-table row records (`--select-channels`), or None."""
+    value = json.loads(row["metrics"]).get(SELECTION_KEY)
+    return value if isinstance(value, dict) else None
 
 
 def _check_options(calibrate: str, smooth: str) -> None:
@@ -738,6 +836,7 @@ def _record(
     step_pooled: Metrics | None = None,
     engine: dict[str, Any] | None = None,
     adjusted: Any = None,
+    selection: dict[str, Any] | None = None,
 ) -> tuple[str, str]:
     """Place the model and the predictions and append the run in one store transaction;
     returns (run id, model sha). The engine the folds ran on (`Engine.describe`) goes into
@@ -759,6 +858,8 @@ def _record(
         metrics[CALIBRATION_KEY] = adjusted.calibration
     if adjusted is not None and adjusted.smoothing is not None:
         metrics[SMOOTHING_KEY] = adjusted.smoothing
+    if selection is not None:
+        metrics[SELECTION_KEY] = selection
     # One transaction: a kill leaves neither an orphan model object nor a run without one.
     with store.staging() as staging, store.transaction(f"train run {run_id}") as tx:
         model_path = staging / "model.skops"
