@@ -92,6 +92,22 @@ def _train_parser(commands: Subcommands) -> None:
         "learned from the training runs: hmm (forward-backward, offline) or hmm-online "
         "(forward filtering); scored beside the unsmoothed predictions (default none)",
     )
+    train.add_argument(
+        "--select-channels",
+        choices=("none", "forward", "backward"),
+        default="none",
+        help="choose the channel groups (imu, taxels, wheels, ...) each fit uses on run-wise "
+        "inner folds of its own training part: forward (add the best group while it helps) "
+        "or backward (drop the least useful while that does not hurt); the run records the "
+        "groups each fold and the final model chose (default none: every channel; costs up "
+        "to --select-folds x G(G+1)/2 more fits per fit for G groups)",
+    )
+    train.add_argument(
+        "--select-folds",
+        type=int,
+        default=3,
+        help="run-wise inner folds of --select-channels (default 3)",
+    )
     add_engine_args(train, "the folds, the final fit and CMA-ES candidates run")
     add_progress_arg(train)
 
@@ -195,6 +211,8 @@ def _train(args: argparse.Namespace) -> int:
             on_step=bar.step,
             calibrate=args.calibrate,
             smooth=args.smooth,
+            select_channels=args.select_channels,
+            select_folds=args.select_folds,
         )
     finally:
         bar.close()
@@ -213,6 +231,7 @@ def _train(args: argparse.Namespace) -> int:
         "engine": result.engine,  # the record, as `runs` and `evaluate` give it
         "calibration": result.calibration,
         "smoothing": result.smoothing,
+        "channel_selection": result.selection,
     }
     print(json_text(summary) if args.json else result_line(result))
     return 0

@@ -114,6 +114,7 @@ def _show(args: argparse.Namespace) -> int:
     )
     if events:
         _print_events(events)
+        _print_selections(store, [e.run_id for e in events])
     if records:
         _print_records(records)
     for f in failures:
@@ -141,6 +142,19 @@ def _print_events(events: list[Any]) -> None:
             )
         )
     print_rows(rows)
+
+
+def _print_selections(store: Any, run_ids: list[str]) -> None:
+    """The channel groups of the events' runs trained with --select-channels."""
+    from terrainlog.jobs.train import run_selection
+    from terrainlog.models.channel_select import selection_lines
+
+    wanted = set(run_ids)
+    rows = store.runs.read().to_pylist() if store.runs.exists() and wanted else []
+    for row in rows:
+        lines = selection_lines(run_selection(row)) if row["run_id"] in wanted else []
+        if lines:
+            print(f"\nrun {row['run_id']}: {lines[0]}")
 
 
 def _print_records(records: list[dict[str, Any]]) -> None:

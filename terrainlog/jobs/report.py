@@ -532,6 +532,13 @@ def _attributes_figure(store: Store, run: StoredRun, model: Any) -> tuple[str, l
     return figure, ["", "Terrain attributes (GMM component means):", "", *means]
 
 
+def _selection_part(run: StoredRun) -> tuple[str, list[str]]:
+    """The channel groups a run trained with --select-channels chose (none otherwise)."""
+    from terrainlog.models.channel_select import selection_section
+
+    return selection_section(run.recorded.get("channel_selection"))
+
+
 def _left_out(run: StoredRun) -> list[str]:
     out = [f"untestable, not scored: {t}" for t in run.untestable]
     if run.left_out_invalid:
@@ -556,6 +563,8 @@ def write_report(store: Store, runs: list[StoredRun], out: Path) -> tuple[Path, 
         plots, plot_md = _model_plots(store, r)
         confidence_html, confidence_md = _confidence_parts(r)
         plots, plot_md = confidence_html + plots, confidence_md + plot_md
+        selection_html, selection_md = _selection_part(r)
+        plots, plot_md = selection_html + plots, selection_md + plot_md
         left_out = _left_out(r)
         left_out_html = "".join(f"<p><b>Left out:</b> {html.escape(t)}</p>" for t in left_out)
         body.append(

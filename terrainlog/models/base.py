@@ -112,6 +112,11 @@ class SegmentClassifier(ClassifierMixin, BaseEstimator):  # type: ignore[misc]
         validate_params(self)
 
     def _segments(self, X: object) -> F64:
+        given = getattr(self, "input_channel_names_", None)
+        if given is not None:  # fitted on some of X's rows (channel selection): read those
+            full = as_segments(X, len(given), type(self).__name__)
+            picked: F64 = full[:, [list(given).index(n) for n in self.channel_names], :]
+            return picked
         return as_segments(X, len(self.channel_names), type(self).__name__)
 
     def _prepare(self, segments: F64) -> F64:
@@ -125,6 +130,7 @@ class SegmentClassifier(ClassifierMixin, BaseEstimator):  # type: ignore[misc]
     def fit(self, X: object, y: object, groups: object = None) -> SegmentClassifier:
         """Fit on X (segments, channels, samples) and labels y; `groups` are run ids."""
         self._check_params()
+        self.__dict__.pop("input_channel_names_", None)  # see channel_select.restrict
         segments = self._segments(X)
         labels = check_labels(y, len(segments), type(self).__name__)
         runs = None if groups is None else np.asarray(column_or_1d(groups))

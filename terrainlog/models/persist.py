@@ -188,6 +188,9 @@ def _network_bytes(estimator: Any, target: Path) -> bytes:
     from terrainlog.models.registry import network_estimator
 
     meta, arrays = estimator.network_payload()
+    given = getattr(estimator, "input_channel_names_", None)  # channel selection's rows
+    if given is not None:
+        meta = {**meta, "input_channel_names": [str(n) for n in given]}
     if network_estimator(str(meta.get("estimator"))) is None:
         raise UntrustedModelError(
             f"{target}: cannot save network estimator {meta.get('estimator')!r}: "
@@ -330,7 +333,11 @@ def _load_network(source: Path, data: bytes) -> Any:
         )
     try:
         arrays = load(data)
-        return learned_class(name).from_network_payload(description, arrays)
+        model = learned_class(name).from_network_payload(description, arrays)
+        given = description.get("input_channel_names")
+        if given is not None:  # fitted on some of X's rows (channel_select.restrict)
+            model.input_channel_names_ = tuple(str(n) for n in given)
+        return model
     except Exception as exc:
         raise _not_a_network(source, _problem(exc)) from exc
 
