@@ -8,7 +8,13 @@ from what was committed, after it was, so the author sees it at once, and other 
 it at their next poll of the labels table.
 
 - `label`: one terrain for one or several segments (a run of consecutive patches);
-- `undo`: an event that puts back each segment's label from before an action;
+- `undo`: an event that puts back each segment's label from before an action of the same
+  author (`undo of <event id>`, origin as the action's); a segment someone relabelled since
+  keeps its label (`Action.kept`); an undo is never of another author's action;
+- `settle`: a reviewer's decision, one `review` event (undone like a label);
+- `recent_actions`: an author's own actions still to undo, rebuilt from the store's label
+  events (append-only: an undo is an event too), so that undo goes on after a restart of
+  the server or on a new page.
 - `add_terrain`: a terrain typed in the UI joins the store's taxonomy (unclassified), as
   `terrainlog labels taxonomy add` does, before it labels anything;
 - `accept` / `reject`: a contact segment's review (accept confirms its label, reject clears
@@ -19,12 +25,14 @@ it at their next poll of the labels table.
   recovery never leaves a corrected segment without its label or a cleared segment without
   its replacement.
 
-`label` (one segment or a run of patches), `undo`, `accept` and `reject` append label events
-only, all of one action in one commit: they need no journal.
+`label` (one segment or a run of patches), `undo`, `settle`, `accept` and `reject` append
+label events only, all of one action in one commit: they need no journal. The events of
+one action share one time, which is how `recent_actions` finds them again.
 """
 
 from __future__ import annotations
 
+import json
 import threading
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, replace
@@ -33,13 +41,19 @@ from typing import Any
 
 from terrainlog.errors import TerrainlogError
 from terrainlog.label_ui.queue import SegmentQueue, SegmentRow
+from terrainlog.labels.agreement import UNDO_NOTE, span_of, undoes, withdrawn
+from terrainlog.labels.current import DECIDING
 from terrainlog.labels.events import LabelEvent, commit_events, event_problems, event_rows
 from terrainlog.labels.taxonomy import Taxonomy, add_terrains, ensure_taxonomy, taxonomy_path
 from terrainlog.segment.run import SegmentRow as StoredRow
 from terrainlog.segment.run import segment_id_of
 from terrainlog.store import Store
 
-__all__ = ["Action", "LabelSession", "SessionError"]
+__all__ = ["HISTORY_LIMIT", "Action", "LabelSession", "SessionError"]
+
+HISTORY_LIMIT = 100  # an author's actions `recent_actions` gives back, newest last
+_COLUMNS = ["event_id", "segment_id", "label", "author", "time", "origin", "note"]
+_KINDS = {"contact accepted": "accept", "contact rejected": "reject"}
 
 
 class SessionError(TerrainlogError):
@@ -48,15 +62,19 @@ class SessionError(TerrainlogError):
 
 @dataclass(frozen=True)
 class Action:
-    """What one action appended: its events, and the labels they replaced (for undo)."""
+    """What one action appended: its events, and the labels they replaced (as the session
+    knew them then; an undo reads the store anew)."""
 
-    kind: str  # label | undo | accept | reject | correct
+    kind: str  # label | undo | accept | reject | correct | span | review
     author: str
     event_ids: tuple[str, ...]
     segment_ids: tuple[str, ...]
     labels: tuple[str | None, ...]
     before: tuple[str | None, ...]
     time: datetime
+    span_id: str | None = None  # a span action: the span it wrote
+    kept: tuple[str, ...] = ()  # an undo: segments relabelled since, left as they are
+    kept_by: tuple[str, ...] = ()  # and who relabelled them
 
     def summary(self) -> str:
         shown = ", ".join(sorted({str(label) if label else "cleared" for label in self.labels}))
@@ -127,15 +145,133 @@ class LabelSession:
             self.taxonomy = ensure_taxonomy(self.store)
             return True
 
+    def settle(
+        self, segment_ids: Sequence[str], label: str | None, author: str, note: str | None = None
+    ) -> Action:
+        """A reviewer settles `segment_ids` to `label`: one `review` event each, one commit
+        (as `terrainlog.labels.agreement.settle`), undone like any action."""
+        if label is not None:
+            problem = self.taxonomy.check_label(label)
+            if problem:
+                self.taxonomy = ensure_taxonomy(self.store)
+                problem = self.taxonomy.check_label(label)
+            if problem:
+                raise SessionError(problem)
+        events = [LabelEvent(s, label, author, origin="review", note=note) for s in segment_ids]
+        return self._commit("review", events)
+
     def undo(self, action: Action, author: str) -> Action:
-        """Put back the labels `action` replaced, as new events (history stays)."""
-        events = [
-            LabelEvent(s, before, author, note=f"undo of {event_id}")
-            for s, before, event_id in zip(
-                action.segment_ids, action.before, action.event_ids, strict=True
+        """Take back `action`, `author`'s own: for each of its segments whose label is still
+        the action's, an event (`undo of <event id>`, the action's origin) that puts back
+        the label standing before it, read from the store now (its attributes too); a
+        segment someone relabelled since keeps its label (`kept`). History stays. An
+        action whose every segment was relabelled since writes nothing (no events)."""
+        if action.author != author:
+            raise SessionError(
+                f"that action is {action.author}'s: {author} undoes only their own actions"
             )
-        ]
-        return self._commit("undo", events)
+        if action.kind in ("undo", "span"):
+            raise SessionError(f"an {action.kind} action is not undone here")
+        with self._lock:
+            stacks = self._standing(action.segment_ids)
+            origin = "review" if action.kind == "review" else "human"
+            events: list[LabelEvent] = []
+            kept: list[str] = []
+            kept_by: list[str] = []
+            for segment, event_id in zip(action.segment_ids, action.event_ids, strict=True):
+                stack = stacks.get(segment, [])
+                if not stack or stack[-1]["event_id"] != event_id:
+                    kept.append(segment)
+                    kept_by.append(str(stack[-1]["author"]) if stack else "")
+                    continue
+                prior = stack[-2] if len(stack) > 1 else None
+                label = None if prior is None else prior["label"]
+                attributes = prior["attributes"] if prior is not None and label else None
+                events.append(
+                    LabelEvent(
+                        segment,
+                        label,
+                        author,
+                        origin=origin,
+                        note=f"{UNDO_NOTE}{event_id}",
+                        attributes=json.loads(str(attributes)) if attributes else {},
+                    )
+                )
+            if not events:
+                return replace(
+                    action,
+                    kind="undo",
+                    event_ids=(),
+                    segment_ids=(),
+                    labels=(),
+                    before=(),
+                    time=datetime.now(UTC),
+                    kept=tuple(kept),
+                    kept_by=tuple(kept_by),
+                )
+            done = self._commit("undo", events)
+            return replace(done, kept=tuple(kept), kept_by=tuple(kept_by))
+
+    def _standing(self, segment_ids: Sequence[str]) -> dict[str, list[dict[str, Any]]]:
+        """Per segment, the events that decide its label (the `latest` rule's origins) and
+        still stand (`withdrawn`), oldest first, read from the store now: the last one
+        decides, the one before it is what an undo of the last puts back."""
+        columns = [c for c in _COLUMNS if c != "segment_id"] + ["attributes"]
+        found = self.store.labels.lookup("segment_id", segment_ids, columns)
+        rows = [r for r in found.to_pylist() if r["origin"] in DECIDING["latest"]]
+        rows.sort(key=lambda r: (r["time"], r["event_id"]))
+        by_segment: dict[str, list[dict[str, Any]]] = {}
+        for row in rows:
+            by_segment.setdefault(row["segment_id"], []).append(row)
+        return {segment: withdrawn(stream) for segment, stream in by_segment.items()}
+
+    def _place(self, row: dict[str, Any]) -> tuple[str, int, str]:
+        segment = str(row["segment_id"])
+        if segment not in self.queue:
+            return ("", 0, segment)
+        found = self.queue.row(segment)
+        return (found.log_id, found.start_index, segment)
+
+    def recent_actions(self, author: str, limit: int = HISTORY_LIMIT) -> list[Action]:
+        """`author`'s own actions not undone yet (their `limit` latest, oldest first), rebuilt
+        from their label events in the store: the events of one action share one time (a
+        span's, its span id); an undo takes back the action whose event it names (a span's
+        undo, the span; a span undone in the spans table is left out too). Only `human` and
+        `review` events count: another author's actions are never among them."""
+        found = self.store.labels.lookup("author", [author], [c for c in _COLUMNS if c != "author"])
+        rows = [r for r in found.to_pylist() if r["origin"] in ("human", "review")]
+        rows.sort(key=lambda r: (r["time"], r["event_id"]))
+        groups: list[tuple[Any, list[dict[str, Any]]]] = []
+        for row in rows:
+            span = span_of(row["note"])
+            target = undoes(row["note"])
+            key = (
+                ("span", *span)
+                if span is not None
+                else ("undo", row["time"], row["origin"])
+                if target is not None
+                else ("act", row["time"], row["origin"])
+            )
+            if groups and groups[-1][0] == key:
+                groups[-1][1].append(row)
+            else:
+                groups.append((key, [row]))
+        stack: list[Action] = []
+        for key, members in groups:
+            if key[0] == "span" and key[2]:  # a span's undo
+                stack = [a for a in stack if a.span_id != key[1]]
+            elif key[0] == "undo":
+                targets = {undoes(r["note"]) for r in members}
+                stack = [a for a in stack if not targets.intersection(a.event_ids)]
+            else:  # one commit's events share a time: in the queue's time order
+                members.sort(key=self._place)
+                stack.append(_action_of(author, key, members))
+        if any(a.span_id for a in stack):
+            from terrainlog.labels.spans import read_spans
+
+            undone = {s.undoes for s in read_spans(self.store) if s.undoes}
+            stack = [a for a in stack if a.span_id not in undone]
+        return stack[-limit:] if limit > 0 else []
 
     def accept(self, segment_id: str, author: str, proposed: str | None = None) -> Action:
         """Confirm a contact segment and its label: the current one, else `proposed` (the
@@ -249,7 +385,7 @@ class LabelSession:
             else:
                 queue.labels[segment] = event.label
                 queue.label_authors[segment] = event.author
-                queue.label_origins[segment] = "human"
+                queue.label_origins[segment] = event.origin
                 queue.label_times[segment] = time.timestamp()
                 queue.cleared.discard(segment)
         return Action(
@@ -261,6 +397,29 @@ class LabelSession:
             before=before,
             time=time,
         )
+
+
+def _action_of(author: str, key: Any, rows: Sequence[dict[str, Any]]) -> Action:
+    """The action of `author`'s events `rows` (one commit's, or one span's)."""
+    notes = [r["note"] or "" for r in rows]
+    if key[0] == "span":
+        kind = "span"
+    elif rows[0]["origin"] == "review":
+        kind = "review"
+    elif any(n.startswith(("replaced by ", "boundaries corrected from ")) for n in notes):
+        kind = "correct"
+    else:
+        kind = _KINDS.get(notes[0], "label")
+    return Action(
+        kind=kind,
+        author=author,
+        event_ids=tuple(str(r["event_id"]) for r in rows),
+        segment_ids=tuple(str(r["segment_id"]) for r in rows),
+        labels=tuple(r["label"] for r in rows),
+        before=tuple(None for _ in rows),  # unknown here; an undo reads it anew
+        time=rows[-1]["time"],
+        span_id=key[1] if key[0] == "span" else None,
+    )
 
 
 def _corrected(store: Store, old: SegmentRow, start: int, end: int) -> SegmentRow:

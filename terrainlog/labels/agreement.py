@@ -15,6 +15,13 @@ Everything here is computed from label events (rows of the labels table, as
   segment (the review and that person then disagree), a later equal one does not.
 
 Review and model events are not people's labels: they take no part in the agreement figures.
+
+An undo withdraws what it undoes (`withdrawn`): an event whose note is `undo of <event id>`
+(the labelling UI's undo of a label, an accept, a reject or a review) takes that event back,
+and one whose note is `span <span id> undone` the events of that span; the undo itself is
+nobody's label either. So a person who undid their label of a segment no longer labels it
+(the label the undo put back is not theirs), and a review undone no longer settles the
+segment: its disagreement is open again.
 """
 
 from __future__ import annotations
@@ -34,6 +41,7 @@ if TYPE_CHECKING:
     from terrainlog.store import Store
 
 __all__ = [
+    "UNDO_NOTE",
     "AgreementReport",
     "AuthorCount",
     "AuthorLabel",
@@ -46,10 +54,15 @@ __all__ = [
     "disagreements",
     "people_labels",
     "settle",
+    "span_of",
+    "undoes",
+    "withdrawn",
 ]
 
 HUMAN = "human"
 REVIEW = "review"
+UNDO_NOTE = "undo of "  # the note of an event that undoes the event it names
+SPAN_NOTE = "span "  # as terrainlog.labels.spans: `span <id>`, `span <id>: …`, `span <id> undone`
 
 
 @dataclass(frozen=True)
@@ -153,12 +166,59 @@ class AgreementReport:
         }
 
 
+def undoes(note: str | None) -> str | None:
+    """The event id an event with `note` undoes (`undo of <event id>`), else None."""
+    words = note[len(UNDO_NOTE) :].split() if note and note.startswith(UNDO_NOTE) else []
+    return words[0] if words else None
+
+
+def span_of(note: str | None) -> tuple[str, bool] | None:
+    """(span id, whether the event undoes it) of an event a span wrote (`span <id>`,
+    `span <id>: note`, `span <id> undone…`), else None."""
+    if not note or not note.startswith(SPAN_NOTE):
+        return None
+    rest = note[len(SPAN_NOTE) :]
+    span = rest.split(":", 1)[0].split(" ", 1)[0]
+    if not span:
+        return None
+    return span, rest[len(span) :].startswith(" undone")
+
+
+def withdrawn(rows: Iterable[dict[str, Any]]) -> list[dict[str, Any]]:
+    """The events of `rows` (one segment's, oldest first, with their `note`) that still stand:
+    an undo takes back the event it names (or a span undo the span's events) and is dropped
+    with it. An undo of an event not among them (taken back already, or never there) stands
+    as an event of its own."""
+    standing: list[dict[str, Any]] = []
+    for row in rows:
+        note = row.get("note")
+        target = undoes(note)
+        if target is not None:
+            hit = next((i for i, r in enumerate(standing) if r["event_id"] == target), None)
+            if hit is not None:
+                del standing[hit]
+                continue
+        span = span_of(note)
+        if span is not None and span[1]:
+            kept = [r for r in standing if span_of(r.get("note")) != (span[0], False)]
+            if len(kept) < len(standing):
+                standing = kept
+                continue
+        standing.append(row)
+    return standing
+
+
 def _rows(events: pa.Table, origins: Sequence[str]) -> list[dict[str, Any]]:
-    """The events of `origins`, oldest first (time, then event id), as dicts."""
+    """The events of `origins` that stand (`withdrawn`: per segment, author and origin),
+    oldest first (time, then event id), as dicts."""
     chosen = events.filter(pc.is_in(events.column("origin"), value_set=pa.array(list(origins))))
-    columns = ["event_id", "segment_id", "label", "author", "time", "origin"]
+    columns = ["event_id", "segment_id", "label", "author", "time", "origin", "note"]
     ordered = chosen.select(columns).sort_by([("time", "ascending"), ("event_id", "ascending")])
-    rows: list[dict[str, Any]] = ordered.to_pylist()
+    streams: dict[tuple[str, str, str], list[dict[str, Any]]] = {}
+    for row in ordered.to_pylist():
+        streams.setdefault((row["segment_id"], row["author"], row["origin"]), []).append(row)
+    rows = [r for stream in streams.values() for r in withdrawn(stream)]
+    rows.sort(key=lambda r: (r["time"], r["event_id"]))
     return rows
 
 

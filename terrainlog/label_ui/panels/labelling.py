@@ -1,10 +1,20 @@
 """The labelling panel: terrain keys and buttons, undo, the label options (other and new
 terrains, run length, attributes, note), contact review (accept, reject) and contact
 boundaries (slider, nudges, a drag across a plot, save); the status line says what was
-saved."""
+saved.
+
+Undo (U) takes back the page author's own last action, and again and again further back:
+a label, a run, a span, an accept or reject, a correction or a review's settling. The
+history is this page's actions, and, once an author is known, that author's earlier actions
+read from the store (`LabelSession.recent_actions`, on a background thread), so that
+after a restart of the server, a reload or on a new page U goes on where the author left
+off, and the status line says what they saved last. Only the author's own actions are
+undone, never another author's; a segment someone relabelled since keeps its label and
+the status line says so."""
 
 from __future__ import annotations
 
+import contextlib
 from collections.abc import Callable
 from datetime import datetime
 from typing import Any
@@ -32,7 +42,8 @@ NUDGES = (
 
 
 class LabellingPanel(Panel):
-    """Label actions and their undo history (`history`, this page's actions)."""
+    """Label actions and their undo history (`history`: this page's actions and those its
+    authors made before, read from the store; `rebuilt` counts the reads shown)."""
 
     status: Any
     contact_folder: Any
@@ -51,7 +62,11 @@ class LabellingPanel(Panel):
 
     def __init__(self, view: Any) -> None:
         super().__init__(view)
-        self.history: list[Action] = []  # this browser's actions, for undo
+        self.history: list[Action] = []  # this page's actions and its authors' earlier ones
+        self.rebuilt = 0  # authors whose earlier actions were read (tests wait on it)
+        self._read_for: set[str] = set()  # authors whose earlier actions were asked for
+        self._undone: set[str] = set()  # event ids of actions this page undid
+        self._own_status = False  # the status line says what this page did
         self.terrain_buttons: dict[str, Any] = {}
         self._setting_bounds = False
 
@@ -222,19 +237,35 @@ class LabellingPanel(Panel):
                 view.segment_panel.advance_past(run[-1])
 
     def undo(self) -> None:
+        """Undo the author's own last action (never another author's)."""
         with self.view.lock:
             author = self.author()
             if author is None:
                 return
-            if not self.history:
-                self.say("Nothing to undo in this browser.")
+            mine = [a for a in self.history if a.author == author]
+            if not mine:
+                reading = author in self._read_for and self.rebuilt < len(self._read_for)
+                self.say(
+                    f"Nothing of {author}'s to undo"
+                    + (" yet: reading your earlier actions from the store…" if reading else ".")
+                )
+                self._own_status = True
                 return
-            last = self.history[-1]
+            last = mine[-1]
             if last.kind == "span":  # a span is undone as one (panels/spans.py)
                 self.view.spans_panel.undo(last, author)
                 return
-            self.act(lambda: self.app.session.undo(last, author), undo=True)
-            if last.segment_ids:
+            holder: list[Action] = []
+
+            def undo() -> Action:
+                holder.append(self.app.session.undo(last, author))
+                return holder[0]
+
+            if not self.act(undo, undo=last):
+                return
+            done = holder[0]
+            self.say(undone_text(last, done))
+            if last.segment_ids and last.segment_ids[0] in self.app.queue:
                 self.view.show(last.segment_ids[0])
 
     def proposal(self, segment_id: str) -> tuple[str | None, str]:
@@ -399,8 +430,10 @@ class LabellingPanel(Panel):
                 view.show(holder["new"].segment_id)
 
     # ---------------------------------------------------------------- saving
-    def act(self, action: Callable[[], Action], undo: bool = False) -> bool:
-        """Run `action`; True when it was saved (the status line says which it was)."""
+    def act(self, action: Callable[[], Action], undo: Action | None = None) -> bool:
+        """Run `action` (the undo of `undo`, an action of the history); True when it was
+        saved (the status line says which it was)."""
+        self._own_status = True
         self.say("Saving…")
         try:
             done = action()
@@ -410,8 +443,10 @@ class LabellingPanel(Panel):
         except Exception as exc:  # the store failed: say so, never pretend
             self.say(f"Not saved: {type(exc).__name__}: {exc}", error=True)
             return False
-        if undo:
-            self.history.pop()
+        if undo is not None:
+            with contextlib.suppress(ValueError):
+                self.history.remove(undo)
+            self._undone.update(undo.event_ids)
         else:
             self.history.append(done)
         segments = self.view.segment_panel
@@ -423,18 +458,105 @@ class LabellingPanel(Panel):
         return True
 
     def recall(self) -> None:
-        """A page that saved nothing yet says what its author saved last (before a restart
-        of the server, or on another page), read from the store."""
+        """Once the page knows its author: that author's earlier actions are read from the
+        store (once per author, on a background thread) into the undo history, and a page
+        that did nothing yet says what its author saved last (before a restart of the
+        server, or on another page)."""
         author = self.view.author_name()
-        if self.history or not author or not self.status.content.startswith(NOTHING_YET):
+        if not author:
             return
-        last = self.app.queue.last_said(author)
-        if last is None:
+        if author not in self._read_for:
+            self._read_for.add(author)
+            self.app.background.submit(self._read_history, author)
+        self._show_last(author)
+
+    def _read_history(self, author: str) -> None:
+        """`author`'s actions still to undo, read from the store (off the page's lock), put
+        before this page's own in the history."""
+        try:
+            earlier = self.app.session.recent_actions(author)
+        except Exception as exc:  # a table mid-commit: undo keeps this page's own actions
+            with self.view.lock:
+                self.rebuilt += 1
+                if not self._own_status:
+                    self.say(f"Could not read {author}'s earlier actions: {exc}", error=True)
             return
-        segment, label, at = last
+        with self.view.lock:
+            known = {e for a in self.history for e in a.event_ids} | self._undone
+            new = [a for a in earlier if a.event_ids and not known.intersection(a.event_ids)]
+            self.history[:0] = new
+            self.history.sort(key=lambda a: a.time)
+            for action in new:
+                if action.span_id:
+                    self.view.spans_panel.span_of[action] = action.span_id
+            self.rebuilt += 1
+            self._show_last(author)
+
+    def _show_last(self, author: str) -> None:
+        """What `author` saved last, on a page that did nothing yet: their last action to
+        undo (once read), else their last label event the queue knows."""
+        if self._own_status or author != self.view.author_name():
+            return
+        mine = [a for a in self.history if a.author == author]
+        if mine:
+            last = mine[-1]
+            stamp = last.time.astimezone().strftime("%Y-%m-%d %H:%M:%S")
+            more = f" ({len(mine)} of your actions to undo)" if len(mine) > 1 else ""
+            self.say(f"Last saved by {author}: {described(last)} at {stamp} · U undoes it{more}")
+            return
+        said = self.app.queue.last_said(author)
+        if said is None:
+            self.say(NOTHING_YET)
+            return
+        segment, label, at = said
         stamp = datetime.fromtimestamp(at).astimezone().strftime("%Y-%m-%d %H:%M:%S")
         what = f"labelled **{label}**" if label else "cleared the label of"
-        self.say(f"{NOTHING_YET} Last saved by {author}: {what} `{segment}` at {stamp}")
+        self.say(f"Last saved by {author}: {what} `{segment}` at {stamp}")
 
     def say(self, text: str, error: bool = False) -> None:
-        self.status.content = text + (" ⚠" if error else "")
+        content = text + (" ⚠" if error else "")
+        if self.status.content != content:  # the same line again sends nothing
+            self.status.content = content
+
+
+def described(action: Action) -> str:
+    """What `action` did, in the words of the status line."""
+    labels = sorted({str(label) if label else "cleared" for label in action.labels})
+    shown = ", ".join(f"**{label}**" for label in labels)
+    count = len(action.segment_ids)
+    first = f"`{action.segment_ids[0]}`" if action.segment_ids else ""
+    where = first if count == 1 else f"{count} segments ({first} …)"
+    return {
+        "review": f"settled {where} → {shown} (a review)",
+        "span": f"labelled a span {shown}: {where}",
+        "accept": f"accepted {where} as {shown}",
+        "reject": f"rejected {where}",
+        "correct": f"corrected the boundaries of {where}",
+    }.get(action.kind, f"labelled {shown} {where}")
+
+
+def undone_text(action: Action, done: Action) -> str:
+    """The status line after undoing `action` (`done`: the undo): what was undone, what
+    came back, and what others relabelled since kept."""
+    stamp = datetime.now().astimezone().strftime("%H:%M:%S")
+    when = action.time.astimezone().strftime("%H:%M:%S")
+    kept = len(done.kept)
+    who = ", ".join(sorted({a for a in done.kept_by if a})) or "someone"
+    kept_text = (
+        f"; {kept} segment{'s' if kept != 1 else ''} relabelled since by {who} kept "
+        f"{'their' if kept != 1 else 'its'} label"
+        if kept
+        else ""
+    )
+    if not done.event_ids:
+        return (
+            f"Nothing to undo in {described(action)} (saved {when}): relabelled since by {who}, "
+            "whose labels stay · U goes further back"
+        )
+    back = ", ".join(sorted({str(label) if label else "unlabelled" for label in done.labels}))
+    count = len(done.segment_ids)
+    return (
+        f"Saved: undo of {described(action)} (saved {when}): {count} segment"
+        f"{'s' if count != 1 else ''} back to {back}{kept_text} at {stamp} "
+        f"({len(done.event_ids)} events in the store)"
+    )

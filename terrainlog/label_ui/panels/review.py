@@ -7,8 +7,10 @@ for the open ones, `agreement_report` for the figures, the same ones
 `terrainlog labels agreement --json` prints. With reviewer mode on, a terrain key (or button)
 settles the shown segment: one event of origin `review` by the page's author (`settle`),
 and the page moves on to the next open disagreement when *Label and next* is ticked; a
-settled segment is changed by settling it again (the latest review counts). A span
-selected (panels/spans.py) still takes the key first.
+settled segment is changed by settling it again (the latest review counts). Settling is an
+action of the page's undo history like a label: U takes the review back (an event
+`undo of <event id>`, origin `review`, that puts back the label from before it), and the
+disagreement is open again. A span selected (panels/spans.py) still takes the key first.
 
 The figures are computed from the whole labels table, so only in reviewer mode, and off the
 page's lock: on the server's background threads (the last request's result is the one
@@ -21,20 +23,19 @@ import html
 from datetime import datetime
 from typing import Any
 
-from terrainlog.errors import TerrainlogError
 from terrainlog.label_ui.panels.base import Panel
 from terrainlog.labels.agreement import (
     AgreementReport,
     Disagreement,
     agreement_report,
     disagreements,
-    settle,
 )
 from terrainlog.labels.events import read_events
 
 __all__ = ["LISTED", "ReviewPanel"]
 
 LISTED = 12  # disagreements listed (the rest are counted)
+SETTLED_NOTE = "settled in the label UI"
 OFF = "Reviewer mode is off: tick it to list disagreements and settle them with a terrain key."
 
 
@@ -217,28 +218,16 @@ class ReviewPanel(Panel):
             segment = view.current
             if author is None or segment is None:
                 return True
-            labelling.say("Saving…")
-            try:
-                settle(
-                    self.app.session.store,
-                    [segment],
-                    terrain,
-                    author,
-                    note="settled in the label UI",
-                )
-            except TerrainlogError as exc:
-                labelling.say(f"Not saved: {exc}", error=True)
-                return True
-            except Exception as exc:  # the store failed: say so, never pretend
-                labelling.say(f"Not saved: {type(exc).__name__}: {exc}", error=True)
-                return True
-            self.app.session.refresh()  # the queue shows the review's label
+            session = self.app.session
+            if not labelling.act(
+                lambda: session.settle([segment], terrain, author, note=SETTLED_NOTE)
+            ):
+                return True  # refused: the status line says why
             stamp = datetime.now().astimezone().strftime("%H:%M:%S")
             labelling.say(
                 f"Saved: settled segment {segment[:10]} → {terrain} (a review by {author}) at "
-                f"{stamp} (1 event in the store)"
+                f"{stamp} (1 event in the store) · U undoes it"
             )
-            view.saved()
             if labelling.advance.value:
                 self._open_next(segment)
             return True

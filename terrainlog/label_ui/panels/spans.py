@@ -353,6 +353,7 @@ class SpansPanel(Panel):
                     labels=done.labels,
                     before=done.before,
                     time=done.span.time,
+                    span_id=done.span.span_id,
                 )
                 self.span_of[action] = done.span.span_id
                 shares.extend(done.overlaps)
@@ -374,7 +375,7 @@ class SpansPanel(Panel):
         """Undo the span of `action` (the page's last action) with `undo_span`: one action;
         segments relabelled since keep their label."""
         labelling = self.view.labelling_panel
-        span_id = self.span_of.get(action)
+        span_id = action.span_id or self.span_of.get(action)
         kept: list[str] = []
 
         def commit() -> Action:
@@ -394,7 +395,7 @@ class SpansPanel(Panel):
             )
 
         with self.view.lock:
-            if labelling.act(commit, undo=True):
+            if labelling.act(commit, undo=action):
                 self.span_of.pop(action, None)
                 back = len(action.segment_ids) - len(kept)
                 stamp = datetime.now().astimezone().strftime("%H:%M:%S")
