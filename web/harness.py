@@ -21,6 +21,7 @@ import socket
 import subprocess
 import sys
 import time
+import urllib.parse
 from collections.abc import Iterator
 from pathlib import Path
 from typing import Any
@@ -39,8 +40,10 @@ __all__ = [
     "open_ui",
     "press",
     "status_text",
+    "wait_author",
     "wait_ready",
     "wait_saved",
+    "with_author",
 ]
 
 CHROMIUM_FLAGS = [
@@ -143,19 +146,45 @@ def close_webgl_notice(page: Any) -> None:
 def open_ui(
     chromium: Any, url: str, author: str | None = None, width: int = 1600, height: int = 1000
 ) -> Any:
-    """A new page on the UI, loaded, notice closed, the author typed in if given."""
+    """A new page on the UI, loaded, notice closed, as `author` if given.
+
+    The author goes in the page's address (`?author=NAME`, as a labeller's bookmark), not
+    typed into the field: the page sends the name with each acknowledgement, and the server
+    takes it before it counts the page as ready for keys, so a key pressed once the page is
+    ready is always the author's. A typed name travels on its own path and can reach the
+    server after a key pressed at once (CI lost that race once at load 15, after a fixed
+    0.3 s sleep); the origin tests type it and wait until the server has it."""
     page = chromium.new_page(viewport={"width": width, "height": height})
-    page.goto(url)
+    page.goto(url if author is None else with_author(url, author))
     page.get_by_role("button", name="Next [N]").wait_for(timeout=60_000)
     page.get_by_text(" of ", exact=False).first.wait_for(timeout=30_000)
     close_webgl_notice(page)
-    if author is not None:
-        field = input_in_row(page, "Author")
-        field.fill(author)
-        blur(page)  # hotkeys do not fire inside inputs
-        time.sleep(0.3)  # the value reaches the server
     wait_ready(page)
+    if author is not None:
+        wait_author(page, author)
     return page
+
+
+def with_author(url: str, author: str) -> str:
+    """`url` with `?author=AUTHOR` (in place of any author it names)."""
+    parts = urllib.parse.urlsplit(url)
+    query = urllib.parse.parse_qsl(parts.query, keep_blank_values=True)
+    query = [(key, value) for key, value in query if key != "author"] + [("author", author)]
+    return urllib.parse.urlunsplit(parts._replace(query=urllib.parse.urlencode(query)))
+
+
+def wait_author(page: Any, author: str, timeout_s: float = 20.0) -> None:
+    """Wait until the page's Author field reads `author`."""
+    field = input_in_row(page, "Author")
+    deadline = time.monotonic() + timeout_s
+    value = ""
+    while time.monotonic() < deadline:
+        with contextlib.suppress(Exception):
+            value = str(field.input_value(timeout=1000))
+            if value == author:
+                return
+        time.sleep(0.1)
+    raise AssertionError(f"the Author field reads {value!r}, not {author!r}, after {timeout_s} s")
 
 
 READY = "() => !!window.__tl && !!window.__tl.gen && window.__tl.drawn === window.__tl.gen"

@@ -15,7 +15,7 @@ import numpy as np
 import pyarrow.compute as pc
 import pytest
 from conftest import ingest_cli
-from harness import chromium_path, free_port, open_ui, wait_ready
+from harness import chromium_path, open_ui, wait_ready
 
 from terrainlog.label_ui.app import ClientView, LabelApp, wait_for_clients
 from terrainlog.label_ui.queue import SegmentQueue
@@ -53,7 +53,7 @@ def serving(store: Path, kind: str) -> Iterator[LabelApp]:
     running = LabelApp(
         LabelSession(opened, SegmentQueue.open(opened, kind=kind)),
         LogViews(opened),
-        port=free_port(),
+        port=0,  # the server binds a free one itself (a port probed first can be taken)
     )
     try:
         yield running
@@ -63,9 +63,14 @@ def serving(store: Path, kind: str) -> Iterator[LabelApp]:
 
 @contextmanager
 def one_page(app: LabelApp, chromium: Any, author: str) -> Iterator[Any]:
-    """The one page of a module's server, opened as `author`; closed after."""
+    """The one page of a module's server, opened as `author`, once the server knows the
+    author; closed after."""
     opened = open_ui(chromium, app.url, author=author)
     wait_for_clients(app, 1)
+    wait_for(
+        lambda: [view.author_name() for view in app.clients()] == [author],
+        what=f"the server knowing author {author!r}",
+    )
     yield opened
     opened.close()
 
