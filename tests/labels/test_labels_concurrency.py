@@ -92,9 +92,40 @@ def test_concurrent_writers_lose_no_event(root: Path) -> None:
 
 def test_lost_commit_races_are_retried_until_they_land(root: Path) -> None:
     # delta-rs's own retries off (0), so every lost race goes through terrainlog's backoff.
+    # How many races three processes lose is the scheduler's to say (none, at times, on a
+    # loaded machine): the next test loses one for certain.
     figures = run_writers(root, 3, 12, "0", "40")
     assert (figures["events"], figures["lost"], figures["duplicates"]) == (36, 0, 0)
-    assert figures["retried commits"] > 0
+
+
+def test_a_commit_that_loses_a_real_race_is_tried_again_and_lands_once(
+    root: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    """Another writer's commit lands between a writer's look at the newest version and its
+    commit: a real conflict in the Delta log (delta-rs's retries off), so terrainlog's own
+    backoff tries again and the event lands once, beside the other writer's."""
+    from terrainlog.labels import events as events_module
+    from terrainlog.store import tables
+
+    mine, other = Store.open(root), Store.open(root)
+    segments = sorted(events_module.known_segment_ids(mine))
+    real = tables.write_deltalake
+    theirs: list[str] = []
+
+    def the_other_writer_first(*args: object, **kwargs: object) -> object:
+        if not theirs:
+            theirs.append("racing")
+            done = append_events(other, [LabelEvent(segments[1], "mud", "bob")])
+            theirs[:] = done.event_ids
+        return real(*args, **kwargs)  # type: ignore[arg-type]
+
+    monkeypatch.setattr(events_module, "DELTA_RETRIES", 0)
+    monkeypatch.setattr(events_module, "BACKOFF_S", 0.001)
+    monkeypatch.setattr(tables, "write_deltalake", the_other_writer_first)
+    done = append_events(mine, [LabelEvent(segments[0], "snow", "ann")])
+    assert done.attempts == 2 and len(theirs) == 1
+    ids = Counter(str(e["event_id"]) for e in human_events(root))
+    assert ids == {done.event_ids[0]: 1, theirs[0]: 1}
 
 
 def kill_mid_stream(root: Path, name: str, after: int, delay_s: float) -> list[str]:

@@ -8,6 +8,7 @@ import os
 import shutil
 import subprocess
 import sys
+import time
 from collections.abc import Callable
 from pathlib import Path
 
@@ -341,9 +342,14 @@ def test_a_log_gone_with_its_head_mark_still_leaves_its_data_files(root: Path) -
     shutil.rmtree(table / "_delta_log")
     (table / "_terrainlog_head").unlink()
     (table / "_terrainlog_seal").unlink()
+    # the copy keeps the module template's times, which a slow run ages past IN_FLIGHT_S:
+    # written just now, then
+    now = time.time()
+    for data in table.glob("*.parquet"):
+        os.utime(data, (now, now))
     assert scan_table(table).faults == []  # young data files without a log: a write in flight
     for data in table.glob("*.parquet"):  # an hour later they are a log that is gone
-        os.utime(data, (data.stat().st_atime - 3600, data.stat().st_mtime - 3600))
+        os.utime(data, (now - 3600, now - 3600))
     (fault,) = scan_table(table).faults
     assert fault.code == "table-commit-missing" and "3 data files remain" in fault
 
