@@ -113,6 +113,34 @@ def add_events(root: Path, count: int, per_commit: int = 1000) -> int:
     return count
 
 
+def key_index(root: Path, tree: Path | None) -> str:
+    """Untimed: bring the grown store's key indexes (cache/keys, store/keyindex.py) up to
+    its tables with the package of `tree`, as that tree's own growth ingests leave them (a
+    store grown by an older tree has none; one grown by this tree has them up to its last
+    few commits). A package without key indexes does nothing and says so."""
+    code = (
+        "import sys\n"
+        "from terrainlog.store import Store\n"
+        "try:\n    import terrainlog.store.keyindex\nexcept ImportError:\n"
+        "    print('no key index in this package'); sys.exit()\n"
+        f"store = Store.open({str(root)!r})\n"
+        "for table, column in (('logs', 'log_id'), ('segments', 'segment_id'),"
+        " ('labels', 'event_id')):\n"
+        "    getattr(store, table).present(column, [''])\n"
+        "print('key indexes up to date')\n"
+    )
+    done = subprocess.run(
+        [sys.executable, "-c", code],
+        capture_output=True,
+        text=True,
+        check=True,
+        env=child_env(tree),
+        cwd=tempfile.gettempdir(),
+    )
+    print(f"  grown store: {done.stdout.strip()}")
+    return done.stdout.strip()
+
+
 def count_logs(root: Path) -> int:
     from terrainlog.store import Store
 
@@ -279,6 +307,7 @@ def main() -> int:
                 root, grown, args.store_size, args.events_per_x, scratch, args.baseline_tree
             )
             note.write_text(json.dumps(result["grown"]) + "\n")
+        result["key_index"] = key_index(grown, trees[list(trees)[-1]])
         result["runs"] = measure(args, root, files, grown, trees, scratch)
     finally:
         shutil.rmtree(scratch, ignore_errors=True)

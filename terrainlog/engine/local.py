@@ -2,13 +2,12 @@
 
 from __future__ import annotations
 
-import multiprocessing
 import os
 import select
 import threading
 import time
 from collections.abc import Callable, Iterator, Sequence
-from concurrent.futures import ProcessPoolExecutor, as_completed
+from concurrent.futures import as_completed
 from typing import Any, TypeVar
 
 from terrainlog.engine.base import Engine
@@ -42,6 +41,9 @@ class LocalEngine(Engine):
             for position, item in enumerate(items):
                 yield position, fn(item, *shared)
             return
+        import multiprocessing  # here: a one-job run (most CLI ingests) never needs it
+        from concurrent.futures import ProcessPoolExecutor
+
         context = multiprocessing.get_context(self.start_method)
         with ProcessPoolExecutor(
             max_workers=min(self.jobs, len(items)),

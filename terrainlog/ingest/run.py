@@ -10,7 +10,7 @@ import shutil
 import tempfile
 import time
 import uuid
-from collections.abc import Callable
+from collections.abc import Callable, Iterator, Mapping
 from concurrent.futures import Future, ThreadPoolExecutor
 from dataclasses import asdict, dataclass, field
 from datetime import UTC, datetime
@@ -30,6 +30,7 @@ __all__ = [
     "IngestStats",
     "LogOutcome",
     "PackedLog",
+    "StoredLogs",
     "choose_jobs",
     "ingest",
     "log_id_of",
@@ -74,6 +75,46 @@ def log_id_of(profile: Profile, files: list[tuple[str, str]]) -> str:
     return hashlib.sha256(text.encode()).hexdigest()[:16]
 
 
+class StoredLogs(Mapping[str, "str | None"]):
+    """The logs a store holds when an ingest starts: log id -> terrain. Whether an id is
+    there comes from the logs table's key index as of that moment (`Table.key_index`), so
+    an ingest of new logs never reads the table; the terrains are read once, at the first
+    id found there (a run over logs stored already). Pickled (for worker processes) as a
+    plain dict."""
+
+    def __init__(self, store: Store) -> None:
+        self._table = store.logs
+        self._ids = store.logs.key_index("log_id")
+        self._terrains: dict[str, str | None] | None = None
+
+    def __contains__(self, key: object) -> bool:
+        return isinstance(key, str) and bool(self._ids.present([key]))
+
+    def __getitem__(self, key: str) -> str | None:
+        if key not in self:
+            raise KeyError(key)
+        return self._read().get(key)
+
+    def __iter__(self) -> Iterator[str]:
+        return iter(self._read())
+
+    def __len__(self) -> int:
+        return len(self._read())
+
+    def _read(self) -> dict[str, str | None]:
+        """The stored logs' terrains (those among the ids of the snapshot)."""
+        if self._terrains is None:
+            table = self._table.read(columns=["log_id", "terrain"])
+            ids = table.column("log_id").to_pylist()
+            there = self._ids.present(ids)
+            terrains = table.column("terrain").to_pylist()
+            self._terrains = {i: t for i, t in zip(ids, terrains, strict=True) if i in there}
+        return self._terrains
+
+    def __reduce__(self) -> tuple[Any, ...]:
+        return (dict, (dict(self._read()),))
+
+
 def _relative(log: SourceLog, path: Path) -> str:
     return path.name if log.kind != "rosbag2" else str(path.relative_to(log.path))
 
@@ -82,7 +123,7 @@ def prepare(
     log: SourceLog,
     profile: Profile,
     staging: Path,
-    known: dict[str, str | None],
+    known: Mapping[str, str | None],
     viewer_topics: bool,
 ) -> tuple[LogOutcome, StagedLog | None]:
     """Worker side: hash and stage one log's sources, normalise it, build its row."""
@@ -316,7 +357,7 @@ class PackedLog:
 
 
 def prepare_packed(
-    log: SourceLog, profile: Profile, known: dict[str, str | None], viewer_topics: bool
+    log: SourceLog, profile: Profile, known: Mapping[str, str | None], viewer_topics: bool
 ) -> tuple[LogOutcome, PackedLog | None]:
     """Task side of an engine without shared files: `prepare` into a private temporary
     folder, the staged files returned as bytes. A task killed midway leaves only that folder,
@@ -464,14 +505,7 @@ def ingest(
     """
     engine = engine or LocalEngine(choose_jobs(logs, jobs))
     stats = stats or IngestStats()
-    logs_table = store.logs.read(columns=["log_id", "terrain"])
-    known = dict(
-        zip(
-            logs_table.column("log_id").to_pylist(),
-            logs_table.column("terrain").to_pylist(),
-            strict=True,
-        )
-    )
+    known = StoredLogs(store)
     outcomes: list[LogOutcome] = []
     pending: list[StagedLog] = []
     committer = _Committer(store, stats, outcomes)

@@ -302,6 +302,21 @@ class Table:
         self._asked[column] = (live, frozenset(wanted), frozenset(found))
         return found
 
+    def key_index(self, column: str) -> KeyIndex:
+        """The ids of the key column `column` at the newest version as the `KeyIndex` that
+        `present` looks ids up in (its `present` answers as `Table.present` did then),
+        after the same checks: a snapshot the caller may keep (an ingest's stored logs)."""
+        if not self.exists():
+            return KeyIndex()
+        scan = self.scan()
+        raise_first(scan.faults)
+        if scan.deletion_vectors:  # rows hidden by a vector: only deltalake knows which
+            return KeyIndex().grown([], [pa.array(sorted(self.keys(column)), pa.string())])
+        index, mine = _live_index(self.path, scan, column, self._written.get(column))
+        if mine:
+            self._written[column] = index
+        return index
+
     def key_map(self, key: str, value: str) -> dict[str, str]:
         """Each value of the key column `key` with the value of column `value` in its row,
         at the newest version, kept per process like `keys` (the caller must not change

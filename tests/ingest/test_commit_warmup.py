@@ -46,7 +46,8 @@ def test_the_key_columns_are_read_only_when_a_log_is_staged(
     assert run(root, sample_dir / "ICE") == ["ingested"]
     store_tables._TABLE_INDEX.clear()
     assert run(root, sample_dir / "ICE") == ["unchanged"]
-    assert read_keys(Store.open(root)) == set()  # nothing new: no key column was read
+    # nothing new: only the stored logs' ids (what tells a log stored already) were read
+    assert read_keys(Store.open(root)) == {"logs"}
     assert run(root, renamed(sample_dir, tmp_path / "more", "12")) == ["ingested"]
     assert read_keys(Store.open(root)) == {"logs", "segments", "labels"}
     assert len(Store.open(root).log_ids()) == 2
