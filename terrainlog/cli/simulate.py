@@ -24,6 +24,16 @@ def register(commands: Subcommands) -> None:
     sim.add_argument("--terrains", help="comma-separated terrain order (asphalt,ice,gravel,…)")
     sim.add_argument("--patch-m", type=float, default=3.0, help="terrain patch length in m")
     sim.add_argument("--noise", type=float, default=1.0, help="noise scale; 0: exact signals")
+    sim.add_argument("--speed", type=float, help="walking speed in m/s (default: the robot's)")
+    sim.add_argument("--mass", type=float, help="body mass in kg (default: the robot's)")
+    sim.add_argument(
+        "--gain",
+        action="append",
+        default=[],
+        metavar="GROUP=VALUE",
+        help="a sensor group's gain (imu, leg_accel, taxels, wrench, joints; repeatable): "
+        "its readings times VALUE, as a robot calibrated otherwise (default 1)",
+    )
     sim.add_argument("--seed", type=int, default=0)
     sim.add_argument("--storage", choices=STORAGES, default="mcap")
     sim.add_argument(
@@ -31,6 +41,22 @@ def register(commands: Subcommands) -> None:
         action="store_true",
         help="leave out the /terrain topic (segments then ingest unlabelled)",
     )
+
+
+def _gains(entries: list[str]) -> dict[str, float] | None:
+    """--gain GROUP=VALUE entries as {group: gain}; a malformed entry is a SimulationError."""
+    from terrainlog.errors import SimulationError
+
+    out: dict[str, float] = {}
+    for entry in entries:
+        group, sep, value = entry.partition("=")
+        try:
+            out[group.strip()] = float(value)
+        except ValueError:
+            sep = ""
+        if not sep:
+            raise SimulationError(f"--gain {entry!r}: expected GROUP=NUMBER, such as taxels=1.2")
+    return out or None
 
 
 def _simulate(args: argparse.Namespace) -> int:
@@ -58,6 +84,9 @@ def _simulate(args: argparse.Namespace) -> int:
         storage=args.storage,
         terrains=args.terrains.split(",") if args.terrains else None,
         source_labels=not args.no_source_labels,
+        speed_mps=args.speed,
+        mass_kg=args.mass,
+        gains=_gains(args.gain),
     )
     if args.json:
         print_json(

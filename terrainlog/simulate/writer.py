@@ -31,7 +31,7 @@ import json
 import shutil
 import time
 from collections.abc import Callable, Sequence
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from pathlib import Path
 from typing import Any
 
@@ -291,6 +291,44 @@ class SimulationExistsError(SimulationError, FileExistsError):
     """The bag folder a simulation would write exists already."""
 
 
+SENSOR_GAINS = ("imu", "leg_accel", "taxels", "wrench", "joints")
+"""The sensor groups `simulate(gains=...)` scales: the IMU's acceleration and rate, the leg
+accelerometers, the taxels (normal and shear), the force-torque sensors, the joints'
+effort and current (positions and velocities come from encoders and are left exact)."""
+
+
+def _check_gains(gains: dict[str, float] | None) -> dict[str, float]:
+    out = {str(k): float(v) for k, v in (gains or {}).items()}
+    unknown = sorted(set(out) - set(SENSOR_GAINS))
+    if unknown:
+        raise SimulationError(
+            f"gains: unknown sensor group {unknown[0]!r}; expected {', '.join(SENSOR_GAINS)}"
+        )
+    bad = [k for k, v in out.items() if not v > 0]
+    if bad:
+        raise SimulationError(f"gains: {bad[0]} must be positive, got {out[bad[0]]}")
+    return {k: v for k, v in out.items() if v != 1.0}
+
+
+def _with_gains(sig: Signals, gains: dict[str, float]) -> Signals:
+    """The chunk's sensor readings with each group's gain (the truth fields unchanged)."""
+    if not gains:
+        return sig
+    g = {k: gains.get(k, 1.0) for k in SENSOR_GAINS}
+    return replace(
+        sig,
+        imu_accel=sig.imu_accel * g["imu"],
+        imu_gyro=sig.imu_gyro * g["imu"],
+        leg_accel=sig.leg_accel * g["leg_accel"],
+        taxel_normal=sig.taxel_normal * g["taxels"],
+        taxel_shear=sig.taxel_shear * g["taxels"],
+        force=sig.force * g["wrench"],
+        torque=sig.torque * g["wrench"],
+        joint_effort=sig.joint_effort * g["joints"],
+        joint_current=sig.joint_current * g["joints"],
+    )
+
+
 def _log_name(name: str | None, robot: Robot, duration_s: float, seed: int) -> str:
     if name is None:
         name = f"sim-{robot.kind}-{duration_s:g}s-seed{seed}"
@@ -334,6 +372,8 @@ def simulate(
     odom_hz: float = 50.0,
     progress: Callable[[int, int], None] | None = None,
     source_labels: bool = True,
+    mass_kg: float | None = None,
+    gains: dict[str, float] | None = None,
 ) -> SimulatedLog:
     """Write a SYNTHETIC legged-robot log: a ROS 2 bag plus its ground truth, under `out_dir`.
 
@@ -368,6 +408,14 @@ def simulate(
             body at every sample), which the sim profiles ingest as per-sample source
             labels; False leaves it out (segments then come unlabelled, the truth files
             alone know the terrain).
+        mass_kg: the body's mass (kg); None: the robot's (hexapod 6, quadruped 12). The
+            ground forces, sinkage and body motion follow it.
+        gains: sensor gains by group (`SENSOR_GAINS`: imu, leg_accel, taxels, wrench,
+            joints), each reading multiplied by its group's gain, as a robot whose sensors
+            are calibrated otherwise; None or 1: as measured. Robots that differ in mass,
+            gait (`gait_hz`, `duty`, `speed_mps`), gains and `noise` are what a
+            leave-one-robot-out evaluation trains and tests on. Left at their defaults, the
+            files are those written before these parameters existed.
 
     Returns a `SimulatedLog` naming the files and counting messages, stances and samples
     per terrain. Raises FileExistsError if the bag folder exists, ValueError for a bad
@@ -377,6 +425,11 @@ def simulate(
     if robot not in ROBOTS:
         raise SimulationError(f"robot {robot!r}: expected one of {', '.join(ROBOTS)}")
     spec = ROBOTS[robot]
+    if mass_kg is not None:
+        if not mass_kg > 0:
+            raise SimulationError(f"mass_kg must be positive, got {mass_kg}")
+        spec = replace(spec, mass_kg=float(mass_kg))
+    sensor_gains = _check_gains(gains)
     gait_hz = spec.gait_hz if gait_hz is None else float(gait_hz)
     duty = spec.duty if duty is None else float(duty)
     speed_mps = spec.speed_mps if speed_mps is None else float(speed_mps)
@@ -444,6 +497,10 @@ def simulate(
         "start_ns": start_ns,
         "terrain_patches": list(scenario.layout.names),
     }
+    if mass_kg is not None:  # only when given: default logs keep their bytes
+        params["mass_kg"] = float(mass_kg)
+    if sensor_gains:
+        params["gains"] = dict(sorted(sensor_gains.items()))
     writer = Writer(bag, version=9, storage_plugin=plugins[storage])
     if compress:
         writer.set_compression(CompressionMode.STORAGE, CompressionFormat.ZSTD)
@@ -460,6 +517,7 @@ def simulate(
         chunker = _Chunks(
             scenario, topics, start_ns=start_ns, gnss_hz=gnss_hz, odom_hz=odom_hz, seed=seed
         )
+        chunker.gains = sensor_gains
         terrain_samples: dict[str, int] = {}
         for first in range(0, samples, CHUNK_SAMPLES):
             count = min(CHUNK_SAMPLES, samples - first)
@@ -548,6 +606,7 @@ class _Chunks:
         self.seed = seed
         self.path = PathIntegrator(scenario.rate_hz)
         self.odom_path = PathIntegrator(scenario.rate_hz)
+        self.gains: dict[str, float] = {}  # sensor gains by group (simulate's `gains`)
 
     def stamp_of(self, index: int) -> int:
         return self.start_ns + round(index * 1e9 / self.sc.rate_hz)
@@ -558,6 +617,7 @@ class _Chunks:
         sc, robot = self.sc, self.sc.robot
         rng = np.random.default_rng(np.random.SeedSequence([self.seed, 1000, first]))
         sig = sc.signals(first, count, rng)
+        readings = _with_gains(sig, self.gains)
         index = first + np.arange(count, dtype=np.int64)
         stamps = self.start_ns + np.round(index * (1e9 / sc.rate_hz)).astype(np.int64)
         east, north = self.path.advance(sig.speed, sig.yaw)
@@ -578,9 +638,13 @@ class _Chunks:
                 stamps,
                 {
                     **{f"orientation.{a}": sig.imu_orientation[:, i] for i, a in enumerate("xyzw")},
-                    **{f"angular_velocity.{a}": sig.imu_gyro[:, i] for i, a in enumerate("xyz")},
                     **{
-                        f"linear_acceleration.{a}": sig.imu_accel[:, i] for i, a in enumerate("xyz")
+                        f"angular_velocity.{a}": readings.imu_gyro[:, i]
+                        for i, a in enumerate("xyz")
+                    },
+                    **{
+                        f"linear_acceleration.{a}": readings.imu_accel[:, i]
+                        for i, a in enumerate("xyz")
                     },
                 },
             ),
@@ -592,8 +656,8 @@ class _Chunks:
                     for name, values in (
                         ("position", sig.joint_position),
                         ("velocity", sig.joint_velocity),
-                        ("effort", sig.joint_effort),
-                        ("current", sig.joint_current),
+                        ("effort", readings.joint_effort),
+                        ("current", readings.joint_current),
                     )
                     for i in range(values.shape[1])
                 },
@@ -604,7 +668,7 @@ class _Chunks:
                 enc(
                     f"/leg_{leg}/accel",
                     stamps,
-                    {f"vector.{a}": sig.leg_accel[:, j, i] for i, a in enumerate("xyz")},
+                    {f"vector.{a}": readings.leg_accel[:, j, i] for i, a in enumerate("xyz")},
                 )
             )
             fast.append(
@@ -612,8 +676,8 @@ class _Chunks:
                     f"/foot_{leg}/taxels",
                     stamps,
                     {
-                        **{f"normal[{i}]": sig.taxel_normal[:, j, i] for i in range(6)},
-                        "shear": sig.taxel_shear[:, j],
+                        **{f"normal[{i}]": readings.taxel_normal[:, j, i] for i in range(6)},
+                        "shear": readings.taxel_shear[:, j],
                     },
                 )
             )
@@ -622,8 +686,14 @@ class _Chunks:
                     f"/foot_{leg}/wrench",
                     stamps,
                     {
-                        **{f"wrench.force.{a}": sig.force[:, j, i] for i, a in enumerate("xyz")},
-                        **{f"wrench.torque.{a}": sig.torque[:, j, i] for i, a in enumerate("xyz")},
+                        **{
+                            f"wrench.force.{a}": readings.force[:, j, i]
+                            for i, a in enumerate("xyz")
+                        },
+                        **{
+                            f"wrench.torque.{a}": readings.torque[:, j, i]
+                            for i, a in enumerate("xyz")
+                        },
                     },
                 )
             )
