@@ -41,9 +41,11 @@ def test_a_claim_keeps_other_servers_away_until_released_or_lapsed(store: Store)
     assert set(two.others("two/7")) == {"s1"} and not one.others("one/1")
     two.release("s1", "two/7")  # not its claim: stays
     assert two.take("s1", "two/7", "bob") is None
-    one.release("s1", "one/1", settle_s=0.2)  # lingers, so other servers see its label first
+    # lingers, so other servers see its label first (2 s: a loaded machine can stall for a
+    # few tenths between the release and the take, which a 0.2 s settle could lose)
+    one.release("s1", "one/1", settle_s=2.0)
     assert two.take("s1", "two/7", "bob") is None
-    time.sleep(0.3)
+    time.sleep(2.1)
     assert two.take("s1", "two/7", "bob") is not None
     time.sleep(0.4)  # the second server died: its lease lapses by itself
     assert one.take("s1", "one/1", "ann") is not None
