@@ -10,6 +10,7 @@ from __future__ import annotations
 import shutil
 import time
 from pathlib import Path
+from typing import Any
 
 import pyarrow.compute as pc
 import pytest
@@ -145,9 +146,18 @@ def test_undo_is_an_event_that_restores_the_label(store: Path) -> None:
     assert len(events) == 2 and events[1]["note"].startswith("undo of")
 
 
-def test_clicking_a_path_marker_opens_its_segment(store: Path) -> None:
-    from harness import free_port
+CAMERA = """() => { const m = window.__viserMutable;
+  return m && m.camera ? m.camera.matrixWorld.elements.map(v => v.toFixed(4)).join() : ''; }"""
 
+
+def camera_at_rest(page: Any, before: str) -> bool:
+    """Whether the page's camera has moved from `before` and stays where it is now."""
+    now = page.evaluate(CAMERA)
+    time.sleep(0.5)
+    return bool(now) and now != before and page.evaluate(CAMERA) == now
+
+
+def test_clicking_a_path_marker_opens_its_segment(store: Path) -> None:
     from terrainlog.label_ui.app import LabelApp, wait_for_clients
     from terrainlog.label_ui.queue import SegmentQueue
     from terrainlog.label_ui.session import LabelSession
@@ -157,7 +167,7 @@ def test_clicking_a_path_marker_opens_its_segment(store: Path) -> None:
     app = LabelApp(
         LabelSession(opened, SegmentQueue.open(opened, kind="patch")),
         LogViews(opened),
-        port=free_port(),
+        port=0,
         author="ann",
     )
     try:
@@ -169,9 +179,12 @@ def test_clicking_a_path_marker_opens_its_segment(store: Path) -> None:
             target = next(s for s in view.path_panel.markers if s != shown)
             row = app.queue.row(target)
             x, y = app.views.path(row.log_id).at((row.start_index + row.end_index) / 2)
+            before = page.evaluate(CAMERA)
             view.client.camera.position = (x, y - 0.01, 0.6)  # straight down onto the marker
             view.client.camera.look_at = (x, y, 0.0)
-            time.sleep(1.0)
+            wait_for(  # a click before the camera reached the page lands elsewhere
+                lambda: camera_at_rest(page, before), timeout_s=30, what="the camera moved"
+            )
             canvas = page.locator("canvas").first.bounding_box()
             page.mouse.click(
                 canvas["x"] + canvas["width"] / 2, canvas["y"] + canvas["height"] / 2, delay=50
@@ -203,7 +216,9 @@ def test_contact_boundaries_move_into_a_corrected_segment(store: Path) -> None:
         page.mouse.down()
         page.mouse.move(x + 25, y, steps=5)  # the start moves later
         page.mouse.up()
-        time.sleep(0.5)
+        # the server's readout says the start moved once the slider's value reached it (a
+        # fixed 0.5 s wait could save the old boundaries on a loaded machine)
+        page.locator("text=/moved: start \\+/").first.wait_for(timeout=20_000)
         page.get_by_role("button", name="Save boundaries").click()
         wait_saved(page, "correct")
         new = shown_segment(page)
