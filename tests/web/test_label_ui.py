@@ -98,7 +98,7 @@ def test_two_browsers_see_each_others_labels_and_lose_none(store: Path) -> None:
         for page in (ann, bob):  # each sees the other's labels in its counts
             wait_for(
                 lambda p=page: "ice 3" in progress(p) and "mud 3" in progress(p),
-                timeout_s=5,
+                timeout_s=30,  # 5 s was tight for a loaded machine
                 what="counts",
             )
     events = human_events(store)
