@@ -139,8 +139,8 @@ def test_a_view_whose_lock_stays_busy_never_holds_up_the_others(
             done.start()
             done.join(timeout=30)
             assert not done.is_alive()
+        before = app.notifier.delivered  # read first: the notifier may tell bob at once
         app.labels_changed()  # as the poller does after another writer's commit
-        before = app.notifier.delivered
         wait_for(lambda: app.notifier.delivered > before, what="bob told while ann is stuck")
         assert "reviewed by people: 2 of" in bob.queue_panel.progress.content
         assert "reviewed by people: 2 of" not in ann.queue_panel.progress.content
