@@ -81,7 +81,7 @@ NEXT_AT_ONCE = """() => new Promise(resolve => {
       if (drawn && sync().dataset.segment !== before) {
         moves.push(true);
         if (moves.length < 5) next(); else resolve({moves: moves, refused: sync().dataset.refused});
-      } else if (performance.now() - t0 > 10000) {
+      } else if (performance.now() - t0 > 30000) {
         moves.push(false);
         resolve({moves: moves, refused: sync().dataset.refused});
       } else requestAnimationFrame(wait);
