@@ -10,8 +10,9 @@ the names of the data files they came from, and it is kept in the store's cache
 (`cache/keys/<table>/<column>.idx`): the next process loads it and reads only the data
 files added since.
 
-The index is derived data and is believed only after checks: its form, the sha256 of its
-ids, and that every data file it names is still live at the version asked about (a data
+The index is derived data and is believed only after checks: its form, the CRC-32 of its
+ids (against a torn or damaged file: 10 MB of ids check in a millisecond, a sha256 of them
+takes ten), and that every data file it names is still live at the version asked about (a data
 file never changes once written, so the ids of a live file are those it was made from). A
 table that lost a file since (a delete, a roll-back, a compaction, a table made again at the
 same place) is read again whole; a table with deletion vectors is never answered from it
@@ -23,10 +24,10 @@ it in the process only.
 
 from __future__ import annotations
 
-import hashlib
 import json
 import time
 import uuid
+import zlib
 from collections.abc import Iterable
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -42,7 +43,7 @@ __all__ = ["INDEX_FOLDER", "SAVE_AFTER", "KeyIndex", "index_path", "load_index",
 
 INDEX_FOLDER = ("cache", "keys")
 SAVE_AFTER = 16  # data files read since the index was written before it is written again
-FORMAT = 1
+FORMAT = 2
 MAGIC = b"terrainlog-key-index\n"
 MAX_HEADER = 64 << 20
 TORN_AFTER_S = 600  # a temporary index file this old was left by a killed writer
@@ -180,7 +181,7 @@ def load_index(table: StorePath, column: str) -> KeyIndex | None:
             return None
         if len(data) != 8 * int(header["count"]):
             return None
-        if hashlib.sha256(data).hexdigest() != header["sha256"]:
+        if zlib.crc32(data) != header["crc32"]:
             return None
         ids = np.frombuffer(data, "<u8").astype(np.uint64, copy=False)
         return KeyIndex(
@@ -207,7 +208,7 @@ def save_index(table: StorePath, column: str, index: KeyIndex) -> KeyIndex:
             "format": FORMAT,
             "column": column,
             "count": len(merged.ids),
-            "sha256": hashlib.sha256(data).hexdigest(),
+            "crc32": zlib.crc32(data),
             "files": sorted(merged.files),
             "others": sorted(merged.others),
         }
