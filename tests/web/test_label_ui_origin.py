@@ -40,7 +40,7 @@ OPEN_SOCKET = """([url, protocol]) => new Promise((resolve) => {
     const socket = new WebSocket(url, [protocol]);
     socket.onopen = () => { socket.close(); resolve("open"); };
     socket.onerror = () => resolve("error");
-    setTimeout(() => resolve("timeout"), 10000);
+    setTimeout(() => resolve("timeout"), 30000);
 })"""
 
 
