@@ -21,7 +21,8 @@ plot holds the next segment's data (the moment keys act again):
 
 - open: from the server's start (store opened, queue read, app made: what `terrainlog
   label` does after its imports) to the page's first segment drawn, for each of `--opens`
-  servers (chromium is started once, before);
+  servers (chromium is started once, before); also its server's share, from the start to
+  the app serving (store opened, queue read, app made);
 - first of a log: each other log's first segment opened as a strip click or search hit
   does (`ClientView.open_segment`), on a server that has not shown that log yet, timed from
   the call to the page having drawn it (Python's clock, polled on each animation frame);
@@ -303,8 +304,10 @@ def run_phases(
     from terrainlog.store import Store
 
     out: dict[str, Any] = {
-        k: [] for k in ("open", "warm", "warm_answer", "looking", "cold", "first", "jump", "ack")
+        k: []
+        for k in ("serving", "open", "warm", "warm_answer", "looking", "cold", "first", "jump")
     }
+    out["ack"] = []
     with browser() as chromium:
         for round_ in range(args.opens):
             t0 = time.perf_counter()  # what `terrainlog label` does after its imports
@@ -315,6 +318,7 @@ def run_phases(
                 port=free_port(),
                 author="bench",
             )
+            out["serving"].append((time.perf_counter() - t0) * 1e3)  # the server's share
             page = chromium.new_page(viewport={"width": 1600, "height": 1000})
             try:
                 page.goto(app.url)
@@ -394,6 +398,7 @@ def _stats(values: list[float]) -> tuple[float, float]:
 
 
 PHASES = (
+    ("serving", "open: server start to serving (store, queue, app)"),
     ("open", "open: server start to first segment drawn"),
     ("warm", "warm: next segment drawn"),
     ("looking", f"warm, {LOOK_MS} ms looked at each"),

@@ -4,7 +4,8 @@ One `LabelApp` serves every browser that connects; each browser (`ClientView`) h
 author, queue order and filters, current segment and undo history. Label actions go
 through the shared `LabelSession`, which commits to the store before the status line says
 "saved". A poller re-reads the labels table a few times a second and redraws what changed,
-so every browser sees the others' labels within a second.
+so every browser sees the others' labels within a second; it also takes the segments of
+logs ingested meanwhile into the queue (each page's filters and order follow).
 
 Besides keys and buttons, a page moves by clicking: a segment's marker on the path, a place
 on the whole-log strip (the segment there opens; the shown segment's mark is never narrower
@@ -189,7 +190,12 @@ class LabelApp:
         self._renewer.start()
         self.background = ThreadPoolExecutor(max_workers=2, thread_name_prefix="label-bg")
         self.watchdog = watchdog_from_env()  # $TERRAINLOG_LABEL_WATCHDOG_S: stuck threads
-        self.prewarmed = self.views.prewarm(list(dict.fromkeys(r.log_id for r in self.queue.rows)))
+        self.prewarmed = self.views.prewarm(self.queue.log_ids())
+        # Every segment's row object, made while the first page loads (the queue's orders,
+        # filters and first segment need only its table): nothing waits for them before
+        # the first draw.
+        self.rows_made = threading.Thread(target=self._make_rows, name="label-rows", daemon=True)
+        self.rows_made.start()
 
     @property
     def queue(self) -> SegmentQueue:
@@ -240,9 +246,19 @@ class LabelApp:
         if view is not None:
             view.release_claim()
 
+    def _make_rows(self) -> None:
+        with contextlib.suppress(Exception), ACTIVITY.busy("making the queue's rows"):
+            self.queue.make_rows()
+
     def _poll(self) -> None:
+        """Every `POLL_S`: the label events other writers appended, and the segments of
+        logs ingested since (a look at two tables' versions when none was)."""
         while not self._stop.wait(POLL_S):
             try:
+                with ACTIVITY.busy("reading the segments and logs tables for new logs"):
+                    grown = self.queue.refresh_segments(self.session.store)
+                if grown:
+                    self.notifier.post("segments")
                 with ACTIVITY.busy("reading the labels table for other writers' events"):
                     changed = self.session.refresh()
             except Exception:  # a table mid-commit; the next poll reads it

@@ -8,13 +8,21 @@ counts progress. `refresh_labels` reads what the labels table gained since it la
 (the rows of the data files added since, `Table.added`) and folds those events into the
 labels it holds (`LabelFold`): a poll costs what changed, not the history. A compaction's
 rewritten files hold events it knows already (folding an event twice changes nothing); where
-rows went missing (a delete, a table made again) it reads the table whole. Nothing here
-writes.
+rows went missing (a delete, a table made again) it reads the table whole.
+`refresh_segments` does the same for the segments of logs ingested since (a look at the
+logs and segments tables' newest versions when nothing changed). Nothing here writes.
+
+The queue holds its segments as one Arrow table (`table`, in the base order); what the
+page's first draw needs (the orders on flags and time, the filters' choices, progress, one
+row) is computed from its columns, and the `SegmentRow` objects of every segment (`rows`)
+are made only when first asked for (`LabelApp` has them made in the background while the
+first page loads): on 10^5 segments they cost more than the rest of the queue together.
 
 A segment that took far longer than its kind usually takes in its log (`STANDING_FACTOR`
-times the median: a distance patch of a robot standing still, 43 s for 0.3 m) is "standing
-still" and comes after the other unlabelled segments in the default order: it is rarely
-worth a labeller's first look.
+times the median: a distance patch of a robot standing still, 43 s for 0.3 m), or that
+moved far slower than its kind usually does there (a time window of a robot standing
+still moves 0 m), is "standing still" and comes after the other unlabelled segments in the
+default order: it is rarely worth a labeller's first look.
 """
 
 from __future__ import annotations
@@ -22,8 +30,9 @@ from __future__ import annotations
 import bisect
 import functools
 import json
+import threading
 from collections import Counter
-from collections.abc import Container, Sequence
+from collections.abc import Iterable, Sequence
 from dataclasses import dataclass, field
 from typing import Any
 
@@ -56,7 +65,7 @@ ORDERS = {
 }
 STATES = ("all", "unlabelled", "labelled")
 ALL = "all"
-STANDING_FACTOR = 5.0  # a segment this many times its kind's median duration stands still
+STANDING_FACTOR = 5.0  # this many times its kind's median duration (or 1/this its speed)
 
 
 class QueueError(TerrainlogError):
@@ -107,7 +116,7 @@ class QueueFilter:
 class SegmentQueue:
     """Every segment a session may show, with its labels, in a stable base order."""
 
-    rows: list[SegmentRow]
+    table: pa.Table  # one row per segment (`SEGMENT_SCHEMA`), in the base order
     labels: dict[str, str] = field(default_factory=dict)  # segment -> label (latest rule)
     label_authors: dict[str, str] = field(default_factory=dict)
     suggestions: dict[str, tuple[str, float]] = field(default_factory=dict)  # model
@@ -124,60 +133,158 @@ class SegmentQueue:
         cls, store: Store, kind: str | None = None, segment_ids: set[str] | None = None
     ) -> SegmentQueue:
         """The queue of `kind` segments (every kind if None), or of `segment_ids` only."""
-        segments = store.segments_table()
+        seen, files = _look(store)  # before the reads: a commit between is read again
+        segments = store.segments.read()
         if kind is not None:
-            kinds = sorted(set(segments.column("kind").to_pylist()))
+            kinds = sorted(set(pc.unique(segments.column("kind")).to_pylist()))
             if kind not in kinds:
                 raise QueueError(
                     f"{store.root}: no {kind} segments; the store has: {', '.join(kinds) or 'none'}"
                 )
-            segments = segments.filter(pc.equal(segments.column("kind"), kind))
-        if segment_ids is not None:
-            segments = segments.filter(
-                pc.is_in(segments.column("segment_id"), value_set=pa.array(sorted(segment_ids)))
-            )
-        if segments.num_rows == 0:
+        queue = cls(table=_segment_table(segments.schema.empty_table(), {}))
+        queue.kind, queue.only = kind, segment_ids
+        queue._take_segments(segments, store.logs.read(columns=["log_id", "name"]))
+        if len(queue) == 0:
             raise QueueError(f"{store.root}: no segments to label")
-        logs = store.logs_table().select(["log_id", "name"])
-        names = dict(
-            zip(logs.column("log_id").to_pylist(), logs.column("name").to_pylist(), strict=True)
-        )
-        rows = _rows(segments, names)
-        queue = cls(rows=rows)
+        queue._segments_seen, queue._segment_files = seen, files
         queue.refresh_labels(store)
         return queue
 
     def __post_init__(self) -> None:
-        self._position = {row.segment_id: i for i, row in enumerate(self.rows)}
-        self.standing = _standing_still(self.rows)
-        self.twins = _twins(self.rows)
-        self._by_log: dict[str, list[SegmentRow]] | None = None  # `of_log`'s index
-        self._columns: _Columns | None = None  # `ordered`'s arrays
+        self.kind: str | None = None  # `open`'s choice, which segments of new logs join
+        self.only: set[str] | None = None
+        self._making = threading.RLock()  # `rows` made, the table changed: one at a time
+        self._rows: list[SegmentRow] | None = None  # made from the table when first asked
+        self._made: dict[str, SegmentRow] = {}  # `row`'s answers before `rows` was made
+        self._log_names: dict[str, str] = {}  # log id -> name, of the logs read
+        self._waiting: pa.Table | None = None  # segments whose log row has not landed yet
+        self._segment_files: frozenset[str] | None = None  # the segments files read
+        self._segments_seen: tuple[int | None, int | None] = (None, None)  # logs, segments
         self._labels_read = False
         self._fold = LabelFold()
         self._label_files: frozenset[str] | None = None  # the labels files folded in
+        self._derive()
+
+    def _derive(self) -> None:
+        """What follows from the table: positions, standing still, twins; indexes anew."""
+        table = self.table
+        self._ids: list[str] = table.column("segment_id").to_pylist()
+        self._position = {s: i for i, s in enumerate(self._ids)}
+        still = _standing_mask(table)
+        self.standing = {self._ids[i] for i in np.flatnonzero(still)}
+        contacts = table.filter(pc.equal(table.column("kind"), "contact"))
+        self.twins = _twins(_rows(contacts)) if contacts.num_rows else set()
+        self._by_log: dict[str, list[SegmentRow]] | None = None  # `of_log`'s index
+        self._columns: _Columns | None = None  # `ordered`'s arrays
+        self._standing_flags = still
+
+    @property
+    def rows(self) -> list[SegmentRow]:
+        """Every segment as a `SegmentRow`, in the base order: made from the table once, when
+        first asked for (`make_rows`)."""
+        rows = self._rows
+        return rows if rows is not None else self.make_rows()
+
+    def make_rows(self) -> list[SegmentRow]:
+        """Make `rows` now unless made (what `LabelApp` does in the background while the
+        first page loads); the rows `row` made already are kept."""
+        with self._making:
+            if self._rows is None:
+                made = self._made
+                self._rows = [made.get(r.segment_id, r) for r in _rows(self.table)]
+                self._made = {}
+            return self._rows
 
     def add(self, row: SegmentRow, after: str | None = None) -> None:
         """A new segment (a corrected contact), placed after `after` in the base order; one
         the queue holds already (the same correction made twice) stays where it is."""
-        if row.segment_id in self._position:
+        with self._making:
+            if row.segment_id in self._position:
+                return
+            at = self._position[after] + 1 if after in self._position else len(self)
+            one = _table_of([row])
+            table = self.table
+            self.table = pa.concat_tables([table.slice(0, at), one, table.slice(at)])
+            if self._rows is not None:
+                self._rows.insert(at, row)
+            self._derive()
+
+    def refresh_segments(self, store: Store) -> list[str]:
+        """Take in the segments of logs ingested since the last look (of this queue's kind;
+        none for a queue of chosen segments); the ids of the segments added. Costs a look at
+        the two tables' newest versions when neither changed."""
+        if self.only is not None:
+            return []
+        seen, _files = _look(store)
+        if seen == self._segments_seen:
+            return []
+        added = store.segments.added(self._segment_files)
+        logs = store.logs.read(columns=["log_id", "name"])
+        before = len(self)
+        self._take_segments(added.rows, logs)
+        self._segments_seen, self._segment_files = seen, added.files
+        return self._ids[before:]
+
+    def _take_segments(self, segments: pa.Table, logs: pa.Table) -> None:
+        """Append the rows of `segments` (the segments table's) that this queue lacks and
+        shows: those of logs in `logs`, of its kind; the others wait for their log's row
+        (a commit lands segments first, its log rows last)."""
+        if self._waiting is not None and self._waiting.num_rows:
+            segments = pa.concat_tables(
+                [self._waiting, segments.select(self._waiting.schema.names)]
+            )
+        names = dict(
+            zip(logs.column("log_id").to_pylist(), logs.column("name").to_pylist(), strict=True)
+        )
+        self._log_names.update(names)
+        known = pa.array(sorted(self._log_names), pa.string())
+        landed = pc.is_in(segments.column("log_id"), value_set=known)
+        self._waiting = segments.filter(pc.invert(landed))
+        segments = segments.filter(landed)
+        if self.kind is not None:
+            segments = segments.filter(pc.equal(segments.column("kind"), self.kind))
+        if self.only is not None:
+            wanted = pa.array(sorted(self.only), pa.string())
+            segments = segments.filter(pc.is_in(segments.column("segment_id"), value_set=wanted))
+        if segments.num_rows == 0:
             return
-        at = self._position[after] + 1 if after in self._position else len(self.rows)
-        self.rows.insert(at, row)
-        self._position = {r.segment_id: i for i, r in enumerate(self.rows)}
-        self.standing = _standing_still(self.rows)
-        self.twins = _twins(self.rows)
-        self._by_log = None
-        self._columns = None
+        with self._making:  # `add` takes one in meanwhile (a corrected contact)
+            if self._position:
+                held = pa.array(list(self._position), pa.string())
+                ids = segments.column("segment_id")
+                segments = segments.filter(pc.invert(pc.is_in(ids, value_set=held)))
+            if pc.count_distinct(segments.column("segment_id")).as_py() < segments.num_rows:
+                first: dict[str, int] = {}  # a row twice (a compaction rewrote a waiting one)
+                for i, segment_id in enumerate(segments.column("segment_id").to_pylist()):
+                    first.setdefault(segment_id, i)
+                segments = segments.take(sorted(first.values()))
+            if segments.num_rows == 0:
+                return
+            new = _segment_table(segments, self._log_names)
+            self.table = pa.concat_tables([self.table, new]) if len(self) else new
+            if self._rows is not None:
+                self._rows.extend(_rows(new))
+            self._derive()
 
     def __len__(self) -> int:
-        return len(self.rows)
+        return int(self.table.num_rows)
 
     def __contains__(self, segment_id: object) -> bool:
         return segment_id in self._position
 
     def row(self, segment_id: str) -> SegmentRow:
-        return self.rows[self._position[segment_id]]
+        rows = self._rows
+        at = self._position[segment_id]
+        if rows is not None:
+            return rows[at]
+        made = self._made.get(segment_id)
+        if made is None:  # one row from the table: `rows` is not made yet
+            made = self._made[segment_id] = _rows(self.table.slice(at, 1))[0]
+        return made
+
+    def log_ids(self) -> list[str]:
+        """The logs of the queue's segments, in the base order of their first segment."""
+        return list(pc.unique(self.table.column("log_id")).to_pylist())
 
     def refresh_labels(self, store: Store) -> bool:
         """Fold in the label events added since the last refresh; True when the labels
@@ -223,7 +330,7 @@ class SegmentQueue:
         chosen = np.flatnonzero(columns.passes(self, where))
         flags = columns.flags(self, where.order, chosen)
         if flags is None:
-            rows = [self.rows[i] for i in chosen]
+            rows = [self.row(columns.ids[i]) for i in chosen]
             return [r.segment_id for r in sorted(rows, key=lambda r: key(self, r))]
         at = chosen[np.lexsort((columns.time_rank[chosen], *reversed(flags)))]
         return [columns.ids[i] for i in at]
@@ -298,7 +405,7 @@ class SegmentQueue:
         position = self._position
         counts = Counter(label for s, label in dict(self.labels).items() if s in position)
         labelled = sum(counts.values())
-        return labelled, len(self.rows), sorted(counts.items(), key=lambda kv: (-kv[1], kv[0]))
+        return labelled, len(self), sorted(counts.items(), key=lambda kv: (-kv[1], kv[0]))
 
     def last_said(self, author: str) -> tuple[str, str | None, float] | None:
         """`author`'s latest label event read from the store (segment, label or None for a
@@ -311,13 +418,19 @@ class SegmentQueue:
         return None if best is None else (best[2], best[3], best[0] / 1e6)
 
     def detectors(self) -> list[str]:
-        return sorted({r.detector for r in self.rows})
+        return self._distinct("detector")
 
     def log_names(self) -> list[str]:
-        return sorted({r.log_name for r in self.rows})
+        return self._distinct("log_name")
 
     def source_labels(self) -> list[str]:
-        return sorted({r.source_label or "(none)" for r in self.rows})
+        return self._distinct("source_label", "(none)")
+
+    def _distinct(self, column: str, none: str = "") -> list[str]:
+        """The values of one column of the table, sorted (with `none`, nulls and empty ones
+        as `none`): the filters' choices, without the rows."""
+        values = pc.unique(self.table.column(column)).to_pylist()
+        return sorted({(v or none) if none else str(v) for v in values})
 
 
 _Decided = tuple[int, str, str | None, str, str]  # time (us), event id, label, author, origin
@@ -408,47 +521,46 @@ class LabelFold:
 
 
 class _Columns:
-    """The queue's rows as arrays for `ordered`: the fixed fields (made again when a row is
-    added), the label-dependent flags read from the queue's dicts at each call."""
+    """The queue's segments as arrays for `ordered`, from its table (no `SegmentRow`): the
+    fixed fields (made again when the table changes), the label-dependent flags read from
+    the queue's dicts at each call."""
 
     def __init__(self, queue: SegmentQueue) -> None:
-        rows = queue.rows
-        self.ids = [r.segment_id for r in rows]
-        self.log_name = np.array([r.log_name for r in rows], dtype=object)
-        self.source = np.array([r.source_label or "(none)" for r in rows], dtype=object)
-        self.detector = np.array([r.detector for r in rows], dtype=object)
-        self.twin = np.array([r.segment_id in queue.twins for r in rows], dtype=np.bool_)
-        self.standing = np.array([r.segment_id in queue.standing for r in rows], dtype=np.bool_)
+        table = queue.table
+        self.ids = queue._ids
+        self.id_array = table.column("segment_id")
+        self.log_name = table.column("log_name")
+        source = table.column("source_label")
+        source = pc.if_else(pc.equal(source, ""), "(none)", source)
+        self.source = pc.fill_null(source, "(none)")
+        self.detector = table.column("detector")
+        twins = pa.array(sorted(queue.twins), pa.string())
+        self.twin = _bools(pc.is_in(self.id_array, value_set=twins))
+        self.standing = queue._standing_flags
         # _time_key's order (log name, kind, member, start, id) as one rank per row
-        keys = pa.table(
-            {
-                "log": self.log_name,
-                "kind": [r.kind for r in rows],
-                "member": [r.member for r in rows],
-                "start": [r.start_index for r in rows],
-                "id": self.ids,
-            }
-        )
-        by_time = pc.sort_indices(keys, sort_keys=[(k, "ascending") for k in keys.column_names])
-        self.time_rank = np.empty(len(rows), dtype=np.int64)
-        self.time_rank[by_time.to_numpy()] = np.arange(len(rows))
+        keys = ["log_name", "kind", "member", "start_index", "segment_id"]
+        by_time = pc.sort_indices(table.select(keys), sort_keys=[(k, "ascending") for k in keys])
+        self.time_rank = np.empty(table.num_rows, dtype=np.int64)
+        self.time_rank[by_time.to_numpy()] = np.arange(table.num_rows)
 
-    def _has(self, held: Container[str]) -> npt.NDArray[np.bool_]:
-        return np.fromiter((i in held for i in self.ids), dtype=np.bool_, count=len(self.ids))
+    def _has(self, *held: Iterable[str]) -> npt.NDArray[np.bool_]:
+        """Per row: its id is in one of `held` (copied first: a poll may change them)."""
+        wanted = pa.array([s for h in held for s in list(h)], pa.string())
+        return _bools(pc.is_in(self.id_array, value_set=wanted))
 
     def passes(self, queue: SegmentQueue, where: QueueFilter) -> npt.NDArray[np.bool_]:
         """`SegmentQueue._passes` for every row at once."""
         keep = np.ones(len(self.ids), dtype=np.bool_)
         if where.log != ALL:
-            keep &= self.log_name == where.log
+            keep &= _bools(pc.equal(self.log_name, where.log))
         if where.source_label != ALL:
-            keep &= self.source == where.source_label
+            keep &= _bools(pc.equal(self.source, where.source_label))
         if where.detector != ALL:
-            keep &= self.detector == where.detector
+            keep &= _bools(pc.equal(self.detector, where.detector))
         else:
             keep &= ~self.twin  # another detector's contact shows this stance
         if where.state == "unlabelled":  # work left: a cleared (reviewed) segment is done
-            keep &= ~(self._has(queue.labels) | self._has(queue.cleared))
+            keep &= ~self._has(queue.labels, queue.cleared)
         elif where.state != ALL:
             keep &= self._has(queue.labels)
         return keep
@@ -460,12 +572,10 @@ class _Columns:
         None for an order sorted by its key function."""
         if order == "by log":
             return []
-        ids = [self.ids[i] for i in chosen]
         if order == "unlabelled first":
-            done = np.array([i in queue.labels or i in queue.cleared for i in ids], dtype=np.bool_)
-            return [done, self.standing[chosen]]
+            return [self._has(queue.labels, queue.cleared)[chosen], self.standing[chosen]]
         if order == "disagreements":
-            return [np.array([i not in queue.conflicts for i in ids], dtype=np.bool_)]
+            return [~self._has(queue.conflicts)[chosen]]
         return None
 
 
@@ -556,43 +666,125 @@ _ORDER_KEYS = {
 }
 
 
-def _standing_still(rows: Sequence[SegmentRow]) -> set[str]:
-    """Segments lasting over STANDING_FACTOR times the median of their log, kind and detector:
-    the robot stood still through a distance patch (a window, fixed in time, never does)."""
-    groups: dict[tuple[str, str, str], list[SegmentRow]] = {}
-    for row in rows:
-        groups.setdefault((row.log_id, row.kind, row.detector), []).append(row)
-    standing: set[str] = set()
-    for group in groups.values():
-        durations = np.array([r.end_ns - r.start_ns for r in group], dtype=np.float64)
-        limit = STANDING_FACTOR * float(np.median(durations))
-        standing.update(r.segment_id for r, d in zip(group, durations, strict=True) if d > limit)
-    return standing
+def _look(store: Store) -> tuple[tuple[int | None, int | None], frozenset[str]]:
+    """The newest versions of the logs and segments tables and the segments' live files,
+    from their cheap scans (no data file read)."""
+    logs = store.logs.scan().newest if store.logs.exists() else None
+    if not store.segments.exists():
+        return (logs, None), frozenset()
+    scan = store.segments.scan()
+    return (logs, scan.newest), frozenset(scan.live)
 
 
-def _rows(segments: pa.Table, names: dict[str, str]) -> list[SegmentRow]:
-    """One `SegmentRow` per row of `segments`, built column-wise (10^5 rows in a fraction of
-    a second: the page's first draw waits for them)."""
-
-    def ints(name: str) -> list[int]:
-        return list(pc.cast(segments.column(name), pa.int64()).to_pylist())
-
-    log_ids = segments.column("log_id").to_pylist()
-    return list(
-        map(
-            SegmentRow,
-            segments.column("segment_id").to_pylist(),
-            log_ids,
-            [names.get(log_id, log_id) for log_id in log_ids],
-            segments.column("kind").to_pylist(),
-            segments.column("member").to_pylist(),
-            ints("start_index"),
-            ints("end_index"),
-            ints("start_ns"),
-            ints("end_ns"),
-            segments.column("start_m").to_pylist(),
-            segments.column("end_m").to_pylist(),
-            segments.column("label").to_pylist(),
-            segments.column("params").to_pylist(),
-        )
+def _standing_mask(table: pa.Table) -> npt.NDArray[np.bool_]:
+    """Per row of a queue's table: the robot stood still through it. A segment lasting over
+    STANDING_FACTOR times the median of its log, kind and detector (a distance patch the
+    robot stood through), or, where the distance travelled is known, moving at under
+    1/STANDING_FACTOR of the median speed there (a time window: fixed in time, it moves
+    0 m while the robot stands)."""
+    n = table.num_rows
+    if n == 0:
+        return np.zeros(0, dtype=np.bool_)
+    group = pc.binary_join_element_wise(
+        table.column("log_id"), table.column("kind"), table.column("detector"), "\x00"
     )
+    codes = pc.index_in(group, value_set=pc.unique(group)).to_numpy(zero_copy_only=False)
+    start, end = (table.column(c).to_numpy() for c in ("start_ns", "end_ns"))
+    durations = (end - start).astype(np.float64)
+    slow = durations > STANDING_FACTOR * _group_median(codes, durations)[codes]
+    start_m, end_m = (
+        pc.fill_null(table.column(c), np.nan).to_numpy(zero_copy_only=False)
+        for c in ("start_m", "end_m")
+    )
+    with np.errstate(invalid="ignore", divide="ignore"):
+        speed = np.abs(end_m.astype(np.float64) - start_m) / np.where(
+            durations > 0, durations, np.nan
+        )
+        usual = _group_median(codes, speed)[codes]
+        crawling = speed * STANDING_FACTOR < usual  # NaN (no distance) compares False
+    return np.asarray(slow | crawling, dtype=np.bool_)
+
+
+def _group_median(codes: npt.NDArray[Any], values: npt.NDArray[np.float64]) -> npt.NDArray[Any]:
+    """The median of `values` per group code (`np.median` of each group's finite values;
+    NaN for a group without any)."""
+    groups = int(codes.max()) + 1 if len(codes) else 0
+    medians = np.full(groups, np.nan)
+    finite = np.isfinite(values)
+    codes, values = codes[finite], values[finite]
+    if len(values) == 0:
+        return medians
+    order = np.lexsort((values, codes))
+    codes, values = codes[order], values[order]
+    counts = np.bincount(codes, minlength=groups)
+    starts = np.concatenate(([0], np.cumsum(counts)[:-1]))
+    present = counts > 0
+    lo = starts[present] + (counts[present] - 1) // 2
+    hi = starts[present] + counts[present] // 2
+    medians[present] = (values[lo] + values[hi]) / 2
+    return medians
+
+
+SEGMENT_SCHEMA = pa.schema(
+    [
+        pa.field("segment_id", pa.string()),
+        pa.field("log_id", pa.string()),
+        pa.field("log_name", pa.string()),
+        pa.field("kind", pa.string()),
+        pa.field("member", pa.string()),
+        pa.field("start_index", pa.int64()),
+        pa.field("end_index", pa.int64()),
+        pa.field("start_ns", pa.int64()),
+        pa.field("end_ns", pa.int64()),
+        pa.field("start_m", pa.float64()),
+        pa.field("end_m", pa.float64()),
+        pa.field("source_label", pa.string()),
+        pa.field("params", pa.string()),
+        pa.field("detector", pa.string()),
+    ]
+)  # a queue's table: `SegmentRow`'s fields and the detector
+
+
+def _segment_table(segments: pa.Table, names: dict[str, str]) -> pa.Table:
+    """A queue's table (`SEGMENT_SCHEMA`) from rows of the segments table, with each log's
+    name from `names` (its id where it has none), all in Arrow: the detector decoded once
+    per distinct kind and params."""
+    log_ids = pc.cast(segments.column("log_id"), pa.string())
+    keys = sorted(names)
+    at = pc.index_in(log_ids, value_set=pa.array(keys, pa.string()))
+    found = pc.take(pa.array([names[k] for k in keys], pa.string()), at)
+    made = pc.binary_join_element_wise(segments.column("kind"), segments.column("params"), "\x00")
+    distinct = pc.unique(made)
+    detectors = [detector_of(*str(v).split("\x00", 1)) for v in distinct.to_pylist()]
+    detector = pc.take(pa.array(detectors, pa.string()), pc.index_in(made, value_set=distinct))
+    columns = {
+        name: segments.column(name)
+        for name in SEGMENT_SCHEMA.names
+        if name in segments.column_names
+    }
+    columns.update(
+        log_id=log_ids,
+        log_name=pc.coalesce(found, log_ids),
+        source_label=segments.column("label"),
+        detector=detector,
+    )
+    return pa.table([columns[n] for n in SEGMENT_SCHEMA.names], schema=SEGMENT_SCHEMA)
+
+
+def _table_of(rows: Sequence[SegmentRow]) -> pa.Table:
+    """A queue's table of `rows`."""
+    data = {n: [getattr(r, n) for r in rows] for n in SEGMENT_SCHEMA.names if n != "detector"}
+    data["detector"] = [r.detector for r in rows]
+    return pa.table(data, schema=SEGMENT_SCHEMA)
+
+
+def _bools(values: pa.ChunkedArray | pa.Array) -> npt.NDArray[np.bool_]:
+    """An Arrow boolean column as numpy (nulls as False)."""
+    return np.asarray(pc.fill_null(values, False).to_numpy(zero_copy_only=False), dtype=np.bool_)
+
+
+def _rows(table: pa.Table) -> list[SegmentRow]:
+    """One `SegmentRow` per row of a queue's table, built column-wise (10^5 rows in a
+    fraction of a second, made after the page's first draw)."""
+    names = [n for n in SEGMENT_SCHEMA.names if n != "detector"]
+    return list(map(SegmentRow, *(table.column(n).to_pylist() for n in names)))

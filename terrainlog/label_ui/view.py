@@ -217,6 +217,8 @@ class ClientView:
                 self.labelling_panel.terrains_changed()
             elif what == "claim":
                 self.segment_panel.claim_lost()
+            elif what == "segments":  # a log ingested since: the queue grew
+                self.queue_panel.segments_changed()
 
     def labels_changed(self) -> None:
         """What labels show, redrawn: the progress, the segment's text, the path's colours,

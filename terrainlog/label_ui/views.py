@@ -20,6 +20,7 @@ from __future__ import annotations
 import threading
 from collections import OrderedDict
 from dataclasses import dataclass
+from typing import Any
 
 import numpy as np
 import numpy.typing as npt
@@ -142,7 +143,7 @@ class LogViews:
             if hit is not None:
                 self._open.move_to_end(log_id)
                 return hit
-            row = self._logs[log_id]
+            row = self._log_row(log_id)
             opened = self.store.open_log(row)
             opened.__enter__()
             self._open[log_id] = opened
@@ -245,9 +246,18 @@ class LogViews:
 
     def _own_handle(self, log_id: str) -> NormalizedLog:
         """A handle of the log for one computation, apart from the shared open ones."""
-        opened = self.store.open_log(self._logs[log_id])
+        opened = self.store.open_log(self._log_row(log_id))
         opened.__enter__()
         return opened
+
+    def _log_row(self, log_id: str) -> dict[str, Any]:
+        """The log's row of the logs table, read again for a log ingested since (a running
+        server's queue takes in new logs)."""
+        with self._lock:
+            if log_id not in self._logs:
+                self._logs = {r["log_id"]: r for r in self.store.logs_table().to_pylist()}
+            row: dict[str, Any] = self._logs[log_id]
+            return row
 
     def overview(self, log_id: str, channel: str) -> Overview:
         """The first field of `channel` over the whole log, reduced; cached."""

@@ -88,6 +88,28 @@ class QueuePanel(Panel):
             self.ids = self.app.queue.ordered(self.where())
             self.view.segment_panel.move(-1, 1, stay=True)
 
+    def segments_changed(self) -> None:
+        """The queue took in the segments of a log ingested since: the filters' choices
+        and this page's order anew; the page stays on the segment it shows (N goes on from
+        there), or opens the first when it showed none."""
+        queue, view = self.app.queue, self.view
+        with view.lock:
+            for handle, choices in (
+                (self.log_filter, queue.log_names()),
+                (self.source_filter, queue.source_labels()),
+                (self.detector_filter, queue.detectors()),
+            ):
+                if tuple(handle.options) != ("all", *choices):
+                    handle.options = ("all", *choices)
+            ids = queue.ordered(self.where())
+            if view.current is not None and view.current not in ids:
+                ids.append(view.current)  # opened by a search or a click: N goes on from it
+            self.ids = ids
+            if view.current is None:
+                view.segment_panel.move(-1, 1, stay=True)
+            else:
+                self.update_progress()
+
     def done_since_open(self, segment_id: str) -> bool:
         """Labelled by anyone after this page opened, or cleared by a person (a rejected or
         replaced contact), in a view of the work left."""
