@@ -419,9 +419,10 @@ class _Committer:
         self._warmed = False
 
     def warm(self) -> None:
-        """Once, when the first log is staged: read the key columns that the first commit
-        looks its ids up in (`Table.present`) in the commit thread, beside the reading of
-        the next logs; in a large store that is most of a first commit's work."""
+        """Once, when the first log is staged: load the key indexes that the first commit
+        looks its ids up in (`Table.present`) and the tables' Delta handles in the commit
+        thread, beside the reading of the next logs; in a large store that is most of a
+        first commit's work."""
         if not self._warmed and self._running is None:
             self._warmed = True
             self._running = self._pool.submit(self._warm)
@@ -430,7 +431,9 @@ class _Committer:
         keys = {"logs": "log_id", "segments": "segment_id", "labels": "event_id"}
         try:
             for name, column in keys.items():
-                getattr(self.store, name).present(column, [""])
+                table = getattr(self.store, name)
+                table.present(column, [""])
+                table.version()  # its Delta handle loaded (the log since the last checkpoint)
         except Exception:  # the commit reads them again, and that error is the one to see
             pass
         return []
