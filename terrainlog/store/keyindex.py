@@ -39,10 +39,19 @@ import pyarrow.compute as pc
 
 from terrainlog.store.files import StorePath, open_regular
 
-__all__ = ["INDEX_FOLDER", "SAVE_AFTER", "KeyIndex", "index_path", "load_index", "save_index"]
+__all__ = [
+    "INDEX_FOLDER",
+    "SAVE_AFTER",
+    "SAVE_IDS",
+    "KeyIndex",
+    "index_path",
+    "load_index",
+    "save_index",
+]
 
 INDEX_FOLDER = ("cache", "keys")
 SAVE_AFTER = 16  # data files read since the index was written before it is written again
+SAVE_IDS = 1 << 16  # or ids read since then
 FORMAT = 2
 MAGIC = b"terrainlog-key-index\n"
 MAX_HEADER = 64 << 20
@@ -127,6 +136,12 @@ class KeyIndex:
             self.unsaved + len(names),
         )
 
+    @property
+    def due(self) -> bool:
+        """Whether to write it (again): SAVE_AFTER data files or SAVE_IDS ids came since
+        it was last written (a table compacted into a few large files counts by its ids)."""
+        return self.unsaved >= SAVE_AFTER or sum(len(r) for r in self.runs) >= SAVE_IDS
+
     def present(self, values: Iterable[str]) -> set[str]:
         """Those of `values` the column holds."""
         wanted = list(dict.fromkeys(values))
@@ -196,9 +211,11 @@ def load_index(table: StorePath, column: str) -> KeyIndex | None:
 
 
 def save_index(table: StorePath, column: str, index: KeyIndex) -> KeyIndex:
-    """Write `index` (merged) to the cache; returns it as written (or merged only, where
-    it cannot be written: a read-only store, a full disk)."""
+    """Write `index` (merged) to the cache; returns it as written (merged, and not due
+    again for SAVE_AFTER files, also where it cannot be written: on S3, a read-only store,
+    a full disk)."""
     merged = index.merged()
+    merged = KeyIndex(merged.files, merged.ids, [], merged.others, 0)
     path = index_path(table, column)
     if path is None:
         return merged
@@ -224,5 +241,4 @@ def save_index(table: StorePath, column: str, index: KeyIndex) -> KeyIndex:
         tmp.replace(path)
     except OSError:
         tmp.unlink(missing_ok=True)
-        return merged
-    return KeyIndex(merged.files, merged.ids, [], merged.others, 0)
+    return merged

@@ -51,7 +51,7 @@ from terrainlog.store.damage import (
 )
 from terrainlog.store.expiry import check_readable
 from terrainlog.store.files import StorePath, delta_location
-from terrainlog.store.keyindex import SAVE_AFTER, KeyIndex, load_index, save_index
+from terrainlog.store.keyindex import KeyIndex, load_index, save_index
 
 __all__ = ["LABELS_SCHEMA", "LOGS_SCHEMA", "RUNS_SCHEMA", "SEGMENTS_SCHEMA", "Added", "Table"]
 
@@ -614,8 +614,8 @@ def _live_index(
     rest on `own` (a Table's index with the rows it wrote itself, never read back): `own`,
     else the index this process made, else the one kept in the store's cache, while every
     file it names is still live, extended by the files added since; else made from every
-    live file. Written to the cache once SAVE_AFTER files came since it was last written;
-    kept for the process unless it rests on `own`."""
+    live file. Written to the cache once SAVE_AFTER files (or SAVE_IDS ids) came since it
+    was last written; kept for the process unless it rests on `own`."""
     key = (str(table), column)
     live = frozenset(scan.live)
     mine = own is not None and own.files <= live
@@ -627,7 +627,7 @@ def _live_index(
     if last.files != live:
         new = sorted(live - last.files)
         last = last.grown(new, (_file_column(table / name, column) for name in new))
-    if last.unsaved >= SAVE_AFTER:
+    if last.due:
         last = save_index(table, column, last)
     if not mine:
         _TABLE_INDEX[key] = last

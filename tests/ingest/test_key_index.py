@@ -131,3 +131,17 @@ def test_a_commit_s_own_rows_are_not_read_back_another_writer_s_are(
     fresh.append([{"note_id": hexid(34), "text": "first"}], "made")
     assert fresh.present("note_id", ASKED) == held(tmp) == {hexid(34)}
     assert len(seen) == 2
+
+
+def test_a_table_of_few_large_files_keeps_its_index_by_its_ids(
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    """As after a compaction: one data file, SAVE_IDS ids, written once read."""
+    store = Store.open(tmp_path / "store", create=True)
+    table = Table(store.root / "tables" / "notes", NOTES)
+    rows = [{"note_id": hexid(n), "text": None} for n in range(keyindex.SAVE_IDS)]
+    table.append(rows, "many")
+    assert new_process(table).present("note_id", ASKED) == held(table.path)
+    seen = reads(monkeypatch)
+    assert new_process(table).present("note_id", ASKED) == held(table.path)
+    assert seen == []  # from the index written by the process before
