@@ -20,7 +20,19 @@ Labels are the terrain the simulator put under the foot at the middle of the sta
 Nothing is asserted. `--fast` makes shorter logs and fewer encoder iterations; `--part`
 makes one of the two tables (two processes make both at once on two cores).
 
+`--part registered` is issue 26's hexapod version instead: four 60 s logs (seeds 1-4) on
+asphalt, sand, ice and grass ingested into one store, `dataset create --segments contact
+--filter param.rule==force_threshold --length 69 --folds 4` (every channel: 195 rows,
+labelled from the simulator's terrain under the body), and `terrainlog train` (the jobs'
+`train`, run-wise pooled out of fold) of each of `--pipelines` (default: every registered
+one, `sailr-svm-puk` first), printing its accuracy and its ratio to sailr-svm-puk's as each
+finishes; the goal is no pipeline below 0.9. `--select forward` trains each with
+`--select-channels forward` too (`--select-folds`), `--param PIPELINE:KEY=VALUE` passes a
+parameter to one pipeline (repeatable), `--store` keeps the store (reused when present).
+
     python bench/hexapod_learned.py [--duration 240] [--fast] [--part contrastive|sailr|both]
+    python bench/hexapod_learned.py --part registered [--pipelines a,b] [--select forward]
+        [--select-folds 3] [--param sailr-cnn:lr=1e-3] [--store DIR]
 """
 
 from __future__ import annotations
@@ -150,18 +162,108 @@ def _sailr(train: Any, test: Any) -> list[tuple[Any, ...]]:
     return rows
 
 
+def _hexapod_version(root: Path) -> Any:
+    """Issue 26's hexapod version (see the module's doc) in the store at `root`, made once."""
+    from terrainlog.cli import main as cli
+    from terrainlog.simulate import simulate
+    from terrainlog.store import Store
+
+    store = root / "store"
+    if not (store / "datasets").exists():
+        for seed in (1, 2, 3, 4):
+            log = simulate(
+                root / "sims",
+                duration_s=60.0,
+                seed=seed,
+                terrains=["asphalt", "sand", "ice", "grass"],
+            )
+            argv = ["ingest", str(log.bag), "--profile", log.profile, "--store", str(store)]
+            assert cli([*argv, "--no-progress", "--jobs", "1"]) == 0
+        argv = ["dataset", "create", "--store", str(store), "--segments", "contact", "--filter"]
+        argv += ["param.rule==force_threshold", "--length", "69", "--folds", "4", "hexapod"]
+        assert cli([*argv, "--no-progress"]) == 0
+    return Store.open(store)
+
+
+def _registered(args: argparse.Namespace) -> dict[str, Any]:
+    from terrainlog.jobs.train import train
+    from terrainlog.models.registry import pipeline_names
+
+    wanted = args.pipelines.split(",") if args.pipelines else pipeline_names()
+    order = ["sailr-svm-puk", *[p for p in wanted if p != "sailr-svm-puk"]]
+    extra: dict[str, dict[str, str]] = {}
+    for entry in args.param:
+        name, _, pair = entry.partition(":")
+        key, _, value = pair.partition("=")
+        extra.setdefault(name, {})[key] = value
+    modes = ["none"] if args.select == "none" else ["none", args.select]
+    out: dict[str, Any] = {"runs": []}
+    with tempfile.TemporaryDirectory(prefix="terrainlog-hexapod-") as scratch:
+        root = Path(args.store) if args.store else Path(scratch)
+        store = _hexapod_version(root)
+        baseline = None
+        rows = []
+        for pipeline in order:
+            for mode in modes if pipeline != "sailr-svm-puk" else ["none"]:
+                started = time.perf_counter()
+                try:
+                    result = train(
+                        store, "hexapod@1", pipeline, dict(extra.get(pipeline, {})),
+                        select_channels=mode, select_folds=args.select_folds,
+                    )  # fmt: skip
+                except Exception as exc:  # a pipeline that cannot take these data: say so
+                    print(f"{pipeline} (select {mode}): failed: {exc}", flush=True)
+                    out["runs"].append({"pipeline": pipeline, "select": mode, "error": str(exc)})
+                    continue
+                seconds = time.perf_counter() - started
+                accuracy = result.metrics.accuracy
+                baseline = accuracy if pipeline == "sailr-svm-puk" else baseline
+                ratio = accuracy / baseline if baseline else float("nan")
+                groups = result.selection["final"]["groups"] if result.selection else None
+                folds = [f.accuracy for f in result.fold_metrics]
+                print(f"{pipeline} (select {mode}): accuracy {accuracy:.3f}, macro-F1 "
+                      f"{result.metrics.macro_f1:.3f}, ratio {ratio:.3f}, folds "
+                      f"{' '.join(f'{a:.3f}' for a in folds)}, groups {groups}, run "
+                      f"{result.run_id}, {seconds:.0f} s, load {os.getloadavg()[0]:.1f}",
+                      flush=True)  # fmt: skip
+                rows.append((pipeline, mode, accuracy, result.metrics.macro_f1, ratio,
+                             ",".join(groups or ["all"]), seconds))  # fmt: skip
+                out["runs"].append({
+                    "pipeline": pipeline, "select": mode, "params": extra.get(pipeline, {}),
+                    "accuracy": accuracy, "macro_f1": result.metrics.macro_f1, "ratio": ratio,
+                    "folds": folds, "selection": result.selection, "run_id": result.run_id,
+                    "seconds": seconds,
+                })  # fmt: skip
+                write_json("hexapod_registered", out)
+    print_table(
+        "Registered pipelines on issue 26's hexapod version (run-wise, 4 folds, pooled)",
+        ["pipeline", "select", "accuracy", "macro-F1", "/ svm-puk", "groups", "s"],
+        rows,
+    )
+    return out
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     parser.add_argument("--duration", type=float, default=240.0, help="seconds per log")
     parser.add_argument("--fast", action="store_true", help="120 s logs, short encoders")
     parser.add_argument(
         "--part",
-        choices=["contrastive", "sailr", "both"],
+        choices=["contrastive", "sailr", "both", "registered"],
         default="both",
         help="which table to make (two processes make both at once)",
     )
     parser.add_argument("--variants", help="comma-separated contrastive variants (default: all)")
+    parser.add_argument("--pipelines", help="--part registered: these (default: all)")
+    parser.add_argument("--select", choices=["none", "forward", "backward"], default="none")
+    parser.add_argument("--select-folds", type=int, default=3)
+    parser.add_argument("--param", action="append", default=[], metavar="PIPELINE:KEY=VALUE")
+    parser.add_argument("--store", help="--part registered: keep (and reuse) the store here")
     args = parser.parse_args()
+    if args.part == "registered":
+        result = {"machine": machine(), "args": vars(args), **_registered(args)}
+        write_json("hexapod_registered", result)
+        return
     duration = 120.0 if args.fast else args.duration
     result: dict[str, Any] = {"machine": machine(), "duration_s": duration}
     with tempfile.TemporaryDirectory(prefix="terrainlog-hexapod-") as scratch:

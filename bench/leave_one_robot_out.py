@@ -13,7 +13,9 @@ segments each pipeline is scored twice, pooled out of fold:
 
 Each fit gets the run ids (its inner splits are run-wise). `--select` fits with channel
 groups chosen on inner folds of the fit's own training runs (`models/channel_select.py`),
-`--param KEY=VALUE` passes pipeline parameters to every pipeline that declares them.
+`--param KEY=VALUE` passes pipeline parameters to every pipeline that declares them;
+`--param per_log=centre|standard` also normalises each log's rows by its own statistics
+before the folds, as `train` does (`models/per_log.py`).
 Nothing is asserted; the goal (issue 26) is leave-one-robot-out within 5 points of run-wise.
 
     python bench/leave_one_robot_out.py [--duration 60] [--runs 2] [--pipelines a,b]
@@ -124,6 +126,10 @@ def main() -> None:
     robot_fold = np.asarray([list(ROBOTS).index(r) for r in robot_of])
     print(f"{len(y)} stances of {len(set(runs.tolist()))} runs, {X.shape[1]} rows; per robot: "
           + ", ".join(f"{r} {int((robot_of == r).sum())}" for r in ROBOTS), flush=True)  # fmt: skip
+    if given.get("per_log", "none") != "none":  # as train does, before any fold sees X
+        from terrainlog.models.per_log import normalise_logs
+
+        X = normalise_logs(X, runs, given["per_log"])
     rows, result["pipelines"] = [], {}
     for pipeline in args.pipelines.split(","):
         known = pipeline_params(pipeline)
