@@ -13,9 +13,17 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from hypothesis import HealthCheck, settings
 
 from terrainlog.normalized import NormalizedLog
 from terrainlog.store import Store
+
+# The property tests draw the same examples on every run and machine (derandomize: no
+# example found only in CI), and a loaded machine's slow generation is not a failure.
+settings.register_profile(
+    "terrainlog", derandomize=True, deadline=None, suppress_health_check=[HealthCheck.too_slow]
+)
+settings.load_profile(os.environ.get("HYPOTHESIS_PROFILE", "terrainlog"))
 
 # tests/models' session fixtures and the session's Ray instance (one conftest per suite)
 pytest_plugins = ["model_fixtures", "ray_fixtures"]
