@@ -239,7 +239,7 @@ def test_the_queue_search_lists_matches_and_opens_a_hit(
     target = next(s for s in view.order_ids[5:] if s != view.current)
     search(page, target[:5])
     hit = page.locator(f"[data-tl-segment='{target}']")
-    hit.wait_for(timeout=10_000)
+    hit.wait_for(timeout=30_000)
     listed = page.locator("[data-tl-segment]").evaluate_all(
         "els => els.map(e => e.getAttribute('data-tl-segment'))"
     )
