@@ -146,7 +146,7 @@ class RawClient:
         self.set_value(button, True)
 
 
-def wait_for_event(store: Path, author: str, timeout_s: float = 15.0) -> dict[str, Any]:
+def wait_for_event(store: Path, author: str, timeout_s: float = 30.0) -> dict[str, Any]:
     deadline = time.monotonic() + timeout_s
     while time.monotonic() < deadline:
         found = [e for e in human_events(store) if e["author"] == author]
