@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 import ctypes
-import ctypes.util
 import errno
 import fcntl
 import hashlib
@@ -86,7 +85,16 @@ def stage_copy(src: Path, dst: Path) -> Literal["reflink", "kernel", "copy"]:
 
 
 def _libc(function: str) -> Any:
-    name = ctypes.util.find_library("c")
+    """`function` of the C library: from the process's own symbols (no `find_library`, which
+    imports subprocess and may run ldconfig: 10-20 ms of every ingest's start), else from
+    the library found by name; None where neither has it."""
+    try:
+        return getattr(ctypes.CDLL(None, use_errno=True), function)
+    except (OSError, AttributeError):
+        pass
+    from ctypes.util import find_library
+
+    name = find_library("c")
     try:
         return getattr(ctypes.CDLL(name or "libc.so.6", use_errno=True), function)
     except (OSError, AttributeError):
