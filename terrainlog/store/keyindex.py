@@ -35,7 +35,6 @@ from pathlib import Path
 import numpy as np
 import numpy.typing as npt
 import pyarrow as pa
-import pyarrow.compute as pc
 
 from terrainlog.store.files import StorePath, open_regular
 
@@ -70,8 +69,11 @@ def split_ids(values: pa.Array | pa.ChunkedArray) -> tuple[U64, list[str], npt.N
     integers, the others as strings, which of the non-null values were hex) : the integer
     of an id is the id read as a hexadecimal number, one integer per id and back."""
     array = values.combine_chunks() if isinstance(values, pa.ChunkedArray) else values
-    array = array.cast(pa.string())
+    if array.type != pa.string():  # (a cast imports pyarrow.compute, 25 ms)
+        array = array.cast(pa.string())
     if array.null_count:
+        import pyarrow.compute as pc  # here: ids are never null in the store's tables
+
         array = pc.drop_null(array)
     if not len(array):
         return _EMPTY, [], np.zeros(0, np.bool_)
@@ -95,7 +97,10 @@ def split_ids(values: pa.Array | pa.ChunkedArray) -> tuple[U64, list[str], npt.N
         ids = packed.view(">u8").ravel().astype(np.uint64)
         where = np.flatnonzero(hexed)
         hexed[where[~good]] = False
-    others = [] if hexed.all() else [str(v) for v in array.filter(pa.array(~hexed)).to_pylist()]
+    others: list[str] = []
+    if not hexed.all():  # rare (the store's ids are hex): in Python, no pyarrow.compute
+        values = array.to_pylist()
+        others = [str(values[i]) for i in np.flatnonzero(~hexed)]
     return ids, others, hexed
 
 

@@ -31,7 +31,6 @@ from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
 import pyarrow as pa
-import pyarrow.compute as pc
 
 from terrainlog.errors import StoreError
 from terrainlog.store.damage import Fault, StoreDamageError, raise_first, scan_table
@@ -331,6 +330,8 @@ class Store:
     def drop_segments_of(self, log_ids: list[str], note: str) -> None:
         """Segments (and their source labels) a killed format-1 ingest commit appended
         before its log rows."""
+        import pyarrow.compute as pc  # here: an ingest never needs it
+
         segments = self.segments.read(columns=["segment_id", "log_id"])
         doomed = segments.filter(pc.is_in(segments.column("log_id"), value_set=pa.array(log_ids)))
         if doomed.num_rows == 0:
@@ -394,6 +395,8 @@ class Store:
 
     def segments_table(self) -> pa.Table:
         """Segments of the logs in the store (rows of a log whose commit died are left out)."""
+        import pyarrow.compute as pc
+
         table = self.segments.read()
         logs = pa.array(sorted(self.log_ids()), pa.string())
         return table.filter(pc.is_in(table.column("log_id"), value_set=logs))

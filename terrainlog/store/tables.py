@@ -33,7 +33,6 @@ from dataclasses import dataclass
 from typing import Any, TypeVar
 
 import pyarrow as pa
-import pyarrow.compute as pc
 from deltalake import DeltaTable, write_deltalake
 from deltalake.exceptions import DeltaError
 
@@ -335,6 +334,8 @@ class Table:
         newest version: each live data file's columns filtered in Arrow, nothing kept and
         no Python object made per row of the table (what a check of a few new rows against
         a large table needs)."""
+        import pyarrow.compute as pc  # here: an ingest never needs it (its import: 25 ms)
+
         names = [key, *columns]
         schema = pa.schema([self.schema.field(n) for n in names])
         wanted = pa.array(sorted(set(values)), pa.string())
@@ -672,7 +673,10 @@ def _file_column(path: StorePath, column: str) -> pa.Array:
     data = _read_file(path, [column])
     if column not in data.column_names:
         return pa.array([], pa.string())
-    return data.column(column).cast(pa.string()).combine_chunks()
+    values = data.column(column)
+    if values.type != pa.string():  # a cast imports pyarrow.compute: only where needed
+        values = values.cast(pa.string())
+    return values.combine_chunks()
 
 
 def _file_pairs(path: StorePath, key: str, value: str) -> dict[str, str]:

@@ -60,8 +60,7 @@ class _Labels:
             raise NotFast("label column not dictionary encoded")
         values = [self._id(v) for v in column.dictionary.to_pylist()]
         lookup = np.array([*values, self._id("")], dtype=np.int32)
-        idx = _view(column.indices.fill_null(len(values)), np.int32)
-        self.blocks.append(lookup[idx])
+        self.blocks.append(lookup[_filled(column.indices, len(values))])
 
     def _id(self, value: str | None) -> int:
         return self.raw.setdefault(value or "", len(self.raw))
@@ -110,6 +109,21 @@ def _view(column: pa.Array, dtype: type[np.generic]) -> npt.NDArray[Any]:
     if data is None:
         return np.empty(0, dtype)
     return np.frombuffer(data, dtype, count=len(column), offset=column.offset * size)
+
+
+def _filled(indices: pa.Array, fill: int) -> npt.NDArray[np.int32]:
+    """Dictionary indices (int32) as numpy with `fill` where null (what `fill_null` gives,
+    without importing pyarrow.compute: 25 ms of an ingest's start)."""
+    if indices.type != pa.int32():
+        raise NotFast(f"label column indexed by {indices.type}")
+    if not indices.null_count:
+        return _view(indices, np.int32)
+    start, n = indices.offset, len(indices)
+    data = indices.buffers()[1]
+    idx = np.frombuffer(data, np.int32, count=n, offset=start * 4).copy()
+    bits = np.unpackbits(np.frombuffer(indices.buffers()[0], np.uint8), bitorder="little")
+    idx[bits[start : start + n] == 0] = fill
+    return idx
 
 
 def _f64(column: pa.Array) -> F64:
