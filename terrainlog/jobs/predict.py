@@ -175,10 +175,11 @@ def predict_segments(
     if len(whole) == 0:
         return Predicted(0, len(frame), skipped, too_long)
     classes = run["classes"]
-    predicted, confidence, calibrated = _confidences(run, model, X[whole], len(classes))
+    X_whole = _per_log(run, model, X[whole], frame["log_id"].iloc[whole].to_numpy())
+    predicted, confidence, calibrated = _confidences(run, model, X_whole, len(classes))
     step(3, 4)
     taxonomy = ensure_taxonomy(store)
-    attributes, taxonomy = estimated_attributes(model, X[whole], taxonomy)
+    attributes, taxonomy = estimated_attributes(model, X_whole, taxonomy)
     about = {"dataset": run["dataset"], "pipeline": run["pipeline"]}
     if calibrated:
         about["confidence"] = f"calibrated ({calibrated}, fitted on the run's out-of-fold scores)"
@@ -202,6 +203,17 @@ def predict_segments(
     append_events(store, events, taxonomy=taxonomy, description=f"predict with run {run['run_id']}")
     step(4, 4)
     return Predicted(len(events), len(frame) - len(whole), skipped, too_long)
+
+
+def _per_log(run: dict[str, Any], model: Any, X: Any, logs: Any) -> Any:
+    """X with each log's rows normalised by that log's predicted segments, where the model
+    was trained so (its `per_log_`, or the run's `per_log` parameter; models.per_log)."""
+    from terrainlog.models.per_log import model_mode, normalise_logs, settings_mode
+
+    mode = model_mode(model)
+    if mode == "none":
+        mode = settings_mode(json.loads(run.get("params") or "{}"))
+    return normalise_logs(X, logs, mode)
 
 
 def _confidences(run: dict[str, Any], model: Any, X: Any, n_classes: int) -> tuple[Any, Any, str]:

@@ -680,7 +680,7 @@ def train(
         tuple(dataset.channel_names),
         settings,
         seed,
-        dataset.X[keep],
+        _per_log(dataset, keep, settings),
         dataset.y[keep],
         dataset.groups[keep],
         dataset.folds[keep],
@@ -713,6 +713,7 @@ def train(
         oof.calibrated = adjusted.calibrated
         oof.smoothed, oof.smoothed_confidence = adjusted.smoothed, adjusted.smoothed_confidence
     recorded = {k: v for k, v in settings.items() if k != "random_state" or k in params}
+    _stamp_per_log(final, settings)
     run_id, model_sha = _record(
         store,
         dataset,
@@ -747,6 +748,28 @@ def train(
         None if adjusted is None else adjusted.smoothing,
         _selection_record(job, oof),
     )
+
+
+def _per_log(dataset: Any, keep: npt.NDArray[np.int64], settings: dict[str, Any]) -> Any:
+    """The kept segments' X, each log's rows normalised by that log's own kept segments
+    where the settings ask for it (`--param per_log=centre|standard`; models.per_log)."""
+    from terrainlog.models.per_log import normalise_logs, settings_mode
+
+    mode = settings_mode(settings)
+    if mode == "none":
+        return dataset.X[keep]
+    logs = np.asarray(dataset.segments.column("log_id").take(pa.array(keep)).to_pylist())
+    return normalise_logs(dataset.X[keep], logs, mode)
+
+
+def _stamp_per_log(model: Any, settings: dict[str, Any]) -> None:
+    """The final model records its per-log mode (`per_log_`), which predict applies; a
+    model trained without one is left as before (its file hashes as before)."""
+    from terrainlog.models.per_log import PER_LOG, settings_mode
+
+    mode = settings_mode(settings)
+    if mode != "none":
+        setattr(model, f"{PER_LOG}_", mode)
 
 
 def _check_selection(method: str, folds: int) -> None:

@@ -45,7 +45,10 @@ from terrainlog.features.channels import MissingChannelsError, check_channel_nam
 
 __all__ = [
     "DEFAULT_TAGS",
+    "GENERIC_PARAMS",
     "JOBS_DOC",
+    "PER_LOG",
+    "PER_LOG_MODES",
     "PIPELINES",
     "RATE_DOC",
     "SEED",
@@ -140,6 +143,23 @@ SEED = Param(int, SEED_DOC)
 STANDARDISE = Param(
     bool, "standardise each row with the training segments' mean and spread (kept with the model)"
 )
+
+# Generic parameters: options of every registered pipeline that act on X before the
+# estimator sees it, so no estimator declares them; `--param` takes them like the others
+# (name -> (Param, default)). `Registration.build` leaves them out of the estimator.
+PER_LOG = "per_log"
+PER_LOG_MODES = ("none", "centre", "standard")
+GENERIC_PARAMS: dict[str, tuple[Param, Any]] = {
+    PER_LOG: (
+        Param(
+            str,
+            "centre (or standardise) each log's rows by that log's own statistics, in train "
+            "and predict (models.per_log): none, centre or standard",
+            one_of(*PER_LOG_MODES),
+        ),
+        "none",
+    ),
+}
 
 
 def _declared(cls: type) -> dict[str, Param]:
@@ -258,8 +278,10 @@ class Registration:
         return {**init_params(self.estimator_class()), **self.defaults}
 
     def build(self, channel_names: tuple[str, ...], params: Mapping[str, Any]) -> Any:
-        """An unfitted estimator with these rows and parameters (defaults for the others)."""
-        return self.estimator_class()(channel_names=channel_names, **{**self.defaults, **params})
+        """An unfitted estimator with these rows and parameters (defaults for the others);
+        the generic parameters (`GENERIC_PARAMS`) are not the estimator's and are left out."""
+        given = {k: v for k, v in {**self.defaults, **params}.items() if k not in GENERIC_PARAMS}
+        return self.estimator_class()(channel_names=channel_names, **given)
 
 
 PIPELINES: dict[str, Registration] = {}

@@ -32,6 +32,7 @@ import numpy as np
 import numpy.typing as npt
 
 from terrainlog.features.segments import F64
+from terrainlog.models.augment import Augmentation, tiled
 from terrainlog.models.base import SegmentClassifier
 from terrainlog.models.declare import SEED, Check, Param, below_one, non_negative, positive
 
@@ -81,6 +82,30 @@ class NetworkParams:
         "lr": Param(float, "AdamW's learning rate", positive),
         "batch_size": Param(int, "segments per mini-batch", positive),
         "device": Param(str, DEVICE_DOC, Check(lambda v: v in DEVICES, "auto, cpu or cuda")),
+        "augment_copies": Param(
+            int,
+            "altered copies of each training segment when an augment_* strength is set",
+            positive,
+        ),
+        "augment_gain": Param(
+            float, "training copies' rows times a gain in 1 +- this (0: off)", non_negative
+        ),
+        "augment_jitter": Param(
+            float,
+            "training copies' Gaussian noise, in spreads of each row (0: off)",
+            non_negative,
+        ),
+        "augment_warp": Param(
+            float,
+            "training copies' time warp, local speed 1 +- this (0: off)",
+            non_negative,
+            below_one,
+        ),
+        "augment_rotate": Param(
+            float,
+            "training copies' IMU axes rotated by up to this many degrees (0: off)",
+            non_negative,
+        ),
         "random_state": SEED,
     }
 
@@ -88,6 +113,11 @@ class NetworkParams:
     lr: float = 1e-3
     batch_size: int = 64
     device: str = "auto"
+    augment_copies: int = 1
+    augment_gain: float = 0.0
+    augment_jitter: float = 0.0
+    augment_warp: float = 0.0
+    augment_rotate: float = 0.0
     random_state: Any = 0
 
 
@@ -151,9 +181,36 @@ class LearnedClassifier(SegmentClassifier):
     def _make_model(self) -> Any:
         return self._model_class()(self._model_settings())
 
+    def _augmentation(self) -> Augmentation:
+        return Augmentation(
+            copies=int(getattr(self, "augment_copies", 1)),
+            gain=float(getattr(self, "augment_gain", 0.0)),
+            jitter=float(getattr(self, "augment_jitter", 0.0)),
+            warp=float(getattr(self, "augment_warp", 0.0)),
+            rotate=float(getattr(self, "augment_rotate", 0.0)),
+        )
+
     def _fit_model(
         self, model: Any, segments: F64, codes: npt.NDArray[np.intp], groups: Any
     ) -> None:
+        """Fit the network model, on the training segments and, with an `augment_*`
+        strength set, their altered copies (models.augment): drawn in X's units (a row
+        standardisation undone first and redone after), each copy in its segment's run so
+        that an inner split keeps a run's copies on the run's side."""
+        augmentation = self._augmentation()
+        if augmentation.active:
+            mean: Any = getattr(self, "row_mean_", None)
+            scale: Any = getattr(self, "row_scale_", None)
+            raw = (
+                segments if mean is None else segments * scale[None, :, None] + mean[None, :, None]
+            )
+            seed = seed_of(getattr(self, "random_state", 0))
+            extra = augmentation.expand(raw, self.channel_names, seed)
+            if mean is not None:
+                extra = (extra - mean[None, :, None]) / scale[None, :, None]
+            segments = np.concatenate([segments, extra], axis=0)
+            codes = np.asarray(tiled(codes, augmentation.copies), dtype=np.intp)
+            groups = None if groups is None else tiled(np.asarray(groups), augmentation.copies)
         model.fit(segments, self._targets(codes), groups)
 
     def _targets(self, codes: npt.NDArray[np.intp]) -> dict[str, npt.NDArray[np.intp]]:
@@ -169,6 +226,8 @@ class LearnedClassifier(SegmentClassifier):
         fitted["classes_"] = labels_to_json(np.asarray(self.classes_))
         fitted["n_features_in_"] = int(self.n_features_in_)
         fitted["n_timepoints_"] = int(self.n_timepoints_)
+        if getattr(self, "per_log_", None) is not None:  # trained on per-log normalised X
+            fitted["per_log_"] = str(self.per_log_)
         from terrainlog.models.registry import network_name
 
         meta = {"estimator": network_name(self), "params": params, "fitted": fitted}
@@ -191,6 +250,8 @@ class LearnedClassifier(SegmentClassifier):
         estimator.n_timepoints_ = int(fitted.pop("n_timepoints_"))
         for name in cls._fitted_json:
             setattr(estimator, name, fitted[name])
+        if "per_log_" in fitted:
+            estimator.per_log_ = str(fitted["per_log_"])
         if "input.mean" in arrays:  # absent in files saved before inputs were standardised
             estimator.row_mean_ = np.asarray(arrays["input.mean"], dtype=np.float64)
             estimator.row_scale_ = np.asarray(arrays["input.scale"], dtype=np.float64)

@@ -33,6 +33,7 @@ from terrainlog.models import puppy_registry
 from terrainlog.models.alof import AlofClassifier
 from terrainlog.models.base import SegmentClassifier
 from terrainlog.models.declare import (
+    GENERIC_PARAMS,
     PIPELINES,
     ChannelRequirement,
     Param,
@@ -226,9 +227,15 @@ def required_channels(name: str) -> ChannelRequirement:
 
 
 def _declared(name: str) -> tuple[dict[str, Param], dict[str, Any]]:
-    """Pipeline `name`'s declared parameters (help order) and their defaults."""
+    """Pipeline `name`'s declared parameters (help order) and their defaults, the generic
+    parameters every pipeline takes (`declare.GENERIC_PARAMS`) last."""
     spec = _spec(name)
-    return parameter_specs(spec.estimator_class()), spec.defaults_of()
+    params = {**parameter_specs(spec.estimator_class())}
+    defaults = spec.defaults_of()
+    for key, (param, default) in GENERIC_PARAMS.items():
+        params[key] = param
+        defaults.setdefault(key, default)
+    return params, defaults
 
 
 def pipeline_params(name: str) -> dict[str, tuple[str, Any]]:

@@ -9,7 +9,7 @@ import json
 import pytest
 
 from terrainlog.cli import main
-from terrainlog.models.declare import parameter_specs
+from terrainlog.models.declare import GENERIC_PARAMS, parameter_specs
 from terrainlog.models.registry import (
     PIPELINES,
     describe_pipeline,
@@ -35,12 +35,14 @@ def test_declared_parameters_are_the_init_signature_and_the_help_lists_them(
     assert set(declared) == set(signature) - {"self", "channel_names"}
     info = describe_pipeline(name)
     names = [p.name for p in info.params]
-    assert names == list(declared)  # each once, in help order
+    assert names == [*declared, *GENERIC_PARAMS]  # each once, in help order, generic last
     if "random_state" in names:  # shared parameters come after the pipeline's own
-        assert names[-1] == "random_state"
+        assert names[-1 - len(GENERIC_PARAMS)] == "random_state"
     defaults = make_config(name)
     for param in info.params:
-        expected = PIPELINES[name].defaults.get(param.name, signature[param.name].default)
+        generic = GENERIC_PARAMS.get(param.name)
+        init_default = generic[1] if generic else signature[param.name].default
+        expected = PIPELINES[name].defaults.get(param.name, init_default)
         assert param.default == defaults[param.name] == expected
         assert param.doc and "\n" not in param.doc  # one line each, none left undocumented
         assert param.type in {"int", "float", "str", "bool", "float | None"}

@@ -8,6 +8,7 @@ import numpy as np
 import pytest
 
 from terrainlog.features import MissingChannelsError
+from terrainlog.models.declare import GENERIC_PARAMS
 from terrainlog.models.registry import (
     PIPELINES,
     ParamError,
@@ -53,7 +54,8 @@ def test_the_parameters_are_the_estimator_parameters(name: str) -> None:
     spec = PIPELINES[name]
     model = spec.build(("taxels/f.normal_0",), {})
     params = set(inspect.signature(type(model).__init__).parameters) - {"self", "channel_names"}
-    assert set(make_config(name)) == params == set(model.get_params()) - {"channel_names"}
+    generic = set(GENERIC_PARAMS)  # every pipeline's, applied to X before the estimator
+    assert set(make_config(name)) - generic == params == set(model.get_params()) - {"channel_names"}
     assert model.get_params()["channel_names"] == ("taxels/f.normal_0",)
     assert spec.summary and not spec.summary.startswith(name)
 

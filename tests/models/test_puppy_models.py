@@ -21,6 +21,7 @@ from puppy_sequences import CHANNELS, switching_sequences, touch_sequences
 from sklearn.utils.estimator_checks import parametrize_with_checks
 
 from terrainlog.models import persist
+from terrainlog.models.declare import GENERIC_PARAMS
 from terrainlog.models.puppy import (
     TRUSTED_TYPES,
     PuppyELMClassifier,
@@ -250,7 +251,8 @@ def test_registrations_build_the_classifiers_and_check_parameters() -> None:
         model = spec.build(CHANNELS, {})
         assert isinstance(model, StepClassifier), name
         assert model.get_tags()["per_step"]
-        assert set(model.get_params()) - {"channel_names"} == set(make_config(name))
+        generic = set(GENERIC_PARAMS)  # every pipeline's, not the estimator's
+        assert set(model.get_params()) - {"channel_names"} == set(make_config(name)) - generic
     bad = [("leak_rate", 0.0), ("pca_rate", 1.5), ("washout", -1), ("inner_folds", 1)]
     for key, value in bad:
         with pytest.raises(ParamError, match=f"puppy-rc: {key} must be"):
