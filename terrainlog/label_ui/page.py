@@ -25,6 +25,9 @@ script is a constant of this module and carries no user text; the sync element i
   the confidence (`BAND_SHARE` of the plot at 1): a boundary that moves or a new suggestion
   redraws the charts, no plot data is sent for either; a plot counts as drawn once it
   shows the current span;
+- writes "no data" across a plot none of whose samples is a finite number (the server
+  gives such a row an axis without values, and a flat one a small range around its value:
+  `signals.y_range`);
 - draws the shown segment's mark on the whole-log strip (`data-mark`, so the strip's data
   is sent once per log, not with every segment);
 - reports a click on the whole-log strip (`data-strip`, the strip's plot id) as the time
@@ -38,7 +41,8 @@ script is a constant of this module and carries no user text; the sync element i
   localStorage) through the hidden layout input (`LAYOUT_LABEL`), once the page has drawn
   and again whenever either changes;
 - gives the keyboard focus back to the page after a dropdown choice, a checkbox or a
-  button (text and number fields keep it while typed in), so the next key labels.
+  button, and after Enter (or Escape) in a text or number field (which keeps it while
+  typed in), so the next key labels.
 
 The server is the authority: it acts on a hotkey only when the page's last acknowledged
 generation is the one it published last (`ClientView.keys_ready`). The acknowledgement and
@@ -124,6 +128,7 @@ _SCRIPT = r"""
     tl.pending = true;
   }, true);
   function plotsReady(s) {
+    /* every plot holds the new data, has been drawn with it and shows the current span */
     var ids = (s.dataset.plots || "").split(",").filter(Boolean);
     var x0 = parseFloat(s.dataset.x0);
     var reg = (window.__viserTestpoints || {}).uplots || {};
@@ -133,6 +138,7 @@ _SCRIPT = r"""
       var xs = tp.chart.data[0];
       if (!xs.length || Math.abs(xs[0] - x0) > 1e-9 * Math.max(1, Math.abs(x0))) return false;
       if (tp.chart.__tlBandKey !== bandKey(s)) return false;
+      if (tp.chart.__tlDataRef !== tp.chart.data) return false;
     }
     return true;
   }
@@ -244,9 +250,32 @@ _SCRIPT = r"""
   function bandKey(s) {
     return [s.dataset.span || "", s.dataset.suggest || "", s.dataset.conf || ""].join("|");
   }
+  function noData(u) {
+    if (u.__tlDataRef !== u.data) {
+      u.__tlDataRef = u.data;
+      var none = !!u.data && u.data.length > 1;
+      for (var i = 1; none && i < u.data.length; i++) {
+        var ys = u.data[i] || [];
+        for (var j = 0; j < ys.length; j++) {
+          if (ys[j] != null && isFinite(ys[j])) { none = false; break; }
+        }
+      }
+      u.__tlNoData = none;
+    }
+    if (!u.__tlNoData) return;
+    var box = u.bbox, ctx = u.ctx, px = window.devicePixelRatio || 1;
+    ctx.save();
+    ctx.fillStyle = "#8a8a8a";
+    ctx.font = (13 * px) + "px sans-serif";
+    ctx.textAlign = "center";
+    ctx.textBaseline = "middle";
+    ctx.fillText("no data", box.left + box.width / 2, box.top + box.height / 2);
+    ctx.restore();
+  }
   function drawBands(u) {
     var s = sync();
     if (!s) return;
+    noData(u);
     u.__tlBandKey = bandKey(s);
     var span = (s.dataset.span || "").split("|");
     if (span.length !== 2) return;
@@ -326,18 +355,23 @@ _SCRIPT = r"""
     var t = e.target;
     if (e.key === "Enter" && t && t.getAttribute && t.getAttribute("aria-haspopup")) {
       tl.release = 3;
+    } else if (t && !(t.getAttribute && t.getAttribute("aria-haspopup")) &&
+        ((e.key === "Enter" && t.tagName === "INPUT") ||
+         (e.key === "Escape" && (t.tagName === "INPUT" || t.tagName === "TEXTAREA")))) {
+      tl.typed = true; tl.release = 2;
     }
   }, true);
   function release() {
     if (!tl.release) return;
     tl.release -= 1;
     if (tl.release) return;
-    var a = document.activeElement;
+    var a = document.activeElement, typed = tl.typed;
+    tl.typed = false;
     if (!a || a === document.body || !a.blur) return;
     var typing = a.tagName === "TEXTAREA" || (a.tagName === "INPUT" &&
       !/^(checkbox|radio|range|button)$/.test(a.type) && !a.readOnly);
-    if (typing && !a.getAttribute("aria-haspopup")) return;
-    if (a.getAttribute("aria-expanded") === "true") { tl.release = 1; return; }
+    if (typing && !a.getAttribute("aria-haspopup") && !typed) return;
+    if (a.getAttribute("aria-expanded") === "true") { tl.release = 1; tl.typed = typed; return; }
     a.blur();
     tl.released = (tl.released || 0) + 1;
   }

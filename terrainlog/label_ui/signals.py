@@ -10,6 +10,10 @@ defining signal first.
   `leg_accel/x`, for that leg) comes first, in a plot of its own.
 - Signal colours come from `SIGNAL_PALETTE`, which shares no colour with the terrain
   palette (the path and the label buttons use that one).
+- A plot's y range (`y_range`): its data's own (uPlot's automatic range), except for a flat
+  signal (constant, or all zero: uPlot would draw 0 on a 0 to 100 axis), which gets a small
+  range around its value, and a signal with no finite sample (missing, NaN, infinite),
+  which is drawn as "no data" on an axis without values.
 """
 
 from __future__ import annotations
@@ -17,7 +21,22 @@ from __future__ import annotations
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
 
-__all__ = ["SIGNAL_PALETTE", "PlotGroup", "defining_field", "plot_groups"]
+import numpy as np
+import numpy.typing as npt
+
+__all__ = [
+    "AUTO",
+    "FLAT_PAD",
+    "SIGNAL_PALETTE",
+    "PlotGroup",
+    "YRange",
+    "defining_field",
+    "plot_groups",
+    "y_range",
+]
+
+FLAT_PAD = 0.1  # a flat signal's axis: its value +- this share of it (+-1 around zero)
+FLAT_TOLERANCE = 1e-9  # flat: max - min within this share of the largest magnitude
 
 SIGNAL_PALETTE = (
     "#1b3a5c",  # ink blue
@@ -120,3 +139,33 @@ def plot_groups(
                 )
             )
     return groups
+
+
+@dataclass(frozen=True)
+class YRange:
+    """How a plot's y axis is drawn: `auto` (from the data), `flat` (the fixed range
+    `low`..`high` around a constant value) or `empty` (no finite sample: "no data")."""
+
+    look: str
+    low: float = 0.0
+    high: float = 0.0
+
+
+AUTO = YRange("auto")
+
+
+def y_range(values: npt.ArrayLike) -> YRange:
+    """The y axis of a plot of `values` (every series of one plot): automatic, unless the
+    finite ones are all one value (a range of `FLAT_PAD` of it either side, +-1 around 0)
+    or there is none (`empty`, drawn as "no data" over -1..1 without axis values)."""
+    data = np.asarray(values, dtype=np.float64)
+    finite = data[np.isfinite(data)]
+    if finite.size == 0:
+        return YRange("empty", -1.0, 1.0)
+    low, high = float(finite.min()), float(finite.max())
+    scale = max(abs(low), abs(high))
+    if high - low > FLAT_TOLERANCE * scale:
+        return AUTO
+    middle = (low + high) / 2
+    pad = FLAT_PAD * abs(middle) if middle != 0 else 1.0
+    return YRange("flat", middle - pad, middle + pad)

@@ -1,5 +1,7 @@
 """The signals panel, docked right: the whole-log strip, the model's band legend, the
-segment's plots (one per channel and unit) and the channel checkboxes."""
+segment's plots (one per channel and unit) and the channel checkboxes. A flat signal's row
+gets a small y range around its value, and a row with no finite sample says "no data"
+(`terrainlog.label_ui.signals.y_range`)."""
 
 from __future__ import annotations
 
@@ -16,7 +18,14 @@ from terrainlog.label_ui.looks import UNLABELLED, hex_colour
 from terrainlog.label_ui.page import CURSOR_SYNC
 from terrainlog.label_ui.panels.base import Panel
 from terrainlog.label_ui.queue import SegmentRow
-from terrainlog.label_ui.signals import SIGNAL_PALETTE, PlotGroup, plot_groups
+from terrainlog.label_ui.signals import (
+    AUTO,
+    SIGNAL_PALETTE,
+    PlotGroup,
+    YRange,
+    plot_groups,
+    y_range,
+)
 from terrainlog.label_ui.views import SegmentWindow, strip_span
 
 __all__ = [
@@ -46,6 +55,7 @@ STRIP_PX = 80  # the whole-log strip
 MIN_MARK_FRACTION = 0.008  # the shown segment's mark on the whole-log strip: at least this
 Y_AXIS_PX = 58  # every row's y axis is this wide, so the rows' plot areas line up
 SMALL_FONT = "10px sans-serif"
+NO_DATA = "no data"  # a row's title says so when its signal has no finite sample
 
 
 def row_heights(count: int, window_height: int, contact: bool, lines: int = 0) -> list[int]:
@@ -65,6 +75,7 @@ class Plot:
     fields: tuple[str, ...]
     handle: Any
     shape: tuple[int, bool]  # its height and whether it is the last row (draws the x axis)
+    y: YRange = AUTO  # its y axis: automatic, a flat signal's range, or no data
 
 
 class SignalsPanel(Panel):
@@ -221,8 +232,10 @@ class SignalsPanel(Panel):
             fields, values = window.series.get(group.channel, ([], np.empty((0, len(times)))))
             rows = [fields.index(f) for f in group.fields if f in fields]
             chosen = values[rows] if rows else np.full((len(group.fields), len(times)), np.nan)
+            if not np.isfinite(chosen).all():  # infinities too are drawn as gaps
+                chosen = np.where(np.isfinite(chosen), chosen, np.nan)
             shape = (heights[order], order == len(groups) - 1)
-            self._draw(group, order, shape, (times, *chosen))
+            self._draw(group, order, shape, (times, *chosen), y_range(chosen))
 
     def _suggest(self, row: SegmentRow) -> None:
         """The model band of the plots for `row`: colour, height and the line above them."""
@@ -243,12 +256,17 @@ class SignalsPanel(Panel):
         )
 
     def _draw(
-        self, group: PlotGroup, order: int, shape: tuple[int, bool], data: tuple[Any, ...]
+        self,
+        group: PlotGroup,
+        order: int,
+        shape: tuple[int, bool],
+        data: tuple[Any, ...],
+        y: YRange = AUTO,
     ) -> None:
-        """Plot `group` as row `order` of `shape` (height, last row): new data into its
-        chart when it has one with the same series and shape."""
+        """Plot `group` as row `order` of `shape` (height, last row) with y axis `y`: new
+        data into its chart when it has one with the same series, shape and y axis."""
         plot = self.plots.get(group.key)
-        if plot is not None and plot.fields == group.labels and plot.shape == shape:
+        if plot is not None and (plot.fields, plot.shape, plot.y) == (group.labels, shape, y):
             plot.handle.data = data  # in place: the chart stays, its data changes
             return
         if plot is not None:
@@ -270,23 +288,26 @@ class SignalsPanel(Panel):
             if last
             else {"stroke": "rgba(0,0,0,0)", "size": 2, "ticks": {"show": False}}
         )  # every row draws the x grid; only the last its values and title
-        axes: Any = (
-            {**x_axis, "font": SMALL_FONT, "labelFont": SMALL_FONT},
-            {
-                "label": group.unit,
-                "size": Y_AXIS_PX,
-                "labelSize": 12,
-                "gap": 2,
-                "font": SMALL_FONT,
-                "labelFont": SMALL_FONT,
-            },
-        )
+        y_axis: dict[str, Any] = {
+            "label": group.unit,
+            "size": Y_AXIS_PX,
+            "labelSize": 12,
+            "gap": 2,
+            "font": SMALL_FONT,
+            "labelFont": SMALL_FONT,
+        }
+        scales: dict[str, Any] = {"x": {"time": False}}
+        if y.look != "auto":  # a fixed range: uPlot's own would be 0..100 for a flat zero
+            scales["y"] = {"auto": False, "range": [y.low, y.high]}
+        if y.look == "empty":  # no values on the axis: nothing there to read
+            y_axis.update(stroke="rgba(0,0,0,0)", ticks={"show": False}, grid={"show": False})
+        axes: Any = ({**x_axis, "font": SMALL_FONT, "labelFont": SMALL_FONT}, y_axis)
         with self.plot_folder:
             handle = self.gui.add_uplot(
                 data,
                 series,  # type: ignore[arg-type]
-                title=group.key,
-                scales={"x": {"time": False}},
+                title=group.key if y.look != "empty" else f"{group.key} · {NO_DATA}",
+                scales=scales,
                 axes=axes,
                 legend={"live": False},
                 cursor={
@@ -297,7 +318,7 @@ class SignalsPanel(Panel):
                 padding=(14, 8, 0, 0),
                 order=order,
             )
-        self.plots[group.key] = Plot(group.labels, handle, shape)
+        self.plots[group.key] = Plot(group.labels, handle, shape, y)
 
     def update_overview(self, row: SegmentRow) -> None:
         """The whole-log strip: the log's first plotted channel, sent once per log and
