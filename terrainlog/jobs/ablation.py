@@ -185,11 +185,11 @@ def run_ablation(
 def _cell(
     dataset: Any, keep: I64, *, group: str, pipeline: str, params: dict[str, str], seed: int
 ) -> AblationCell:
-    from terrainlog.jobs.train import _fit, _settings, predict_steps
+    from terrainlog.jobs.train import _fit, _per_log, _settings, predict_steps
     from terrainlog.models.registry import make_pipeline
 
     settings = _settings(pipeline, params, seed, dataset, lambda _text: None)
-    X, y = dataset.X[keep], dataset.y[keep]
+    X, y = _per_log(dataset, keep, settings), dataset.y[keep]  # --param per_log as in train
     groups, folds = dataset.groups[keep], dataset.folds[keep]
     steps = (
         np.repeat(y[:, None], X.shape[2], axis=1)
