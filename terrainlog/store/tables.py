@@ -297,6 +297,8 @@ class Table:
         index, mine = _live_index(self.path, scan, column, self._written.get(column))
         if mine:
             self._written[column] = index
+        else:  # a file it named is gone (a compaction, a delete): the process's index now
+            self._written.pop(column, None)
         found = index.present(wanted)
         self._asked[column] = (live, frozenset(wanted), frozenset(found))
         return found
@@ -314,6 +316,8 @@ class Table:
         index, mine = _live_index(self.path, scan, column, self._written.get(column))
         if mine:
             self._written[column] = index
+        else:  # a file it named is gone (a compaction, a delete): the process's index now
+            self._written.pop(column, None)
         return index
 
     def key_map(self, key: str, value: str) -> dict[str, str]:
