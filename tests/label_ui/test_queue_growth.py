@@ -15,6 +15,7 @@ from terrainlog.label_ui.queue import QueueFilter, SegmentQueue
 from terrainlog.label_ui.session import LabelSession
 from terrainlog.label_ui.views import LogViews
 from terrainlog.store import Store
+from terrainlog.store.maintenance import optimize_table
 
 SAMPLE = Path(__file__).resolve().parents[2] / "data" / "sample" / "borealtc"
 
@@ -102,3 +103,19 @@ def test_a_label_server_s_poller_takes_in_a_new_log(asphalt: Path) -> None:
         assert app.views.log(new[0].log_id).sample_count > 0  # the views know the log too
     finally:
         app.stop()
+
+
+def test_a_compaction_of_the_segments_table_adds_nothing_twice(asphalt: Path) -> None:
+    store = Store.open(asphalt)
+    queue = SegmentQueue.open(store, kind="patch")
+    ingest(asphalt, "SNOW")
+    other = Store.open(asphalt)
+    optimize_table(other, other.segments, retention_hours=0.0)  # one file: rewritten rows
+    before = len(queue)
+    added = queue.refresh_segments(store)
+    fresh = SegmentQueue.open(Store.open(asphalt), kind="patch")
+    assert len(queue) == len(fresh) == before + len(added)  # each segment once
+    assert sorted(r.segment_id for r in queue.rows) == sorted(r.segment_id for r in fresh.rows)
+    assert {queue.row(s).log_name for s in added} == {"SNOW/00"}
+    optimize_table(other, other.segments, retention_hours=0.0)
+    assert queue.refresh_segments(store) == [] and len(queue) == len(fresh)
