@@ -14,6 +14,8 @@ predictions of the fold: a figure in which no choice saw the outer test fold.
         [--config ''] [--config per_log=centre] [--config per_log=standard] ...
 
 A configuration is comma-separated KEY=VALUE pipeline parameters ('' for the defaults).
+`--choose RUN,RUN,...` makes the same choice among runs already in the store (trained with
+--smooth on the same dataset version, possibly by several invocations) and trains nothing.
 """
 
 from __future__ import annotations
@@ -33,6 +35,38 @@ def _params(text: str) -> dict[str, str]:
     return {k.strip(): v.strip() for k, v in pairs}
 
 
+def _choice(names: list[str], runs: list[dict[str, Any]]) -> str:
+    """The line that chooses, per outer fold, the run with the most inner segments right
+    after smoothing (ties: the earlier), and pools the chosen runs' smoothed folds."""
+    inner, outer, sizes = [], [], []
+    for run in runs:
+        smoothing = run["smoothing"]
+        fold_sizes = [sum(sum(r) for r in m["confusion"]) for m in run["fold_metrics"]]
+        inner.append([max(r.values()) for r in smoothing["inner_right"]])
+        outer.append([a * n for a, n in zip(smoothing["fold_accuracy"], fold_sizes, strict=True)])
+        sizes = fold_sizes
+    picks = [max(range(len(runs)), key=lambda c: (inner[c][f], -c)) for f in range(len(sizes))]
+    right = sum(outer[c][f] for f, c in enumerate(picks))
+    chosen = [names[c] for c in picks]
+    return (
+        f"chosen on inner folds per outer fold: {json.dumps(chosen)}; pooled smoothed "
+        f"accuracy {right / sum(sizes):.3f}"
+    )
+
+
+def _stored(store: Any, ids: list[str]) -> tuple[list[str], list[dict[str, Any]]]:
+    rows = {r["run_id"]: r for r in store.runs.read().to_pylist()}
+    names, runs = [], []
+    for run_id in ids:
+        row = rows[next(k for k in rows if k.startswith(run_id))]
+        metrics = json.loads(row["metrics"])
+        runs.append(
+            {"smoothing": metrics["smoothing"], "fold_metrics": json.loads(row["fold_metrics"])}
+        )
+        names.append(f"{row['pipeline']} {row['params']}")
+    return names, runs
+
+
 def main() -> None:
     from terrainlog.datasets import DatasetSpec, create_dataset
     from terrainlog.jobs.train import train
@@ -45,7 +79,11 @@ def main() -> None:
     parser.add_argument("--smooth", default="hmm", choices=("none", "hmm", "hmm-online"))
     parser.add_argument("--config", action="append", default=None)
     parser.add_argument("--dataset", default="", help="an existing version (default: made)")
+    parser.add_argument("--choose", default="", help="RUN,RUN,...: choose among these runs")
     args = parser.parse_args()
+    if args.choose:
+        print(_choice(*_stored(Store.open(args.store), args.choose.split(","))), flush=True)
+        return
     configs = args.config or ["", "per_log=centre", "per_log=standard"]
     with tempfile.TemporaryDirectory(prefix="terrainlog-generalise-") as scratch:
         root = args.store or Path(scratch) / "store"
@@ -63,8 +101,8 @@ def main() -> None:
             )
             name = f"bench-generalise-{int(time.time())}"
             create_dataset(store, name, spec)
-        inner: list[list[int]] = []  # per configuration, per outer fold: inner right (best)
-        outer: list[list[float]] = []  # per configuration, per outer fold: smoothed right
+        names: list[str] = []
+        runs: list[dict[str, Any]] = []
         for text in configs:
             started = time.perf_counter()
             run = train(store, name, args.pipeline, _params(text), smooth=args.smooth)
@@ -73,7 +111,6 @@ def main() -> None:
                 f"{args.pipeline} [{text or 'defaults'}] run {run.run_id}: accuracy "
                 f"{run.metrics.accuracy:.3f} (macro-F1 {run.metrics.macro_f1:.3f}; folds {folds})"
             )
-            sizes = [sum(sum(r) for r in m.confusion) for m in run.fold_metrics]
             smoothing: dict[str, Any] | None = run.smoothing
             if smoothing is not None:
                 line += (
@@ -84,24 +121,12 @@ def main() -> None:
                 )
                 if "online" in smoothing:
                     line += f"; online {smoothing['online']['accuracy']:.3f}"
-                inner.append([max(r.values()) for r in smoothing["inner_right"]])
-                outer.append(
-                    [a * n for a, n in zip(smoothing["fold_accuracy"], sizes, strict=True)]
-                )
+                names.append(text or "defaults")
+                confusions = [{"confusion": m.confusion} for m in run.fold_metrics]
+                runs.append({"smoothing": smoothing, "fold_metrics": confusions})
             print(f"{line} ({time.perf_counter() - started:.0f} s)", flush=True)
-        if inner and len(configs) > 1:
-            picks = [
-                max(range(len(configs)), key=lambda c: (inner[c][f], -c))
-                for f in range(len(inner[0]))
-            ]
-            right = sum(outer[c][f] for f, c in enumerate(picks))
-            total = sum(sum(sum(r) for r in m.confusion) for m in run.fold_metrics)
-            chosen = [configs[c] or "defaults" for c in picks]
-            print(
-                f"chosen on inner folds per outer fold: {json.dumps(chosen)}; pooled "
-                f"{args.smooth} accuracy {right / total:.3f}",
-                flush=True,
-            )
+        if len(runs) > 1:
+            print(_choice(names, runs), flush=True)
 
 
 if __name__ == "__main__":
