@@ -254,11 +254,14 @@ class LabelApp:
         """Every `POLL_S`: the label events other writers appended, and the segments of
         logs ingested since (a look at two tables' versions when none was)."""
         while not self._stop.wait(POLL_S):
-            try:
+            try:  # apart from the labels: a fault here never stops their poll
                 with ACTIVITY.busy("reading the segments and logs tables for new logs"):
                     grown = self.queue.refresh_segments(self.session.store)
                 if grown:
                     self.notifier.post("segments")
+            except Exception:  # a table mid-commit; the next poll reads it
+                pass
+            try:
                 with ACTIVITY.busy("reading the labels table for other writers' events"):
                     changed = self.session.refresh()
             except Exception:  # a table mid-commit; the next poll reads it
