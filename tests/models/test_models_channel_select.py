@@ -219,3 +219,16 @@ def test_a_network_fitted_on_some_rows_saves_and_loads_taking_every_row(tmp_path
     assert loaded.input_channel_names_ == names and loaded.channel_names == names[:2]
     assert (loaded.predict(X) == expected).all()
     assert save_model(loaded, tmp_path / "again.safetensors") == sha
+
+
+def test_bad_selection_options_fail_in_one_line_before_fitting(
+    store: Store, capsys: pytest.CaptureFixture[str]
+) -> None:
+    runs_before = len(store.runs.read()) if store.runs.exists() else 0
+    base = ["train", "--dataset", "both@1", "--store", str(store.root)]
+    assert main([*base, "--pipeline", "minirocket", "--select-channels", "forward",
+                 "--select-folds", "1"]) == 1  # fmt: skip
+    assert "--select-folds 1: channel selection needs at least 2" in capsys.readouterr().err
+    assert main([*base, "--pipeline", "puppy-lr", "--select-channels", "forward"]) == 1
+    assert "puppy-lr is a per-step pipeline" in capsys.readouterr().err
+    assert (len(store.runs.read()) if store.runs.exists() else 0) == runs_before
