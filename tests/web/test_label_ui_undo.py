@@ -1,10 +1,12 @@
 """Undo in a real chromium at 1600x1000, on a 40 s log cut into 2 s windows.
 
 - Across a restart: ann labels two windows, bob (on another server) relabels the first of
-  them; the server is killed (SIGKILL) and started again on the same port. ann's page
-  reconnects and says what ann saved last, not "Nothing saved yet"; U undoes ann's last
-  label, then says the first one is bob's now and leaves it, then finds nothing more of
-  ann's: bob's labels are never touched.
+  them; the server stops and a new one (a new `LabelApp`: new queue, session and views,
+  nothing of the old pages' history; in this process, which spares the default suite two
+  interpreter starts) serves the same port. ann's page reconnects and says what ann saved
+  last, not "Nothing saved yet"; U undoes ann's last label, then says the first one is
+  bob's now and leaves it, then finds nothing more of ann's: bob's labels are never
+  touched.
 - A review: a reviewer settles a disagreement with one key, U undoes the review (the status
   line says what was undone), the disagreement is open again in the page and in
   `terrainlog labels agreement`, which prints each pair's kappa.
@@ -20,8 +22,8 @@ from typing import Any
 import pyarrow.compute as pc
 import pytest
 from harness import (
-    LabelServer,
     blur,
+    free_port,
     generation,
     input_in_row,
     open_ui,
@@ -42,6 +44,9 @@ from ui_support import (
 
 from terrainlog.cli import main
 from terrainlog.label_ui.app import LabelApp
+from terrainlog.label_ui.queue import SegmentQueue
+from terrainlog.label_ui.session import LabelSession
+from terrainlog.label_ui.views import LogViews
 from terrainlog.labels.agreement import disagreements
 from terrainlog.labels.current import resolve
 from terrainlog.labels.events import LabelEvent, commit_events, read_events
@@ -79,17 +84,22 @@ def status_says(page: Any, *parts: str) -> str:
     return shown
 
 
-def started(store: Path, port: int | None = None) -> LabelServer:
-    """`terrainlog label` on `store` (the port a killed one had, when given)."""
+def started(store: Path, port: int) -> LabelApp:
+    """A label server on `store`'s windows at `port`, as `terrainlog label` starts one."""
 
-    def start() -> LabelServer | None:
-        server = LabelServer(store, "--segments", "window", "--token", TOKEN, port=port)
+    def start() -> LabelApp | None:
+        opened = Store.open(store)
+        session = LabelSession(opened, SegmentQueue.open(opened, kind="window"))
         try:
-            return server.start()
-        except RuntimeError:  # the killed server's port not free yet: again
+            app = LabelApp(session, LogViews(opened), port=port, token=TOKEN)
+        except OSError:  # the stopped server's port not free yet: again
             return None
+        if app.server.get_port() != port:  # viser moved on to another port: again
+            app.stop()
+            return None
+        return app
 
-    running: LabelServer = wait_for(start, timeout_s=WAIT_S, what="the server started")
+    running: LabelApp = wait_for(start, timeout_s=WAIT_S, what="the server started")
     return running
 
 
@@ -102,16 +112,18 @@ def test_after_a_restart_undo_goes_on_with_the_authors_own_actions_only(
     store: Path, chromium: Any
 ) -> None:
     names = list(ensure_taxonomy(Store.open(store)).terrains)
-    server = started(store)
+    server = started(store, free_port())
     try:
         page = open_ui(chromium, server.url + "&author=ann")
         assert input_in_row(page, "Author").input_value() == "ann"
         first = shown_segment(page)
+        wait_ready(page, timeout_s=WAIT_S)  # press waits 20 s at most
         press(page, "1")
         wait_saved(page, names[0], timeout_s=WAIT_S)
         wait_for(lambda: shown_segment(page) != first, timeout_s=WAIT_S, what="on to the next")
         wait_ready(page, timeout_s=WAIT_S)
         second = shown_segment(page)
+        wait_ready(page, timeout_s=WAIT_S)  # press waits 20 s at most
         press(page, "2")
         wait_saved(page, names[1], timeout_s=WAIT_S)
         wait_ready(page, timeout_s=WAIT_S)
@@ -121,8 +133,8 @@ def test_after_a_restart_undo_goes_on_with_the_authors_own_actions_only(
         bob_before = events_by(store, "bob")
 
         before = generation(page)
-        server.kill()  # SIGKILL: the page loses its server and every page's history
-        server = started(store, port=server.port)
+        server.stop()  # the page loses its server, and the server every page's history
+        server = started(store, server.server.get_port())
         wait_ready(page, timeout_s=WAIT_S, after=before)  # the restarted server answered
         wait_for(
             lambda: input_in_row(page, "Author").input_value() == "ann",
@@ -133,6 +145,7 @@ def test_after_a_restart_undo_goes_on_with_the_authors_own_actions_only(
         assert f"labelled {names[1]} {second}" in last, last
         assert "Nothing saved yet" not in last, last
 
+        wait_ready(page, timeout_s=WAIT_S)  # press waits 20 s at most
         press(page, "u")  # ann's last action, from before the restart
         undone = status_says(page, "Saved: undo of", second)
         assert "back to unlabelled" in undone, undone
@@ -198,6 +211,7 @@ def test_a_settled_disagreement_is_undone_with_one_key(
             timeout_s=WAIT_S,
             what="the page's figures",
         )
+        wait_ready(page, timeout_s=WAIT_S)  # press waits 20 s at most
         press(page, "3")  # settles: a review event
         wait_saved(page, f"settled segment {disputed[:10]} → {names[2]}", timeout_s=WAIT_S)
         wait_for(lambda: labels_now(store).get(disputed) == names[2], what="the review decides")
