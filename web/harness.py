@@ -22,6 +22,7 @@ import subprocess
 import sys
 import time
 import urllib.parse
+import weakref
 from collections.abc import Iterator
 from pathlib import Path
 from typing import Any
@@ -202,9 +203,15 @@ def wait_ready(page: Any, timeout_s: float = 20.0, after: str | None = None) -> 
     page.wait_for_function(READY + " && !window.__tl.pending" + newer, timeout=timeout_s * 1000)
 
 
+_STATUS_BEFORE: weakref.WeakKeyDictionary[Any, str] = weakref.WeakKeyDictionary()
+
+
 def press(page: Any, key: str) -> None:
-    """Press `key` once the page is ready for it (as a labeller who looks before pressing)."""
+    """Press `key` once the page is ready for it (as a labeller who looks before pressing).
+    The status line is noted first, so that the next `wait_saved` waits for a new one."""
     wait_ready(page)
+    with contextlib.suppress(Exception):  # no status line yet
+        _STATUS_BEFORE[page] = status_text(page)
     page.keyboard.press(key)
 
 
@@ -232,13 +239,16 @@ def status_text(page: Any) -> str:
 
 
 def wait_saved(page: Any, contains: str = "", timeout_s: float = 20.0) -> str:
-    """Wait until the status line says saved (and contains `contains`); its text."""
+    """Wait until the status line says saved (and contains `contains`); its text. After a
+    `press`, only a status line other than the one before the key counts: each save says its
+    segment, time and event count, and the last round's "Saved: … asphalt" is not this one."""
+    before = _STATUS_BEFORE.pop(page, None)
     deadline = time.monotonic() + timeout_s
     text = ""
     while time.monotonic() < deadline:
         with contextlib.suppress(Exception):
             text = status_text(page)
-            if text.startswith("Saved") and contains in text:
+            if text.startswith("Saved") and contains in text and text != before:
                 return text
             if "Not saved" in text:
                 raise AssertionError(text)

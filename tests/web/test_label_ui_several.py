@@ -54,6 +54,10 @@ def test_two_labellers_on_two_servers_never_label_the_same_segment(
             press(bob, "3")
             wait_saved(ann, "asphalt")
             wait_saved(bob, "ice")
+        # the last keys answered (committed, moved on): the status line still read "Saved"
+        # from the round before, so wait_saved alone may return before the servers stop
+        wait_ready(ann)
+        wait_ready(bob)
         ann.close()
         bob.close()
     events = human_events(store)
