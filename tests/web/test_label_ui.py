@@ -23,6 +23,7 @@ from harness import (
     open_ui,
     press,
     screenshot,
+    wait_ready,
     wait_saved,
 )
 from ui_support import BROWSER_TEST, segment_info, shown_segment, simulated_store, wait_for
@@ -85,6 +86,7 @@ def test_two_browsers_see_each_others_labels_and_lose_none(store: Path) -> None:
         blur(bob)
         labelled = set()
         for _ in range(3):
+            wait_ready(ann)  # the segment the last key moved on to is drawn (and shown)
             labelled.add(shown_segment(ann))
             press(ann, "3")  # ice, then the next segment
             wait_saved(ann, "ice")
