@@ -67,6 +67,7 @@ class LabellingPanel(Panel):
         self._read_for: set[str] = set()  # authors whose earlier actions were asked for
         self._undone: set[str] = set()  # event ids of actions this page undid
         self._own_status = False  # the status line says what this page did
+        self._last_shown: tuple[str, int, int, int | None] | None = None  # what it said last
         self.terrain_buttons: dict[str, Any] = {}
         self._setting_bounds = False
 
@@ -497,6 +498,10 @@ class LabellingPanel(Panel):
         undo (once read), else their last label event the queue knows."""
         if self._own_status or author != self.view.author_name():
             return
+        seen = (author, self.rebuilt, len(self.history), self.app.queue.labels_version)
+        if seen == self._last_shown:  # said already: each acknowledgement asks again
+            return
+        self._last_shown = seen
         mine = [a for a in self.history if a.author == author]
         if mine:
             last = mine[-1]
