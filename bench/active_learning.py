@@ -61,7 +61,8 @@ import numpy.typing as npt
 from _common import DEFAULT_BOREALTC, OUT, REPO, machine, print_table, run_ingest
 
 RANDOM = "random"
-UI_ORDERS = ("least confident", "disagrees with model")  # the queue's own orders
+# the queue's own orders
+UI_ORDERS = ("least confident", "least confident, log by log", "disagrees with model")
 ORDER_NAMES = (*UI_ORDERS, RANDOM)
 # Asked beside least confident every round; where it chooses the same segments in every
 # round its session is least confident's, and is not run again.
@@ -327,8 +328,11 @@ def pipeline_settings(
     return settings
 
 
-def base_queue(store: Any, pool_ids: list[str]) -> list[Any]:
-    """The UI queue's rows of the pool's segments, their source labels hidden (the oracle)."""
+def base_queue(store: Any, pool_ids: list[str]) -> Any:
+    """The UI queue's table of the pool's segments, their source labels hidden (the
+    oracle)."""
+    import pyarrow as pa
+
     from terrainlog.label_ui.queue import SegmentQueue
 
     opened = SegmentQueue.open(store, kind="window", segment_ids=set(pool_ids))
@@ -336,7 +340,10 @@ def base_queue(store: Any, pool_ids: list[str]) -> list[Any]:
         raise BenchError(
             f"{store.root}: the queue has {len(opened)} of the pool's {len(pool_ids)} windows"
         )
-    return [dataclasses.replace(row, source_label=None) for row in opened.rows]
+    table = opened.table
+    at = table.schema.get_field_index("source_label")
+    hidden = pa.nulls(table.num_rows, table.schema.field(at).type)
+    return table.set_column(at, table.schema.field(at), hidden)
 
 
 def events_table(events: Sequence[Any]) -> Any:
@@ -375,7 +382,7 @@ def simulate(
     *,
     order: str,
     seed: int,
-    rows: list[Any],
+    rows: Any,
     split: Split,
     refit: HeadRefit,
     test_f: npt.NDArray[np.float64],
@@ -391,7 +398,7 @@ def simulate(
     from terrainlog.label_ui.queue import LabelFold, QueueFilter, SegmentQueue
     from terrainlog.labels.events import LabelEvent
 
-    queue = SegmentQueue(rows=list(rows))
+    queue = SegmentQueue(table=rows)
     fold = LabelFold()
     position = {s: i for i, s in enumerate(split.pool_ids)}
     classes = split.classes
@@ -528,7 +535,12 @@ def write_plot_png(path: Path, result: dict[str, Any]) -> None:
         draw.text((left - 45, py - 6), f"{y:.3f}", fill="black")
     draw.text((width / 2 - 60, height - 30), "labels given", fill="black")
     draw.text((left, 15), result["title"], fill="black")
-    colours = {"least confident": "#1f77b4", "disagrees with model": "#2ca02c", RANDOM: "#d62728"}
+    colours = {
+        "least confident": "#1f77b4",
+        "least confident, log by log": "#9467bd",
+        "disagrees with model": "#2ca02c",
+        RANDOM: "#d62728",
+    }
     for name, level in (
         ("all labels", result["all_labels"]["accuracy"]),
         ("95%", result["target"]),
@@ -788,6 +800,9 @@ def report(
             f"least confident / random: {bound} {ratio:.2f} (goal <= 0.5: "
             f"{'met' if goal else 'not met' if goal is False else 'undecided'})"
         )
+    spread = needed["least confident, log by log"]
+    if spread is not None and rnd is not None:
+        print(f"least confident, log by log / random: {spread / rnd:.2f} (goal <= 0.5)")
     stricter = {
         f"{share:.2f}": {
             o: labels_to_reach(means[o], share * all_labels["accuracy"]) for o in ORDER_NAMES

@@ -61,8 +61,12 @@ ORDERS = {
     "by source label": "grouped by the label the source gave",
     "disagrees with model": "where the model's suggestion differs from the label first",
     "least confident": "the model's least confident suggestions first",
+    "least confident, log by log": (
+        "the least confident suggestion of each log, then each log's second, and so on"
+    ),
     "disagreements": "segments that people labelled differently first",
 }
+SPREAD_ORDER = "least confident, log by log"
 STATES = ("all", "unlabelled", "labelled")
 ALL = "all"
 STANDING_FACTOR = 5.0  # this many times its kind's median duration (or 1/this its speed)
@@ -330,8 +334,11 @@ class SegmentQueue:
         chosen = np.flatnonzero(columns.passes(self, where))
         flags = columns.flags(self, where.order, chosen)
         if flags is None:
-            rows = [self.row(columns.ids[i]) for i in chosen]
-            return [r.segment_id for r in sorted(rows, key=lambda r: key(self, r))]
+            rows = sorted((self.row(columns.ids[i]) for i in chosen), key=lambda r: key(self, r))
+            if where.order == SPREAD_ORDER:  # the segments without a suggestion stay last
+                guessed = [r for r in rows if r.segment_id in self.suggestions]
+                rows = _log_by_log(guessed) + rows[len(guessed) :]
+            return [r.segment_id for r in rows]
         at = chosen[np.lexsort((columns.time_rank[chosen], *reversed(flags)))]
         return [columns.ids[i] for i in at]
 
@@ -656,12 +663,26 @@ def _confidence_key(queue: SegmentQueue, row: SegmentRow) -> tuple[Any, ...]:
     return (suggestion is None, suggestion[1] if suggestion else 0.0, *_time_key(queue, row))
 
 
+def _log_by_log(rows: list[SegmentRow]) -> list[SegmentRow]:
+    """`rows` (in confidence order) dealt out log by log: each log's first, in the order
+    their first came, then each log's second… A batch of labels then covers many runs, not
+    the few runs one model happens to doubt most."""
+    rank: dict[str, int] = {}
+    depth = []
+    for row in rows:
+        depth.append(rank.get(row.log_id, 0))
+        rank[row.log_id] = depth[-1] + 1
+    dealt = sorted(range(len(rows)), key=lambda i: (depth[i], i))
+    return [rows[i] for i in dealt]
+
+
 _ORDER_KEYS = {
     "unlabelled first": _unlabelled_key,
     "by log": _time_key,
     "by source label": _source_key,
     "disagrees with model": _disagree_key,
     "least confident": _confidence_key,
+    SPREAD_ORDER: _confidence_key,
     "disagreements": _conflict_key,
 }
 

@@ -18,7 +18,7 @@ import pytest
 REPO = Path(__file__).resolve().parents[2]
 BENCH = REPO / "bench"
 SAMPLE = REPO / "data" / "sample" / "borealtc"
-ORDERS = ["least confident", "disagrees with model", "random"]
+ORDERS = ["least confident", "least confident, log by log", "disagrees with model", "random"]
 
 
 def _halves(source: Path, target: Path, run: str, new_run: str) -> None:

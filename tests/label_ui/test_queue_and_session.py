@@ -74,6 +74,32 @@ def test_queue_sorts_by_model_confidence_and_disagreement(store: Store) -> None:
     assert not queue.refresh_labels(store)  # nothing new
 
 
+def test_least_confident_log_by_log_deals_out_each_logs_least_confident_in_turn(
+    store: Store,
+) -> None:
+    queue = SegmentQueue.open(store, kind="patch")
+    by_log = queue.ordered(QueueFilter(order="by log"))
+    logs = sorted({queue.row(s).log_name for s in by_log})
+    assert len(logs) == 2
+    first = [s for s in by_log if queue.row(s).log_name == logs[0]][:3]
+    second = [s for s in by_log if queue.row(s).log_name == logs[1]][:2]
+    doubts = dict(zip([*first, *second], [0.1, 0.2, 0.3, 0.5, 0.6], strict=True))
+    commit_events(
+        store,
+        [
+            LabelEvent(s, "ice", "model", origin="model:run1", confidence=c)
+            for s, c in doubts.items()
+        ],
+    )
+    assert queue.refresh_labels(store)
+    plain = queue.ordered(QueueFilter(order="least confident"))
+    dealt = queue.ordered(QueueFilter(order="least confident, log by log"))
+    assert plain[:5] == [*first, *second]
+    assert dealt[:5] == [first[0], second[0], first[1], second[1], first[2]]
+    assert sorted(dealt) == sorted(plain)  # the same segments, only their order differs
+    assert set(dealt[5:]).isdisjoint(doubts)  # those without a suggestion come after
+
+
 def test_run_of_patches_labelled_in_one_action_and_undone(store: Store) -> None:
     queue = SegmentQueue.open(store, kind="patch")
     start = queue.ordered(QueueFilter(order="by log"))[2]
