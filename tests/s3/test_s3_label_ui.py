@@ -38,7 +38,7 @@ def test_a_label_made_in_the_browser_lands_in_the_bucket(moto_endpoint: str) -> 
         segment = shown_segment(page)
         assert any(segment in p.name for p in claims.rglob("*")), "the page's claim"
         press(page, "1")
-        wait_saved(page)
+        wait_saved(page, timeout_s=60)  # a commit to the bucket: requests slow under load
     events = read_events(Store.open(uri))
     mine = events.filter(pc.equal(events.column("author"), "ines")).to_pylist()
     assert [e["segment_id"] for e in mine] == [segment]
