@@ -262,14 +262,20 @@ _SCRIPT = r"""
       }
       u.__tlNoData = none;
     }
+  }
+  function paintNoData(u) {
     if (!u.__tlNoData) return;
     var box = u.bbox, ctx = u.ctx, px = window.devicePixelRatio || 1;
+    var x = box.left + box.width / 2, y = box.top + box.height / 2;
     ctx.save();
-    ctx.fillStyle = "#8a8a8a";
     ctx.font = (13 * px) + "px sans-serif";
     ctx.textAlign = "center";
     ctx.textBaseline = "middle";
-    ctx.fillText("no data", box.left + box.width / 2, box.top + box.height / 2);
+    var w = ctx.measureText("no data").width + 12 * px;
+    ctx.fillStyle = "rgba(255,255,255,0.9)";
+    ctx.fillRect(x - w / 2, y - 10 * px, w, 20 * px);
+    ctx.fillStyle = "#6a6a6a";
+    ctx.fillText("no data", x, y);
     ctx.restore();
   }
   function drawBands(u) {
@@ -312,6 +318,7 @@ _SCRIPT = r"""
       u.hooks.setSelect = (u.hooks.setSelect || []).concat([onSelect]);
       u.over.addEventListener("dblclick", function () { unzoom(sync()); });
       u.hooks.drawClear = (u.hooks.drawClear || []).concat([drawBands]);
+      u.hooks.draw = (u.hooks.draw || []).concat([paintNoData]);
       u.redraw(false);
     });
   }
