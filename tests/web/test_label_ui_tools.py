@@ -390,6 +390,17 @@ def test_the_shown_segments_marker_in_the_3d_view_takes_its_labels_colour(
     segment = shown_segment(page)
     hint, _sure = app.queue.suggestions[segment]
     suggested = app.colours[hint]
+    # the camera stays put for a segment near the one it looks at (CAMERA_KEEP_M), so after
+    # the earlier tests' moves the centre may show a neighbour's marker of the same hint:
+    # have the camera look at this one before reading the centre
+    with view.lock:
+        view.path_panel._looking_at = None
+        view.path_panel.update(app.queue.row(segment))
+    wait_for(
+        lambda: (view.path_panel._looking_at or ("", "", ""))[2] == app.queue.row(segment).log_id,
+        timeout_s=30.0,
+        what="the camera to look at the shown segment",
+    )
     wait_for_centre_tint(
         page, view, segment, suggested, f"the shown marker in the model's colour ({hint})"
     )
