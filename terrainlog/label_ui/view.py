@@ -48,7 +48,8 @@ CONTROLS_PX = 400  # the control panel, docked left
 MIN_SIGNALS_PX = 480  # the signals panel is never narrower than this
 # A key that reaches the server before the page's acknowledgement of the plots (the two
 # travel on their own paths) waits this long for it; a key still waiting then is refused.
-KEY_WAIT_S = 1.0
+# Generous: on a loaded machine the acknowledgement has come over a second after the key.
+KEY_WAIT_S = 3.0
 COLOUR_LEGEND = (
     "**Path and markers**: a terrain's colour is a label; pale and small, the model's "
     "suggestion (paler: less confident); grey: unlabelled; the large marker is the segment "
