@@ -250,7 +250,6 @@ class LabellingPanel(Panel):
                     f"Nothing of {author}'s to undo"
                     + (" yet: reading your earlier actions from the store…" if reading else ".")
                 )
-                self._own_status = True
                 return
             last = mine[-1]
             if last.kind == "span":  # a span is undone as one (panels/spans.py)
@@ -434,7 +433,6 @@ class LabellingPanel(Panel):
     def act(self, action: Callable[[], Action], undo: Action | None = None) -> bool:
         """Run `action` (the undo of `undo`, an action of the history); True when it was
         saved (the status line says which it was)."""
-        self._own_status = True
         self.say("Saving…")
         try:
             done = action()
@@ -480,7 +478,7 @@ class LabellingPanel(Panel):
             with self.view.lock:
                 self.rebuilt += 1
                 if not self._own_status:
-                    self.say(f"Could not read {author}'s earlier actions: {exc}", error=True)
+                    self.say(f"Could not read {author}'s earlier actions: {exc}", True, own=False)
             return
         with self.view.lock:
             known = {e for a in self.history for e in a.event_ids} | self._undone
@@ -507,18 +505,24 @@ class LabellingPanel(Panel):
             last = mine[-1]
             stamp = last.time.astimezone().strftime("%Y-%m-%d %H:%M:%S")
             more = f" ({len(mine)} of your actions to undo)" if len(mine) > 1 else ""
-            self.say(f"Last saved by {author}: {described(last)} at {stamp} · U undoes it{more}")
+            self.say(
+                f"Last saved by {author}: {described(last)} at {stamp} · U undoes it{more}",
+                own=False,
+            )
             return
         said = self.app.queue.last_said(author)
         if said is None:
-            self.say(NOTHING_YET)
+            self.say(NOTHING_YET, own=False)
             return
         segment, label, at = said
         stamp = datetime.fromtimestamp(at).astimezone().strftime("%Y-%m-%d %H:%M:%S")
         what = f"labelled **{label}**" if label else "cleared the label of"
-        self.say(f"Last saved by {author}: {what} `{segment}` at {stamp}")
+        self.say(f"Last saved by {author}: {what} `{segment}` at {stamp}", own=False)
 
-    def say(self, text: str, error: bool = False) -> None:
+    def say(self, text: str, error: bool = False, own: bool = True) -> None:
+        """The status line says `text`; `own`: something this page did or was refused
+        (what the author saved before never replaces it then)."""
+        self._own_status = self._own_status or own
         content = text + (" ⚠" if error else "")
         if self.status.content != content:  # the same line again sends nothing
             self.status.content = content
