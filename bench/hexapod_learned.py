@@ -168,8 +168,8 @@ def _hexapod_version(root: Path) -> Any:
     from terrainlog.simulate import simulate
     from terrainlog.store import Store
 
-    store = root / "store"
-    if not (store / "datasets").exists():
+    store, made = root / "store", root / "hexapod-version.made"
+    if not made.exists():
         for seed in (1, 2, 3, 4):
             log = simulate(
                 root / "sims",
@@ -182,6 +182,7 @@ def _hexapod_version(root: Path) -> Any:
         argv = ["dataset", "create", "--store", str(store), "--segments", "contact", "--filter"]
         argv += ["param.rule==force_threshold", "--length", "69", "--folds", "4", "hexapod"]
         assert cli([*argv, "--no-progress"]) == 0
+        made.write_text("hexapod@1\n")
     return Store.open(store)
 
 
