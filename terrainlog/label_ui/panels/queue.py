@@ -111,15 +111,17 @@ class QueuePanel(Panel):
                 self.update_progress()
 
     def done_since_open(self, segment_id: str) -> bool:
-        """Labelled by anyone after this page opened, or cleared by a person (a rejected or
-        replaced contact), in a view of the work left."""
+        """Labelled by a person after this page opened, or cleared by a person (a rejected
+        or replaced contact), in a view of the work left. A source label does not count: a
+        log ingested while the page is open brings its source labels with it, and its
+        segments are work like any other."""
         if self.order.value == "disagreements" or self.state_filter.value == "labelled":
             return False
         queue = self.app.queue
         return (
             queue.label_times.get(segment_id, 0.0) > self.view.opened_at
-            or segment_id in queue.cleared
-        )
+            and queue.label_origins.get(segment_id) != "source"
+        ) or segment_id in queue.cleared
 
     # ---------------------------------------------------------------- search and picks
     def _search(self) -> None:
