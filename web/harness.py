@@ -203,7 +203,7 @@ def wait_ready(page: Any, timeout_s: float = 20.0, after: str | None = None) -> 
     page.wait_for_function(READY + " && !window.__tl.pending" + newer, timeout=timeout_s * 1000)
 
 
-_STATUS_BEFORE: weakref.WeakKeyDictionary[Any, str] = weakref.WeakKeyDictionary()
+_STATUS_BEFORE: weakref.WeakKeyDictionary[Any, tuple[str, str]] = weakref.WeakKeyDictionary()
 
 
 def press(page: Any, key: str) -> None:
@@ -211,7 +211,7 @@ def press(page: Any, key: str) -> None:
     The status line is noted first, so that the next `wait_saved` waits for a new one."""
     wait_ready(page)
     with contextlib.suppress(Exception):  # no status line yet
-        _STATUS_BEFORE[page] = status_text(page)
+        _STATUS_BEFORE[page] = (status_text(page), generation(page))
     page.keyboard.press(key)
 
 
@@ -238,17 +238,30 @@ def status_text(page: Any) -> str:
     return str(page.locator("text=/Saved|Not saved|Saving|Nothing/").last.inner_text())
 
 
+def _answered(page: Any, before_gen: str) -> bool:
+    """The page has drawn a generation newer than `before_gen` (the server answered)."""
+    return bool(
+        page.evaluate(
+            "(g) => !!window.__tl && window.__tl.gen !== g"
+            " && window.__tl.drawn === window.__tl.gen",
+            before_gen,
+        )
+    )
+
+
 def wait_saved(page: Any, contains: str = "", timeout_s: float = 20.0) -> str:
     """Wait until the status line says saved (and contains `contains`); its text. After a
-    `press`, only a status line other than the one before the key counts: each save says its
-    segment, time and event count, and the last round's "Saved: … asphalt" is not this one."""
-    before = _STATUS_BEFORE.pop(page, None)
+    `press`, only a status line the server wrote after the key counts: one whose text differs
+    from the one before the key, or, since two saves of one label in one second read the
+    same, one that came with the server's answer to the key (a newer generation, drawn)."""
+    before_text, before_gen = _STATUS_BEFORE.pop(page, (None, None))
     deadline = time.monotonic() + timeout_s
     text = ""
     while time.monotonic() < deadline:
         with contextlib.suppress(Exception):
             text = status_text(page)
-            if text.startswith("Saved") and contains in text and text != before:
+            new = text != before_text or (before_gen is not None and _answered(page, before_gen))
+            if text.startswith("Saved") and contains in text and new:
                 return text
             if "Not saved" in text:
                 raise AssertionError(text)
