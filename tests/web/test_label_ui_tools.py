@@ -381,7 +381,7 @@ def wait_for_centre_tint(
 
 
 def test_the_shown_segments_marker_in_the_3d_view_takes_its_labels_colour(
-    app: LabelApp, page: Any, view: ClientView
+    app: LabelApp, page: Any, view: ClientView, store: Path
 ) -> None:
     """Read out of the page's WebGL canvas: the camera looks at the shown segment's marker
     (the canvas centre), pale in the model's colour, then in the colour of the label."""
@@ -389,6 +389,16 @@ def test_the_shown_segments_marker_in_the_3d_view_takes_its_labels_colour(
     blur(page)
     segment = shown_segment(page)
     hint, _sure = app.queue.suggestions[segment]
+    # a confident model, as `terrainlog predict` writes it: a model that is barely sure
+    # pales its colour nearly to white (confidence 0.15 drew (222, 215, 218) for a hint of
+    # (140, 86, 75)), whose hue is within the canvas's rounding and lighting noise
+    sure = LabelEvent(segment, hint, "model:r3", origin="model:r3", confidence=0.95)
+    commit_events(Store.open(store), [sure])
+    wait_for(
+        lambda: app.queue.suggestions.get(segment) == (hint, 0.95),
+        timeout_s=30.0,
+        what="the confident suggestion in the queue",
+    )
     suggested = app.colours[hint]
     # the camera stays put for a segment near the one it looks at (CAMERA_KEEP_M), so after
     # the earlier tests' moves the centre may show a neighbour's marker of the same hint:
