@@ -61,7 +61,7 @@ def test_label_by_hotkey_and_by_button_lands_in_the_store(store: Path) -> None:
         page = open_ui(chromium, server.url, author="ann", height=1300)
         first = shown_segment(page)
         press(page, "1")  # the taxonomy's first terrain: asphalt
-        wait_saved(page, "asphalt")
+        assert wait_saved(page, "asphalt").endswith("(1 event in the store)")
         second = shown_segment(page)
         assert second != first  # label and next moved on
         time.sleep(1.0)  # the whole-log strip is drawn after the segment

@@ -41,6 +41,11 @@ NUDGES = (
 )
 
 
+def stored(events: int) -> str:
+    """How many label events a save wrote, for the status line."""
+    return f"{events} event{'s' if events != 1 else ''} in the store"
+
+
 class LabellingPanel(Panel):
     """Label actions and their undo history (`history`: this page's actions and those its
     authors made before, read from the store; `rebuilt` counts the reads shown)."""
@@ -452,7 +457,7 @@ class LabellingPanel(Panel):
         if segments.claimed in done.segment_ids:  # its claim lingers until others read this
             segments.claim_labelled_at = done.time.timestamp()
         stamp = done.time.astimezone().strftime("%H:%M:%S")
-        self.say(f"Saved: {done.summary()} at {stamp} ({len(done.event_ids)} events in the store)")
+        self.say(f"Saved: {done.summary()} at {stamp} ({stored(len(done.event_ids))})")
         self.view.saved()
         return True
 
@@ -567,5 +572,5 @@ def undone_text(action: Action, done: Action) -> str:
     return (
         f"Saved: undo of {described(action)} (saved {when}): {count} segment"
         f"{'s' if count != 1 else ''} back to {back}{kept_text} at {stamp} "
-        f"({len(done.event_ids)} events in the store)"
+        f"({stored(len(done.event_ids))})"
     )
