@@ -158,7 +158,8 @@ def _score(
     rows: list[int],
 ) -> float | None:
     """Pooled inner accuracy of the pipeline on `rows` of `data` (X, y, runs, inner folds);
-    None when it cannot take them."""
+    None when it cannot take them (channels it needs are missing, or its fit refuses them:
+    AdaBoost, say, on rows that are constant)."""
     X, y, runs, folds = data
     subset = tuple(names[i] for i in rows)
     try:
@@ -170,7 +171,10 @@ def _score(
         test, train = folds == fold, folds != fold
         if len(set(y[train].tolist())) < 2:
             continue
-        model = fit(build(subset), X[train][:, rows], y[train], runs[train])
+        try:
+            model = fit(build(subset), X[train][:, rows], y[train], runs[train])
+        except ValueError:
+            return None
         right += int((np.asarray(model.predict(X[test][:, rows])) == y[test]).sum())
         total += int(test.sum())
     return right / total if total else None

@@ -56,6 +56,7 @@ __all__ = [
 ]
 
 METRICS = ("macro_f1", "accuracy")
+_CANDIDATE_KEYS = {"pipeline", "params", "seed", "calibrate", "select_channels", "select_folds"}
 _TOP_KEYS = {
     "name",
     "dataset",
@@ -96,6 +97,8 @@ class Candidate:
     params: tuple[tuple[str, str], ...] = ()
     seed: int = 0
     calibrate: str = "none"  # `train --calibrate`: none, temperature or isotonic
+    select_channels: str = "none"  # `train --select-channels`: none, forward or backward
+    select_folds: int = 3  # `train --select-folds`: inner folds of the selection
 
     @property
     def param_dict(self) -> dict[str, str]:
@@ -104,14 +107,20 @@ class Candidate:
     def describe(self) -> str:
         given = ", ".join(f"{k}={v}" for k, v in self.params)
         name = f"{self.pipeline}({given})" if given else self.pipeline
-        return name if self.calibrate == "none" else f"{name}, calibrated ({self.calibrate})"
+        if self.calibrate != "none":
+            name += f", calibrated ({self.calibrate})"
+        if self.select_channels != "none":
+            name += f", channels selected ({self.select_channels}, {self.select_folds} folds)"
+        return name
 
     def decisive(self) -> dict[str, Any]:
-        """What of this candidate decides a retrain's outcome (an uncalibrated candidate
-        hashes as it did before `calibrate` existed)."""
+        """What of this candidate decides a retrain's outcome (a candidate without
+        calibration or selection hashes as it did before those options existed)."""
         out = asdict(self)
         if self.calibrate == "none":
             del out["calibrate"]
+        if self.select_channels == "none":
+            del out["select_channels"], out["select_folds"]
         return out
 
 
@@ -277,20 +286,35 @@ def _candidates(source: str, raw: Any) -> tuple[Candidate, ...]:
         where = f"candidates[{number}]"
         if not isinstance(item, dict) or not isinstance(item.get("pipeline"), str):
             raise ConfigError(f"{source}: {where}: expected a pipeline name or a mapping with one")
-        _no_unknown(source, f"{where}.", item, {"pipeline", "params", "seed", "calibrate"})
+        _no_unknown(source, f"{where}.", item, _CANDIDATE_KEYS)
         params = _mapping(source, f"{where}.params", item.get("params") or {})
+        select = _selection(source, f"{where}.select_channels", item.get("select_channels"))
+        folds = _int(source, f"{where}.select_folds", item.get("select_folds", 3))
+        if folds < 2:
+            raise ConfigError(f"{source}: {where}.select_folds: expected at least 2, got {folds}")
         out.append(
             Candidate(
                 pipeline=item["pipeline"],
                 params=tuple(sorted((str(k), _param_text(v)) for k, v in params.items())),
                 seed=_int(source, f"{where}.seed", item.get("seed", 0)),
                 calibrate=_calibrate(source, f"{where}.calibrate", item.get("calibrate", "none")),
+                select_channels=select,
+                select_folds=folds,
             )
         )
     _check_pipelines(source, out)
     if len(set(out)) < len(out):
         raise ConfigError(f"{source}: candidates: the same pipeline and parameters twice")
     return tuple(out)
+
+
+def _selection(source: str, key: str, value: Any) -> str:
+    from terrainlog.models.channel_select import METHODS
+
+    value = "none" if value is None else value
+    if value not in METHODS:
+        raise ConfigError(f"{source}: {key}: expected one of {', '.join(METHODS)}, got {value!r}")
+    return str(value)
 
 
 def _calibrate(source: str, key: str, value: Any) -> str:

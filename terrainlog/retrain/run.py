@@ -199,6 +199,7 @@ class _Scored:
             "params": self.candidate.param_dict,
             "seed": self.candidate.seed,
             "calibrate": self.candidate.calibrate,
+            "select_channels": self.candidate.select_channels,
             "run_id": self.run["run_id"] if self.run else None,
             "score": self.score,
             "accuracy": run_score(self.run, "accuracy") if self.run else None,
@@ -360,6 +361,8 @@ class _Retrain:
                 candidate.param_dict,
                 seed=candidate.seed,
                 calibrate=candidate.calibrate,
+                select_channels=candidate.select_channels,
+                select_folds=candidate.select_folds,
                 allow_untestable=self.config.allow_untestable,
                 progress=lambda step: self.say(f"  {step}"),
             )
@@ -381,6 +384,7 @@ class _Retrain:
                 and run["pipeline"] == candidate.pipeline
                 and int(run["seed"]) == candidate.seed
                 and _calibration_of(run) == candidate.calibrate
+                and _selection_of(run) == (candidate.select_channels, candidate.select_folds)
             )
             if same and _params_match(json.loads(run["params"]), candidate.param_dict):
                 return dict(run)
@@ -629,11 +633,14 @@ def champion_config(run: dict[str, Any]) -> Candidate:
     """The candidate that makes `run` again on another version: its pipeline, parameters
     (without the rate train takes from the version), seed and calibration."""
     params = {k: v for k, v in json.loads(run["params"]).items() if k != "rate_hz"}
+    select, folds = _selection_of(run)
     return Candidate(
         pipeline=run["pipeline"],
         params=tuple(sorted((str(k), _text(v)) for k, v in params.items())),
         seed=int(run["seed"]),
         calibrate=_calibration_of(run),
+        select_channels=select,
+        select_folds=folds,
     )
 
 
@@ -676,6 +683,17 @@ def _all_failed(scored: list[_Scored]) -> str:
             names.append(s.candidate.describe())
     errors = "; ".join(f"{', '.join(names)}: {error}" for error, names in causes.items())
     return f"no candidate trained ({errors or 'no candidates'})"
+
+
+def _selection_of(run: dict[str, Any]) -> tuple[str, int]:
+    """The `--select-channels` method and inner folds a runs-table row was trained with
+    (("none", 3) without a selection)."""
+    from terrainlog.jobs.train import run_selection
+
+    value = run_selection(run)
+    if value is None:
+        return "none", 3
+    return str(value.get("method", "none")), int(value.get("inner_folds", 3))
 
 
 def _calibration_of(run: dict[str, Any]) -> str:

@@ -194,6 +194,21 @@ def test_backward_elimination_drops_the_noise_groups_and_the_model_takes_every_r
     assert not hasattr(model.fit(X[:, :2], y), "input_channel_names_")
 
 
+def test_a_group_the_pipelines_fit_refuses_is_passed_over_not_fatal() -> None:
+    """AdaBoost refuses rows that are constant ("worse than random"): a forward selection
+    over such a group and an informative one keeps the informative one."""
+    X, y, runs, names = _arrays(2)
+    X[:, 2:] = 1.0  # gnss and odometry: constant
+
+    def build(rows: tuple[str, ...]) -> Any:
+        return make_pipeline("alof-adaboost", rows, n_estimators=5)
+
+    selection = select_groups(build, X, y, runs, names, method="forward", folds=3)
+    assert selection.groups == ("imu",)
+    tried = [s.groups for s in selection.tried]
+    assert tried[0] == ("imu",) and ("gnss",) not in tried and ("odometry",) not in tried
+
+
 def test_inner_folds_are_whole_runs_with_each_class_spread() -> None:
     y = np.asarray(["a"] * 4 + ["b"] * 4 + ["a"] * 2)
     runs = np.asarray(["r1", "r1", "r2", "r2", "r3", "r3", "r4", "r4", "r5", "r5"])

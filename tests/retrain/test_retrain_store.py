@@ -212,6 +212,16 @@ def test_models_errors_name_the_problem(store: Path, capsys) -> None:  # type: i
             "   calibrate: platt\n",
             ".calibrate: expected one of none, temperature, isotonic",
         ),
+        (
+            "name: t\ndataset: {segments: window}\ncandidates:\n - pipeline: minirocket\n"
+            "   select_channels: sideways\n",
+            ".select_channels: expected one of none, forward, backward",
+        ),
+        (
+            "name: t\ndataset: {segments: window}\ncandidates:\n - pipeline: minirocket\n"
+            "   select_channels: forward\n   select_folds: 1\n",
+            ".select_folds: expected at least 2",
+        ),
         ("name: [t\n", "not valid YAML"),
     ],
 )
@@ -250,6 +260,27 @@ def test_a_calibrated_candidate_trains_calibrated_and_is_not_an_uncalibrated_one
             "metrics"
         ]
     )
+
+
+def test_a_candidate_that_selects_channels_trains_on_the_groups_its_inner_folds_chose(
+    store: Path, tmp_path: Path
+) -> None:
+    """The wheels of these runs are constant: a candidate with `select_channels` keeps the
+    IMU and drops them; its run is reused for the same candidate, not for a plain one."""
+    dataset = {"segments": "window", "folds": 2, "channels": ["imu", "wheels"]}
+    selecting = {**GOOD, "select_channels": "forward", "select_folds": 2}
+    out = _retrain(store, write_config(tmp_path / "s.yaml", [selecting], dataset=dataset))
+    [scored] = out["candidates"]
+    assert scored["select_channels"] == "forward" and scored["run_id"] is not None
+    runs = {r["run_id"]: r for r in Store.open(store).runs.read().to_pylist()}
+    selection = json.loads(runs[scored["run_id"]]["metrics"])["channel_selection"]
+    assert selection["method"] == "forward" and selection["inner_folds"] == 2
+    assert selection["final"]["groups"] == ["imu"] and "wheels" in selection["final"]["dropped"]
+    again = _retrain(store, write_config(tmp_path / "s2.yaml", [selecting], dataset=dataset))
+    assert again["did_work"] is False or again["candidates"][0]["run_id"] == scored["run_id"]
+    plain = _retrain(store, write_config(tmp_path / "p.yaml", [GOOD], dataset=dataset))
+    [other] = plain["candidates"]
+    assert other["select_channels"] == "none" and other["run_id"] != scored["run_id"]
 
 
 def test_a_failed_retrain_keeps_the_model_and_runs_the_hook(store: Path, tmp_path: Path) -> None:
