@@ -12,8 +12,10 @@ dataset:                        # the options of `terrainlog dataset create`
   channels: [imu, wheels]
 candidates:                     # trained on every new dataset version
   - pipeline: alof-adaboost
+    calibrate: isotonic         # confidences mean what they say (ECE 0.036 on BorealTC)
   - pipeline: minirocket
     params: {n_kernels: 840}
+    calibrate: isotonic         # ECE 0.037 (uncalibrated: 0.335); docs/learned-models.md
 promotion:
   metric: macro_f1              # or accuracy (pooled out-of-fold)
   margin: 0.01                  # a challenger must beat the champion by more than this

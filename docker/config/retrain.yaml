@@ -14,8 +14,10 @@ dataset:
   channels: [imu, wheels]
 candidates:
   - pipeline: alof-adaboost
+    calibrate: isotonic
   - pipeline: minirocket
     params: {n_kernels: 840}
+    calibrate: isotonic
 promotion:
   metric: macro_f1
   margin: 0.01

@@ -37,6 +37,8 @@ def test_the_example_config_loads() -> None:
         "minirocket",
     ]
     assert config.reports == DEPLOY / "reports" and config.hooks.on_failure
+    # the UI's "least confident" order and the suggestions read calibrated confidences
+    assert {c.calibrate for c in config.candidates} == {"isotonic"}
 
 
 def test_the_timer_is_persistent_and_starts_the_service() -> None:
