@@ -235,7 +235,7 @@ def blur(page: Any) -> None:
 
 
 def status_text(page: Any) -> str:
-    return str(page.locator("text=/Saved|Not saved|Saving|Nothing/").last.inner_text())
+    return str(page.locator("text=/Saved|Not saved|Not done|Saving|Nothing/").last.inner_text())
 
 
 def _answered(page: Any, before_gen: str) -> bool:
@@ -263,7 +263,7 @@ def wait_saved(page: Any, contains: str = "", timeout_s: float = 20.0) -> str:
             new = text != before_text or (before_gen is not None and _answered(page, before_gen))
             if text.startswith("Saved") and contains in text and new:
                 return text
-            if "Not saved" in text:
+            if "Not saved" in text or "Not done" in text:
                 raise AssertionError(text)
         time.sleep(0.1)
     raise AssertionError(f"not saved within {timeout_s} s; status: {text!r}")

@@ -14,6 +14,7 @@ import contextlib
 import secrets
 import threading
 import time
+import traceback
 from collections.abc import Callable
 from typing import TYPE_CHECKING, Any
 
@@ -254,7 +255,7 @@ class ClientView:
         def run(event: Any) -> None:
             with self.lock:
                 if self.keys_ready():
-                    act(event)
+                    self._act(act, event)
                 elif self._waiting_key is None:
                     self._waiting_key = (act, event, self.gen)
                     timer = threading.Timer(KEY_WAIT_S, self._key_lapsed, args=(self.gen,))
@@ -279,8 +280,22 @@ class ClientView:
             self.publish()
         elif self.keys_ready():
             self._waiting_key = None
-            act(event)
+            self._act(act, event)
             self.publish()
+
+    def _act(self, act: Callable[[Any], None], event: Any) -> None:
+        """`act` on a key's `event`. A failure is printed (with its traceback, on the
+        server's stderr) and said on the page; either way the caller publishes, so the page
+        gets its answer to the key and never waits for good."""
+        try:
+            act(event)
+        except Exception as exc:
+            traceback.print_exc()
+            with contextlib.suppress(Exception):
+                self.labelling_panel.say(
+                    f"Not done: {type(exc).__name__}: {exc} (the server's log has the details)",
+                    error=True,
+                )
 
     def _key_lapsed(self, gen: str) -> None:
         if self not in self.app.clients():

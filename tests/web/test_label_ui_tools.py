@@ -433,3 +433,28 @@ def test_the_shown_segments_marker_in_the_3d_view_takes_its_labels_colour(
     )
     input_in_row(page, "Label and next").check()
     blur(page)
+
+
+def test_a_key_whose_action_fails_is_answered_and_said(
+    page: Any, view: ClientView, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    """A key's action that raises (a planted failure of "next segment") still gets its
+    answer: the page does not wait for good, the status line says what failed, and the
+    next key acts (the soak once froze a page this way: a press never answered)."""
+    shown = shown_segment(page)
+
+    def broken(_way: int) -> None:
+        raise RuntimeError("planted failure")
+
+    monkeypatch.setattr(view.segment_panel, "step", broken)
+    press(page, "n")
+    wait_ready(page, timeout_s=30.0)  # answered: keys act again
+    wait_for(
+        lambda: "Not done: RuntimeError: planted failure" in status_text(page),
+        timeout_s=30.0,
+        what="the failure on the status line",
+    )
+    assert shown_segment(page) == shown
+    monkeypatch.undo()
+    press(page, "n")
+    wait_for(lambda: shown_segment(page) != shown, timeout_s=30.0, what="the next segment")
