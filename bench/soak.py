@@ -13,7 +13,9 @@ It prints, and writes as JSON (`--json PATH`):
 - events pressed vs found per labeller (no loss, no duplicate, no segment labelled by two);
 - keypress-to-drawn p50/p95 per slice (`--slice-s`, default 300 s) and the servers' RSS;
 - file counts of each table, the faults `store verify` finds at the end, the threads the
-  watchdog reported stuck, and how long each server took to exit after SIGTERM.
+  watchdog reported stuck, the exception line of every traceback a server printed (its
+  whole output goes to `server-N.log` in the working folder, kept with `--keep`), how long
+  each server took to exit after SIGTERM and how many presses a page never had answered.
 
     python bench/soak.py                     # 30 min on a folder store
     python bench/soak.py --minutes 10
@@ -233,6 +235,17 @@ class Server:
         return [line.strip() for line in self.lines if "watchdog: thread" in line]
 
 
+def raised(lines: list[str]) -> list[str]:
+    """The exception line of each traceback in a server's output (the first line after
+    "Traceback (most recent call last):" that is not indented)."""
+    out = []
+    for at, line in enumerate(lines):
+        if line.startswith("Traceback (most recent call last)"):
+            last = next((t for t in lines[at + 1 :] if t.strip() and not t[0].isspace()), "?")
+            out.append(last.strip())
+    return out
+
+
 def arrivals(  # noqa: PLR0917
     store: str,
     bags: list[Path],
@@ -448,6 +461,10 @@ def main() -> None:
         retrain.kill()
     stuck = [line for s in servers for line in s.stuck_reports()]
     exits = [s.stop() for s in servers]
+    failures = []  # what the servers printed of failures (a key's action that raised, ...)
+    for number, server in enumerate(servers):
+        (work / f"server-{number}.log").write_text("".join(server.lines))
+        failures += raised(server.lines)
     checked = check_events(store, labellers, env)
     verify = run(terrainlog("store", "verify", "--store", store, "--json", "--no-progress"), env)
     try:
@@ -464,6 +481,7 @@ def main() -> None:
         "table_files": files,
         "verify_faults": faults,
         "stuck_threads": stuck,
+        "server_failures": failures,
         "exit_after_sigterm_s": exits,
         "arrivals": arrival_log,
         "retrain_cycles": retrain_cycles((work / "retrain.out").read_text()),
@@ -563,6 +581,9 @@ def print_result(r: dict[str, Any]) -> None:
     print(f"store verify faults: {len(r['verify_faults'])}")
     for fault in r["verify_faults"][:10]:
         print(f"  {fault}")
+    print(f"failures the servers printed: {len(r['server_failures'])}")
+    for line in r["server_failures"][:10]:
+        print(f"  {line}")
     print(f"threads stuck > watchdog: {len(r['stuck_threads'])}")
     for line in r["stuck_threads"][:10]:
         print(f"  {line}")

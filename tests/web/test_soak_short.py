@@ -46,6 +46,7 @@ def check(result: dict[str, Any], least_presses: int) -> None:
     assert result["events"]["segments_by_two"] == []
     assert result["events"]["model_events"] > 0  # retrain's and predict's suggestions
     assert result["stuck_threads"] == []
+    assert result["server_failures"] == []  # no traceback in the servers' output
     assert result["verify_faults"] == []
     assert all(s < 10 for s in result["exit_after_sigterm_s"])
     assert result["retrain_cycles"]["failed"] == 0
