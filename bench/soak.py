@@ -49,6 +49,8 @@ BENCH = Path(__file__).resolve().parent
 REPO = BENCH.parent
 sys.path.insert(0, str(REPO / "web"))
 
+from terrainlog.label_ui.panels.segment import NOTHING_LEFT  # noqa: E402
+
 LABELLERS = (("ana", "1", "asphalt", 0), ("bob", "3", "ice", 0), ("cat", "5", "grass", 1))
 SEGMENTS = "contact"  # about 12 a second of log: enough work for three labellers
 RETRAIN_YAML = """\
@@ -75,6 +77,7 @@ PRESS = """([key]) => {
   document.documentElement.dispatchEvent(new KeyboardEvent('keydown', {key, bubbles: true}));
   requestAnimationFrame(wait);
 }"""
+LOOK_AGAIN_S = 5.0  # a labeller whose view is done presses N this often
 READY = "() => !!window.__tl && !!window.__tl.gen && window.__tl.drawn === window.__tl.gen"
 
 
@@ -90,6 +93,8 @@ class Labeller:
     pressed: list[str] = field(default_factory=list)  # segments each press left
     refused: int = 0  # presses the server answered without moving on (keys waited)
     stuck: list[str] = field(default_factory=list)  # presses the page never answered
+    looking: bool = False  # the press in flight is N (looking for new work), not a label
+    idle_s: float = 0.0  # time the page said every segment in its view was done
     times: list[tuple[float, float]] = field(default_factory=list)  # (when, ms)
 
 
@@ -335,6 +340,7 @@ def check_events(store: str, labellers: list[Labeller], env: dict[str, str]) -> 
             "unexpected": sum(n for s, n in (found - pressed).items() if s not in unanswered),
             "refused": who.refused,
             "unanswered": len(who.stuck),
+            "idle_s": who.idle_s,
         }
     out["model_events"] = events.num_rows - len(human)
     out["segments_by_two"] = sorted(s for s, who in authors_of.items() if len(who) > 1)
@@ -518,6 +524,9 @@ def step(who: Labeller, now: float, pause_s: float) -> None:
             return
         who.pressing = False
         who.next_at = now + random.uniform(0.05, pause_s)
+        if who.looking:
+            who.looking = False
+            return
         if answer.get("ms") is None:
             who.stuck.append(answer["from"])
             print(
@@ -533,7 +542,14 @@ def step(who: Labeller, now: float, pause_s: float) -> None:
         return
     if now < who.next_at or not page.evaluate(READY + " && !window.__tl.pending"):
         return
-    page.evaluate(PRESS, [who.key])
+    if page.evaluate("(t) => document.body.innerText.includes(t)", NOTHING_LEFT):
+        # every segment in view done: as a person would, look again (N) in a while
+        who.idle_s += LOOK_AGAIN_S
+        who.next_at = now + LOOK_AGAIN_S
+        who.looking = True
+        page.evaluate(PRESS, ["n"])
+    else:
+        page.evaluate(PRESS, [who.key])
     who.pressing = True
 
 
@@ -567,7 +583,8 @@ def print_result(r: dict[str, Any]) -> None:
         print(
             f"  {name}: pressed {c['pressed']} found {c['found']} · lost {c['lost']} · "
             f"duplicated {c['duplicated']} · unexpected {c['unexpected']} · "
-            f"refused {c['refused']} · unanswered {c['unanswered']}"
+            f"refused {c['refused']} · unanswered {c['unanswered']} · "
+            f"idle {c.get('idle_s', 0):.0f} s (every segment in view done)"
         )
     print(f"  segments labelled by two labellers: {len(r['events']['segments_by_two'])}")
     print(f"  model events: {r['events']['model_events']}")

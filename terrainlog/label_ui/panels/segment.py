@@ -9,7 +9,9 @@ from typing import Any
 from terrainlog.label_ui.panels.base import Panel
 from terrainlog.label_ui.queue import SegmentRow
 
-__all__ = ["SegmentPanel"]
+__all__ = ["NOTHING_LEFT", "SegmentPanel"]
+
+NOTHING_LEFT = "Every segment in this view is done"  # (not a status line's words)
 
 
 class SegmentPanel(Panel):
@@ -23,6 +25,7 @@ class SegmentPanel(Panel):
         self.claimed: str | None = None
         self.claim_labelled_at = 0.0  # the time of this page's label on `claimed` (0: none)
         self.held_by: str | None = None  # the author of another page that holds `current`
+        self.nothing_left_at: str | None = None  # shown when every segment was done or held
 
     def build(self) -> None:
         gui = self.gui
@@ -50,8 +53,10 @@ class SegmentPanel(Panel):
 
     def move(self, at: int, delta: int, stay: bool = False) -> None:
         """Show the first segment after position `at` (in direction `delta`) that no other
-        page holds and nobody labelled since this page opened; the plain next one when
-        every segment is held or done. `stay`: the segment shown now may be the one."""
+        page holds and nobody labelled since this page opened. When every segment is held
+        or done, the next one no other page holds (the plain next one if all are held),
+        under an alert that nothing is left to label. `stay`: the segment shown now may be
+        the one."""
         view = self.view
         ids = view.queue_panel.ids
         if not ids:
@@ -59,6 +64,7 @@ class SegmentPanel(Panel):
             return
         others = self.app.claims.others(view.holder)
         count = len(ids)
+        free = None  # the first done segment no other page holds
         for k in range(1, count + 1):
             candidate = ids[(at + k * delta) % count]
             if candidate == view.current and count > 1 and not stay:
@@ -67,10 +73,13 @@ class SegmentPanel(Panel):
             if held is not None and not held.seen_by(self.app.queue.label_times.get(candidate)):
                 continue  # another page's, or lingering for a label not read here yet
             if view.queue_panel.done_since_open(candidate):
+                free = free or candidate
                 continue
+            self.nothing_left_at = None
             if view.show(candidate, claim_or_skip=True):
                 return
-        view.show(ids[(at + delta) % count])
+        self.nothing_left_at = free or ids[(at + delta) % count]
+        view.show(self.nothing_left_at)
 
     def advance_past(self, segment_id: str) -> None:
         ids = self.view.queue_panel.ids
@@ -166,8 +175,16 @@ class SegmentPanel(Panel):
         if conflict:
             disagree = "⚠ people disagree: " + " · ".join(f"{a} {lb}" for a, lb in conflict)
             extra += f"  \n{disagree}"
-        if self.alert.content != disagree:
-            self.alert.content = disagree
+        alert = disagree
+        if self.nothing_left_at == row.segment_id:
+            alert = (
+                f"✓ {NOTHING_LEFT}: each of its {len(ids)} segments was labelled since this "
+                "page opened or is open on another page. New logs join the queue as they "
+                "arrive (N looks again); this one is shown for review."
+                + (f"  \n{disagree}" if disagree else "")
+            )
+        if self.alert.content != alert:
+            self.alert.content = alert
         if self.held_by:
             extra += f"  \n⚠ {self.held_by} has this segment open on another page"
         if row.segment_id in queue.cleared:
