@@ -15,8 +15,8 @@ import os
 import sys
 from collections.abc import Sequence
 from types import ModuleType
+from typing import Any
 
-from terrainlog import __version__
 from terrainlog.cli import (
     ablation,
     dataset,
@@ -58,12 +58,22 @@ COMMAND_MODULES: tuple[ModuleType, ...] = (
 EXIT_BROKEN_PIPE = 141  # what a shell reports for a process ended by SIGPIPE
 
 
+class _Version(argparse.Action):
+    """--version, the package's metadata read only when asked for."""
+
+    def __call__(self, parser: argparse.ArgumentParser, *_: Any) -> None:
+        import terrainlog
+
+        print(f"terrainlog {terrainlog.__version__}")  # on stdout, as argparse's own
+        parser.exit()
+
+
 def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(
         prog="terrainlog",
         description="Robot proprioceptive logs into a versioned store for terrain learning.",
     )
-    parser.add_argument("--version", action="version", version=f"terrainlog {__version__}")
+    parser.add_argument("--version", action=_Version, nargs=0, help="print the version and exit")
     commands = parser.add_subparsers(dest="command", required=True, metavar="COMMAND")
     for module in COMMAND_MODULES:
         module.register(commands)
