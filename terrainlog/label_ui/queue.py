@@ -28,11 +28,12 @@ default order: it is rarely worth a labeller's first look.
 from __future__ import annotations
 
 import bisect
+import contextlib
 import functools
 import json
 import threading
 from collections import Counter
-from collections.abc import Iterable, Sequence
+from collections.abc import Iterable, Iterator, Sequence
 from dataclasses import dataclass, field
 from typing import Any
 
@@ -167,6 +168,8 @@ class SegmentQueue:
         self._labels_read = False
         self._fold = LabelFold()
         self._label_files: frozenset[str] | None = None  # the labels files folded in
+        self._tally_lock = threading.RLock()
+        self._tallied: _Tally | None = None  # the progress's counts (`_tally`)
         self._derive()
 
     def _derive(self) -> None:
@@ -178,6 +181,7 @@ class SegmentQueue:
         self.standing = {self._ids[i] for i in np.flatnonzero(still)}
         contacts = table.filter(pc.equal(table.column("kind"), "contact"))
         self.twins = _twins(_rows(contacts)) if contacts.num_rows else set()
+        self._tallied = None  # rows came or went: the progress is counted again (`_tally`)
         self._by_log: dict[str, list[SegmentRow]] | None = None  # `of_log`'s index
         self._columns: _Columns | None = None  # `ordered`'s arrays
         self._standing_flags = still
@@ -319,6 +323,7 @@ class SegmentQueue:
         self.labels, self.label_authors, self.label_origins = {}, {}, {}
         self.label_times, self.suggestions, self.estimates = {}, {}, {}
         self.conflicts, self.cleared = {}, set()
+        self._tallied = None
         self._fold.apply(self, touched)
 
     def ordered(self, where: QueueFilter) -> list[str]:
@@ -400,19 +405,48 @@ class SegmentQueue:
 
     def reviewed(self) -> int:
         """Segments whose current label a person gave (or cleared: a contact rejected or
-        replaced counts as reviewed), as apart from labels the source gave. Counted over
-        the labels held (copies: a poll may change them meanwhile), not over every row:
-        each switch redraws the progress."""
-        position = self._position
-        people = {s for s, origin in dict(self.label_origins).items() if origin == "human"}
-        return sum(1 for s in people.union(set(self.cleared)) if s in position)
+        replaced counts as reviewed), as apart from labels the source gave."""
+        return self._tally().reviewed
 
     def progress(self) -> tuple[int, int, list[tuple[str, int]]]:
         """(labelled, total, [(label, count)] by count) over the whole queue."""
-        position = self._position
-        counts = Counter(label for s, label in dict(self.labels).items() if s in position)
-        labelled = sum(counts.values())
-        return labelled, len(self), sorted(counts.items(), key=lambda kv: (-kv[1], kv[0]))
+        tally = self._tally()
+        with self._tally_lock:
+            counts = sorted(tally.counts.items(), key=lambda kv: (-kv[1], kv[0]))
+        return sum(n for _label, n in counts), len(self), counts
+
+    # The progress is redrawn on every switch of every page: its counts are kept up to date
+    # per labelled segment (`LabelFold.apply`), counted whole only when rows come or go.
+    def _tally(self) -> _Tally:
+        with self._tally_lock:
+            if self._tallied is None:
+                tally = _Tally()
+                for segment in set(self.labels) | set(self.cleared):
+                    tally.add(self._mark(segment), 1)
+                self._tallied = tally
+            return self._tallied
+
+    def _mark(self, segment: str) -> tuple[str | None, bool]:
+        """What `segment` counts for in the progress: its label and whether a person
+        reviewed it (nothing for a segment this queue does not hold)."""
+        if segment not in self._position:
+            return None, False
+        human = self.label_origins.get(segment) == "human" or segment in self.cleared
+        return self.labels.get(segment), human
+
+    @contextlib.contextmanager
+    def changing(self, segments: Iterable[str]) -> Iterator[None]:
+        """Around a change of `segments`' labels (a poll's events folded in, a save shown
+        at once): the progress's tally moves from their marks before to their marks after,
+        and no count of the whole runs meanwhile."""
+        with self._tally_lock:
+            tally = self._tallied
+            before = {s: self._mark(s) for s in segments} if tally is not None else {}
+            yield
+            if tally is not None and tally is self._tallied:
+                for segment, old in before.items():
+                    tally.add(old, -1)
+                    tally.add(self._mark(segment), 1)
 
     def last_said(self, author: str) -> tuple[str, str | None, float] | None:
         """`author`'s latest label event read from the store (segment, label or None for a
@@ -492,6 +526,10 @@ class LabelFold:
 
     def apply(self, queue: SegmentQueue, segments: set[str]) -> None:
         """Set what `queue` shows for `segments` from the events folded in."""
+        with queue.changing(segments):
+            self._set(queue, segments)
+
+    def _set(self, queue: SegmentQueue, segments: set[str]) -> None:
         for segment in segments:
             decided = self.decided.get(segment)
             if decided is not None and decided[2] is not None:
@@ -525,6 +563,22 @@ class LabelFold:
                 queue.conflicts[segment] = [(a, str(label)) for a, label in pairs]
             else:
                 queue.conflicts.pop(segment, None)
+
+
+@dataclass
+class _Tally:
+    """The progress's counts: segments per current label, and segments a person reviewed."""
+
+    counts: Counter[str] = field(default_factory=Counter)
+    reviewed: int = 0
+
+    def add(self, mark: tuple[str | None, bool], sign: int) -> None:
+        label, human = mark
+        if label is not None:
+            self.counts[label] += sign
+            if self.counts[label] == 0:
+                del self.counts[label]
+        self.reviewed += sign * int(human)
 
 
 class _Columns:

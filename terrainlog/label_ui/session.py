@@ -374,20 +374,21 @@ class LabelSession:
         """Show the committed `events` in the queue at once; the action they make."""
         time = events[0].time or datetime.now(UTC)
         queue = self.queue
-        for event in events:
-            segment = event.segment_id
-            if event.label is None:
-                queue.labels.pop(segment, None)
-                queue.label_authors.pop(segment, None)
-                queue.label_origins.pop(segment, None)
-                queue.label_times.pop(segment, None)
-                queue.cleared.add(segment)
-            else:
-                queue.labels[segment] = event.label
-                queue.label_authors[segment] = event.author
-                queue.label_origins[segment] = event.origin
-                queue.label_times[segment] = time.timestamp()
-                queue.cleared.discard(segment)
+        with queue.changing(e.segment_id for e in events):
+            for event in events:
+                segment = event.segment_id
+                if event.label is None:
+                    queue.labels.pop(segment, None)
+                    queue.label_authors.pop(segment, None)
+                    queue.label_origins.pop(segment, None)
+                    queue.label_times.pop(segment, None)
+                    queue.cleared.add(segment)
+                else:
+                    queue.labels[segment] = event.label
+                    queue.label_authors[segment] = event.author
+                    queue.label_origins[segment] = event.origin
+                    queue.label_times[segment] = time.timestamp()
+                    queue.cleared.discard(segment)
         return Action(
             kind=kind,
             author=events[0].author,

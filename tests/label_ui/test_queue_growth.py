@@ -5,6 +5,7 @@ segments of logs ingested after it opened."""
 from __future__ import annotations
 
 import time
+from collections import Counter
 from pathlib import Path
 
 import pytest
@@ -119,3 +120,41 @@ def test_a_compaction_of_the_segments_table_adds_nothing_twice(asphalt: Path) ->
     assert {queue.row(s).log_name for s in added} == {"SNOW/00"}
     optimize_table(other, other.segments, retention_hours=0.0)
     assert queue.refresh_segments(store) == [] and len(queue) == len(fresh)
+
+
+def _counted(queue: SegmentQueue) -> tuple[tuple[int, int, list[tuple[str, int]]], int]:
+    """The progress and the reviewed count, counted whole from the queue's dicts."""
+    held = {r.segment_id for r in queue.rows}
+    counts = Counter(label for s, label in queue.labels.items() if s in held)
+    people = {s for s, o in queue.label_origins.items() if o == "human"} | set(queue.cleared)
+    ordered = sorted(counts.items(), key=lambda kv: (-kv[1], kv[0]))
+    return (sum(counts.values()), len(queue), ordered), len(people & held)
+
+
+def test_the_progress_kept_up_to_date_is_the_progress_counted_whole(asphalt: Path) -> None:
+    """The progress is tallied per change (every page redraws it on every switch: counted
+    whole, it was 60% of a label's server time on a store of 17 logs); after saves, a
+    relabel, a clear, another writer's events read by a poll and a new log, the tally is
+    what a count of the whole queue gives."""
+    store = Store.open(asphalt)
+    queue = SegmentQueue.open(store, kind="window")
+    session = LabelSession(store, queue)
+    assert (queue.progress(), queue.reviewed()) == _counted(queue)  # the source labels
+    first, second, third = queue.ordered(QueueFilter())[:3]
+    session.label([first, second], "gravel", "ann")
+    assert (queue.progress(), queue.reviewed()) == _counted(queue)
+    session.label([first], "ice", "ann")  # a relabel moves one count to another label
+    done = session.label([third], "snow", "ann")
+    session.undo(done, "ann")  # back to what it was
+    assert (queue.progress(), queue.reviewed()) == _counted(queue)
+    other = LabelSession(Store.open(asphalt), SegmentQueue.open(Store.open(asphalt), "window"))
+    later = queue.ordered(QueueFilter())[5:9]
+    other.label(later, "sand", "bob")  # another server's writer
+    queue.refresh_labels(store)
+    assert {queue.labels[s] for s in later} == {"sand"}
+    assert (queue.progress(), queue.reviewed()) == _counted(queue)
+    ingest(asphalt, "SNOW")  # new rows, with their source labels
+    queue.refresh_segments(store)
+    queue.refresh_labels(store)
+    assert (queue.progress(), queue.reviewed()) == _counted(queue)
+    assert queue.progress()[1] == len(SegmentQueue.open(Store.open(asphalt), kind="window"))
