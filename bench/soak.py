@@ -94,7 +94,7 @@ class Labeller:
     refused: int = 0  # presses the server answered without moving on (keys waited)
     stuck: list[str] = field(default_factory=list)  # presses the page never answered
     looking: bool = False  # the press in flight is N (looking for new work), not a label
-    idle_s: float = 0.0  # time the page said every segment in its view was done
+    looks: int = 0  # times N was pressed because the page said its view was done
     times: list[tuple[float, float]] = field(default_factory=list)  # (when, ms)
 
 
@@ -340,7 +340,7 @@ def check_events(store: str, labellers: list[Labeller], env: dict[str, str]) -> 
             "unexpected": sum(n for s, n in (found - pressed).items() if s not in unanswered),
             "refused": who.refused,
             "unanswered": len(who.stuck),
-            "idle_s": who.idle_s,
+            "looks_for_work": who.looks,
         }
     out["model_events"] = events.num_rows - len(human)
     out["segments_by_two"] = sorted(s for s, who in authors_of.items() if len(who) > 1)
@@ -524,8 +524,9 @@ def step(who: Labeller, now: float, pause_s: float) -> None:
             return
         who.pressing = False
         who.next_at = now + random.uniform(0.05, pause_s)
-        if who.looking:
+        if who.looking:  # looked for new work: look again in a while (or label what came)
             who.looking = False
+            who.next_at = now + LOOK_AGAIN_S
             return
         if answer.get("ms") is None:
             who.stuck.append(answer["from"])
@@ -544,8 +545,7 @@ def step(who: Labeller, now: float, pause_s: float) -> None:
         return
     if page.evaluate("(t) => document.body.innerText.includes(t)", NOTHING_LEFT):
         # every segment in view done: as a person would, look again (N) in a while
-        who.idle_s += LOOK_AGAIN_S
-        who.next_at = now + LOOK_AGAIN_S
+        who.looks += 1
         who.looking = True
         page.evaluate(PRESS, ["n"])
     else:
@@ -584,7 +584,7 @@ def print_result(r: dict[str, Any]) -> None:
             f"  {name}: pressed {c['pressed']} found {c['found']} · lost {c['lost']} · "
             f"duplicated {c['duplicated']} · unexpected {c['unexpected']} · "
             f"refused {c['refused']} · unanswered {c['unanswered']} · "
-            f"idle {c.get('idle_s', 0):.0f} s (every segment in view done)"
+            f"looked for new work {c.get('looks_for_work', 0)} times (its view all done)"
         )
     print(f"  segments labelled by two labellers: {len(r['events']['segments_by_two'])}")
     print(f"  model events: {r['events']['model_events']}")
