@@ -52,6 +52,7 @@ from terrainlog.label_ui.session import LabelSession
 from terrainlog.label_ui.view import ClientView
 from terrainlog.label_ui.views import LogViews
 from terrainlog.label_ui.watch import ACTIVITY, exit_by, watchdog_from_env
+from terrainlog.store.maintenance import Maintainer
 
 __all__ = [
     "PALETTE",
@@ -189,6 +190,10 @@ class LabelApp:
         self._renewer = threading.Thread(target=self._renew, name="label-claims", daemon=True)
         self._renewer.start()
         self.background = ThreadPoolExecutor(max_workers=2, thread_name_prefix="label-bg")
+        # The labels table's compaction, due every few hundred labels, runs in a thread of
+        # its own: no key waits for it (on S3 under load it took over 10 s).
+        self.maintainer = Maintainer()
+        session.maintain = self.maintainer
         self.watchdog = watchdog_from_env()  # $TERRAINLOG_LABEL_WATCHDOG_S: stuck threads
         self.prewarmed = self.views.prewarm(self.queue.log_ids())
         # Every segment's row object, made while the first page loads (the queue's orders,
@@ -227,6 +232,7 @@ class LabelApp:
         for view in self.clients():
             view.release_claim()
         self.background.shutdown(wait=False, cancel_futures=True)
+        self.maintainer.stop(timeout_s=max(deadline - time.monotonic(), 0.0))
         self.server.stop()
         self.views.close()
 

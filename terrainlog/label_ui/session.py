@@ -43,7 +43,13 @@ from terrainlog.errors import TerrainlogError
 from terrainlog.label_ui.queue import SegmentQueue, SegmentRow
 from terrainlog.labels.agreement import UNDO_NOTE, span_of, undoes, withdrawn
 from terrainlog.labels.current import DECIDING
-from terrainlog.labels.events import LabelEvent, commit_events, event_problems, event_rows
+from terrainlog.labels.events import (
+    LabelEvent,
+    Maintain,
+    commit_events,
+    event_problems,
+    event_rows,
+)
 from terrainlog.labels.taxonomy import Taxonomy, add_terrains, ensure_taxonomy, taxonomy_path
 from terrainlog.segment.run import SegmentRow as StoredRow
 from terrainlog.segment.run import segment_id_of
@@ -98,6 +104,9 @@ class LabelSession:
         self.queue = queue
         self.taxonomy = taxonomy or ensure_taxonomy(store)
         self.fixed_taxonomy = fixed_taxonomy  # typed terrains must be in it already
+        # What runs after each commit: the labels table's maintenance where due, in the
+        # committing thread (None: `maintain_if_due`) or the server's `Maintainer` thread.
+        self.maintain: Maintain | None = None
         self._lock = threading.RLock()
 
     def refresh(self) -> bool:
@@ -361,7 +370,12 @@ class LabelSession:
                 self._row(event.segment_id)
             stamped = self._checked(events, {e.segment_id for e in events})
             before = self._labels_of(stamped)
-            appended = commit_events(self.store, stamped, f"label ui: {kind} by {events[0].author}")
+            appended = commit_events(
+                self.store,
+                stamped,
+                f"label ui: {kind} by {events[0].author}",
+                maintain=self.maintain,
+            )
             return self._applied(kind, stamped, before, appended.event_ids)
 
     def _applied(

@@ -24,7 +24,7 @@ import random
 import re
 import time as clock
 import uuid
-from collections.abc import Mapping, Sequence
+from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass, field
 from datetime import UTC, datetime, timedelta
 from typing import Any
@@ -37,7 +37,7 @@ from terrainlog.errors import TerrainlogError
 from terrainlog.labels.current import resolve
 from terrainlog.labels.taxonomy import Taxonomy, ensure_taxonomy, store_taxonomy
 from terrainlog.store import Store
-from terrainlog.store.tables import LABELS_SCHEMA
+from terrainlog.store.tables import LABELS_SCHEMA, Table
 
 __all__ = [
     "MAX_ATTEMPTS",
@@ -58,6 +58,8 @@ __all__ = [
     "read_events",
     "with_segments",
 ]
+
+Maintain = Callable[[Store, Table], None]  # what runs after a commit of label events
 
 ORIGIN = re.compile(r"(source|human|review|model:[A-Za-z0-9][A-Za-z0-9._:@+-]*)\Z")
 MAX_ATTEMPTS = 12  # commits of one append before giving up
@@ -224,9 +226,15 @@ def _confidence_problems(confidence: Any) -> list[str]:
 
 
 def commit_events(
-    store: Store, events: Sequence[LabelEvent], description: str = "labels"
+    store: Store,
+    events: Sequence[LabelEvent],
+    description: str = "labels",
+    *,
+    maintain: Maintain | None = None,
 ) -> Appended:
-    """Append events already checked, in one Delta commit.
+    """Append events already checked, in one Delta commit; then `maintain(store, table)`
+    (default `maintain_if_due`, in this thread; the label server's `Maintainer` runs it in
+    a thread of its own).
 
     A commit that keeps losing the race for the next table version (delta-rs raises
     CommitFailedError once its own retries are spent; the commit did not land) is tried
@@ -239,7 +247,7 @@ def commit_events(
     ids = [row["event_id"] for row in rows]
     for attempt in range(1, MAX_ATTEMPTS + 1):
         try:
-            _write(store, data, description)
+            _write(store, data, description, maintain)
             return Appended(ids, attempt)
         except CommitFailedError as exc:
             if attempt == MAX_ATTEMPTS:
@@ -251,16 +259,18 @@ def commit_events(
     raise AssertionError("unreachable")
 
 
-def _write(store: Store, data: pa.Table, description: str) -> None:
+def _write(store: Store, data: pa.Table, description: str, maintain: Maintain | None) -> None:
     """One commit through the labels `Table` (its handle, its incremental damage checks, its
     head mark), then the table's maintenance where it is due."""
     from terrainlog.store.maintenance import maintain_if_due
+
+    after = maintain or maintain_if_due
 
     if store.labels.exists():
         store.labels.commit(data, description, retries=DELTA_RETRIES)
     else:
         store.labels.append(data.to_pylist(), description)
-    maintain_if_due(store, store.labels)
+    after(store, store.labels)
 
 
 def _backoff(attempt: int) -> float:

@@ -46,6 +46,7 @@ from terrainlog.labels.current import DECIDING
 from terrainlog.labels.events import (
     LabelError,
     LabelEvent,
+    Maintain,
     check_events,
     event_problems,
     event_rows,
@@ -277,6 +278,7 @@ def label_span(  # noqa: PLR0917 - the span's own words: log, start, end, label,
     note: str | None = None,
     min_overlap: float = MIN_OVERLAP,
     taxonomy: Taxonomy | None = None,
+    maintain: Maintain | None = None,
 ) -> SpanAction:
     """Label the span `start_s`..`end_s` seconds (from the log's first sample) of log `log_id`
     with terrain `label`: an event for every segment of `kind` covered by at least
@@ -321,7 +323,7 @@ def label_span(  # noqa: PLR0917 - the span's own words: log, start, end, label,
         event_ids=tuple(r["event_id"] for r in rows),
         undoes=None,
     )
-    _write(store, rows, span, f"labels span {label} on {log_id} ({author})")
+    _write(store, rows, span, f"labels span {label} on {log_id} ({author})", maintain)
     return SpanAction(
         span,
         tuple(ids),
@@ -331,7 +333,14 @@ def label_span(  # noqa: PLR0917 - the span's own words: log, start, end, label,
     )
 
 
-def undo_span(store: Store, span_id: str, author: str, *, note: str | None = None) -> SpanAction:
+def undo_span(
+    store: Store,
+    span_id: str,
+    author: str,
+    *,
+    note: str | None = None,
+    maintain: Maintain | None = None,
+) -> SpanAction:
     """Undo span `span_id` as new events (history stays): every segment whose label is still
     the one the span set gets back its label from before the span (under the `latest` rule; a
     clearing event where it had none); segments relabelled since are kept (`kept`). The undo
@@ -416,7 +425,7 @@ def undo_span(store: Store, span_id: str, author: str, *, note: str | None = Non
         event_ids=tuple(r["event_id"] for r in rows),
         undoes=span_id,
     )
-    _write(store, rows, undo, f"labels span undo {span_id} ({author})")
+    _write(store, rows, undo, f"labels span undo {span_id} ({author})", maintain)
     return SpanAction(
         undo,
         tuple(e.segment_id for e in restore),
@@ -427,10 +436,18 @@ def undo_span(store: Store, span_id: str, author: str, *, note: str | None = Non
     )
 
 
-def _write(store: Store, rows: list[dict[str, Any]], span: Span, description: str) -> None:
+def _write(
+    store: Store,
+    rows: list[dict[str, Any]],
+    span: Span,
+    description: str,
+    maintain: Maintain | None,
+) -> None:
     """The label events, then the span row (the commit point), in one transaction; then the
-    labels table's maintenance where it is due."""
+    labels table's maintenance where it is due (`maintain`, as `commit_events` runs it)."""
     from terrainlog.store.maintenance import maintain_if_due
+
+    after = maintain or maintain_if_due
 
     with store.lock():
         tx = store.transaction(description)
@@ -438,7 +455,7 @@ def _write(store: Store, rows: list[dict[str, Any]], span: Span, description: st
         tx.append(spans_table(store), [span.row()], key="span_id")
         tx.commit()
     if rows:
-        maintain_if_due(store, store.labels)
+        after(store, store.labels)
 
 
 # --- windows cut from spans (dataset create --segments spans) -------------------------------

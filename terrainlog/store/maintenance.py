@@ -14,7 +14,9 @@ It runs:
 - by itself after a label commit (`maintain_if_due`, called by `labels.events`) once the
   table has `Settings.compact_at` small live files; only where the store lock is free at
   that moment (a writer holding it, such as an ingest, is never waited for: the next commit
-  tries again), and never raising (a failure is a warning: the label is committed);
+  tries again), and never raising (a failure is a warning: the label is committed). A
+  long-lived writer (the label server) hands it to a `Maintainer` instead, whose own thread
+  runs it, so that no labeller's key waits for a compaction (on S3 it can take seconds);
 - on demand: `terrainlog store optimize [--json]`, every table of the store.
 
 Each run is one store transaction's worth of bookkeeping: under the store lock, with a
@@ -48,6 +50,7 @@ import fcntl
 import os
 import random
 import re
+import threading
 import time
 import warnings
 from collections.abc import Iterator
@@ -69,6 +72,7 @@ if TYPE_CHECKING:
 
 __all__ = [
     "MIN_RETENTION_HOURS",
+    "Maintainer",
     "Optimized",
     "Settings",
     "maintain_if_due",
@@ -163,6 +167,63 @@ def maintain_if_due(store: Store, table: Table, settings: Settings | None = None
                 optimize_table(store, table, settings=settings, locked=True)
     except Exception as exc:  # the label is committed; maintenance is tried again later
         warnings.warn(f"{table.path}: maintenance skipped: {exc}", stacklevel=2)
+
+
+class Maintainer:
+    """`maintain_if_due` in a thread of its own, for a writer that must not wait for it.
+
+    Called as `maintain_if_due` is, after a commit (`maintainer(store, table)`): it only
+    looks at the table's last scan (no I/O) and, where a compaction is due, wakes its thread,
+    which runs `maintain_if_due` on that table while the writer goes on. The writer's next
+    commits land beside it (a compaction only removes files; deltalake keeps the commits
+    apart). One table at a time; a request for a table already waiting is one request.
+    `stop` ends the thread after the run in progress, if any (a kill mid-run is recovered as
+    any run is: it is journalled)."""
+
+    def __init__(self, settings: Settings | None = None) -> None:
+        self.settings = settings
+        self.runs = 0  # maintenance runs started by this maintainer's thread
+        self._due: dict[str, tuple[Store, Table]] = {}
+        self._cond = threading.Condition()
+        self._stopped = False
+        self._busy = False
+        self._thread = threading.Thread(target=self._run, name="table-maintenance", daemon=True)
+        self._thread.start()
+
+    def __call__(self, store: Store, table: Table) -> None:
+        settings = self.settings or Settings.from_env()
+        if settings.compact_at <= 0 or small_files(table, settings) < settings.compact_at:
+            return
+        with self._cond:
+            self._due[str(table.path)] = (store, table)
+            self._cond.notify()
+
+    def idle(self) -> bool:
+        """True when nothing waits and no run is in progress."""
+        with self._cond:
+            return not self._due and not self._busy
+
+    def stop(self, timeout_s: float = 1.0) -> None:
+        with self._cond:
+            self._stopped = True
+            self._cond.notify()
+        self._thread.join(timeout_s)
+
+    def _run(self) -> None:
+        while True:
+            with self._cond:
+                while not self._due and not self._stopped:
+                    self._cond.wait()
+                if self._stopped:
+                    return
+                _, (store, table) = self._due.popitem()
+                self._busy = True
+                self.runs += 1
+            try:
+                maintain_if_due(store, table, self.settings)  # never raises
+            finally:
+                with self._cond:
+                    self._busy = False
 
 
 def optimize_store(

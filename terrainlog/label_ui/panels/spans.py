@@ -343,7 +343,17 @@ class SpansPanel(Panel):
             shares: list[float] = []
 
             def commit() -> Action:
-                done = label_span(self.app.session.store, log_id, low, high, terrain, author, kind)
+                session = self.app.session
+                done = label_span(
+                    session.store,
+                    log_id,
+                    low,
+                    high,
+                    terrain,
+                    author,
+                    kind,
+                    maintain=session.maintain,
+                )
                 self.app.session.refresh()  # the queue holds the span's labels now
                 action = Action(
                     kind="span",
@@ -381,7 +391,8 @@ class SpansPanel(Panel):
         def commit() -> Action:
             if span_id is None:
                 raise SessionError("not a span of this page: undo it with `labels span-undo`")
-            done = undo_span(self.app.session.store, span_id, author)
+            session = self.app.session
+            done = undo_span(session.store, span_id, author, maintain=session.maintain)
             self.app.session.refresh()  # the queue holds the labels put back
             kept.extend(done.kept)
             return Action(
