@@ -46,6 +46,9 @@ COMMIT_EVERY = 32  # logs per Delta commit: a killed run keeps what it committed
 COMMIT_AT_MOST = 4 * COMMIT_EVERY
 BYTES_PER_WORKER = 64 << 20  # source bytes that pay for a worker process (~1 s to start)
 MAX_AUTO_JOBS = 8
+# Logs read at once by threads of an in-process ingest on two cores or more: the reading's
+# parse, hashing, resampling and compression release the GIL, so two overlap on two cores.
+READ_THREADS = 2
 
 
 @dataclass
@@ -490,6 +493,7 @@ def ingest(
     strict_labels: bool = False,
     on_done: Callable[[LogOutcome], None] | None = None,
     stats: IngestStats | None = None,
+    threads: int | None = None,
 ) -> list[LogOutcome]:
     """Ingest `logs`; failures are reported in the outcomes, good logs still land.
 
@@ -497,16 +501,22 @@ def ingest(
     the log; with `strict_labels` such a log fails naming the labels and the taxonomy file.
     Each log is one task of `engine` (default: a local pool of `jobs` processes). `jobs` None
     chooses from the work and the cores (`choose_jobs`; the CLI's default); the library's
-    default stays 1, so that a script never starts processes it did not ask for. With more
-    than one local job the logs are read in worker processes started by a fork server, so a
-    script calling this must guard its entry point with `if __name__ == "__main__":`. Tasks
-    of an engine whose workers do not share this machine's files (Ray) send the staged files
-    back as bytes; this process alone stages and commits them. Logs are committed in batches
-    of COMMIT_EVERY or more, each in a thread beside the reading of the next ones (a batch
-    grows while the one before still commits, up to COMMIT_AT_MOST); a batch that fails stops
-    the ingest with its error, and the batches before it stay committed.
+    default stays 1, so that a script never starts processes it did not ask for. One local
+    job reads `threads` logs at a time in threads of this process (None: READ_THREADS where
+    it has two cores or more, else 1). With more than one local job the logs are read in
+    worker processes started by a fork server, so a script calling this must guard its
+    entry point with `if __name__ == "__main__":`. Tasks of an engine whose workers do not
+    share this machine's files (Ray) send the staged files back as bytes; this process alone
+    stages and commits them. Logs are committed in batches of COMMIT_EVERY or more, each in a
+    thread beside the reading of the next ones (a batch grows while the one before still
+    commits, up to COMMIT_AT_MOST); a batch that fails stops the ingest with its error, and
+    the batches before it stay committed.
     """
     engine = engine or LocalEngine(choose_jobs(logs, jobs))
+    if threads is None:
+        threads = READ_THREADS if usable_cores() >= 2 else 1
+    if isinstance(engine, LocalEngine):
+        engine = engine.threaded(threads)
     stats = stats or IngestStats()
     known = StoredLogs(store)
     outcomes: list[LogOutcome] = []
