@@ -149,6 +149,17 @@ def ingest_cli(*args: str) -> int:
     return main(["ingest", *args, "--no-progress", "--jobs", "1"])
 
 
+def simulated_store(out: Path, seed: int = 3) -> Path:
+    """`out/store`, holding one 20 s SYNTHETIC hexapod log (patches, windows and contacts)
+    ingested through the CLI."""
+    from terrainlog.simulate import simulate
+
+    log = simulate(out, robot="hexapod", duration_s=20.0, seed=seed, source_labels=False)
+    root = out / "store"
+    assert ingest_cli(str(log.bag), "--profile", log.profile, "--store", str(root)) == 0
+    return root
+
+
 def read_store_logs(store: Path) -> list[dict]:  # type: ignore[type-arg]
     return sorted(Store.open(store).logs_table().to_pylist(), key=lambda r: r["name"])
 

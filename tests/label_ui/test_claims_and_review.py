@@ -9,22 +9,17 @@ import time
 from pathlib import Path
 
 import pytest
-from conftest import ingest_cli
+from conftest import simulated_store
 
 from terrainlog.label_ui import LabelSession, QueueFilter, SegmentQueue
 from terrainlog.label_ui.claims import ClaimBook, claims_folder
 from terrainlog.label_ui.queue import detector_of
-from terrainlog.simulate import simulate
 from terrainlog.store import Store
 
 
 @pytest.fixture(scope="module")
 def base_store(tmp_path_factory: pytest.TempPathFactory) -> Path:
-    out = tmp_path_factory.mktemp("ui-claims")
-    log = simulate(out, robot="hexapod", duration_s=20.0, seed=3, source_labels=False)
-    root = out / "store"
-    assert ingest_cli(str(log.bag), "--profile", log.profile, "--store", str(root)) == 0
-    return root
+    return simulated_store(tmp_path_factory.mktemp("ui-claims"), seed=3)
 
 
 @pytest.fixture

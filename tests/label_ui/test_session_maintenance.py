@@ -12,11 +12,10 @@ from pathlib import Path
 from typing import Any
 
 import pytest
-from conftest import ingest_cli
+from conftest import simulated_store
 
 from terrainlog.label_ui import LabelSession, QueueFilter, SegmentQueue
 from terrainlog.labels import current_labels
-from terrainlog.simulate import simulate
 from terrainlog.store import Store, maintenance
 from terrainlog.store.damage import scan_table
 from terrainlog.store.maintenance import Maintainer, Settings
@@ -27,11 +26,7 @@ COMPACT_AT = 4
 
 @pytest.fixture(scope="module")
 def base_store(tmp_path_factory: pytest.TempPathFactory) -> Path:
-    out = tmp_path_factory.mktemp("ui-maintenance")
-    log = simulate(out, robot="hexapod", duration_s=20.0, seed=5, source_labels=False)
-    root = out / "store"
-    assert ingest_cli(str(log.bag), "--profile", log.profile, "--store", str(root)) == 0
-    return root
+    return simulated_store(tmp_path_factory.mktemp("ui-maintenance"), seed=5)
 
 
 @pytest.fixture

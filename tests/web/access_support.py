@@ -50,14 +50,9 @@ CAMERA = {
 
 def make_store(out: Path) -> Path:
     """A store with one simulated 20 s hexapod log, ingested through the CLI."""
-    from conftest import ingest_cli
+    from conftest import simulated_store
 
-    from terrainlog.simulate import simulate
-
-    log = simulate(out, robot="hexapod", duration_s=20.0, seed=3, source_labels=False)
-    store = out / "store"
-    assert ingest_cli(str(log.bag), "--profile", log.profile, "--store", str(store)) == 0
-    return store
+    return simulated_store(out)
 
 
 @contextmanager

@@ -15,6 +15,7 @@ import numpy as np
 import pyarrow.compute as pc
 import pytest
 from conftest import ingest_cli
+from conftest import simulated_store as hexapod_store
 from harness import chromium_path, open_ui, wait_ready
 
 from terrainlog.label_ui.app import ClientView, LabelApp, wait_for_clients
@@ -22,7 +23,6 @@ from terrainlog.label_ui.queue import SegmentQueue
 from terrainlog.label_ui.session import LabelSession
 from terrainlog.label_ui.views import LogViews
 from terrainlog.labels.events import read_events
-from terrainlog.simulate import simulate
 from terrainlog.store import Store
 
 __all__ = [
@@ -84,11 +84,7 @@ def only_view(app: LabelApp, page: Any, timeout_s: float = 20.0) -> ClientView:
 
 def simulated_store(factory: pytest.TempPathFactory, name: str) -> Path:
     """A store holding a 20 s SYNTHETIC hexapod log (patches, windows and contacts)."""
-    out = factory.mktemp(name)
-    log = simulate(out, robot="hexapod", duration_s=20.0, seed=3, source_labels=False)
-    root = out / "store"
-    assert ingest_cli(str(log.bag), "--profile", log.profile, "--store", str(root)) == 0
-    return root
+    return hexapod_store(factory.mktemp(name))
 
 
 # Ten one-field signals, each a plot of its own (channel and unit apart): (channel, field, unit)
