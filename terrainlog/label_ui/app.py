@@ -232,7 +232,7 @@ class LabelApp:
         for view in self.clients():
             view.release_claim()
         self.background.shutdown(wait=False, cancel_futures=True)
-        self.maintainer.stop(timeout_s=max(deadline - time.monotonic(), 0.0))
+        self.maintainer.stop(timeout_s=0.0)  # a run in progress is journalled: never waited for
         self.server.stop()
         self.views.close()
 
