@@ -296,7 +296,8 @@ def main() -> int:
     try:
         grown = args.grown or scratch / "grown"
         note = grown.parent / f"{grown.name}.bench.json"
-        if note.is_file() and json.loads(note.read_text()).get("size") == args.store_size:
+        reuse = note.is_file() and grown.is_dir()  # a note without its store: grown again
+        if reuse and json.loads(note.read_text()).get("size") == args.store_size:
             result["grown"] = json.loads(note.read_text())
             logs = result["grown"]["logs"]
             print(f"reusing the {args.store_size}x store at {grown}: {logs} logs")
