@@ -71,7 +71,7 @@ def _ingest(args: argparse.Namespace) -> int:
 
 def _ingest_logs(args: argparse.Namespace) -> int:
     from terrainlog.ingest import LogOutcome, discover, ingest, unmatched_files
-    from terrainlog.ingest.run import choose_jobs
+    from terrainlog.ingest.run import START_METHOD, choose_jobs
     from terrainlog.profiles import load_profile
     from terrainlog.store import Store
 
@@ -96,7 +96,7 @@ def _ingest_logs(args: argparse.Namespace) -> int:
         return 1
     # A store this run creates stays even if no log lands: removing it could delete a store
     # that another ingest, started at the same moment, is writing into.
-    engine = engine_from_args(args, jobs=choose_jobs(found, args.jobs))
+    engine = engine_from_args(args, jobs=choose_jobs(found, args.jobs), start_method=START_METHOD)
     store = Store.open(args.store, create=True)
     bar = Progress(args, "log").start(len(found))
     try:

@@ -12,13 +12,15 @@ __all__ = ["ENGINES", "add_engine_args", "engine_from_args", "make_engine"]
 ENGINES = ("local", "ray")
 
 
-def make_engine(name: str, address: str | None = None, *, jobs: int = 1) -> Engine:
-    """The engine called `name`: "local" (`jobs` processes of this machine) or "ray" (the
-    cluster at `address`; None starts a local Ray instance)."""
+def make_engine(
+    name: str, address: str | None = None, *, jobs: int = 1, start_method: str = "forkserver"
+) -> Engine:
+    """The engine called `name`: "local" (`jobs` processes of this machine, started by
+    `start_method`) or "ray" (the cluster at `address`; None starts a local Ray instance)."""
     if name == "local":
         if address is not None:
             raise EngineError("--address is for --engine ray; the local engine has none")
-        return LocalEngine(jobs)
+        return LocalEngine(jobs, start_method=start_method)
     if name == "ray":
         from terrainlog.engine.ray_engine import RayEngine
 
@@ -58,6 +60,8 @@ def add_engine_args(parser: argparse.ArgumentParser, what: str) -> None:
     )
 
 
-def engine_from_args(args: argparse.Namespace, *, jobs: int = 1) -> Engine:
+def engine_from_args(
+    args: argparse.Namespace, *, jobs: int = 1, start_method: str = "forkserver"
+) -> Engine:
     """The engine the command's --engine and --address name."""
-    return make_engine(args.engine, args.address, jobs=jobs)
+    return make_engine(args.engine, args.address, jobs=jobs, start_method=start_method)

@@ -24,9 +24,10 @@ class LocalEngine(Engine):
     or in `threads` threads of it (for tasks that are thread-safe and spend their time where
     the GIL is released: parsing, hashing, compressing, numpy).
 
-    `start_method` is the pool's multiprocessing start method: "forkserver" where the parent
-    holds native runtimes that must not be forked (Delta Lake's), None for the platform's
-    default. Workers exit when this process dies (`die_with`)."""
+    `start_method` is the pool's multiprocessing start method: "forkserver" where the
+    workers' tasks may use native runtimes the parent holds (Delta Lake's), "fork" where they
+    do not (an ingest's reading: workers start in milliseconds, not a second), None for the
+    platform's default. Workers exit when this process dies (`die_with`)."""
 
     name = "local"
 
@@ -92,7 +93,8 @@ def _in_threads(
 def die_with(pid: int) -> None:
     """Worker initializer: exit as soon as process `pid` (the parent) is gone, so a SIGKILLed
     ingest leaves no workers (nor, once they are gone, its fork server and resource tracker)
-    behind. The workers' parent is the fork server, so a parent-death signal would not do."""
+    behind. A fork server's workers are its children, not ours, so a parent-death signal
+    would not do."""
 
     def watch() -> None:
         try:

@@ -44,7 +44,11 @@ __all__ = [
 COMMIT_EVERY = 32  # logs per Delta commit: a killed run keeps what it committed so far
 # While a batch commits, the next one may grow to this many logs before the reading waits.
 COMMIT_AT_MOST = 4 * COMMIT_EVERY
-BYTES_PER_WORKER = 64 << 20  # source bytes that pay for a worker process (~1 s to start)
+BYTES_PER_WORKER = 16 << 20  # source bytes that pay for a worker process (forked: ~20 ms)
+# An ingest's workers are forked from this process (its imports done, no thread of its own
+# started yet): the child only reads and stages, never touches Delta Lake's runtime, and
+# leaves by os._exit. A fork server would cost each worker a second of imports.
+START_METHOD = "fork"
 MAX_AUTO_JOBS = 8
 # Logs read at once by threads of an in-process ingest on two cores or more: the reading's
 # parse, hashing, resampling and compression release the GIL, so two overlap on two cores.
@@ -333,13 +337,13 @@ def choose_jobs(
     logs: list[SourceLog], requested: int | None = None, *, cores: int | None = None
 ) -> int:
     """How many processes read `logs`: `requested` where given (never more than the logs),
-    else from the work and the cores. One log, or two cores or fewer, runs in-process (a
-    worker costs a second of start-up and a core the parent needs for commits); otherwise
-    one worker per core, per log and per BYTES_PER_WORKER of sources, whichever is least."""
+    else from the work and the cores. One log runs in-process; otherwise one worker per
+    core, per log and per BYTES_PER_WORKER of sources, whichever is least (a few small logs
+    run in-process, in threads: `ingest`'s `threads`)."""
     if requested is not None:
         return max(1, min(requested, len(logs)))
     cores = usable_cores() if cores is None else cores
-    if len(logs) <= 1 or cores <= 2:
+    if len(logs) <= 1:
         return 1
     by_work = max(1, _source_bytes(logs) // BYTES_PER_WORKER)
     return int(min(cores, len(logs), by_work, MAX_AUTO_JOBS))
@@ -504,15 +508,14 @@ def ingest(
     default stays 1, so that a script never starts processes it did not ask for. One local
     job reads `threads` logs at a time in threads of this process (None: READ_THREADS where
     it has two cores or more, else 1). With more than one local job the logs are read in
-    worker processes started by a fork server, so a script calling this must guard its
-    entry point with `if __name__ == "__main__":`. Tasks of an engine whose workers do not
+    worker processes forked from this one (START_METHOD). Tasks of an engine whose workers do not
     share this machine's files (Ray) send the staged files back as bytes; this process alone
     stages and commits them. Logs are committed in batches of COMMIT_EVERY or more, each in a
     thread beside the reading of the next ones (a batch grows while the one before still
     commits, up to COMMIT_AT_MOST); a batch that fails stops the ingest with its error, and
     the batches before it stay committed.
     """
-    engine = engine or LocalEngine(choose_jobs(logs, jobs))
+    engine = engine or LocalEngine(choose_jobs(logs, jobs), start_method=START_METHOD)
     if threads is None:
         threads = READ_THREADS if usable_cores() >= 2 else 1
     if isinstance(engine, LocalEngine):

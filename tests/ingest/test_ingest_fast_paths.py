@@ -142,11 +142,13 @@ def test_jobs_from_the_work_and_the_cores(
     logs = discover([sample_dir], profile)
     assert len(logs) > 2
     assert choose_jobs(logs[:1], cores=16) == 1  # one log: in-process
-    assert choose_jobs(logs, cores=2) == 1  # two cores: in-process
-    assert choose_jobs(logs, cores=16) == 1  # a few small logs do not pay for a worker
+    assert choose_jobs(logs, cores=2) == 1  # a few small logs do not pay for a worker
+    assert choose_jobs(logs, cores=16) == 1
     assert choose_jobs(logs, 3) == 3  # asked for: as asked, capped at the logs
     assert choose_jobs(logs, 99) == len(logs)
     big = [f for log in logs for f in log.files()]
     per_worker = max(f.stat().st_size for f in big)
     monkeypatch.setattr(run, "BYTES_PER_WORKER", per_worker)  # as if each log were big
     assert 1 < choose_jobs(logs, cores=4) <= 4
+    assert choose_jobs(logs, cores=2) == 2  # big logs on two cores: two workers
+    assert choose_jobs(logs, cores=1) == 1

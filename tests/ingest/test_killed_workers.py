@@ -56,8 +56,8 @@ def test_killed_ingest_leaves_no_workers(tmp_path: Path, sample_dir: Path) -> No
         env={**os.environ, TOKEN_VAR: token},
     )
     try:
-        # the ingest, its resource tracker, its fork server and at least one worker
-        assert _wait_for(lambda: len(_processes_with(token)) >= 4, 60), "workers never started"
+        # the ingest and its two workers (forked from it)
+        assert _wait_for(lambda: len(_processes_with(token)) >= 3, 60), "workers never started"
     finally:
         os.kill(proc.pid, signal.SIGKILL)
         proc.wait()
