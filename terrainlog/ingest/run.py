@@ -10,7 +10,7 @@ import shutil
 import tempfile
 import time
 import uuid
-from collections.abc import Callable, Iterator, Mapping
+from collections.abc import Callable, Container, Iterator, Mapping
 from concurrent.futures import Future, ThreadPoolExecutor
 from dataclasses import asdict, dataclass, field
 from datetime import UTC, datetime
@@ -25,11 +25,13 @@ from terrainlog.ingest.readers import ReadResult, read_log
 from terrainlog.ingest.sources import SourceLog, check_regular, run_key
 from terrainlog.profiles import Profile
 from terrainlog.store import StagedLog, Store, hash_file, stage_copy, start_writeback
+from terrainlog.store.keyindex import KeyIndex
 
 __all__ = [
     "IngestStats",
     "LogOutcome",
     "PackedLog",
+    "StoredIds",
     "StoredLogs",
     "choose_jobs",
     "ingest",
@@ -82,12 +84,24 @@ def log_id_of(profile: Profile, files: list[tuple[str, str]]) -> str:
     return hashlib.sha256(text.encode()).hexdigest()[:16]
 
 
+class StoredIds(Container[str]):
+    """Which log ids a store held when an ingest started: what a task asks (`prepare`), as
+    the logs table's key index of that moment; what a worker process gets of `StoredLogs`."""
+
+    def __init__(self, ids: KeyIndex) -> None:
+        self._ids = ids
+
+    def __contains__(self, key: object) -> bool:
+        return isinstance(key, str) and bool(self._ids.present([key]))
+
+
 class StoredLogs(Mapping[str, "str | None"]):
     """The logs a store holds when an ingest starts: log id -> terrain. Whether an id is
     there comes from the logs table's key index as of that moment (`Table.key_index`), so
     an ingest of new logs never reads the table; the terrains are read once, at the first
-    id found there (a run over logs stored already). Pickled (for worker processes) as a
-    plain dict."""
+    id found there (a run over logs stored already), by the ingest's own process. Pickled
+    (for worker processes) as the ids alone (`StoredIds`): a task only asks whether a log is
+    stored, and a forked worker must not read a Delta table."""
 
     def __init__(self, store: Store) -> None:
         self._table = store.logs
@@ -119,7 +133,7 @@ class StoredLogs(Mapping[str, "str | None"]):
         return self._terrains
 
     def __reduce__(self) -> tuple[Any, ...]:
-        return (dict, (dict(self._read()),))
+        return (StoredIds, (self._ids,))
 
 
 def _relative(log: SourceLog, path: Path) -> str:
@@ -130,10 +144,11 @@ def prepare(
     log: SourceLog,
     profile: Profile,
     staging: Path,
-    known: Mapping[str, str | None],
+    known: Container[str],
     viewer_topics: bool,
 ) -> tuple[LogOutcome, StagedLog | None]:
-    """Worker side: hash and stage one log's sources, normalise it, build its row."""
+    """Worker side: hash and stage one log's sources, normalise it, build its row. A log
+    `known` holds already is only "unchanged" (`ingest` adds what its terrain note says)."""
     started = time.perf_counter()
     outcome = LogOutcome(name=log.name, path=str(log.path), status="failed")
     folder = staging / f"{run_key(log.name)}-{uuid.uuid4().hex[:8]}"  # names may repeat
@@ -149,7 +164,6 @@ def prepare(
         log_id = outcome.log_id = log_id_of(profile, named)
         if log_id in known:
             outcome.status = "unchanged"
-            _note_other_terrain(outcome, known[log_id], terrain_without_reading(log, profile))
             return outcome, None
         folder.mkdir(parents=True)  # only for a log to stage: removing folders is not free
         staged: list[tuple[Path, str]] = []
@@ -364,7 +378,7 @@ class PackedLog:
 
 
 def prepare_packed(
-    log: SourceLog, profile: Profile, known: Mapping[str, str | None], viewer_topics: bool
+    log: SourceLog, profile: Profile, known: Container[str], viewer_topics: bool
 ) -> tuple[LogOutcome, PackedLog | None]:
     """Task side of an engine without shared files: `prepare` into a private temporary
     folder, the staged files returned as bytes. A task killed midway leaves only that folder,
@@ -527,7 +541,10 @@ def ingest(
     committer = _Committer(store, stats, outcomes)
     staged_at: dict[str, str] = {}  # log id -> the path it was first staged from, this run
 
-    def collect(outcome: LogOutcome, staged: StagedLog | None) -> None:
+    def collect(outcome: LogOutcome, staged: StagedLog | None, log: SourceLog) -> None:
+        stored_as = outcome.log_id if outcome.status == "unchanged" else None
+        if stored_as is not None and stored_as in known:  # stored before this ingest
+            _note_other_terrain(outcome, known[stored_as], terrain_without_reading(log, profile))
         outcomes.append(outcome)
         if staged is not None and staged.row["log_id"] in staged_at:
             _note_twice(outcome, staged_at[staged.row["log_id"]])
@@ -549,17 +566,17 @@ def ingest(
     with store.staging() as staging:
         try:
             if engine.shares_files:
-                for _, (outcome, staged) in engine.map(
+                for position, (outcome, staged) in engine.map(
                     prepare, logs, (profile, staging, known, viewer_topics)
                 ):
-                    collect(outcome, staged)
+                    collect(outcome, staged, logs[position])
             else:
-                for _, (outcome, packed) in engine.map(
+                for position, (outcome, packed) in engine.map(
                     prepare_packed, logs, (profile, known, viewer_topics)
                 ):
                     started = time.perf_counter()
                     stats.bytes_received += packed.size if packed else 0
-                    collect(*unpack(outcome, packed, staging))
+                    collect(*unpack(outcome, packed, staging), logs[position])
                     stats.unpack_seconds += time.perf_counter() - started
             if pending:
                 committer.submit(pending[:])

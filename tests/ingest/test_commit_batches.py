@@ -89,7 +89,8 @@ def test_a_kill_in_a_later_batch_keeps_the_batches_before_it(
     proc = subprocess.run(child, env=env, capture_output=True, check=False, timeout=120)
     assert proc.returncode == -signal.SIGKILL, proc.stderr.decode()
     sizes = [int(line) for line in proc.stdout.decode().split()]
-    assert len(sizes) == 2 and sizes[0] == 2  # the first batch had no batch to wait for
+    # COMMIT_EVERY or more: a log staged while the committer still warms joins the batch
+    assert len(sizes) == 2 and sizes[0] >= 2 and sum(sizes) <= 6
     logs = sum(sizes[:batches_kept])
     assert consistent_logs(root) == logs
     if step == "append:logs":  # the rest lands on the next ingest
