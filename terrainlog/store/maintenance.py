@@ -154,13 +154,18 @@ def small_files(table: Table, settings: Settings) -> int:
     return sum(1 for size in scan.live.values() if size is not None and size < limit)
 
 
+def compaction_due(table: Table, settings: Settings) -> bool:
+    """Whether `table` has `compact_at` small live files or more, from its last scan (no I/O)."""
+    return settings.compact_at > 0 and small_files(table, settings) >= settings.compact_at
+
+
 def maintain_if_due(store: Store, table: Table, settings: Settings | None = None) -> None:
     """After a commit to `table`: compact it (and the rest of `optimize_table`) when it has
     `compact_at` small live files or more and the store lock is free now. Never raises: a
     failure is a warning (the commit before it stands)."""
     try:
         settings = settings or Settings.from_env()
-        if settings.compact_at <= 0 or small_files(table, settings) < settings.compact_at:
+        if not compaction_due(table, settings):
             return
         with _lock_if_free(store) as taken:
             if taken:
@@ -191,8 +196,7 @@ class Maintainer:
         self._thread.start()
 
     def __call__(self, store: Store, table: Table) -> None:
-        settings = self.settings or Settings.from_env()
-        if settings.compact_at <= 0 or small_files(table, settings) < settings.compact_at:
+        if not compaction_due(table, self.settings or Settings.from_env()):
             return
         with self._cond:
             self._due[str(table.path)] = (store, table)
