@@ -31,7 +31,7 @@ from terrainlog.ingest import discover, ingest, run
 from terrainlog.profiles import load_profile
 from terrainlog.store import Store, Table, journal, objects
 
-run.COMMIT_EVERY = 2
+run.COMMIT_EVERY = run.COMMIT_AT_MOST = 2  # batches of two, however slow the committer
 batch = [0]
 wanted = sys.argv[3]
 
@@ -48,7 +48,7 @@ def before(step, fn):
 commit_logs = Store.commit_logs
 def counted(self, staged, *args, **kwargs):
     batch[0] += 1
-    print(len(staged), flush=True)  # the batch's size: a batch grows while one commits
+    print(len(staged), flush=True)
     return commit_logs(self, staged, *args, **kwargs)
 Store.commit_logs = counted
 journal.write_synced = before("journal", journal.write_synced)
@@ -65,6 +65,13 @@ Table.append = append_at
 profile = load_profile("husky-borealtc")
 ingest(Store.open(sys.argv[2], create=True), discover([Path(sys.argv[1])], profile), profile)
 """
+
+
+def batches_of_two(monkeypatch: pytest.MonkeyPatch) -> None:
+    """Commit every two logs, never more: under load a batch would otherwise grow while the
+    committer warms up or commits the one before (up to COMMIT_AT_MOST)."""
+    monkeypatch.setattr(ingest_run, "COMMIT_EVERY", 2)
+    monkeypatch.setattr(ingest_run, "COMMIT_AT_MOST", 2)
 
 
 def consistent_logs(root: Path) -> int:
@@ -89,8 +96,7 @@ def test_a_kill_in_a_later_batch_keeps_the_batches_before_it(
     proc = subprocess.run(child, env=env, capture_output=True, check=False, timeout=120)
     assert proc.returncode == -signal.SIGKILL, proc.stderr.decode()
     sizes = [int(line) for line in proc.stdout.decode().split()]
-    # COMMIT_EVERY or more: a log staged while the committer still warms joins the batch
-    assert len(sizes) == 2 and sizes[0] >= 2 and sum(sizes) <= 6
+    assert sizes == [2, 2]
     logs = sum(sizes[:batches_kept])
     assert consistent_logs(root) == logs
     if step == "append:logs":  # the rest lands on the next ingest
@@ -112,7 +118,7 @@ def test_one_sync_per_batch_after_its_renames_before_its_delta_commits(
 
         return wrapped
 
-    monkeypatch.setattr(ingest_run, "COMMIT_EVERY", 2)
+    batches_of_two(monkeypatch)
     monkeypatch.setattr(journal, "write_synced", spy("journal", journal.write_synced))
     monkeypatch.setattr(objects.ObjectStore, "place", spy("place", objects.ObjectStore.place))
     monkeypatch.setattr(Store, "sync", spy("sync", Store.sync))
@@ -124,8 +130,7 @@ def test_one_sync_per_batch_after_its_renames_before_its_delta_commits(
     assert [o.status for o in outcomes] == ["ingested"] * 6
     squeezed = [s for i, s in enumerate(steps) if s != "place" or steps[i - 1] != "place"]
     batch = ["journal", "place", "sync", "append segments", "append labels", "append logs"]
-    batches = len(squeezed) // len(batch)
-    assert squeezed == batch * batches and 1 < batches <= 3  # of two logs or more each
+    assert squeezed == batch * 3
     assert steps.count("place") == sum(1 + len(row["source_files"]) for row in logs_of(store))
     assert consistent_logs(store.root) == 6
 
@@ -146,7 +151,7 @@ def test_a_failed_batch_stops_the_ingest_and_keeps_the_batches_before(
             raise StoreError(f"{self.root}: no space left on the device (injected)")
         return commit_logs(self, *args, **kwargs)
 
-    monkeypatch.setattr(ingest_run, "COMMIT_EVERY", 2)
+    batches_of_two(monkeypatch)
     monkeypatch.setattr(Store, "commit_logs", second_fails)
     profile = load_profile("husky-borealtc")
     root = tmp_path / "store"
