@@ -17,6 +17,8 @@ from datetime import UTC, datetime
 from pathlib import Path
 from typing import Any, Literal
 
+import pyarrow as pa
+
 import terrainlog
 from terrainlog.engine import Engine, LocalEngine
 from terrainlog.errors import SourceError, TerrainlogError
@@ -26,6 +28,7 @@ from terrainlog.ingest.sources import SourceLog, check_regular, run_key
 from terrainlog.profiles import Profile
 from terrainlog.store import StagedLog, Store, hash_file, stage_copy, start_writeback
 from terrainlog.store.keyindex import KeyIndex
+from terrainlog.store.store import segments_table
 
 __all__ = [
     "IngestStats",
@@ -46,6 +49,9 @@ __all__ = [
 COMMIT_EVERY = 32  # logs per Delta commit: a killed run keeps what it committed so far
 # While a batch commits, the next one may grow to this many logs before the reading waits.
 COMMIT_AT_MOST = 4 * COMMIT_EVERY
+# The first batch goes as soon as this many logs are staged: its commit, which pays for the
+# tables' first reads and writes, then runs beside the reading instead of after it.
+FIRST_COMMIT = 8
 BYTES_PER_WORKER = 16 << 20  # source bytes that pay for a worker process (forked: ~20 ms)
 # An ingest's workers are forked from this process (its imports done, no thread of its own
 # started yet): the child only reads and stages, never touches Delta Lake's runtime, and
@@ -236,7 +242,8 @@ def prepare(
         outcome.segments = len(result.segments)
         outcome.meta = meta
         outcome.labels = labels
-        return outcome, StagedLog(row=row, objects=staged, segments=result.segments, folder=folder)
+        segments = segments_table(result.segments)
+        return outcome, StagedLog(row=row, objects=staged, segments=segments, folder=folder)
     except TerrainlogError as exc:
         message = str(exc)  # every error names the log's file; some only know their field
         outcome.error = message if str(log.path) in message else f"{log.path}: {message}"
@@ -370,7 +377,7 @@ class PackedLog:
 
     row: dict[str, Any]
     files: list[tuple[str, bytes, str]]  # (staged name, bytes, sha256)
-    segments: list[dict[str, Any]]
+    segments: pa.Table
 
     @property
     def size(self) -> int:
@@ -438,6 +445,7 @@ class _Committer:
         self._running: Future[list[str]] | None = None
         self._batch: list[StagedLog] = []
         self._warmed = False
+        self.first = True  # no batch submitted yet
 
     def warm(self) -> None:
         """Once, when the first log is staged: load the key indexes that the first commit
@@ -465,6 +473,7 @@ class _Committer:
 
     def submit(self, batch: list[StagedLog]) -> None:
         self.wait()
+        self.first = False
         self._batch = batch
         self._running = self._pool.submit(self._commit, batch)
 
@@ -555,9 +564,8 @@ def ingest(
             committer.warm()
             staged_at[staged.row["log_id"]] = outcome.path
             pending.append(staged)
-            if len(pending) >= COMMIT_EVERY and (
-                committer.idle() or len(pending) >= COMMIT_AT_MOST
-            ):
+            enough = min(FIRST_COMMIT, COMMIT_EVERY) if committer.first else COMMIT_EVERY
+            if len(pending) >= enough and (committer.idle() or len(pending) >= COMMIT_AT_MOST):
                 committer.submit(pending[:])
                 pending.clear()
         if on_done is not None:

@@ -82,13 +82,16 @@ class Append:
     """Rows for one table, identified by the values of their key column."""
 
     table: Table
-    rows: list[dict[str, Any]]
+    rows: list[dict[str, Any]] | pa.Table
     key: str
     _keys: list[str] | None = field(default=None, repr=False, compare=False)
 
     def keys(self) -> list[str]:
         if self._keys is None:  # asked for by the check and by the journal
-            self._keys = [str(r[self.key]) for r in self.rows]
+            if isinstance(self.rows, pa.Table):
+                self._keys = [str(v) for v in self.rows.column(self.key).to_pylist()]
+            else:
+                self._keys = [str(r[self.key]) for r in self.rows]
         return self._keys
 
 
@@ -121,11 +124,15 @@ class Transaction:
         self.objects.setdefault(sha, staged)
         return sha
 
-    def append(self, table: Table, rows: list[dict[str, Any]], key: str | None = None) -> None:
-        """Plan one Delta commit of `rows` to `table`; `key` (default: the schema's first
-        column) identifies them for recovery."""
-        if rows:
-            self.appends.append(Append(table, list(rows), key or table.schema.names[0]))
+    def append(
+        self, table: Table, rows: list[dict[str, Any]] | pa.Table, key: str | None = None
+    ) -> None:
+        """Plan one Delta commit of `rows` (dicts, or an Arrow table of the table's columns)
+        to `table`; `key` (default: the schema's first column) identifies them for
+        recovery."""
+        if len(rows):
+            kept = rows if isinstance(rows, pa.Table) else list(rows)
+            self.appends.append(Append(table, kept, key or table.schema.names[0]))
 
     def commit(self) -> None:
         """Journal, place, append, forget the journal (under the store lock)."""

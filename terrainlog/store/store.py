@@ -64,7 +64,16 @@ from terrainlog.store.tables import (
 if TYPE_CHECKING:
     from terrainlog.normalized import NormalizedLog
 
-__all__ = ["DEFAULT_STORE", "MARKER", "StagedLog", "Store", "read_marker", "source_event_id"]
+__all__ = [
+    "DEFAULT_STORE",
+    "MARKER",
+    "StagedLog",
+    "Store",
+    "read_marker",
+    "segments_table",
+    "source_event_id",
+    "source_label_events",
+]
 
 DEFAULT_STORE = Path("terrainlog-store")
 MARKER = "terrainlog-store.json"
@@ -80,7 +89,9 @@ class StagedLog:
 
     row: dict[str, Any]
     objects: list[tuple[Path, str]] = field(default_factory=list)  # (staged file, sha256)
-    segments: list[dict[str, Any]] = field(default_factory=list)
+    # Its rows of the segments table, made where the log was read (an ingest's worker): the
+    # commit only joins them (converting 10^4 dicts there cost it 0.2 s).
+    segments: pa.Table = field(default_factory=SEGMENTS_SCHEMA.empty_table)
     folder: Path | None = None
 
 
@@ -385,7 +396,7 @@ class Store:
             for item in fresh:
                 for path, sha in item.objects:
                     tx.place_object(path, sha)
-            self._plan_segments(tx, [seg for s in fresh for seg in s.segments])
+            self._plan_segments(tx, pa.concat_tables([s.segments for s in fresh]))
             tx.append(self.logs, [s.row for s in fresh], key="log_id")
             tx.commit()
             return [s.row["log_id"] for s in fresh]
@@ -406,39 +417,72 @@ class Store:
         in one transaction; ids already present are skipped."""
         with self.lock():
             tx = self.transaction(description)
-            added = self._plan_segments(tx, rows)
+            added = self._plan_segments(tx, segments_table(rows))
             tx.commit()
             return added
 
-    def _plan_segments(self, tx: Transaction, rows: list[dict[str, Any]]) -> int:
-        """Plan the segments of `rows` not yet in the store, then their source labels (ids
-        derived from the segment and label, so a retried commit adds none twice)."""
-        if not rows:
+    def _plan_segments(self, tx: Transaction, segments: pa.Table) -> int:
+        """Plan the rows of `segments` not yet in the store (the first of an id given twice),
+        then their source labels (ids derived from the segment and label, so a retried
+        commit adds none twice)."""
+        if segments.num_rows == 0:
             return 0
-        present = self.segments.present("segment_id", [r["segment_id"] for r in rows])
-        unique = list({r["segment_id"]: r for r in rows if r["segment_id"] not in present}.values())
+        ids = segments.column("segment_id").to_pylist()
+        seen = set(self.segments.present("segment_id", ids))
+        keep = []
+        for segment_id in ids:
+            keep.append(segment_id not in seen)
+            seen.add(segment_id)
+        unique = _rows_where(segments, keep)
         tx.append(self.segments, unique, key="segment_id")
-        now = datetime.now(UTC)
-        events = [
-            {
-                "event_id": source_event_id(seg["segment_id"], seg["label"]),
-                "segment_id": seg["segment_id"],
-                "label": seg["label"],
-                "author": "source",
-                "time": now,
-                "origin": "source",
-                "confidence": seg["purity"],
-                "note": None,
-                "attributes": None,
-            }
-            for seg in unique
-            if seg.get("label")
-        ]
-        if events:
-            have = self.labels.present("event_id", [e["event_id"] for e in events])
-            events = [e for e in events if e["event_id"] not in have]
+        labelled = _rows_where(unique, [bool(v) for v in unique.column("label").to_pylist()])
+        events = source_label_events(labelled, datetime.now(UTC))
+        if events.num_rows:
+            event_ids = events.column("event_id").to_pylist()
+            have = self.labels.present("event_id", event_ids)
+            events = _rows_where(events, [e not in have for e in event_ids])
         tx.append(self.labels, events, key="event_id")
-        return len(unique)
+        return int(unique.num_rows)
+
+
+def _rows_where(table: pa.Table, keep: list[bool]) -> pa.Table:
+    """The rows of `table` where `keep` is true, as slices of its runs of kept rows (an
+    ingest's process never imports pyarrow.compute, which `Table.filter` would)."""
+    if all(keep):
+        return table
+    parts, start = [], None
+    for row, kept in enumerate([*keep, False]):
+        if kept and start is None:
+            start = row
+        elif not kept and start is not None:
+            parts.append(table.slice(start, row - start))
+            start = None
+    return pa.concat_tables(parts) if parts else table.slice(0, 0)
+
+
+def segments_table(rows: list[dict[str, Any]]) -> pa.Table:
+    """Rows of the segments table (dicts, as the segmenters make them) as an Arrow table."""
+    return pa.Table.from_pylist(rows, schema=SEGMENTS_SCHEMA)
+
+
+def source_label_events(segments: pa.Table, now: datetime) -> pa.Table:
+    """The source label events of the labelled rows `segments`, made at `now`: each one's
+    confidence is its segment's purity, its id derived from segment and label."""
+    ids, labels = segments.column("segment_id").to_pylist(), segments.column("label").to_pylist()
+    count = len(ids)
+    columns = {
+        "event_id": [source_event_id(i, lab) for i, lab in zip(ids, labels, strict=True)],
+        "segment_id": ids,
+        "label": labels,
+        "author": ["source"] * count,
+        "time": [now] * count,
+        "origin": ["source"] * count,
+        "confidence": segments.column("purity").to_pylist(),
+        "note": [None] * count,
+        "attributes": [None] * count,
+    }
+    arrays = [pa.array(columns[f.name], f.type) for f in LABELS_SCHEMA]  # typed: no inference
+    return pa.Table.from_arrays(arrays, schema=LABELS_SCHEMA)
 
 
 def source_event_id(segment_id: str, label: str) -> str:

@@ -425,12 +425,17 @@ class Table:
             check_readable(self.path, version)  # expired: one clear error, not a fault
             raise_first(scan_table(self.path, upto=version).faults)
 
-    def append(self, rows: list[dict[str, Any]], description: str, *, txn: str = "") -> int:
-        """Append rows in one commit, retrying when another writer took the version first;
-        returns the new table version."""
+    def append(
+        self, rows: list[dict[str, Any]] | pa.Table, description: str, *, txn: str = ""
+    ) -> int:
+        """Append rows (dicts, or an Arrow table with the schema's columns) in one commit,
+        retrying when another writer took the version first; returns the new table version."""
         from deltalake.exceptions import CommitFailedError
 
-        data = pa.Table.from_pylist(rows, schema=self.schema)
+        if isinstance(rows, pa.Table):
+            data = rows if rows.schema.equals(self.schema) else _conformed(rows, self.schema)
+        else:
+            data = pa.Table.from_pylist(rows, schema=self.schema)
         if not self.exists():
             return self._create(data, description, txn)
         self.check()  # never write onto a damaged log (a lost head would be re-made)
@@ -712,6 +717,11 @@ def _with_new_columns(data: pa.Table, schema: pa.Schema) -> pa.Table:
         if f.name not in data.column_names and f.nullable:
             data = data.append_column(f.name, pa.nulls(data.num_rows, f.type))
     return data
+
+
+def _conformed(data: pa.Table, schema: pa.Schema) -> pa.Table:
+    """`data`'s columns of `schema`, in its order and types."""
+    return data.select(schema.names).cast(schema)
 
 
 def _commit_properties(description: str, txn: str = "", retries: int | None = None) -> Any:

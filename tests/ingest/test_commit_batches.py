@@ -12,6 +12,7 @@ import sys
 from pathlib import Path
 from typing import Any
 
+import pyarrow as pa
 import pytest
 from store_helpers import REPO
 
@@ -171,3 +172,34 @@ def test_a_log_found_twice_in_one_ingest_is_stored_once(tmp_path: Path, sample_d
     (twice,) = [o for o in outcomes if o.status == "unchanged"]
     assert any("already ingested by this run" in w for w in twice.warnings)
     assert consistent_logs(store.root) == 1
+
+
+def test_the_first_batch_goes_at_first_commit_logs_and_the_rest_at_commit_every(
+    tmp_path: Path, sample_dir: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    sizes: list[int] = []
+    commit_logs = Store.commit_logs
+
+    def counted(self: Store, staged: Any, *args: Any, **kwargs: Any) -> list[str]:
+        sizes.append(len(staged))
+        assert all(isinstance(s.segments, pa.Table) for s in staged)  # made by the reader
+        return commit_logs(self, staged, *args, **kwargs)
+
+    # the first batch at two logs whether or not the committer is still warming up; later
+    # ones at a hundred, which six logs never reach: the other four go at the end, together
+    monkeypatch.setattr(ingest_run, "FIRST_COMMIT", 2)
+    monkeypatch.setattr(ingest_run, "COMMIT_AT_MOST", 2)
+    monkeypatch.setattr(ingest_run, "COMMIT_EVERY", 100)
+    monkeypatch.setattr(Store, "commit_logs", counted)
+    profile = load_profile("husky-borealtc")
+    store = Store.open(tmp_path / "store", create=True)
+    outcomes = ingest(store, discover([sample_dir], profile), profile)
+    assert [o.status for o in outcomes] == ["ingested"] * 6
+    assert sizes == [2, 4]
+    assert consistent_logs(store.root) == 6
+    segments = store.segments_table()
+    assert segments.num_rows == sum(o.segments for o in outcomes)
+    labelled = [s for s in segments.to_pylist() if s["label"]]
+    events = store.labels.read().to_pylist()
+    assert {e["segment_id"] for e in events} == {s["segment_id"] for s in labelled}
+    assert {e["author"] for e in events} == {"source"}

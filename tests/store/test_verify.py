@@ -95,7 +95,7 @@ def test_rollback_of_an_ingest_killed_between_its_segments_and_its_log_rows(
         == 0
     )
     snow = read_store_logs(src)[0]
-    snow_segments = Store.open(src).segments.read().to_pylist()
+    snow_segments = Store.open(src).segments.read()
     root = tmp_path / "store"
     assert (
         ingest_cli(str(sample_dir / "ICE"), "--profile", "husky-borealtc", "--store", str(root))
