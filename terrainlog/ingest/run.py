@@ -431,6 +431,16 @@ class IngestStats:
     unpack_seconds: float = 0.0
 
 
+def _maintain_tables(store: Store) -> None:
+    """After an ingest's commits: the tables it appended to compacted where that is due
+    (`maintain_if_due`: their last scans say, no I/O otherwise), so that a store grown by
+    ingests keeps few files per table, as one grown by labelling does."""
+    from terrainlog.store.maintenance import maintain_if_due
+
+    for table in (store.segments, store.labels, store.logs):
+        maintain_if_due(store, table)
+
+
 class _Committer:
     """Commits batches of staged logs in a thread of its own while the caller reads the next
     logs, so that a batch's sync and Delta commits overlap that work. One batch at a time, in
@@ -446,6 +456,7 @@ class _Committer:
         self._batch: list[StagedLog] = []
         self._warmed = False
         self.first = True  # no batch submitted yet
+        self.committed = 0  # logs committed by this ingest
 
     def warm(self) -> None:
         """Once, when the first log is staged: load the key indexes that the first commit
@@ -501,6 +512,7 @@ class _Committer:
     def _commit(self, batch: list[StagedLog]) -> list[str]:
         started = time.perf_counter()
         committed = self.store.commit_logs(batch, f"ingest {len(batch)} logs")
+        self.committed += len(committed)
         for staged in batch:  # what is left there: spilled series, copies already stored
             if staged.folder is not None:
                 shutil.rmtree(staged.folder, ignore_errors=True)
@@ -592,6 +604,8 @@ def ingest(
             committer.close(quiet=True)  # the error to see is this one, not a commit's
             raise
         committer.close()  # before the staging folder goes: a commit may be moving it
+    if committer.committed:
+        _maintain_tables(store)
     order = {str(log.path) + log.name: i for i, log in enumerate(logs)}
     outcomes.sort(key=lambda o: order.get(o.path + o.name, 0))
     return outcomes

@@ -17,7 +17,11 @@ It runs:
   tries again), and never raising (a failure is a warning: the label is committed). A
   long-lived writer (the label server) hands it to a `Maintainer` instead, whose own thread
   runs it, so that no labeller's key waits for a compaction (on S3 it can take seconds);
+- by itself after an ingest's commits, the same way, for the tables it appended to;
 - on demand: `terrainlog store optimize [--json]`, every table of the store.
+
+A run that compacted a table makes its key index again (`store/keyindex.py`), so that the
+next writer's first lookup loads it instead of reading every key of the table.
 
 Each run is one store transaction's worth of bookkeeping: under the store lock, with a
 journal entry (`journal/<txn>.json`, no rows to append and no objects to place: recovery of a
@@ -258,6 +262,19 @@ def optimize_store(
     return done
 
 
+def _index_again(table: Table) -> None:
+    """The key index of `table` made from its compacted files and kept in the store's cache
+    (keyindex.py), so that the next writer's first lookup loads it instead of reading every
+    key again (a compaction removed the files the old index named). Not on S3 (no cache)."""
+    from terrainlog.store.keyindex import index_path, save_index
+
+    if not table.schema.names or table.schema.field(0).type != pa.string():
+        return  # a table opened without its schema (`optimize_store` of a foreign table)
+    column = table.schema.names[0]
+    if index_path(table.path, column) is not None:
+        save_index(table.path, column, table.key_index(column))
+
+
 def optimize_table(
     store: Store,
     table: Table,
@@ -326,6 +343,8 @@ def optimize_table(
         after = int(delta.version())
         files_after = len(delta.file_uris())
         table.note_head()
+        if compacted:
+            _index_again(table)
         log_removed = 0
         if horizon is not None:
             log_removed = expire_log(table.path, log, horizon, pinned_before)

@@ -21,10 +21,12 @@ from terrainlog.labels import LabelEvent, append_events, current_labels
 from terrainlog.store import Store
 from terrainlog.store.damage import scan_table
 from terrainlog.store.expiry import read_expired
+from terrainlog.store.keyindex import load_index
 from terrainlog.store.maintenance import (
     MIN_RETENTION_HOURS,
     Settings,
     optimize_store,
+    optimize_table,
     pinned_versions,
 )
 from terrainlog.store.verify import verify
@@ -189,3 +191,19 @@ def test_maintenance_of_a_table_another_module_owns(root: Path) -> None:
     assert done["tables/notes"].files_after == 1
     assert notes.keys("note_id") == {"n0", "n1", "n2", "n3"}
     assert verify(Store.open(root), deep=True) == []
+
+
+def test_a_compaction_leaves_a_key_index_of_the_compacted_files(
+    root: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    monkeypatch.setenv("TERRAINLOG_COMPACT_AT", "0")  # only the explicit run below
+    store = Store.open(root)
+    single_appends(store, window_ids(store), 20, ("ice", "snow"))
+    done = optimize_table(store, store.labels, retention_hours=0)
+    assert done.files_compacted > 20
+    fresh = Store.open(root)
+    live = frozenset(fresh.labels.scan().live)
+    index = load_index(fresh.labels.path, "event_id")  # what the next writer loads
+    assert index is not None and index.files == live  # not the files compacted away
+    every = set(fresh.labels.read(columns=["event_id"]).column("event_id").to_pylist())
+    assert index.present(every | {"0" * 16}) == every
