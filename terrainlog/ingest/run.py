@@ -547,8 +547,9 @@ def ingest(
     share this machine's files (Ray) send the staged files back as bytes; this process alone
     stages and commits them. Logs are committed in batches of COMMIT_EVERY or more, each in a
     thread beside the reading of the next ones (a batch grows while the one before still
-    commits, up to COMMIT_AT_MOST); a batch that fails stops the ingest with its error, and
-    the batches before it stay committed.
+    commits, up to COMMIT_AT_MOST; the first goes at FIRST_COMMIT); a batch that fails stops
+    the ingest with its error, and the batches before it stay committed. Then the tables it
+    appended to are compacted where that is due (`store.maintenance.maintain_if_due`).
     """
     engine = engine or LocalEngine(choose_jobs(logs, jobs), start_method=START_METHOD)
     if threads is None:
