@@ -5,6 +5,7 @@ from __future__ import annotations
 from pathlib import Path
 
 __all__ = [
+    "ModelInputError",
     "ProfileError",
     "SimulationError",
     "SourceError",
@@ -46,3 +47,8 @@ class StoreError(TerrainlogError):
 
 class SimulationError(TerrainlogError, ValueError):
     """A simulation cannot run as asked: a bad argument or an output that exists."""
+
+
+class ModelInputError(TerrainlogError, ValueError):
+    """Input a model cannot take as its parameters stand (for example states too wide to
+    fit in memory); the message says what to change."""

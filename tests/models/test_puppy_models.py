@@ -261,3 +261,17 @@ def test_registrations_build_the_classifiers_and_check_parameters() -> None:
             PuppyRCClassifier(CHANNELS, **{key: value}).fit(*touch_sequences(8, seed=0)[:2])
     with pytest.raises(ParamError):
         make_config("sherpatt-svm", {"leak_rate": "0.1"})  # not a parameter of other pipelines
+
+
+def test_states_too_wide_for_slow_features_are_a_clear_error_naming_what_fits() -> None:
+    rng = np.random.default_rng(0)
+    X = rng.normal(size=(8, 100, 40))  # 100 rows: SFA2's expansion is 5,050 wide
+    y = np.array(["ice", "snow"] * 4)
+    names = [f"imu/r{i}" for i in range(100)]
+    with pytest.raises(
+        ValueError, match=r"100 input rows .* 5,050 wide.* at most 90 rows: pca_rate=0.9 "
+    ):
+        PuppySFA2Classifier(channel_names=names).fit(X, y)
+    model = PuppySFA2Classifier(channel_names=names, pca_rate=0.9).fit(X, y)  # what it says
+    assert model.input_components_.shape[0] == 90
+    assert set(model.predict(X)) <= {"ice", "snow"}

@@ -44,6 +44,7 @@ from sklearn.utils.validation import (  # type: ignore[import-untyped,unused-ign
     column_or_1d,
 )
 
+from terrainlog.errors import ModelInputError
 from terrainlog.features.segments import check_n_features
 from terrainlog.models.base import SegmentClassifier, check_labels, softmax_scores
 from terrainlog.models.declare import Param, at_least, non_negative, positive, share
@@ -86,6 +87,10 @@ _RIDGE = "ridge penalty of the readout (relative to the mean state energy)"
 _SLOW = "slow features kept, and so terrain cells"
 _BINS = "histogram bins per terrain cell"
 _BATCH_BYTES = 128 << 20  # states of a batch: long runs go several at a time
+# Slow feature analysis keeps two (width, width) moment matrices and solves their eigenproblem:
+# 4,096 states wide is 2 x 128 MB and seconds; SFA2's quadratic expansion of 195 rows would be
+# 19,110 wide (2 x 2.9 GB and hours), so a wider one is refused with what to change.
+MAX_SLOW_WIDTH = 4096
 _ICA_STEPS = 20_000
 
 
@@ -454,10 +459,24 @@ class _SlowStepClassifier(StepClassifier):
     def _methods(self) -> frozenset[str]:
         return frozenset({"predict_proba"})
 
+    def _check_width(self, dims: int, rows: int) -> None:
+        """A clear error where the states are too wide for slow feature analysis."""
+        width = self._state_width(dims)
+        if width <= MAX_SLOW_WIDTH:
+            return
+        fits = max(d for d in range(1, dims + 1) if self._state_width(d) <= MAX_SLOW_WIDTH)
+        raise ModelInputError(
+            f"{type(self).__name__}: {dims} input rows (of {rows}, pca_rate={self.pca_rate:g}) "
+            f"make states {width:,} wide, more than the {MAX_SLOW_WIDTH:,} slow feature "
+            f"analysis takes (its moments would need {2 * 8 * width**2 / 2**30:.1f} GiB); keep "
+            f"at most {fits} rows: pca_rate={np.floor(100 * fits / rows) / 100:g} or fewer channels"
+        )
+
     def tunable(self) -> dict[str, tuple[float, float, bool]]:
         return {"leak_rate": (0.01, 1.0, True), "pca_rate": (0.2, 1.0, False)}
 
     def _fit_readout(self, u: F64, lengths: I64, codes: npt.NDArray[np.int64], mask: Bools) -> None:
+        self._check_width(self._inputs().dims, u.shape[2])
         moments: Moments | None = None
         for rows, steps, states in self._state_batches(u, lengths):
             moments = moments or Moments(states.shape[2])
