@@ -14,7 +14,7 @@ from functools import cached_property
 
 from terrainlog.errors import TerrainlogError
 
-__all__ = ["ChannelSet", "MissingChannelsError", "check_channel_names"]
+__all__ = ["ChannelSet", "MissingChannelsError", "check_channel_names", "drive_joint_hint"]
 
 _TAXEL = re.compile(r"(?P<foot>[A-Za-z0-9_\-]+)\.normal_(?P<i>[0-9]+)")
 
@@ -22,15 +22,36 @@ _TAXEL = re.compile(r"(?P<foot>[A-Za-z0-9_\-]+)\.normal_(?P<i>[0-9]+)")
 class MissingChannelsError(TerrainlogError, ValueError):
     """The rows of X lack the channel fields a pipeline needs; names what is missing."""
 
-    def __init__(self, who: str, missing: Sequence[str], have: Sequence[str]) -> None:
+    def __init__(
+        self, who: str, missing: Sequence[str], have: Sequence[str], hint: str = ""
+    ) -> None:
         self.who = who
         self.missing = tuple(missing)
         self.have = tuple(have)
         shown = ", ".join(self.have[:12]) + (", ..." if len(self.have) > 12 else "")
         super().__init__(
             f"{who} needs channel fields the data lacks: {', '.join(self.missing)} "
-            f"(X has {len(self.have)} rows: {shown or 'none'})"
+            f"(X has {len(self.have)} rows: {shown or 'none'})" + (f"; {hint}" if hint else "")
         )
+
+
+def drive_joint_hint(channel_names: Sequence[str], feet: Iterable[str]) -> str:
+    """Where each foot's joints are named joints/<foot><suffix> (a leg of several joints),
+    what to give `drive_joint`: the suffixes every foot has a velocity or current for."""
+    fields = {n.removeprefix("joints/") for n in channel_names if n.startswith("joints/")}
+    common: set[str] | None = None
+    for foot in feet:
+        mine = {
+            f[len(foot) : f.rindex(".")]
+            for f in fields
+            if f.startswith(foot) and f.endswith((".velocity", ".current")) and "." in f
+        }
+        mine.discard("")
+        common = mine if common is None else common & mine
+    if not common:
+        return ""
+    options = ", ".join(sorted(common))
+    return f"its joints are joints/<foot><suffix>: give --param drive_joint=SUFFIX ({options})"
 
 
 def check_channel_names(channel_names: object) -> tuple[str, ...]:

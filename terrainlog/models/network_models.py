@@ -19,7 +19,7 @@ import numpy.typing as npt
 import torch
 from torch import nn
 
-from terrainlog.features.channels import MissingChannelsError
+from terrainlog.features.channels import MissingChannelsError, drive_joint_hint
 from terrainlog.features.segments import F64
 from terrainlog.features.steps import StepFeatures, step_features
 from terrainlog.models.contrastive import fit_gmm, fit_reducer, knn_proba
@@ -84,10 +84,12 @@ class SailRCNNModel(NetworkModel):
         if s["features"] == "control":
             keep = [i for i, n in enumerate(names) if any(m in n for m in CONTROL_MARKERS)]
             if not keep:
+                have = tuple(s["channel_names"])
                 raise MissingChannelsError(
                     "sailr-cnn with control-input features",
                     [f"joints/<foot>{s['drive_joint']}.velocity or .current"],
-                    tuple(s["channel_names"]),
+                    have,
+                    drive_joint_hint(have, features._channels().feet),
                 )
             names, values = [names[i] for i in keep], values[:, keep]
         return names, values

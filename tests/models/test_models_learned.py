@@ -111,6 +111,18 @@ def test_control_inputs_need_a_motor() -> None:
         model.fit(x[:, taxels], y, groups=groups)
 
 
+def test_a_leg_of_several_joints_gets_the_drive_joint_to_give() -> None:
+    x, y, groups = make_segments(per_class=6, seed=0)
+    # the motors renamed as a hexapod's are: joints/<foot>_<joint>.<field>
+    names = tuple(n.replace(".", "_femur.", 1) if n.startswith("joints/") else n for n in CHANNELS)
+    assert any(n.startswith("joints/") and "_femur." in n for n in names)
+    model = make_pipeline("sailr-cnn-control", names, **QUICK)
+    with pytest.raises(MissingChannelsError, match=r"give --param drive_joint=SUFFIX \(_femur\)"):
+        model.fit(x, y, groups=groups)
+    told = make_pipeline("sailr-cnn-control", names, drive_joint="_femur", **QUICK)
+    assert told.fit(x, y, groups=groups).feature_names_  # trains with what it was told
+
+
 def test_resnet_ensemble_learns_and_is_deterministic(data: tuple[Any, ...]) -> None:
     x, y, groups, x_test, y_test = data
     params = {"max_epochs": 40, "patience": 40, "n_models": 2, "width": 8}
