@@ -263,15 +263,20 @@ def test_registrations_build_the_classifiers_and_check_parameters() -> None:
         make_config("sherpatt-svm", {"leak_rate": "0.1"})  # not a parameter of other pipelines
 
 
-def test_states_too_wide_for_slow_features_are_a_clear_error_naming_what_fits() -> None:
+def test_states_too_wide_for_slow_features_are_a_clear_error_naming_what_fits(
+    monkeypatch: pytest.MonkeyPatch,
+) -> None:
+    from terrainlog.models.puppy import classifiers
+
+    monkeypatch.setattr(classifiers, "MAX_SLOW_WIDTH", 200)  # 4,096 in use; small and quick here
     rng = np.random.default_rng(0)
-    X = rng.normal(size=(8, 100, 40))  # 100 rows: SFA2's expansion is 5,050 wide
+    X = rng.normal(size=(8, 30, 40))  # 30 rows: SFA2's expansion is 465 wide
     y = np.array(["ice", "snow"] * 4)
-    names = [f"imu/r{i}" for i in range(100)]
+    names = [f"imu/r{i}" for i in range(30)]
     with pytest.raises(
-        ValueError, match=r"100 input rows .* 5,050 wide.* at most 90 rows: pca_rate=0.9 "
+        ValueError, match=r"30 input rows .* 465 wide.* at most 19 rows: pca_rate=0.63 "
     ):
         PuppySFA2Classifier(channel_names=names).fit(X, y)
-    model = PuppySFA2Classifier(channel_names=names, pca_rate=0.9).fit(X, y)  # what it says
-    assert model.input_components_.shape[0] == 90
+    model = PuppySFA2Classifier(channel_names=names, pca_rate=0.63).fit(X, y)  # what it says
+    assert model.input_components_.shape[0] == 19
     assert set(model.predict(X)) <= {"ice", "snow"}
