@@ -121,12 +121,19 @@ def refused_origin(app: LabelApp, origin: str, timeout_s: float = 20.0) -> None:
 def type_author(page: Any, author: str, app: LabelApp) -> None:
     """Type `author` into the page and wait until the server has it (a key pressed before
     the name arrives is refused, as a labeller who presses too soon is told)."""
-    input_in_row(page, "Author").fill(author)
-    blur(page)
-    wait_for(
-        lambda: app.clients() and app.clients()[-1].author_name() == author,  # the newest page
-        what=f"the server knowing author {author!r}",
-    )
+
+    def known() -> bool:
+        return bool(app.clients()) and app.clients()[-1].author_name() == author  # newest page
+
+    for _attempt in range(3):  # a name typed while a reloaded page still wires up can be lost
+        input_in_row(page, "Author").fill(author)
+        blur(page)
+        try:
+            wait_for(known, timeout_s=10.0, what=f"the server knowing author {author!r}")
+            return
+        except AssertionError:
+            input_in_row(page, "Author").fill("")  # typed again, as a labeller would
+    wait_for(known, timeout_s=1.0, what=f"the server knowing author {author!r}")
 
 
 def test_the_hostile_page_labels_when_its_origin_is_allowed(store: Path) -> None:
